@@ -1,0 +1,183 @@
+//! The capture writer: received bytes pass through as they came, host packets go in
+//! only at packet boundaries, and every whole packet is flushed to the file at once,
+//! so a crash or an unplug leaves a capture valid up to its last whole packet.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use crate::protocol::{Annotation, StreamParser, packet};
+
+use super::{Error, Result};
+
+/// How the file is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Compression {
+    /// the plain byte stream (a raw dump)
+    #[default]
+    Raw,
+    /// zstd, at this level (1 is fast enough for 480² at 3 fps on one core)
+    Zstd(i32),
+}
+
+impl Compression {
+    /// `Zstd(3)` for paths ending in `.zst`, else `Raw`.
+    #[must_use]
+    pub fn for_path(path: &Path) -> Self {
+        if path.extension().is_some_and(|e| e == "zst") { Self::Zstd(3) } else { Self::Raw }
+    }
+}
+
+enum Sink {
+    Raw(BufWriter<File>),
+    Zstd(zstd::stream::write::Encoder<'static, BufWriter<File>>),
+}
+
+impl Sink {
+    fn out(&mut self) -> &mut dyn Write {
+        match self {
+            Self::Raw(w) => w,
+            Self::Zstd(w) => w,
+        }
+    }
+}
+
+/// Writes a capture. Feed it every byte read from the receiver with
+/// [`Self::received`]; queue host packets with [`Self::host_time`] and
+/// [`Self::annotate`]: they are written before the next packet that completes.
+pub struct CaptureWriter {
+    path: std::path::PathBuf,
+    sink: Sink,
+    parser: StreamParser,
+    /// received bytes not yet written (garbage or the start of a packet)
+    pending: Vec<u8>,
+    /// stream offset of `pending[0]` in the received stream
+    pending_base: u64,
+    /// host packets to insert at the next boundary
+    queued: Vec<u8>,
+    written: u64,
+}
+
+impl std::fmt::Debug for CaptureWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CaptureWriter").field("path", &self.path).field("written", &self.written).finish_non_exhaustive()
+    }
+}
+
+impl CaptureWriter {
+    /// Creates (or, with `append`, continues) a capture file.
+    ///
+    /// Appending to a raw capture is safe whatever state it was left in; appending to a
+    /// zstd one adds a new zstd frame, which readers take as the continuation.
+    pub fn create(path: &Path, compression: Compression, append: bool) -> Result<Self> {
+        let io = |source| Error::Io { path: path.to_owned(), source };
+        let file = OpenOptions::new().create(true).write(true).append(append).truncate(!append).open(path).map_err(io)?;
+        let buf = BufWriter::with_capacity(1 << 20, file);
+        let sink = match compression {
+            Compression::Raw => Sink::Raw(buf),
+            Compression::Zstd(level) => Sink::Zstd(zstd::stream::write::Encoder::new(buf, level).map_err(io)?),
+        };
+        Ok(Self {
+            path: path.to_owned(),
+            sink,
+            parser: StreamParser::new(),
+            pending: Vec::new(),
+            pending_base: 0,
+            queued: Vec::new(),
+            written: 0,
+        })
+    }
+
+    /// Queues a HOST_TIME packet for the next boundary.
+    pub fn host_time(&mut self, host_time_us: u64) {
+        packet::encode_host_time(host_time_us, &mut self.queued);
+    }
+
+    /// Queues an ANNOTATION packet for the next boundary.
+    pub fn annotate(&mut self, annotation: &Annotation) {
+        annotation.encode(&mut self.queued).expect("annotations are small");
+    }
+
+    /// Writes queued host packets now if the stream is at a packet boundary (no
+    /// received bytes pending), as between two reads of a quiet link.
+    pub fn flush_at_boundary(&mut self) -> Result<()> {
+        if self.pending.is_empty() && !self.queued.is_empty() {
+            let q = std::mem::take(&mut self.queued);
+            self.write_all(&q)?;
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Records bytes as received. Every packet they complete is written (after the
+    /// garbage before it and any queued host packets) and flushed.
+    pub fn received(&mut self, data: &[u8]) -> Result<()> {
+        self.pending.extend_from_slice(data);
+        let mut ends = Vec::new();
+        self.parser.feed(data, |p| ends.push((p.offset, p.offset + p.bytes.len() as u64)));
+        for (start, end) in ends {
+            let s = (start - self.pending_base) as usize;
+            let e = (end - self.pending_base) as usize;
+            // garbage before the packet, then host packets, then the packet itself
+            let chunk = std::mem::take(&mut self.pending);
+            self.write_all(&chunk[..s])?;
+            if !self.queued.is_empty() {
+                let q = std::mem::take(&mut self.queued);
+                self.write_all(&q)?;
+            }
+            self.write_all(&chunk[s..e])?;
+            self.pending = chunk[e..].to_vec();
+            self.pending_base = end;
+            self.flush()?;
+        }
+        // Garbage the parser has given up on can go out now; a possible packet start
+        // stays pending so nothing is inserted inside it.
+        let settled = (self.parser.consumed_offset() - self.pending_base) as usize;
+        if settled > 0 && settled <= self.pending.len() {
+            let rest = self.pending.split_off(settled);
+            let g = std::mem::replace(&mut self.pending, rest);
+            self.write_all(&g)?;
+            self.pending_base += settled as u64;
+        }
+        Ok(())
+    }
+
+    /// Writes what is pending (a cut packet stays as it came), the queued host packets,
+    /// and closes the file (finishing the zstd frame).
+    pub fn finish(mut self) -> Result<u64> {
+        let p = std::mem::take(&mut self.pending);
+        self.write_all(&p)?;
+        let q = std::mem::take(&mut self.queued);
+        self.write_all(&q)?;
+        let io = |path: &Path, source| Error::Io { path: path.to_owned(), source };
+        match self.sink {
+            Sink::Raw(mut w) => w.flush().map_err(|e| io(&self.path, e))?,
+            Sink::Zstd(w) => {
+                let mut inner = w.finish().map_err(|e| io(&self.path, e))?;
+                inner.flush().map_err(|e| io(&self.path, e))?;
+            }
+        }
+        Ok(self.written)
+    }
+
+    /// Bytes written to the (uncompressed) stream so far.
+    #[must_use]
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    fn write_all(&mut self, b: &[u8]) -> Result<()> {
+        if b.is_empty() {
+            return Ok(());
+        }
+        self.sink.out().write_all(b).map_err(|source| Error::Io { path: self.path.clone(), source })?;
+        self.written += b.len() as u64;
+        Ok(())
+    }
+
+    /// Pushes everything written so far to the OS (and, compressed, closes the current
+    /// zstd block so it is decodable after a crash).
+    pub fn flush(&mut self) -> Result<()> {
+        self.sink.out().flush().map_err(|source| Error::Io { path: self.path.clone(), source })
+    }
+}

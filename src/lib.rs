@@ -1,0 +1,15 @@
+//! # kneebench
+//!
+//! The console that commissions and bench-tests the wireless sensing knee spacer.
+//!
+//! The pure core — [`protocol`], [`camera`], [`geometry`], [`profile`] and
+//! [`capture`] reading — imports no terminal, serial, USB or async crate. I/O sits at
+//! the edges: link sources behind one trait, capture and CSV writers, the UI.
+#![warn(missing_docs)]
+
+pub mod camera;
+pub mod capture;
+pub mod cli;
+pub mod geometry;
+pub mod profile;
+pub mod protocol;

@@ -1,0 +1,203 @@
+//! The TOML schema of a profile (kebab-case keys, unknown keys refused).
+
+use serde::{Deserialize, Serialize};
+
+/// A device profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Profile {
+    /// short name
+    pub name: String,
+    /// free text
+    #[serde(default)]
+    pub description: String,
+    /// the spacer camera
+    pub camera: CameraSection,
+    /// the femoral component and its control points
+    pub femoral: Femoral,
+    /// the six force sensors
+    pub force: Force,
+    /// the bench test platform
+    pub platform: Platform,
+    /// the reference sweep grid
+    pub sweep: Sweep,
+}
+
+/// `[camera]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct CameraSection {
+    /// one entry per resolution the device streams
+    pub calibration: Vec<Calibration>,
+}
+
+/// The lens model a calibration uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CameraModel {
+    /// OpenCV `fisheye`: k1..k4
+    KannalaBrandt,
+    /// OpenCV `calibrateCamera`: k1, k2, p1, p2, k3
+    BrownConrady,
+}
+
+/// `[[camera.calibration]]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Calibration {
+    /// px
+    pub width: u32,
+    /// px
+    pub height: u32,
+    /// `kannala-brandt` or `brown-conrady`
+    pub model: CameraModel,
+    /// px
+    pub fx: f64,
+    /// px
+    pub fy: f64,
+    /// px, full frame
+    pub cx: f64,
+    /// px, full frame
+    pub cy: f64,
+    /// first coefficient of either model
+    pub k1: f64,
+    /// second coefficient of either model
+    pub k2: f64,
+    /// third radial coefficient of either model
+    pub k3: f64,
+    /// Kannala-Brandt only
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k4: Option<f64>,
+    /// Brown-Conrady only
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p1: Option<f64>,
+    /// Brown-Conrady only
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p2: Option<f64>,
+}
+
+/// `[femoral]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Femoral {
+    /// radius of the condylar cylinder about `X_F`, mm
+    pub condyle_radius_mm: f64,
+    /// the condyles span `inner ≤ |x| ≤ outer`, mm
+    pub condyle_inner_x_mm: f64,
+    /// see `condyle_inner_x_mm`
+    pub condyle_outer_x_mm: f64,
+    /// the kinetic trajectory point P in F, mm
+    pub trajectory_point_mm: [f64; 3],
+    /// the control-point pairs
+    pub pair: Vec<Pair>,
+}
+
+/// A printed marker's shape.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MarkerShape {
+    /// equilateral, apex towards increasing α; size is the side
+    Triangle,
+    /// size is the diameter
+    Round,
+    /// sides along x and along the arc; size is the side
+    Square,
+}
+
+/// `[[femoral.pair]]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Pair {
+    /// 1–5
+    pub number: u8,
+    /// arc angle α of the pair, degrees
+    pub alpha_deg: f64,
+    /// `iL` at `x = −x_mm`, `iR` at `+x_mm`
+    pub x_mm: f64,
+    /// `triangle`, `round` or `square`
+    pub marker: MarkerShape,
+    /// measured along the surface, mm
+    pub size_mm: f64,
+}
+
+/// Which side of the spacer is medial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MedialSide {
+    /// channels with x < 0 are medial (the reference device)
+    XNegative,
+    /// channels with x > 0 are medial
+    XPositive,
+}
+
+/// `[force]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Force {
+    /// each sensor's range, N (from 0)
+    pub range_n: f64,
+    /// ADC sample rate, Hz
+    pub sample_rate_hz: f64,
+    /// `x-negative` or `x-positive`
+    pub medial_side: MedialSide,
+    /// exactly six channels, in channel order
+    pub channel: Vec<Channel>,
+}
+
+/// `[[force.channel]]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Channel {
+    /// position on the spacer, mm in C
+    pub x_mm: f64,
+    /// position on the spacer, mm in C
+    pub y_mm: f64,
+    /// zero-load ADC code
+    pub offset: f64,
+    /// newtons per code
+    pub gain_n_per_code: f64,
+}
+
+/// `[platform]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Platform {
+    /// `t_z` of every setting: the condyles seated on the spacer, mm
+    pub seated_height_mm: f64,
+}
+
+/// An inclusive range of grid values.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct GridRange {
+    /// first value
+    pub from: f64,
+    /// last value (included when on the grid)
+    pub to: f64,
+    /// spacing, > 0
+    pub step: f64,
+}
+
+impl GridRange {
+    /// The values from `from` to `to` inclusive.
+    #[must_use]
+    pub fn values(&self) -> Vec<f64> {
+        if !(self.step > 0.0) || self.from > self.to {
+            return Vec::new();
+        }
+        let n = ((self.to - self.from) / self.step + 1e-9).floor() as usize + 1;
+        (0..n.min(100_000)).map(|i| self.from + self.step * i as f64).collect()
+    }
+}
+
+/// `[sweep]`
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Sweep {
+    /// pitch θ, degrees
+    pub pitch_deg: GridRange,
+    /// yaw ψ, degrees
+    pub yaw_deg: GridRange,
+    /// mediolateral translation, mm
+    pub tx_mm: GridRange,
+}
