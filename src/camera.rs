@@ -92,7 +92,10 @@ impl Camera {
 
     /// Projects and gives the 2×3 Jacobian `∂(u, v)/∂(x, y, z)` (for Gauss-Newton).
     #[must_use]
-    pub fn project_with_jacobian(&self, p: &Vector3<f64>) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
+    pub fn project_with_jacobian(
+        &self,
+        p: &Vector3<f64>,
+    ) -> Option<(Vector2<f64>, Matrix2x3<f64>)> {
         let uv = self.project(p)?;
         let (a, b) = (p.x / p.z, p.y / p.z);
         let dd = self.distortion_jacobian(a, b);
@@ -234,7 +237,13 @@ mod tests {
 
     fn brown() -> Camera {
         Camera {
-            distortion: Distortion::BrownConrady { k1: -0.2, k2: 0.05, p1: 0.001, p2: -0.0005, k3: -0.004 },
+            distortion: Distortion::BrownConrady {
+                k1: -0.2,
+                k2: 0.05,
+                p1: 0.001,
+                p2: -0.0005,
+                k3: -0.004,
+            },
             ..reference_240()
         }
     }
@@ -248,7 +257,10 @@ mod tests {
         let uv = c.project(&Vector3::new(10.0, 0.0, 10.0)).unwrap();
         assert!((uv.x - (96.0 * td + 119.5)).abs() < 1e-12);
         assert!((uv.y - 119.5).abs() < 1e-12);
-        assert_eq!(c.project(&Vector3::new(0.0, 0.0, 5.0)).unwrap(), Vector2::new(119.5, 119.5));
+        assert_eq!(
+            c.project(&Vector3::new(0.0, 0.0, 5.0)).unwrap(),
+            Vector2::new(119.5, 119.5)
+        );
         assert!(c.project(&Vector3::new(1.0, 0.0, 0.0)).is_none());
         assert!(c.project(&Vector3::new(f64::NAN, 0.0, 1.0)).is_none());
     }
@@ -256,8 +268,15 @@ mod tests {
     #[test]
     fn unproject_inverts_project() {
         for cam in [reference_240(), brown()] {
-            for &(x, y) in &[(0.0, 0.0), (0.3, -0.2), (-1.1, 0.7), (2.0, 1.5), (-0.01, 0.02)] {
-                if matches!(cam.distortion, Distortion::BrownConrady { .. }) && x * x + y * y > 1.0 {
+            for &(x, y) in &[
+                (0.0, 0.0),
+                (0.3, -0.2),
+                (-1.1, 0.7),
+                (2.0, 1.5),
+                (-0.01, 0.02),
+            ] {
+                if matches!(cam.distortion, Distortion::BrownConrady { .. }) && x * x + y * y > 1.0
+                {
                     continue; // outside where the polynomial is monotonic
                 }
                 let p = Vector3::new(x, y, 1.0);

@@ -82,10 +82,17 @@ mod tests {
 
     #[test]
     fn euler_round_trip_and_spec_formulas() {
-        for &(p, y, r) in &[(0.0, 0.0, 0.0), (30.0, -5.0, 2.0), (90.0, 15.0, -3.0), (-20.0, 40.0, 10.0)] {
+        for &(p, y, r) in &[
+            (0.0, 0.0, 0.0),
+            (30.0, -5.0, 2.0),
+            (90.0, 15.0, -3.0),
+            (-20.0, 40.0, 10.0),
+        ] {
             let m = rotation_from_euler(f64::to_radians(p), f64::to_radians(y), f64::to_radians(r));
             let e = euler_from_rotation(&m);
-            assert!((e.pitch - p).abs() < 1e-9 && (e.yaw - y).abs() < 1e-9 && (e.roll - r).abs() < 1e-9);
+            assert!(
+                (e.pitch - p).abs() < 1e-9 && (e.yaw - y).abs() < 1e-9 && (e.roll - r).abs() < 1e-9
+            );
             assert!((m.determinant() - 1.0).abs() < 1e-12);
         }
         // pure pitch about X: Y goes towards Z

@@ -7,9 +7,13 @@
 //! the edges: link sources behind one trait, capture and CSV writers, the UI.
 #![warn(missing_docs)]
 
+pub mod analysis;
 pub mod camera;
 pub mod capture;
 pub mod cli;
 pub mod geometry;
+pub mod pipeline;
 pub mod profile;
 pub mod protocol;
+pub mod report;
+pub mod stats;

@@ -61,14 +61,20 @@ pub struct CaptureReader {
 
 impl std::fmt::Debug for CaptureReader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CaptureReader").field("path", &self.path).field("compressed", &self.compressed).finish_non_exhaustive()
+        f.debug_struct("CaptureReader")
+            .field("path", &self.path)
+            .field("compressed", &self.compressed)
+            .finish_non_exhaustive()
     }
 }
 
 impl CaptureReader {
     /// Opens a raw or zstd-compressed capture, telling them apart by the magic.
     pub fn open(path: &Path) -> Result<Self> {
-        let io = |source| Error::Io { path: path.to_owned(), source };
+        let io = |source| Error::Io {
+            path: path.to_owned(),
+            source,
+        };
         let mut file = File::open(path).map_err(io)?;
         let file_bytes = file.metadata().map_err(io)?.len();
         let mut magic = [0u8; 4];
@@ -83,11 +89,21 @@ impl CaptureReader {
         let compressed = got == 4 && magic == ZSTD_MAGIC;
         let chained = head.chain(file);
         let source: Box<dyn Read + Send> = if compressed {
-            Box::new(zstd::stream::read::Decoder::with_buffer(BufReader::with_capacity(READ_CHUNK, chained)).map_err(io)?)
+            Box::new(
+                zstd::stream::read::Decoder::with_buffer(BufReader::with_capacity(
+                    READ_CHUNK, chained,
+                ))
+                .map_err(io)?,
+            )
         } else {
             Box::new(chained)
         };
-        Ok(Self { path: path.to_owned(), source, compressed, file_bytes })
+        Ok(Self {
+            path: path.to_owned(),
+            source,
+            compressed,
+            file_bytes,
+        })
     }
 
     /// Reads the whole capture, calling `on_packet` for every valid packet in order.
@@ -108,7 +124,12 @@ impl CaptureReader {
                     compression_damage = Some(e.to_string());
                     break;
                 }
-                Err(source) => return Err(Error::Io { path: self.path, source }),
+                Err(source) => {
+                    return Err(Error::Io {
+                        path: self.path,
+                        source,
+                    });
+                }
             }
         }
         parser.finish(&mut on_packet);

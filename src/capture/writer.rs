@@ -24,7 +24,11 @@ impl Compression {
     /// `Zstd(3)` for paths ending in `.zst`, else `Raw`.
     #[must_use]
     pub fn for_path(path: &Path) -> Self {
-        if path.extension().is_some_and(|e| e == "zst") { Self::Zstd(3) } else { Self::Raw }
+        if path.extension().is_some_and(|e| e == "zst") {
+            Self::Zstd(3)
+        } else {
+            Self::Raw
+        }
     }
 }
 
@@ -60,7 +64,10 @@ pub struct CaptureWriter {
 
 impl std::fmt::Debug for CaptureWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CaptureWriter").field("path", &self.path).field("written", &self.written).finish_non_exhaustive()
+        f.debug_struct("CaptureWriter")
+            .field("path", &self.path)
+            .field("written", &self.written)
+            .finish_non_exhaustive()
     }
 }
 
@@ -70,12 +77,23 @@ impl CaptureWriter {
     /// Appending to a raw capture is safe whatever state it was left in; appending to a
     /// zstd one adds a new zstd frame, which readers take as the continuation.
     pub fn create(path: &Path, compression: Compression, append: bool) -> Result<Self> {
-        let io = |source| Error::Io { path: path.to_owned(), source };
-        let file = OpenOptions::new().create(true).write(true).append(append).truncate(!append).open(path).map_err(io)?;
+        let io = |source| Error::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let file = OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(path)
+            .map_err(io)?;
         let buf = BufWriter::with_capacity(1 << 20, file);
         let sink = match compression {
             Compression::Raw => Sink::Raw(buf),
-            Compression::Zstd(level) => Sink::Zstd(zstd::stream::write::Encoder::new(buf, level).map_err(io)?),
+            Compression::Zstd(level) => {
+                Sink::Zstd(zstd::stream::write::Encoder::new(buf, level).map_err(io)?)
+            }
         };
         Ok(Self {
             path: path.to_owned(),
@@ -95,7 +113,9 @@ impl CaptureWriter {
 
     /// Queues an ANNOTATION packet for the next boundary.
     pub fn annotate(&mut self, annotation: &Annotation) {
-        annotation.encode(&mut self.queued).expect("annotations are small");
+        annotation
+            .encode(&mut self.queued)
+            .expect("annotations are small");
     }
 
     /// Writes queued host packets now if the stream is at a packet boundary (no
@@ -114,7 +134,9 @@ impl CaptureWriter {
     pub fn received(&mut self, data: &[u8]) -> Result<()> {
         self.pending.extend_from_slice(data);
         let mut ends = Vec::new();
-        self.parser.feed(data, |p| ends.push((p.offset, p.offset + p.bytes.len() as u64)));
+        self.parser.feed(data, |p| {
+            ends.push((p.offset, p.offset + p.bytes.len() as u64));
+        });
         for (start, end) in ends {
             let s = (start - self.pending_base) as usize;
             let e = (end - self.pending_base) as usize;
@@ -149,7 +171,10 @@ impl CaptureWriter {
         self.write_all(&p)?;
         let q = std::mem::take(&mut self.queued);
         self.write_all(&q)?;
-        let io = |path: &Path, source| Error::Io { path: path.to_owned(), source };
+        let io = |path: &Path, source| Error::Io {
+            path: path.to_owned(),
+            source,
+        };
         match self.sink {
             Sink::Raw(mut w) => w.flush().map_err(|e| io(&self.path, e))?,
             Sink::Zstd(w) => {
@@ -170,7 +195,10 @@ impl CaptureWriter {
         if b.is_empty() {
             return Ok(());
         }
-        self.sink.out().write_all(b).map_err(|source| Error::Io { path: self.path.clone(), source })?;
+        self.sink.out().write_all(b).map_err(|source| Error::Io {
+            path: self.path.clone(),
+            source,
+        })?;
         self.written += b.len() as u64;
         Ok(())
     }
@@ -178,6 +206,9 @@ impl CaptureWriter {
     /// Pushes everything written so far to the OS (and, compressed, closes the current
     /// zstd block so it is decodable after a crash).
     pub fn flush(&mut self) -> Result<()> {
-        self.sink.out().flush().map_err(|source| Error::Io { path: self.path.clone(), source })
+        self.sink.out().flush().map_err(|source| Error::Io {
+            path: self.path.clone(),
+            source,
+        })
     }
 }

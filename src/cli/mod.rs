@@ -3,7 +3,9 @@
 //! This is the binary layer: the only place that uses `anyhow`, and where errors
 //! become one line on stderr and a non-zero exit status.
 
+mod info;
 mod profile;
+mod replay;
 
 use std::process::ExitCode;
 
@@ -24,6 +26,10 @@ pub enum Command {
     /// Device profiles: print a commented template, or check one.
     #[command(subcommand)]
     Profile(profile::ProfileCommand),
+    /// Replay a capture headless: frames.csv and summary.csv into --out.
+    Replay(replay::ReplayArgs),
+    /// Summarise a capture: packets, frames, time span, settings, damage.
+    Info(info::InfoArgs),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -33,6 +39,8 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Profile(c) => profile::run(c),
+        Command::Replay(a) => replay::run(&a),
+        Command::Info(a) => info::run(&a),
     };
     match result {
         Ok(code) => code,

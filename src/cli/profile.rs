@@ -25,7 +25,12 @@ pub fn run(cmd: ProfileCommand) -> anyhow::Result<ExitCode> {
         ProfileCommand::Template => print!("{TEMPLATE}"),
         ProfileCommand::Check { profile } => {
             let p = Profile::find(&profile)?;
-            let res: Vec<String> = p.camera.calibration.iter().map(|c| format!("{}x{} {:?}", c.width, c.height, c.model)).collect();
+            let res: Vec<String> = p
+                .camera
+                .calibration
+                .iter()
+                .map(|c| format!("{}x{} {:?}", c.width, c.height, c.model))
+                .collect();
             println!(
                 "profile {:?} ok: cameras {}, {} control points, {} force channels, sweep of {} settings",
                 p.name,

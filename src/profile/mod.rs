@@ -109,18 +109,22 @@ impl Profile {
                 message: e.message().trim().replace('\n', " "),
             }
         })?;
-        profile.validate().map_err(|(key, message)| Error::Invalid {
-            path: path.to_owned(),
-            key,
-            message,
-        })?;
+        profile
+            .validate()
+            .map_err(|(key, message)| Error::Invalid {
+                path: path.to_owned(),
+                key,
+                message,
+            })?;
         Ok(profile)
     }
 
     /// Reads and checks a profile file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| Error::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::from_toml(&text, path)
     }
 
@@ -129,8 +133,8 @@ impl Profile {
     /// `reference` profile is also built in.
     pub fn find(name_or_path: &str) -> Result<Self> {
         let as_path = Path::new(name_or_path);
-        let looks_like_path = name_or_path.contains(['/', '\\'])
-            || as_path.extension().is_some_and(|e| e == "toml");
+        let looks_like_path =
+            name_or_path.contains(['/', '\\']) || as_path.extension().is_some_and(|e| e == "toml");
         if looks_like_path || as_path.is_file() {
             return Self::load(as_path);
         }
@@ -139,7 +143,10 @@ impl Profile {
         if let Some(d) = std::env::var_os("KNEEBENCH_PROFILES") {
             dirs.push(PathBuf::from(d));
         }
-        if let Some(exe_dir) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_owned)) {
+        if let Some(exe_dir) = std::env::current_exe()
+            .ok()
+            .and_then(|e| e.parent().map(Path::to_owned))
+        {
             dirs.push(exe_dir.join("profiles"));
         }
         dirs.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles"));
@@ -154,7 +161,11 @@ impl Profile {
         }
         Err(Error::NotFound {
             name: name_or_path.to_owned(),
-            searched: dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", "),
+            searched: dirs
+                .iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
         })
     }
 
@@ -168,29 +179,30 @@ impl Profile {
     /// The camera calibrated for a resolution, if the profile has one.
     #[must_use]
     pub fn camera(&self, width: u32, height: u32) -> Option<Camera> {
-        self.camera.calibration.iter().find(|c| c.width == width && c.height == height).map(|c| Camera {
-            width: c.width,
-            height: c.height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            distortion: match c.model {
-                CameraModel::KannalaBrandt => Distortion::KannalaBrandt([
-                    c.k1,
-                    c.k2,
-                    c.k3,
-                    c.k4.unwrap_or(0.0),
-                ]),
-                CameraModel::BrownConrady => Distortion::BrownConrady {
-                    k1: c.k1,
-                    k2: c.k2,
-                    p1: c.p1.unwrap_or(0.0),
-                    p2: c.p2.unwrap_or(0.0),
-                    k3: c.k3,
+        self.camera
+            .calibration
+            .iter()
+            .find(|c| c.width == width && c.height == height)
+            .map(|c| Camera {
+                width: c.width,
+                height: c.height,
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
+                distortion: match c.model {
+                    CameraModel::KannalaBrandt => {
+                        Distortion::KannalaBrandt([c.k1, c.k2, c.k3, c.k4.unwrap_or(0.0)])
+                    }
+                    CameraModel::BrownConrady => Distortion::BrownConrady {
+                        k1: c.k1,
+                        k2: c.k2,
+                        p1: c.p1.unwrap_or(0.0),
+                        p2: c.p2.unwrap_or(0.0),
+                        k3: c.k3,
+                    },
                 },
-            },
-        })
+            })
     }
 
     /// The ten control points in F: `iL` at `x = −x_mm`, `iR` at `+x_mm`, at
@@ -204,7 +216,10 @@ impl Profile {
             for right in [false, true] {
                 let x = if right { p.x_mm } else { -p.x_mm };
                 out.push(ControlPoint {
-                    id: ControlPointId { pair: p.number, right },
+                    id: ControlPointId {
+                        pair: p.number,
+                        right,
+                    },
                     position_f: Vector3::new(x, r * alpha.sin(), -r * alpha.cos()),
                     alpha,
                     marker: p.marker,
@@ -260,11 +275,17 @@ impl Profile {
         for (i, c) in self.camera.calibration.iter().enumerate() {
             let key = |f: &str| format!("camera.calibration[{i}].{f}");
             if c.width == 0 || c.height == 0 || c.width > 4096 || c.height > 4096 {
-                return bad(&key("width"), format!("{}x{} is not an image size (1 to 4096)", c.width, c.height));
+                return bad(
+                    &key("width"),
+                    format!("{}x{} is not an image size (1 to 4096)", c.width, c.height),
+                );
             }
             for (name, v) in [("fx", c.fx), ("fy", c.fy)] {
                 if !(v.is_finite() && v > 0.0) {
-                    return bad(&key(name), format!("'{v}' must be a positive focal length in px"));
+                    return bad(
+                        &key(name),
+                        format!("'{v}' must be a positive focal length in px"),
+                    );
                 }
             }
             match c.model {
@@ -272,43 +293,86 @@ impl Profile {
                     return bad(&key("p1"), "kannala-brandt takes k1..k4, not p1/p2".into());
                 }
                 CameraModel::BrownConrady if c.k4.is_some() => {
-                    return bad(&key("k4"), "brown-conrady takes k1, k2, p1, p2, k3, not k4".into());
+                    return bad(
+                        &key("k4"),
+                        "brown-conrady takes k1, k2, p1, p2, k3, not k4".into(),
+                    );
                 }
                 _ => {}
             }
-            if self.camera.calibration[..i].iter().any(|o| o.width == c.width && o.height == c.height) {
-                return bad(&key("width"), format!("resolution {}x{} is calibrated twice", c.width, c.height));
+            if self.camera.calibration[..i]
+                .iter()
+                .any(|o| o.width == c.width && o.height == c.height)
+            {
+                return bad(
+                    &key("width"),
+                    format!("resolution {}x{} is calibrated twice", c.width, c.height),
+                );
             }
         }
         let f = &self.femoral;
         if !(f.condyle_radius_mm > 0.0) {
-            return bad("femoral.condyle-radius-mm", format!("'{}' must be positive", f.condyle_radius_mm));
+            return bad(
+                "femoral.condyle-radius-mm",
+                format!("'{}' must be positive", f.condyle_radius_mm),
+            );
         }
         if !(0.0 <= f.condyle_inner_x_mm && f.condyle_inner_x_mm < f.condyle_outer_x_mm) {
-            return bad("femoral.condyle-inner-x-mm", "needs 0 ≤ inner < outer".into());
+            return bad(
+                "femoral.condyle-inner-x-mm",
+                "needs 0 ≤ inner < outer".into(),
+            );
         }
         for (i, p) in f.pair.iter().enumerate() {
             if f.pair[..i].iter().any(|o| o.number == p.number) {
-                return bad(&format!("femoral.pair[{i}].number"), format!("pair {} appears twice", p.number));
+                return bad(
+                    &format!("femoral.pair[{i}].number"),
+                    format!("pair {} appears twice", p.number),
+                );
             }
             if !(p.size_mm > 0.0) {
-                return bad(&format!("femoral.pair[{i}].size-mm"), format!("'{}' must be positive", p.size_mm));
+                return bad(
+                    &format!("femoral.pair[{i}].size-mm"),
+                    format!("'{}' must be positive", p.size_mm),
+                );
             }
         }
         if f.pair.len() < 2 {
-            return bad("femoral.pair", "needs at least two control-point pairs".into());
+            return bad(
+                "femoral.pair",
+                "needs at least two control-point pairs".into(),
+            );
         }
         if self.force.channel.len() != 6 {
-            return bad("force.channel", format!("needs exactly 6 channels, found {}", self.force.channel.len()));
+            return bad(
+                "force.channel",
+                format!(
+                    "needs exactly 6 channels, found {}",
+                    self.force.channel.len()
+                ),
+            );
         }
         for (i, c) in self.force.channel.iter().enumerate() {
             if !(c.gain_n_per_code.is_finite() && c.gain_n_per_code != 0.0) {
-                return bad(&format!("force.channel[{i}].gain-n-per-code"), format!("'{}' must be non-zero", c.gain_n_per_code));
+                return bad(
+                    &format!("force.channel[{i}].gain-n-per-code"),
+                    format!("'{}' must be non-zero", c.gain_n_per_code),
+                );
             }
         }
-        for (k, r) in [("sweep.pitch-deg", &self.sweep.pitch_deg), ("sweep.yaw-deg", &self.sweep.yaw_deg), ("sweep.tx-mm", &self.sweep.tx_mm)] {
+        for (k, r) in [
+            ("sweep.pitch-deg", &self.sweep.pitch_deg),
+            ("sweep.yaw-deg", &self.sweep.yaw_deg),
+            ("sweep.tx-mm", &self.sweep.tx_mm),
+        ] {
             if !(r.step > 0.0 && r.from <= r.to && r.values().len() <= 10_000) {
-                return bad(k, format!("from {} to {} step {}: needs step > 0 and from ≤ to", r.from, r.to, r.step));
+                return bad(
+                    k,
+                    format!(
+                        "from {} to {} step {}: needs step > 0 and from ≤ to",
+                        r.from, r.to, r.step
+                    ),
+                );
             }
         }
         Ok(())

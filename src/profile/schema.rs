@@ -186,7 +186,9 @@ impl GridRange {
             return Vec::new();
         }
         let n = ((self.to - self.from) / self.step + 1e-9).floor() as usize + 1;
-        (0..n.min(100_000)).map(|i| self.from + self.step * i as f64).collect()
+        (0..n.min(100_000))
+            .map(|i| self.from + self.step * i as f64)
+            .collect()
     }
 }
 

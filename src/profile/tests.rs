@@ -1,3 +1,4 @@
+#![allow(clippy::float_cmp)] // exact values copied from the spec must compare exactly
 use super::*;
 
 #[test]
@@ -5,7 +6,10 @@ fn reference_has_the_spec_values() {
     let p = Profile::reference();
     let c = p.camera(240, 240).unwrap();
     assert_eq!((c.fx, c.fy, c.cx, c.cy), (96.0, 96.0, 119.5, 119.5));
-    assert_eq!(c.distortion, Distortion::KannalaBrandt([-0.012, 0.0025, -0.0004, 0.0]));
+    assert_eq!(
+        c.distortion,
+        Distortion::KannalaBrandt([-0.012, 0.0025, -0.0004, 0.0])
+    );
     let c = p.camera(480, 480).unwrap();
     assert_eq!((c.fx, c.cx), (192.0, 239.5));
     assert!(p.camera(320, 320).is_none());
@@ -16,9 +20,15 @@ fn reference_has_the_spec_values() {
     assert!((p3r.position_f - Vector3::new(12.0, 20.0 * a.sin(), -20.0 * a.cos())).norm() < 1e-12);
     assert_eq!(p3r.marker, MarkerShape::Round);
     let p1l = cps.iter().find(|c| c.id.to_string() == "1L").unwrap();
-    assert_eq!((p1l.position_f.x, p1l.marker, p1l.size_mm), (-12.0, MarkerShape::Triangle, 6.0));
+    assert_eq!(
+        (p1l.position_f.x, p1l.marker, p1l.size_mm),
+        (-12.0, MarkerShape::Triangle, 6.0)
+    );
     let offsets: Vec<f64> = p.force.channel.iter().map(|c| c.offset).collect();
-    assert_eq!(offsets, [10240.0, -8192.0, 15360.0, 4096.0, -2048.0, 12288.0]);
+    assert_eq!(
+        offsets,
+        [10240.0, -8192.0, 15360.0, 4096.0, -2048.0, 12288.0]
+    );
     assert_eq!(p.force.channel[2].gain_n_per_code, 5.95e-6);
     assert!((0..3).all(|i| p.is_medial(i)) && (3..6).all(|i| !p.is_medial(i)));
     assert!((p.force_n(0, 10240.0 + 1e6) - 6.0).abs() < 1e-12);
@@ -50,19 +60,30 @@ fn found_by_name_and_path() {
 }
 
 fn error_of(text: &str) -> String {
-    Profile::from_toml(text, Path::new("bad.toml")).unwrap_err().to_string()
+    Profile::from_toml(text, Path::new("bad.toml"))
+        .unwrap_err()
+        .to_string()
 }
 
 #[test]
 fn errors_name_file_line_and_allowed_values() {
     let e = error_of(&REFERENCE.replace("condyle-radius-mm", "condyle-radius"));
-    assert!(e.starts_with("profile \"bad.toml\", line 35, column 1: unknown field `condyle-radius`"), "{e}");
+    assert!(
+        e.starts_with("profile \"bad.toml\", line 35, column 1: unknown field `condyle-radius`"),
+        "{e}"
+    );
     assert!(e.contains("condyle-radius-mm"), "lists allowed keys: {e}");
     assert!(!e.contains('\n'));
     let e = error_of(&REFERENCE.replacen("\"kannala-brandt\"", "\"fisheye\"", 1));
-    assert!(e.contains("line 11") && e.contains("fisheye") && e.contains("kannala-brandt"), "{e}");
+    assert!(
+        e.contains("line 11") && e.contains("fisheye") && e.contains("kannala-brandt"),
+        "{e}"
+    );
     let e = error_of(&REFERENCE.replacen("fx = 96.0", "fx = -96.0", 1));
-    assert_eq!(e, "profile \"bad.toml\", key `camera.calibration[0].fx`: '-96' must be a positive focal length in px");
+    assert_eq!(
+        e,
+        "profile \"bad.toml\", key `camera.calibration[0].fx`: '-96' must be a positive focal length in px"
+    );
     let e = error_of(&REFERENCE.replacen("offset = 10240", "offset = \"x\"", 1));
     assert!(e.contains("line 83"), "{e}");
     let e = error_of("name = 3");
@@ -74,5 +95,8 @@ fn sixth_channel_required() {
     let cut = REFERENCE.rfind("[[force.channel]]").unwrap();
     let end = REFERENCE.find("[platform]").unwrap();
     let text = format!("{}{}", &REFERENCE[..cut], &REFERENCE[end..]);
-    assert_eq!(error_of(&text), "profile \"bad.toml\", key `force.channel`: needs exactly 6 channels, found 5");
+    assert_eq!(
+        error_of(&text),
+        "profile \"bad.toml\", key `force.channel`: needs exactly 6 channels, found 5"
+    );
 }

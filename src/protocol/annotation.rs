@@ -66,7 +66,10 @@ impl Annotation {
         serde_json::from_slice(payload).map_err(|e| {
             let text = String::from_utf8_lossy(payload);
             let snippet: String = text.chars().take(60).collect();
-            AnnotationError::Invalid { snippet, reason: e.to_string() }
+            AnnotationError::Invalid {
+                snippet,
+                reason: e.to_string(),
+            }
         })
     }
 
@@ -102,24 +105,51 @@ mod tests {
  "label": "p30 y-5 t10", "medial_n": 40.0, "lateral_n": 35.0}"#,
         )
         .unwrap();
-        let Annotation::Setting(s) = &a else { panic!("{a:?}") };
-        assert_eq!((s.pitch_deg, s.yaw_deg, s.tx_mm), (Some(30.0), Some(-5.0), Some(10.0)));
+        let Annotation::Setting(s) = &a else {
+            panic!("{a:?}")
+        };
+        assert_eq!(
+            (s.pitch_deg, s.yaw_deg, s.tx_mm),
+            (Some(30.0), Some(-5.0), Some(10.0))
+        );
         assert_eq!((s.medial_n, s.lateral_n), (Some(40.0), Some(35.0)));
         assert_eq!(a.label(), Some("p30 y-5 t10"));
         let m = Annotation::decode(br#"{"kind": "moving", "label": "platform moving"}"#).unwrap();
-        assert_eq!(m, Annotation::Moving { label: Some("platform moving".into()) });
+        assert_eq!(
+            m,
+            Annotation::Moving {
+                label: Some("platform moving".into())
+            }
+        );
         assert_eq!(Annotation::decode(&a.to_payload()).unwrap(), a);
     }
 
     #[test]
     fn unknown_keys_ignored_and_bad_input_explained() {
         let a = Annotation::decode(br#"{"kind":"setting","pitch_deg":1,"operator":"jk"}"#).unwrap();
-        assert!(matches!(a, Annotation::Setting(Setting { pitch_deg: Some(1.0), .. })));
-        for bad in [&b"{\"pitch_deg\":1}"[..], b"[1]", b"\xFF", br#"{"kind":"dance"}"#] {
+        assert!(matches!(
+            a,
+            Annotation::Setting(Setting {
+                pitch_deg: Some(1.0),
+                ..
+            })
+        ));
+        for bad in [
+            &b"{\"pitch_deg\":1}"[..],
+            b"[1]",
+            b"\xFF",
+            br#"{"kind":"dance"}"#,
+        ] {
             let e = Annotation::decode(bad).unwrap_err().to_string();
             assert!(e.starts_with("annotation "), "{e}");
         }
         let c = Annotation::decode(br#"{"kind":"setting","channel_n":[1,2,3,4,5,6]}"#).unwrap();
-        assert!(matches!(c, Annotation::Setting(Setting { channel_n: Some(_), .. })));
+        assert!(matches!(
+            c,
+            Annotation::Setting(Setting {
+                channel_n: Some(_),
+                ..
+            })
+        ));
     }
 }

@@ -40,13 +40,19 @@ mod tests {
             for &b in data {
                 c ^= u16::from(b) << 8;
                 for _ in 0..8 {
-                    c = if c & 0x8000 != 0 { (c << 1) ^ 0x1021 } else { c << 1 };
+                    c = if c & 0x8000 != 0 {
+                        (c << 1) ^ 0x1021
+                    } else {
+                        c << 1
+                    };
                 }
             }
             c
         }
         for len in 0..64u8 {
-            let data: Vec<u8> = (0..len).map(|i| i.wrapping_mul(37).wrapping_add(11)).collect();
+            let data: Vec<u8> = (0..len)
+                .map(|i| i.wrapping_mul(37).wrapping_add(11))
+                .collect();
             assert_eq!(crc16_ccitt_false(&data), bitwise(&data), "len {len}");
         }
     }

@@ -94,8 +94,7 @@ impl ForceBlock {
         if stored != crc16_ccitt_false(&rows[..end]) {
             return Err(ForceBlockError::Crc);
         }
-        if row_bytes > 0 {
-            let last_row = (end + 1) / row_bytes;
+        if let Some(last_row) = (end + 1).checked_div(row_bytes) {
             if let Some(r) = (0..=last_row).find(|&r| !row_valid(r)) {
                 return Err(ForceBlockError::LostRow(r));
             }
@@ -107,7 +106,10 @@ impl ForceBlock {
                 for (c, code) in codes.iter_mut().enumerate() {
                     *code = i24_be(&s[2 + 3 * c..5 + 3 * c]);
                 }
-                ForceSample { sample_seq: u16::from_le_bytes([s[0], s[1]]), codes }
+                ForceSample {
+                    sample_seq: u16::from_le_bytes([s[0], s[1]]),
+                    codes,
+                }
             })
             .collect();
         Ok(Self { samples })
@@ -126,7 +128,10 @@ impl ForceBlock {
         rows[0] = b'F';
         rows[1] = b'B';
         rows[2] = samples.len() as u8;
-        for (s, out) in samples.iter().zip(rows[4..end].chunks_exact_mut(SAMPLE_LEN)) {
+        for (s, out) in samples
+            .iter()
+            .zip(rows[4..end].chunks_exact_mut(SAMPLE_LEN))
+        {
             out[..2].copy_from_slice(&s.sample_seq.to_le_bytes());
             for (c, &code) in s.codes.iter().enumerate() {
                 let v = code.clamp(CODE_MIN, CODE_MAX).to_be_bytes();
@@ -192,16 +197,22 @@ mod tests {
     use super::*;
 
     fn sample(seq: u16, base: i32) -> ForceSample {
-        ForceSample { sample_seq: seq, codes: [base, -base, CODE_MAX, CODE_MIN, 1, -1] }
+        ForceSample {
+            sample_seq: seq,
+            codes: [base, -base, CODE_MAX, CODE_MIN, 1, -1],
+        }
     }
 
     #[test]
     fn literal_block() {
         let mut rows = vec![0xEEu8; 4 * 480];
-        assert!(ForceBlock::encode_into(&[sample(0x1234, 0x010203)], &mut rows));
+        assert!(ForceBlock::encode_into(
+            &[sample(0x1234, 0x0001_0203)],
+            &mut rows
+        ));
         assert_eq!(&rows[..4], b"FB\x01\x00");
         assert_eq!(&rows[4..6], &[0x34, 0x12]);
-        // channel 0 = 0x010203 big-endian, channel 1 = -0x010203 two's complement
+        // channel 0 = 0x0001_0203 big-endian, channel 1 = -0x0001_0203 two's complement
         assert_eq!(&rows[6..12], &[0x01, 0x02, 0x03, 0xFE, 0xFD, 0xFD]);
         assert_eq!(&rows[12..15], &[0x7F, 0xFF, 0xFF]);
         assert_eq!(&rows[15..18], &[0x80, 0x00, 0x00]);
@@ -209,7 +220,7 @@ mod tests {
         assert_eq!(&rows[24..26], &crc.to_be_bytes());
         assert!(rows[26..].iter().all(|&b| b == 0));
         let b = ForceBlock::decode(&rows, 480, |_| true).unwrap();
-        assert_eq!(b.samples, vec![sample(0x1234, 0x010203)]);
+        assert_eq!(b.samples, vec![sample(0x1234, 0x0001_0203)]);
     }
 
     #[test]
@@ -217,23 +228,47 @@ mod tests {
         let samples: Vec<_> = (0..16).map(|i| sample(i, i32::from(i) * 1000)).collect();
         let mut rows = vec![0u8; 4 * 480];
         assert!(ForceBlock::encode_into(&samples, &mut rows));
-        assert_eq!(ForceBlock::decode(&rows, 480, |_| true).unwrap().samples.len(), 16);
+        assert_eq!(
+            ForceBlock::decode(&rows, 480, |_| true)
+                .unwrap()
+                .samples
+                .len(),
+            16
+        );
         // 16 samples = 326 bytes: row 0 only at 240 px (480 B a row)
         let mut bad = rows.clone();
         bad[0] = b'X';
-        assert_eq!(ForceBlock::decode(&bad, 480, |_| true), Err(ForceBlockError::Magic));
+        assert_eq!(
+            ForceBlock::decode(&bad, 480, |_| true),
+            Err(ForceBlockError::Magic)
+        );
         let mut bad = rows.clone();
         bad[2] = 17;
-        assert_eq!(ForceBlock::decode(&bad, 480, |_| true), Err(ForceBlockError::Count(17)));
+        assert_eq!(
+            ForceBlock::decode(&bad, 480, |_| true),
+            Err(ForceBlockError::Count(17))
+        );
         let mut bad = rows.clone();
         bad[100] ^= 1;
-        assert_eq!(ForceBlock::decode(&bad, 480, |_| true), Err(ForceBlockError::Crc));
-        assert_eq!(ForceBlock::decode(&rows, 480, |r| r != 0), Err(ForceBlockError::LostRow(0)));
+        assert_eq!(
+            ForceBlock::decode(&bad, 480, |_| true),
+            Err(ForceBlockError::Crc)
+        );
+        assert_eq!(
+            ForceBlock::decode(&rows, 480, |r| r != 0),
+            Err(ForceBlockError::LostRow(0))
+        );
         // a lost row 1 does not touch a block that ends in row 0
         assert!(ForceBlock::decode(&rows, 480, |r| r != 1).is_ok());
         // with 200-byte rows the block spans rows 0..=1
-        assert_eq!(ForceBlock::decode(&rows, 200, |r| r != 1), Err(ForceBlockError::LostRow(1)));
-        assert_eq!(ForceBlock::decode(&[0u8; 4], 480, |_| true), Err(ForceBlockError::Magic));
+        assert_eq!(
+            ForceBlock::decode(&rows, 200, |r| r != 1),
+            Err(ForceBlockError::LostRow(1))
+        );
+        assert_eq!(
+            ForceBlock::decode(&[0u8; 4], 480, |_| true),
+            Err(ForceBlockError::Magic)
+        );
         assert!(!ForceBlock::encode_into(&[sample(0, 0); 17], &mut rows));
     }
 

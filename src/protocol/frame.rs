@@ -46,7 +46,11 @@ impl FrameHeader {
     /// Reads the 24 fixed bytes.
     pub fn decode(p: &[u8]) -> Result<Self> {
         if p.len() < HEADER_LEN {
-            return Err(Error::ShortPayload { kind: "FRAME", len: p.len(), need: HEADER_LEN });
+            return Err(Error::ShortPayload {
+                kind: "FRAME",
+                len: p.len(),
+                need: HEADER_LEN,
+            });
         }
         let u16_at = |i: usize| u16::from_le_bytes([p[i], p[i + 1]]);
         let mut t = [0u8; 8];
@@ -114,7 +118,11 @@ impl<'a> FrameView<'a> {
             });
         }
         let bm_end = HEADER_LEN + bitmap_len(h);
-        Ok(Self { header, line_valid: &payload[HEADER_LEN..bm_end], pixels: &payload[bm_end..] })
+        Ok(Self {
+            header,
+            line_valid: &payload[HEADER_LEN..bm_end],
+            pixels: &payload[bm_end..],
+        })
     }
 
     /// Width in pixels.
@@ -132,7 +140,9 @@ impl<'a> FrameView<'a> {
     /// Whether row `r` arrived whole (bit `r % 8` of byte `r / 8`).
     #[must_use]
     pub fn row_valid(&self, r: usize) -> bool {
-        self.line_valid.get(r / 8).is_some_and(|b| b >> (r % 8) & 1 == 1)
+        self.line_valid
+            .get(r / 8)
+            .is_some_and(|b| b >> (r % 8) & 1 == 1)
     }
 
     /// How many rows the radio lost.

@@ -148,16 +148,26 @@ pub fn encode_command(kind: PacketType, out: &mut Vec<u8>) {
 
 /// Appends a HOST_TIME packet (µs since the UNIX epoch).
 pub fn encode_host_time(host_time_us: u64, out: &mut Vec<u8>) {
-    encode_raw(PacketType::HostTime.code(), 0, &host_time_us.to_le_bytes(), out)
-        .expect("8-byte payload fits");
+    encode_raw(
+        PacketType::HostTime.code(),
+        0,
+        &host_time_us.to_le_bytes(),
+        out,
+    )
+    .expect("8-byte payload fits");
 }
 
 /// Reads a HOST_TIME payload.
 pub fn decode_host_time(payload: &[u8]) -> Result<u64> {
-    let bytes: [u8; 8] = payload
-        .get(..8)
-        .and_then(|b| b.try_into().ok())
-        .ok_or(Error::ShortPayload { kind: "HOST_TIME", len: payload.len(), need: 8 })?;
+    let bytes: [u8; 8] =
+        payload
+            .get(..8)
+            .and_then(|b| b.try_into().ok())
+            .ok_or(Error::ShortPayload {
+                kind: "HOST_TIME",
+                len: payload.len(),
+                need: 8,
+            })?;
     Ok(u64::from_le_bytes(bytes))
 }
 
@@ -199,7 +209,11 @@ impl Status {
     /// Decodes a STATUS payload (extra trailing bytes are ignored).
     pub fn decode(p: &[u8]) -> Result<Self> {
         if p.len() < Self::LEN {
-            return Err(Error::ShortPayload { kind: "STATUS", len: p.len(), need: Self::LEN });
+            return Err(Error::ShortPayload {
+                kind: "STATUS",
+                len: p.len(),
+                need: Self::LEN,
+            });
         }
         Ok(Self {
             receiver_time_us: le_u64(p, 0),
@@ -252,15 +266,29 @@ impl Info {
     /// Decodes an INFO payload. Non-ASCII bytes of the serial are replaced, not fatal.
     pub fn decode(p: &[u8]) -> Result<Self> {
         if p.len() < Self::LEN {
-            return Err(Error::ShortPayload { kind: "INFO", len: p.len(), need: Self::LEN });
+            return Err(Error::ShortPayload {
+                kind: "INFO",
+                len: p.len(),
+                need: Self::LEN,
+            });
         }
         let raw = &p[..16];
         let end = raw.iter().position(|&b| b == 0).unwrap_or(16);
         let serial = raw[..end]
             .iter()
-            .map(|&b| if b.is_ascii() && !b.is_ascii_control() { b as char } else { '\u{FFFD}' })
+            .map(|&b| {
+                if b.is_ascii() && !b.is_ascii_control() {
+                    b as char
+                } else {
+                    '\u{FFFD}'
+                }
+            })
             .collect();
-        Ok(Self { serial, firmware: [p[16], p[17], p[18]], device_id: le_u32(p, 20) })
+        Ok(Self {
+            serial,
+            firmware: [p[16], p[17], p[18]],
+            device_id: le_u32(p, 20),
+        })
     }
 
     /// The 24-byte payload; a serial longer than 16 bytes is cut.
@@ -312,7 +340,11 @@ mod tests {
 
     #[test]
     fn info_round_trip_and_padding() {
-        let i = Info { serial: "KBRX-000123".into(), firmware: [1, 0, 3], device_id: 0x00C0_FFEE };
+        let i = Info {
+            serial: "KBRX-000123".into(),
+            firmware: [1, 0, 3],
+            device_id: 0x00C0_FFEE,
+        };
         let p = i.to_payload();
         assert_eq!(&p[11..16], &[0; 5]);
         assert_eq!(Info::decode(&p).unwrap(), i);
@@ -322,7 +354,10 @@ mod tests {
     fn oversize_payload_refused() {
         let big = vec![0u8; MAX_PAYLOAD + 1];
         let mut out = Vec::new();
-        assert_eq!(encode_raw(0x81, 0, &big, &mut out), Err(Error::PayloadTooLong(MAX_PAYLOAD + 1)));
+        assert_eq!(
+            encode_raw(0x81, 0, &big, &mut out),
+            Err(Error::PayloadTooLong(MAX_PAYLOAD + 1))
+        );
         assert!(out.is_empty());
     }
 }

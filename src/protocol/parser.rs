@@ -200,7 +200,11 @@ impl StreamParser {
             let keep = usize::from(!at_end && b[b.len() - 1] == SYNC[0]);
             let n = b.len() - keep;
             self.stats.garbage_bytes += n as u64;
-            return if n == 0 { Step::NeedMore } else { Step::Advance(n) };
+            return if n == 0 {
+                Step::NeedMore
+            } else {
+                Step::Advance(n)
+            };
         };
         if j > 0 {
             self.stats.garbage_bytes += j as u64;
@@ -363,7 +367,10 @@ mod tests {
         s.extend_from_slice(&good);
         let (got, st) = types(&s);
         assert_eq!(got, vec![(s.len() as u64 - 20, PacketType::HostTime)]);
-        assert_eq!((st.too_long, st.bad_crc, st.unknown_type, st.short_payload), (1, 1, 1, 1));
+        assert_eq!(
+            (st.too_long, st.bad_crc, st.unknown_type, st.short_payload),
+            (1, 1, 1, 1)
+        );
         assert_eq!(st.garbage_bytes, s.len() as u64 - 20);
     }
 

@@ -1,1 +1,2 @@
-fn main(){}
+//! Parse throughput benchmark (filled in by the protocol test work).
+fn main() {}

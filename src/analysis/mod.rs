@@ -1,0 +1,397 @@
+//! From packets to per-frame records and link statistics: the state every view reads.
+//!
+//! [`Analyzer`] takes the parser's packets in stream order (from the live link or a
+//! capture: one path for both) and produces a [`FrameRecord`] per accepted FRAME —
+//! the row of `frames.csv`, and what the screen shows for that frame — while
+//! keeping [`LinkStats`] and the [`SweepSummary`] up to date.
+
+mod link;
+mod summary;
+
+pub use link::{LinkStats, WindowStats};
+pub use summary::{Quantity, SweepSummary};
+
+use crate::profile::Profile;
+use crate::protocol::{
+    Annotation, ForceBlock, ForceBlockError, ForceSampleTracker, FrameHeader, FrameView, Info,
+    PacketType, RawPacket, Setting, Status, packet,
+};
+
+/// What the pose stage made of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameStatus {
+    /// a pose was solved
+    Ok,
+    /// too few control points
+    NoPose,
+    /// the frame is unusable (unsupported size or format, too much of it lost)
+    BadFrame,
+}
+
+impl FrameStatus {
+    /// The `status` column's word.
+    #[must_use]
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Self::Ok => "ok",
+            Self::NoPose => "no_pose",
+            Self::BadFrame => "bad_frame",
+        }
+    }
+}
+
+/// A solved femoral pose as the records carry it.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct PoseRecord {
+    /// the control-point pairs used, ascending
+    pub pairs: Vec<u8>,
+    /// θ, degrees
+    pub pitch_deg: f64,
+    /// ψ, degrees
+    pub yaw_deg: f64,
+    /// φ, degrees
+    pub roll_deg: f64,
+    /// `t_CF`, mm
+    pub t_mm: [f64; 3],
+    /// trajectory point P in C, mm
+    pub p_mm: [f64; 3],
+    /// ±1σ of (θ, ψ, φ) in degrees and t in mm, when the solver gives them
+    pub sigma: Option<[f64; 6]>,
+    /// RMS reprojection error, px
+    pub rms_px: Option<f64>,
+}
+
+/// The outcome of the vision and pose stages for one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PoseOutcome {
+    /// solved
+    Pose(PoseRecord),
+    /// no pose, with why
+    NoPose(String),
+    /// unusable frame, with why
+    BadFrame(String),
+}
+
+/// The vision + pose stage, plugged into the analyzer. The foundation has none: every
+/// usable frame is `no_pose` until a solver is given.
+pub trait FrameSolver: Send {
+    /// Solves one supported frame (240² or 480² RGB565).
+    fn solve(&mut self, frame: &FrameView<'_>, profile: &Profile) -> PoseOutcome;
+}
+
+/// The ground truth in force, from the last ANNOTATION.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum GroundTruth {
+    /// no annotation yet, or one of a kind this version does not know
+    #[default]
+    None,
+    /// a platform setting
+    Setting(Setting),
+    /// the platform is moving
+    Moving(Option<String>),
+}
+
+impl GroundTruth {
+    /// The setting, when one is in force.
+    #[must_use]
+    pub fn setting(&self) -> Option<&Setting> {
+        match self {
+            Self::Setting(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// The label to log, if any.
+    #[must_use]
+    pub fn label(&self) -> Option<&str> {
+        match self {
+            Self::Setting(s) => s.label.as_deref(),
+            Self::Moving(l) => l.as_deref(),
+            Self::None => None,
+        }
+    }
+}
+
+/// Forces of one frame, from the mean of its samples.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Forces {
+    /// per channel, N
+    pub channel_n: [f64; 6],
+    /// sum of the medial channels, N
+    pub medial_n: f64,
+    /// sum of the lateral channels, N
+    pub lateral_n: f64,
+    /// samples averaged
+    pub samples: usize,
+}
+
+impl Forces {
+    /// `ΣF_medial − ΣF_lateral`.
+    #[must_use]
+    pub fn imbalance_n(&self) -> f64 {
+        self.medial_n - self.lateral_n
+    }
+}
+
+/// Everything known about one accepted FRAME: a row of `frames.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    /// the fixed header fields
+    pub header: FrameHeader,
+    /// host clock when the frame arrived, µs since the epoch (HOST_TIME or live clock)
+    pub host_time_us: Option<u64>,
+    /// stream offset of the packet
+    pub offset: u64,
+    /// status and pose
+    pub outcome: PoseOutcome,
+    /// forces, when the block held samples
+    pub forces: Option<Forces>,
+    /// why the force block was rejected, if it was
+    pub force_block_error: Option<ForceBlockError>,
+    /// samples found missing before this frame's
+    pub missing_samples: u64,
+    /// rows lost on the radio
+    pub lost_rows: usize,
+    /// the ground truth in force
+    pub truth: GroundTruth,
+}
+
+impl FrameRecord {
+    /// The status column.
+    #[must_use]
+    pub fn status(&self) -> FrameStatus {
+        match self.outcome {
+            PoseOutcome::Pose(_) => FrameStatus::Ok,
+            PoseOutcome::NoPose(_) => FrameStatus::NoPose,
+            PoseOutcome::BadFrame(_) => FrameStatus::BadFrame,
+        }
+    }
+
+    /// The pose, when solved.
+    #[must_use]
+    pub fn pose(&self) -> Option<&PoseRecord> {
+        match &self.outcome {
+            PoseOutcome::Pose(p) => Some(p),
+            _ => None,
+        }
+    }
+}
+
+/// Something the analyzer noticed that is not a frame, for the log and the screen.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Notice {
+    /// an INFO packet
+    Info(Info),
+    /// an ANNOTATION that could not be understood, with why
+    BadAnnotation(String),
+    /// a HOST_TIME or STATUS payload that could not be decoded
+    BadPayload(String),
+}
+
+/// What one packet produced.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// an accepted FRAME
+    Frame(Box<FrameRecord>),
+    /// a STATUS
+    Status(Status),
+    /// a new ground truth from an ANNOTATION
+    Annotation(GroundTruth),
+    /// anything else worth saying
+    Notice(Notice),
+    /// nothing to report (host commands, HOST_TIME)
+    Quiet,
+}
+
+/// Turns packets into records; see the module documentation.
+pub struct Analyzer {
+    profile: Profile,
+    solver: Option<Box<dyn FrameSolver>>,
+    truth: GroundTruth,
+    samples: ForceSampleTracker,
+    /// HOST_TIME seen just before the next packet
+    pending_host_time: Option<u64>,
+    /// link statistics
+    pub link: LinkStats,
+    /// error statistics under settings
+    pub summary: SweepSummary,
+    /// the receiver's identity, once seen
+    pub info: Option<Info>,
+    /// ANNOTATION packets that could not be understood
+    pub bad_annotations: u64,
+}
+
+impl std::fmt::Debug for Analyzer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Analyzer")
+            .field("profile", &self.profile.name)
+            .field("truth", &self.truth)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Analyzer {
+    /// An analyzer for one device, without a pose stage.
+    #[must_use]
+    pub fn new(profile: Profile) -> Self {
+        Self {
+            profile,
+            solver: None,
+            truth: GroundTruth::None,
+            samples: ForceSampleTracker::default(),
+            pending_host_time: None,
+            link: LinkStats::default(),
+            summary: SweepSummary::default(),
+            info: None,
+            bad_annotations: 0,
+        }
+    }
+
+    /// Plugs in the vision + pose stage.
+    #[must_use]
+    pub fn with_solver(mut self, solver: Box<dyn FrameSolver>) -> Self {
+        self.solver = Some(solver);
+        self
+    }
+
+    /// The device profile.
+    #[must_use]
+    pub fn profile(&self) -> &Profile {
+        &self.profile
+    }
+
+    /// The ground truth in force.
+    #[must_use]
+    pub fn truth(&self) -> &GroundTruth {
+        &self.truth
+    }
+
+    /// Missing and received force samples so far.
+    #[must_use]
+    pub fn force_samples(&self) -> ForceSampleTracker {
+        self.samples
+    }
+
+    /// Processes one packet. `arrival_us` is the host clock when it arrived on a live
+    /// link; in a capture it comes from the HOST_TIME packet before it.
+    pub fn packet(&mut self, raw: &RawPacket<'_>, arrival_us: Option<u64>) -> Event {
+        let host_time = arrival_us.or(self.pending_host_time.take());
+        if raw.packet_type != PacketType::HostTime {
+            self.pending_host_time = None;
+        }
+        match raw.packet_type {
+            PacketType::Frame => match FrameView::parse(raw.payload) {
+                Ok(view) => Event::Frame(Box::new(self.frame(&view, raw.offset, host_time))),
+                // the parser checked the length already; kept for safety
+                Err(e) => Event::Notice(Notice::BadPayload(e.to_string())),
+            },
+            PacketType::Status => match Status::decode(raw.payload) {
+                Ok(s) => {
+                    self.link.on_status(&s);
+                    Event::Status(s)
+                }
+                Err(e) => Event::Notice(Notice::BadPayload(e.to_string())),
+            },
+            PacketType::Info => match Info::decode(raw.payload) {
+                Ok(i) => {
+                    self.info = Some(i.clone());
+                    Event::Notice(Notice::Info(i))
+                }
+                Err(e) => Event::Notice(Notice::BadPayload(e.to_string())),
+            },
+            PacketType::HostTime => match packet::decode_host_time(raw.payload) {
+                Ok(t) => {
+                    self.pending_host_time = Some(t);
+                    Event::Quiet
+                }
+                Err(e) => Event::Notice(Notice::BadPayload(e.to_string())),
+            },
+            PacketType::Annotation => match Annotation::decode(raw.payload) {
+                Ok(a) => {
+                    self.truth = match a {
+                        Annotation::Setting(s) => GroundTruth::Setting(s),
+                        Annotation::Moving { label } => GroundTruth::Moving(label),
+                    };
+                    Event::Annotation(self.truth.clone())
+                }
+                Err(e) => {
+                    // An annotation we cannot read leaves no trustworthy ground truth:
+                    // the frames after it are logged but counted under no setting.
+                    self.bad_annotations += 1;
+                    self.truth = GroundTruth::None;
+                    Event::Notice(Notice::BadAnnotation(e.to_string()))
+                }
+            },
+            PacketType::StartStream | PacketType::StopStream | PacketType::GetInfo => Event::Quiet,
+        }
+    }
+
+    fn frame(
+        &mut self,
+        view: &FrameView<'_>,
+        offset: u64,
+        host_time_us: Option<u64>,
+    ) -> FrameRecord {
+        let header = view.header;
+        let lost_rows = view.lost_rows();
+        let row_bytes = view.width() * 2;
+        let (forces, force_block_error, missing) =
+            match ForceBlock::decode(view.force_rows(), row_bytes, |r| view.row_valid(r)) {
+                Ok(block) => {
+                    let missing = self.samples.observe(&block.samples);
+                    (self.forces(&block), None, missing)
+                }
+                Err(e) => (None, Some(e), 0),
+            };
+        let outcome = if header.is_supported() {
+            match self.solver.as_mut() {
+                Some(s) => s.solve(view, &self.profile),
+                None => PoseOutcome::NoPose("no pose stage in this build".into()),
+            }
+        } else {
+            PoseOutcome::BadFrame(format!(
+                "unsupported frame {}x{} pixel format {}",
+                header.width, header.height, header.pixel_format
+            ))
+        };
+        let record = FrameRecord {
+            header,
+            host_time_us,
+            offset,
+            outcome,
+            forces,
+            force_block_error,
+            missing_samples: missing,
+            lost_rows,
+            truth: self.truth.clone(),
+        };
+        self.link.on_frame(&record);
+        self.summary
+            .on_frame(&record, self.profile.platform.seated_height_mm);
+        record
+    }
+
+    fn forces(&self, block: &ForceBlock) -> Option<Forces> {
+        let codes = block.mean_codes()?;
+        let mut channel_n = [0.0; 6];
+        let (mut medial_n, mut lateral_n) = (0.0, 0.0);
+        for (i, f) in channel_n.iter_mut().enumerate() {
+            *f = self.profile.force_n(i, codes[i]);
+            if self.profile.is_medial(i) {
+                medial_n += *f;
+            } else {
+                lateral_n += *f;
+            }
+        }
+        Some(Forces {
+            channel_n,
+            medial_n,
+            lateral_n,
+            samples: block.samples.len(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,137 @@
+//! The error summary of a sweep (`summary.csv`): estimate minus setting, per quantity,
+//! over the frames taken under a `setting` annotation; frames under `moving` count in
+//! none of them.
+
+use crate::stats::ErrorStats;
+
+use super::{FrameRecord, GroundTruth, PoseOutcome};
+
+/// The quantities of the summary, in the order written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Quantity {
+    /// θ, degrees
+    Pitch,
+    /// ψ, degrees
+    Yaw,
+    /// φ, degrees (the setting's is 0)
+    Roll,
+    /// mediolateral translation, mm
+    Tx,
+    /// anteroposterior translation, mm (the setting's is 0)
+    Ty,
+    /// height, mm (the setting's is the seated height)
+    Tz,
+    /// medial compartment force, N
+    Medial,
+    /// lateral compartment force, N
+    Lateral,
+    /// medial − lateral, N
+    Imbalance,
+}
+
+impl Quantity {
+    /// All, in order.
+    pub const ALL: [Self; 9] = [
+        Self::Pitch,
+        Self::Yaw,
+        Self::Roll,
+        Self::Tx,
+        Self::Ty,
+        Self::Tz,
+        Self::Medial,
+        Self::Lateral,
+        Self::Imbalance,
+    ];
+
+    /// The `quantity` column's word.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Pitch => "pitch",
+            Self::Yaw => "yaw",
+            Self::Roll => "roll",
+            Self::Tx => "tx",
+            Self::Ty => "ty",
+            Self::Tz => "tz",
+            Self::Medial => "medial",
+            Self::Lateral => "lateral",
+            Self::Imbalance => "imbalance",
+        }
+    }
+
+    /// The `unit` column's word.
+    #[must_use]
+    pub const fn unit(self) -> &'static str {
+        match self {
+            Self::Pitch | Self::Yaw | Self::Roll => "deg",
+            Self::Tx | Self::Ty | Self::Tz => "mm",
+            Self::Medial | Self::Lateral | Self::Imbalance => "N",
+        }
+    }
+
+    /// Whether it is a force quantity (reported only when settings carry loads).
+    #[must_use]
+    pub const fn is_force(self) -> bool {
+        matches!(self, Self::Medial | Self::Lateral | Self::Imbalance)
+    }
+}
+
+/// Running error statistics of a sweep.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct SweepSummary {
+    /// per quantity, in [`Quantity::ALL`] order
+    pub errors: [ErrorStats; 9],
+    /// frames under settings without a pose (`no_pose` and `bad_frame`)
+    pub no_pose: u64,
+    /// frames under settings
+    pub frames_under_settings: u64,
+    /// frames under `moving`
+    pub frames_moving: u64,
+    /// whether any setting carried known loads
+    pub settings_with_loads: bool,
+}
+
+impl SweepSummary {
+    /// The statistics of one quantity.
+    #[must_use]
+    pub fn get(&self, q: Quantity) -> &ErrorStats {
+        &self.errors[q as usize]
+    }
+
+    pub(super) fn on_frame(&mut self, r: &FrameRecord, seated_height_mm: f64) {
+        let setting = match &r.truth {
+            GroundTruth::Setting(s) => s,
+            GroundTruth::Moving(_) => {
+                self.frames_moving += 1;
+                return;
+            }
+            GroundTruth::None => return,
+        };
+        self.frames_under_settings += 1;
+        let mut push = |q: Quantity, est: f64, truth: Option<f64>| {
+            if let Some(t) = truth {
+                self.errors[q as usize].push(est - t);
+            }
+        };
+        match &r.outcome {
+            PoseOutcome::Pose(p) => {
+                push(Quantity::Pitch, p.pitch_deg, setting.pitch_deg);
+                push(Quantity::Yaw, p.yaw_deg, setting.yaw_deg);
+                push(Quantity::Roll, p.roll_deg, Some(0.0));
+                push(Quantity::Tx, p.t_mm[0], setting.tx_mm);
+                push(Quantity::Ty, p.t_mm[1], Some(0.0));
+                push(Quantity::Tz, p.t_mm[2], Some(seated_height_mm));
+            }
+            PoseOutcome::NoPose(_) | PoseOutcome::BadFrame(_) => self.no_pose += 1,
+        }
+        if setting.medial_n.is_some() || setting.lateral_n.is_some() {
+            self.settings_with_loads = true;
+        }
+        if let Some(f) = &r.forces {
+            push(Quantity::Medial, f.medial_n, setting.medial_n);
+            push(Quantity::Lateral, f.lateral_n, setting.lateral_n);
+            let known = setting.medial_n.zip(setting.lateral_n).map(|(m, l)| m - l);
+            push(Quantity::Imbalance, f.imbalance_n(), known);
+        }
+    }
+}

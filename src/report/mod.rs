@@ -1,0 +1,318 @@
+//! The CSV logs of `console-interface.md`: `frames.csv` (one row per accepted FRAME,
+//! append-only, flushed per row so a crash or unplug loses nothing measured) and
+//! `summary.csv` (the statistics of `reference-device.md` §6).
+//!
+//! Numbers are plain decimals (Rust's `Display` never writes exponents) rounded to
+//! 6 places; angles in degrees, lengths in millimetres, forces in newtons.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::analysis::{FrameRecord, Quantity, SweepSummary};
+
+/// The columns of `frames.csv`, in order: those of the interface, then extras.
+pub const FRAME_COLUMNS: &[&str] = &[
+    "frame_seq",
+    "device_time_us",
+    "status",
+    "pairs",
+    "pitch_deg",
+    "yaw_deg",
+    "roll_deg",
+    "tx_mm",
+    "ty_mm",
+    "tz_mm",
+    "p_x_mm",
+    "p_y_mm",
+    "p_z_mm",
+    "f0_n",
+    "f1_n",
+    "f2_n",
+    "f3_n",
+    "f4_n",
+    "f5_n",
+    "medial_n",
+    "lateral_n",
+    "imbalance_n",
+    "gt_label",
+    "gt_pitch_deg",
+    "gt_yaw_deg",
+    "gt_tx_mm",
+    "gt_medial_n",
+    "gt_lateral_n",
+    // extras
+    "host_time_us",
+    "width",
+    "height",
+    "rssi_dbm",
+    "radio_expected",
+    "radio_received",
+    "lost_rows",
+    "force_samples",
+    "force_block",
+    "missing_samples",
+    "pitch_sd_deg",
+    "yaw_sd_deg",
+    "roll_sd_deg",
+    "tx_sd_mm",
+    "ty_sd_mm",
+    "tz_sd_mm",
+    "rms_px",
+    "reason",
+];
+
+/// The columns of `summary.csv`.
+pub const SUMMARY_COLUMNS: &[&str] = &[
+    "quantity", "unit", "n", "max_abs", "mean_abs", "mean", "std", "rms", "worst",
+];
+
+/// Why a log could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The file could not be created or written.
+    #[error("log {path:?}: {source}")]
+    Io {
+        /// the file
+        path: PathBuf,
+        /// what the OS said
+        source: std::io::Error,
+    },
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// A number as the logs write it.
+#[must_use]
+pub fn num(v: f64) -> String {
+    if !v.is_finite() {
+        return String::new();
+    }
+    let s = format!("{v:.6}");
+    // trim trailing zeros: "1.500000" → "1.5", "2.000000" → "2"
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_owned()
+    } else {
+        s
+    };
+    if s == "-0" { "0".to_owned() } else { s }
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(num).unwrap_or_default()
+}
+
+/// The cells of one `frames.csv` row, in [`FRAME_COLUMNS`] order.
+#[must_use]
+pub fn frame_row(r: &FrameRecord) -> Vec<String> {
+    let h = &r.header;
+    let pose = r.pose();
+    let pf = |f: fn(&crate::analysis::PoseRecord) -> f64| pose.map(f).map(num).unwrap_or_default();
+    let forces = r.forces.as_ref();
+    let setting = r.truth.setting();
+    let sd = |i: usize| opt(pose.and_then(|p| p.sigma).map(|s| s[i]));
+    let reason = match &r.outcome {
+        crate::analysis::PoseOutcome::Pose(_) => String::new(),
+        crate::analysis::PoseOutcome::NoPose(why) | crate::analysis::PoseOutcome::BadFrame(why) => {
+            why.clone()
+        }
+    };
+    let mut row = vec![
+        h.frame_seq.to_string(),
+        h.device_time_us.to_string(),
+        r.status().as_str().to_owned(),
+        pose.map(|p| {
+            p.pairs
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join("-")
+        })
+        .unwrap_or_default(),
+        pf(|p| p.pitch_deg),
+        pf(|p| p.yaw_deg),
+        pf(|p| p.roll_deg),
+        pf(|p| p.t_mm[0]),
+        pf(|p| p.t_mm[1]),
+        pf(|p| p.t_mm[2]),
+        pf(|p| p.p_mm[0]),
+        pf(|p| p.p_mm[1]),
+        pf(|p| p.p_mm[2]),
+    ];
+    for i in 0..6 {
+        row.push(opt(forces.map(|f| f.channel_n[i])));
+    }
+    row.push(opt(forces.map(|f| f.medial_n)));
+    row.push(opt(forces.map(|f| f.lateral_n)));
+    row.push(opt(forces.map(crate::analysis::Forces::imbalance_n)));
+    row.push(r.truth.label().unwrap_or_default().to_owned());
+    row.push(opt(setting.and_then(|s| s.pitch_deg)));
+    row.push(opt(setting.and_then(|s| s.yaw_deg)));
+    row.push(opt(setting.and_then(|s| s.tx_mm)));
+    row.push(opt(setting.and_then(|s| s.medial_n)));
+    row.push(opt(setting.and_then(|s| s.lateral_n)));
+    row.push(r.host_time_us.map(|t| t.to_string()).unwrap_or_default());
+    row.push(h.width.to_string());
+    row.push(h.height.to_string());
+    row.push(h.rssi_dbm.to_string());
+    row.push(h.radio_expected.to_string());
+    row.push(h.radio_received.to_string());
+    row.push(r.lost_rows.to_string());
+    row.push(forces.map_or(0, |f| f.samples).to_string());
+    row.push(r.force_block_error.map_or("ok", |e| e.code()).to_owned());
+    row.push(r.missing_samples.to_string());
+    for i in 0..6 {
+        row.push(sd(i));
+    }
+    row.push(opt(pose.and_then(|p| p.rms_px)));
+    row.push(reason);
+    row
+}
+
+/// `frames.csv`, written a row at a time and flushed after each.
+#[derive(Debug)]
+pub struct FramesLog {
+    path: PathBuf,
+    csv: csv::Writer<BufWriter<File>>,
+    rows: u64,
+}
+
+impl FramesLog {
+    /// Creates `path` with its header row (or, with `append`, continues it, writing the
+    /// header only if the file is empty).
+    pub fn create(path: &Path, append: bool) -> Result<Self> {
+        let io = |source| Error::Io {
+            path: path.to_owned(),
+            source,
+        };
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(path)
+            .map_err(io)?;
+        let empty = file.metadata().map_err(io)?.len() == 0;
+        let mut csv = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(BufWriter::new(file));
+        if empty {
+            csv.write_record(FRAME_COLUMNS).map_err(|e| io(e.into()))?;
+            csv.flush().map_err(io)?;
+        }
+        Ok(Self {
+            path: path.to_owned(),
+            csv,
+            rows: 0,
+        })
+    }
+
+    /// Appends one row and flushes it to the OS.
+    pub fn write(&mut self, r: &FrameRecord) -> Result<()> {
+        let io = |source| Error::Io {
+            path: self.path.clone(),
+            source,
+        };
+        self.csv
+            .write_record(frame_row(r))
+            .map_err(|e| io(e.into()))?;
+        self.csv.flush().map_err(io)?;
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Rows written by this writer.
+    #[must_use]
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+}
+
+/// The rows of `summary.csv` for a sweep summary, header included.
+#[must_use]
+pub fn summary_rows(s: &SweepSummary) -> Vec<Vec<String>> {
+    let mut rows = vec![SUMMARY_COLUMNS.iter().map(ToString::to_string).collect()];
+    for q in Quantity::ALL {
+        if q.is_force() && !s.settings_with_loads {
+            continue;
+        }
+        let mut row = vec![q.name().to_owned(), q.unit().to_owned()];
+        match s.get(q).summary() {
+            Some(m) => row.extend([
+                m.n.to_string(),
+                num(m.max_abs),
+                num(m.mean_abs),
+                num(m.mean),
+                opt(m.std),
+                num(m.rms),
+                num(m.worst),
+            ]),
+            None => row.extend([
+                "0".to_owned(),
+                String::new(),
+                String::new(),
+                String::new(),
+                String::new(),
+                String::new(),
+                String::new(),
+            ]),
+        }
+        rows.push(row);
+    }
+    let mut last = vec![
+        "no_pose".to_owned(),
+        "frames".to_owned(),
+        s.no_pose.to_string(),
+    ];
+    last.extend(std::iter::repeat_n(String::new(), 6));
+    rows.push(last);
+    rows
+}
+
+/// Writes `summary.csv` whole (it is small and rewritten as a sweep goes on); written
+/// to a temporary file and renamed so a reader never sees half of it.
+pub fn write_summary(path: &Path, s: &SweepSummary) -> Result<()> {
+    let io = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let tmp = path.with_extension("csv.tmp");
+    {
+        let mut w = csv::Writer::from_path(&tmp).map_err(|e| io(e.into()))?;
+        for row in summary_rows(s) {
+            w.write_record(&row).map_err(|e| io(e.into()))?;
+        }
+        w.flush().map_err(io)?;
+        w.into_inner()
+            .map_err(|e| io(e.into_error()))?
+            .sync_all()
+            .map_err(io)?;
+    }
+    std::fs::rename(&tmp, path).map_err(io)?;
+    Ok(())
+}
+
+/// Flushes a writer, mapping the error to this module's.
+pub fn flush(w: &mut impl Write, path: &Path) -> Result<()> {
+    w.flush().map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_are_plain_decimals() {
+        assert_eq!(num(1.5), "1.5");
+        assert_eq!(num(2.0), "2");
+        assert_eq!(num(-0.000_000_1), "0");
+        assert_eq!(num(2e-6), "0.000002");
+        assert_eq!(num(1e20), "100000000000000000000");
+        assert_eq!(num(-12.345_678_9), "-12.345679");
+        assert_eq!(num(f64::NAN), "");
+    }
+}
