@@ -12,6 +12,8 @@ pub mod camera;
 pub mod capture;
 pub mod cli;
 pub mod geometry;
+pub mod link;
+pub mod live;
 pub mod pipeline;
 pub mod profile;
 pub mod protocol;

@@ -132,12 +132,22 @@ impl CaptureWriter {
     /// Records bytes as received. Every packet they complete is written (after the
     /// garbage before it and any queued host packets) and flushed.
     pub fn received(&mut self, data: &[u8]) -> Result<()> {
+        self.received_at(data, None)
+    }
+
+    /// As [`Self::received`], and with `host_time_us` a HOST_TIME packet (the host clock
+    /// when these bytes arrived) goes right before every FRAME they complete, so a
+    /// replay knows each frame's arrival time as the live console did.
+    pub fn received_at(&mut self, data: &[u8], host_time_us: Option<u64>) -> Result<()> {
         self.pending.extend_from_slice(data);
         let mut ends = Vec::new();
         self.parser.feed(data, |p| {
-            ends.push((p.offset, p.offset + p.bytes.len() as u64));
+            ends.push((p.offset, p.offset + p.bytes.len() as u64, p.packet_type));
         });
-        for (start, end) in ends {
+        for (start, end, kind) in ends {
+            if let (Some(t), crate::protocol::PacketType::Frame) = (host_time_us, kind) {
+                packet::encode_host_time(t, &mut self.queued);
+            }
             let s = (start - self.pending_base) as usize;
             let e = (end - self.pending_base) as usize;
             // garbage before the packet, then host packets, then the packet itself

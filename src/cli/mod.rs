@@ -3,8 +3,11 @@
 //! This is the binary layer: the only place that uses `anyhow`, and where errors
 //! become one line on stderr and a non-zero exit status.
 
+mod devices;
 mod info;
+mod link_args;
 mod profile;
+mod record;
 mod replay;
 
 use std::process::ExitCode;
@@ -30,6 +33,10 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Summarise a capture: packets, frames, time span, settings, damage.
     Info(info::InfoArgs),
+    /// Record a receiver's stream headless to a capture (and frames.csv with --log).
+    Record(record::RecordArgs),
+    /// List receivers (serial and vendor bulk) and other serial ports.
+    Devices(devices::DevicesArgs),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -41,6 +48,8 @@ pub fn main() -> ExitCode {
         Command::Profile(c) => profile::run(c),
         Command::Replay(a) => replay::run(&a),
         Command::Info(a) => info::run(&a),
+        Command::Record(a) => record::run(&a),
+        Command::Devices(a) => devices::run(&a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,439 @@
+//! The live data path: receiver → parser → recorder, analyzer and logs → the state the
+//! screen reads.
+//!
+//! ```text
+//!  reader (tokio blocking task)        processor (dedicated thread)          screen
+//!  connect, START_STREAM, GET_INFO     capture writer (every byte, flushed)
+//!  read ──bytes + arrival time──▶ ch ─▶ parser ─▶ analyzer (vision + pose) ─▶ watch ─▶ draw
+//!  silence / error → lost, backoff     frames.csv (every row, flushed)      (latest only)
+//!  STOP_STREAM on stop
+//! ```
+//!
+//! The channel between reader and processor is bounded and the reader waits on it, so
+//! the recorder and the logs never skip a byte or a frame; the screen reads a `watch`
+//! of the latest [`Snapshot`] and may skip frames when it is slow, which it counts.
+//! A link that fails or falls silent is shown as lost and reopened with backoff; the
+//! recording continues in the same capture (a packet cut by the unplug stays as it
+//! came, and the parser resynchronises on the bytes after it).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use tokio::sync::{mpsc, watch};
+
+use crate::analysis::{Analyzer, Event, FrameRecord, LinkStats, SweepSummary};
+use crate::capture::{CaptureWriter, Compression};
+use crate::link::{Connector, LinkState};
+use crate::profile::Profile;
+use crate::protocol::{Annotation, Info, PacketType, StreamParser, packet};
+use crate::report::{FramesLog, write_summary};
+
+/// Why the live path could not start or went wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The capture could not be written.
+    #[error(transparent)]
+    Capture(#[from] crate::capture::Error),
+    /// A log could not be written.
+    #[error(transparent)]
+    Report(#[from] crate::report::Error),
+    /// The async runtime could not start.
+    #[error("async runtime: {0}")]
+    Runtime(std::io::Error),
+    /// The processing thread panicked.
+    #[error("the processing thread stopped unexpectedly")]
+    ProcessorPanicked,
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// How to run the live path.
+#[derive(Debug, Clone)]
+pub struct LiveOptions {
+    /// the device
+    pub profile: Profile,
+    /// record the stream to this capture
+    pub record: Option<(PathBuf, Compression)>,
+    /// write frames.csv (and summary.csv at the end) into this directory
+    pub log_dir: Option<PathBuf>,
+    /// continue an existing capture and frames.csv instead of starting them anew
+    pub append: bool,
+    /// no byte for this long (STATUS comes once a second) means the link is lost
+    pub silence_timeout: Duration,
+    /// first and largest wait between reconnection attempts
+    pub backoff: (Duration, Duration),
+}
+
+impl LiveOptions {
+    /// Defaults: no recording, no logs, 3 s silence, backoff 100 ms to 2 s.
+    #[must_use]
+    pub fn new(profile: Profile) -> Self {
+        Self {
+            profile,
+            record: None,
+            log_dir: None,
+            append: false,
+            silence_timeout: Duration::from_secs(3),
+            backoff: (Duration::from_millis(100), Duration::from_secs(2)),
+        }
+    }
+}
+
+/// What the screen and the headless commands read: one consistent picture.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    /// the link's condition
+    pub link_state: LinkState,
+    /// what we connect to
+    pub source: String,
+    /// link statistics (parser counters included)
+    pub link: LinkStats,
+    /// the latest frame
+    pub last_frame: Option<Arc<FrameRecord>>,
+    /// the error summary so far
+    pub summary: SweepSummary,
+    /// the receiver's identity
+    pub info: Option<Info>,
+    /// bytes written to the capture
+    pub recorded_bytes: u64,
+    /// times the link was lost
+    pub losses: u32,
+    /// frames processed
+    pub frames: u64,
+    /// when the latest frame's last byte was read (for latency measurements)
+    pub last_frame_read_at: Option<Instant>,
+}
+
+enum LinkEvent {
+    Bytes {
+        data: Vec<u8>,
+        host_time_us: u64,
+        read_at: Instant,
+    },
+    State(LinkState),
+    Annotate(Annotation),
+}
+
+/// A running live path.
+pub struct Live {
+    runtime: tokio::runtime::Runtime,
+    stop: Arc<AtomicBool>,
+    snapshot: watch::Receiver<Arc<Snapshot>>,
+    commands: mpsc::Sender<LinkEvent>,
+    processor: Option<std::thread::JoinHandle<Result<Snapshot>>>,
+}
+
+impl std::fmt::Debug for Live {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Live").finish_non_exhaustive()
+    }
+}
+
+/// Microseconds since the UNIX epoch.
+#[must_use]
+pub fn host_now_us() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}
+
+impl Live {
+    /// Starts reading from `connector` (retrying until it opens) and processing.
+    pub fn start(connector: Box<dyn Connector>, options: LiveOptions) -> Result<Self> {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("kneebench-link")
+            .enable_all()
+            .build()
+            .map_err(Error::Runtime)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let (tx, rx) = mpsc::channel::<LinkEvent>(256);
+        let source = connector.describe();
+        let initial = Snapshot {
+            link_state: LinkState::Connecting,
+            source,
+            link: LinkStats::default(),
+            last_frame: None,
+            summary: SweepSummary::default(),
+            info: None,
+            recorded_bytes: 0,
+            losses: 0,
+            frames: 0,
+            last_frame_read_at: None,
+        };
+        let (snap_tx, snap_rx) = watch::channel(Arc::new(initial.clone()));
+        let processor = Processor::new(&options, initial)?;
+        let handle = std::thread::Builder::new()
+            .name("kneebench-process".into())
+            .spawn(move || processor.run(rx, &snap_tx))
+            .map_err(Error::Runtime)?;
+        let reader_tx = tx.clone();
+        let reader_stop = stop.clone();
+        runtime.spawn_blocking(move || read_loop(connector, &options, &reader_tx, &reader_stop));
+        Ok(Self {
+            runtime,
+            stop,
+            snapshot: snap_rx,
+            commands: tx,
+            processor: Some(handle),
+        })
+    }
+
+    /// The latest snapshot.
+    #[must_use]
+    pub fn snapshot(&self) -> Arc<Snapshot> {
+        self.snapshot.borrow().clone()
+    }
+
+    /// A receiver of snapshots, to wait for changes.
+    #[must_use]
+    pub fn watch(&self) -> watch::Receiver<Arc<Snapshot>> {
+        self.snapshot.clone()
+    }
+
+    /// Sets the ground truth from the next packet on, and records it in the capture.
+    pub fn annotate(&self, annotation: Annotation) {
+        // blocking_send is fine: called from the UI thread, never from the runtime
+        let _ = self.commands.blocking_send(LinkEvent::Annotate(annotation));
+    }
+
+    /// Stops: STOP_STREAM to the receiver, then everything received is processed,
+    /// written and flushed. Returns the final snapshot.
+    pub fn stop(mut self) -> Result<Snapshot> {
+        self.stop.store(true, Ordering::SeqCst);
+        drop(self.commands);
+        let handle = self.processor.take().expect("joined once");
+        let out = handle.join().map_err(|_| Error::ProcessorPanicked)?;
+        self.runtime.shutdown_timeout(Duration::from_secs(2));
+        out
+    }
+}
+
+fn read_loop(
+    mut connector: Box<dyn Connector>,
+    options: &LiveOptions,
+    tx: &mpsc::Sender<LinkEvent>,
+    stop: &AtomicBool,
+) {
+    let send_state = |s: LinkState| {
+        let _ = tx.blocking_send(LinkEvent::State(s));
+    };
+    let mut attempt = 0u32;
+    let mut backoff = options.backoff.0;
+    let mut buf = vec![0u8; 64 * 1024];
+    while !stop.load(Ordering::SeqCst) {
+        let mut source = match connector.connect() {
+            Ok(s) => s,
+            Err(e) => {
+                attempt += 1;
+                send_state(LinkState::Reconnecting {
+                    attempt,
+                    reason: e.to_string(),
+                });
+                sleep_unless_stopped(backoff, stop);
+                backoff = (backoff * 2).min(options.backoff.1);
+                continue;
+            }
+        };
+        let mut hello = Vec::new();
+        packet::encode_command(PacketType::StartStream, &mut hello);
+        packet::encode_command(PacketType::GetInfo, &mut hello);
+        if let Err(e) = source.send(&hello) {
+            send_state(LinkState::Lost(format!("{}: {e}", source.describe())));
+            continue;
+        }
+        send_state(LinkState::Streaming);
+        attempt = 0;
+        backoff = options.backoff.0;
+        let mut last_byte = Instant::now();
+        loop {
+            if stop.load(Ordering::SeqCst) {
+                let mut bye = Vec::new();
+                packet::encode_command(PacketType::StopStream, &mut bye);
+                let _ = source.send(&bye);
+                // what the receiver sent meanwhile is still part of the stream
+                let deadline = Instant::now() + Duration::from_millis(200);
+                while Instant::now() < deadline {
+                    match source.read(&mut buf) {
+                        Ok(n) if n > 0 => {
+                            let ev = LinkEvent::Bytes {
+                                data: buf[..n].to_vec(),
+                                host_time_us: host_now_us(),
+                                read_at: Instant::now(),
+                            };
+                            if tx.blocking_send(ev).is_err() {
+                                break;
+                            }
+                        }
+                        _ => break,
+                    }
+                }
+                send_state(LinkState::Stopped);
+                return;
+            }
+            match source.read(&mut buf) {
+                Ok(0) => {
+                    if last_byte.elapsed() > options.silence_timeout {
+                        send_state(LinkState::Lost(format!(
+                            "no bytes for {:.1} s",
+                            options.silence_timeout.as_secs_f64()
+                        )));
+                        break;
+                    }
+                }
+                Ok(n) => {
+                    last_byte = Instant::now();
+                    let ev = LinkEvent::Bytes {
+                        data: buf[..n].to_vec(),
+                        host_time_us: host_now_us(),
+                        read_at: last_byte,
+                    };
+                    if tx.blocking_send(ev).is_err() {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    send_state(LinkState::Lost(format!("{}: {e}", source.describe())));
+                    break;
+                }
+            }
+        }
+        sleep_unless_stopped(backoff, stop);
+    }
+    send_state(LinkState::Stopped);
+}
+
+fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
+    let end = Instant::now() + d;
+    while Instant::now() < end && !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(10).min(end - Instant::now()));
+    }
+}
+
+struct Processor {
+    parser: StreamParser,
+    analyzer: Analyzer,
+    writer: Option<CaptureWriter>,
+    frames_log: Option<FramesLog>,
+    log_dir: Option<PathBuf>,
+    pending_annotations: Vec<Annotation>,
+    snap: Snapshot,
+}
+
+impl Processor {
+    fn new(options: &LiveOptions, snap: Snapshot) -> Result<Self> {
+        let writer = match &options.record {
+            Some((path, compression)) => {
+                Some(CaptureWriter::create(path, *compression, options.append)?)
+            }
+            None => None,
+        };
+        let frames_log = match &options.log_dir {
+            Some(dir) => {
+                std::fs::create_dir_all(dir).map_err(|source| crate::report::Error::Io {
+                    path: dir.clone(),
+                    source,
+                })?;
+                Some(FramesLog::create(&dir.join("frames.csv"), options.append)?)
+            }
+            None => None,
+        };
+        Ok(Self {
+            parser: StreamParser::new(),
+            analyzer: crate::pipeline::analyzer(options.profile.clone()),
+            writer,
+            frames_log,
+            log_dir: options.log_dir.clone(),
+            pending_annotations: Vec::new(),
+            snap,
+        })
+    }
+
+    fn run(
+        mut self,
+        mut rx: mpsc::Receiver<LinkEvent>,
+        out: &watch::Sender<Arc<Snapshot>>,
+    ) -> Result<Snapshot> {
+        while let Some(ev) = rx.blocking_recv() {
+            match ev {
+                LinkEvent::Bytes {
+                    data,
+                    host_time_us,
+                    read_at,
+                } => self.bytes(&data, host_time_us, read_at)?,
+                LinkEvent::State(s) => {
+                    if matches!(s, LinkState::Lost(_)) {
+                        self.snap.losses += 1;
+                    }
+                    self.snap.link_state = s;
+                }
+                LinkEvent::Annotate(a) => {
+                    if let Some(w) = self.writer.as_mut() {
+                        w.annotate(&a);
+                    }
+                    self.pending_annotations.push(a);
+                }
+            }
+            out.send_replace(Arc::new(self.snap.clone()));
+        }
+        self.finish()
+    }
+
+    fn bytes(&mut self, data: &[u8], host_time_us: u64, read_at: Instant) -> Result<()> {
+        if let Some(w) = self.writer.as_mut() {
+            w.received_at(data, Some(host_time_us))?;
+            self.snap.recorded_bytes = w.written();
+        }
+        let mut error = None;
+        let Self {
+            parser,
+            analyzer,
+            frames_log,
+            pending_annotations,
+            snap,
+            ..
+        } = self;
+        parser.feed(data, |raw| {
+            // annotations land before the next packet, exactly where the capture has them
+            for a in pending_annotations.drain(..) {
+                let mut bytes = Vec::new();
+                if a.encode(&mut bytes).is_ok() {
+                    crate::protocol::parser::parse_all(&bytes, |p| {
+                        analyzer.packet(&p, None);
+                    });
+                }
+            }
+            if let Event::Frame(record) = analyzer.packet(&raw, Some(host_time_us)) {
+                if let Some(log) = frames_log.as_mut() {
+                    if let Err(e) = log.write(&record) {
+                        error.get_or_insert(e);
+                    }
+                }
+                snap.frames += 1;
+                snap.last_frame = Some(Arc::new(*record));
+                snap.last_frame_read_at = Some(read_at);
+            }
+        });
+        self.snap.link = self.analyzer.link.clone();
+        self.snap.link.parse = *self.parser.stats();
+        self.snap.summary = self.analyzer.summary.clone();
+        self.snap.info.clone_from(&self.analyzer.info);
+        match error {
+            Some(e) => Err(e.into()),
+            None => Ok(()),
+        }
+    }
+
+    fn finish(mut self) -> Result<Snapshot> {
+        if let Some(w) = self.writer.take() {
+            self.snap.recorded_bytes = w.finish()?;
+        }
+        if let Some(dir) = &self.log_dir {
+            write_summary(&dir.join("summary.csv"), &self.analyzer.summary)?;
+        }
+        Ok(self.snap)
+    }
+}
