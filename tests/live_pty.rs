@@ -67,7 +67,7 @@ fn serve(link: &Path, range: std::ops::Range<u32>, cut: bool) -> Vec<u8> {
     while !started && Instant::now() < deadline {
         if let Ok(n) = master.read(&mut buf) {
             parser.feed(&buf[..n], |p| {
-                started |= p.packet_type == PacketType::StartStream
+                started |= p.packet_type == PacketType::StartStream;
             });
         }
     }
