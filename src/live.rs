@@ -28,7 +28,7 @@ use crate::capture::{CaptureWriter, Compression};
 use crate::link::{Connector, LinkState};
 use crate::profile::Profile;
 use crate::protocol::{Annotation, Info, PacketType, StreamParser, packet};
-use crate::report::{FramesLog, write_summary};
+use crate::report::Logs;
 
 /// Why the live path could not start or went wrong.
 #[derive(Debug, thiserror::Error)]
@@ -317,8 +317,7 @@ struct Processor {
     parser: StreamParser,
     analyzer: Analyzer,
     writer: Option<CaptureWriter>,
-    frames_log: Option<FramesLog>,
-    log_dir: Option<PathBuf>,
+    logs: Option<Logs>,
     pending_annotations: Vec<Annotation>,
     snap: Snapshot,
 }
@@ -331,22 +330,15 @@ impl Processor {
             }
             None => None,
         };
-        let frames_log = match &options.log_dir {
-            Some(dir) => {
-                std::fs::create_dir_all(dir).map_err(|source| crate::report::Error::Io {
-                    path: dir.clone(),
-                    source,
-                })?;
-                Some(FramesLog::create(&dir.join("frames.csv"), options.append)?)
-            }
+        let logs = match &options.log_dir {
+            Some(dir) => Some(Logs::create(dir, options.append)?),
             None => None,
         };
         Ok(Self {
             parser: StreamParser::new(),
             analyzer: crate::pipeline::analyzer(options.profile.clone()),
             writer,
-            frames_log,
-            log_dir: options.log_dir.clone(),
+            logs,
             pending_annotations: Vec::new(),
             snap,
         })
@@ -391,7 +383,7 @@ impl Processor {
         let Self {
             parser,
             analyzer,
-            frames_log,
+            logs,
             pending_annotations,
             snap,
             ..
@@ -406,9 +398,16 @@ impl Processor {
                     });
                 }
             }
-            if let Event::Frame(record) = analyzer.packet(&raw, Some(host_time_us)) {
-                if let Some(log) = frames_log.as_mut() {
-                    if let Err(e) = log.write(&record) {
+            let event = analyzer.packet(&raw, Some(host_time_us));
+            let finished = analyzer.drain_finished_settings();
+            if let Some(logs) = logs.as_mut() {
+                if let Err(e) = logs.settings(&finished) {
+                    error.get_or_insert(e);
+                }
+            }
+            if let Event::Frame(record) = event {
+                if let Some(logs) = logs.as_mut() {
+                    if let Err(e) = logs.frame(&record) {
                         error.get_or_insert(e);
                     }
                 }
@@ -431,8 +430,9 @@ impl Processor {
         if let Some(w) = self.writer.take() {
             self.snap.recorded_bytes = w.finish()?;
         }
-        if let Some(dir) = &self.log_dir {
-            write_summary(&dir.join("summary.csv"), &self.analyzer.summary)?;
+        if let Some(logs) = self.logs.as_mut() {
+            logs.settings(&self.analyzer.finish())?;
+            logs.summary(&self.analyzer.summary)?;
         }
         Ok(self.snap)
     }

@@ -138,6 +138,18 @@ fn foreign_capture_replays_and_counts_match_the_checker() {
         .count();
     assert_eq!(&medial[2], with_loads_and_forces.to_string().as_str());
 
+    // the summary is the statistics of frames.csv, recomputed independently
+    let check = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/summary_check.py");
+    let o = Command::new(py).arg(&check).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+
+    // by_setting.csv: one row per setting stretch, with its frame count
+    let mut b = csv::Reader::from_path(out.join("by_setting.csv")).unwrap();
+    let brows: Vec<csv::StringRecord> = b.records().map(Result::unwrap).collect();
+    assert_eq!(brows.len(), 2, "two settings, the moving stretch is none");
+    assert_eq!(&brows[0][1], "p30 y-5 t10");
+    assert_eq!(&brows[0][7], "4");
+
     // info --json against kcap-check
     let o = kneebench(&["info", cap.to_str().unwrap(), "--json"]);
     assert!(o.status.success());

@@ -5,9 +5,11 @@
 //! the row of `frames.csv`, and what the screen shows for that frame — while
 //! keeping [`LinkStats`] and the [`SweepSummary`] up to date.
 
+mod by_setting;
 mod link;
 mod summary;
 
+pub use by_setting::{BySetting, SettingRow};
 pub use link::{LinkStats, WindowStats};
 pub use summary::{Quantity, SweepSummary};
 
@@ -220,6 +222,8 @@ pub struct Analyzer {
     pub info: Option<Info>,
     /// ANNOTATION packets that could not be understood
     pub bad_annotations: u64,
+    by_setting: BySetting,
+    finished_settings: Vec<SettingRow>,
 }
 
 impl std::fmt::Debug for Analyzer {
@@ -245,6 +249,8 @@ impl Analyzer {
             summary: SweepSummary::default(),
             info: None,
             bad_annotations: 0,
+            by_setting: BySetting::default(),
+            finished_settings: Vec::new(),
         }
     }
 
@@ -313,6 +319,8 @@ impl Analyzer {
                         Annotation::Setting(s) => GroundTruth::Setting(s),
                         Annotation::Moving { label } => GroundTruth::Moving(label),
                     };
+                    self.finished_settings
+                        .extend(self.by_setting.on_truth(&self.truth));
                     Event::Annotation(self.truth.clone())
                 }
                 Err(e) => {
@@ -320,11 +328,24 @@ impl Analyzer {
                     // the frames after it are logged but counted under no setting.
                     self.bad_annotations += 1;
                     self.truth = GroundTruth::None;
+                    self.finished_settings
+                        .extend(self.by_setting.on_truth(&self.truth));
                     Event::Notice(Notice::BadAnnotation(e.to_string()))
                 }
             },
             PacketType::StartStream | PacketType::StopStream | PacketType::GetInfo => Event::Quiet,
         }
+    }
+
+    /// Settings finished since the last call (a new annotation ended them), in order.
+    pub fn drain_finished_settings(&mut self) -> Vec<SettingRow> {
+        std::mem::take(&mut self.finished_settings)
+    }
+
+    /// The end of the stream: the setting in force is finished too.
+    pub fn finish(&mut self) -> Vec<SettingRow> {
+        self.finished_settings.extend(self.by_setting.finish());
+        self.drain_finished_settings()
     }
 
     fn frame(
@@ -368,6 +389,8 @@ impl Analyzer {
         };
         self.link.on_frame(&record);
         self.summary
+            .on_frame(&record, self.profile.platform.seated_height_mm);
+        self.by_setting
             .on_frame(&record, self.profile.platform.seated_height_mm);
         record
     }

@@ -4,6 +4,8 @@
 
 use crate::stats::ErrorStats;
 
+use crate::protocol::Setting;
+
 use super::{FrameRecord, GroundTruth, PoseOutcome};
 
 /// The quantities of the summary, in the order written.
@@ -108,30 +110,45 @@ impl SweepSummary {
             GroundTruth::None => return,
         };
         self.frames_under_settings += 1;
-        let mut push = |q: Quantity, est: f64, truth: Option<f64>| {
-            if let Some(t) = truth {
-                self.errors[q as usize].push(est - t);
-            }
-        };
-        match &r.outcome {
-            PoseOutcome::Pose(p) => {
-                push(Quantity::Pitch, p.pitch_deg, setting.pitch_deg);
-                push(Quantity::Yaw, p.yaw_deg, setting.yaw_deg);
-                push(Quantity::Roll, p.roll_deg, Some(0.0));
-                push(Quantity::Tx, p.t_mm[0], setting.tx_mm);
-                push(Quantity::Ty, p.t_mm[1], Some(0.0));
-                push(Quantity::Tz, p.t_mm[2], Some(seated_height_mm));
-            }
-            PoseOutcome::NoPose(_) | PoseOutcome::BadFrame(_) => self.no_pose += 1,
+        if r.pose().is_none() {
+            self.no_pose += 1;
         }
         if setting.medial_n.is_some() || setting.lateral_n.is_some() {
             self.settings_with_loads = true;
         }
-        if let Some(f) = &r.forces {
-            push(Quantity::Medial, f.medial_n, setting.medial_n);
-            push(Quantity::Lateral, f.lateral_n, setting.lateral_n);
-            let known = setting.medial_n.zip(setting.lateral_n).map(|(m, l)| m - l);
-            push(Quantity::Imbalance, f.imbalance_n(), known);
+        for (q, e) in frame_errors(r, setting, seated_height_mm) {
+            self.errors[q as usize].push(e);
         }
     }
+}
+
+/// The errors (estimate minus setting) one frame under `setting` contributes: the pose
+/// quantities when it has a pose, the force quantities when it has samples and the
+/// setting carries the loads.
+pub(super) fn frame_errors(
+    r: &FrameRecord,
+    setting: &Setting,
+    seated_height_mm: f64,
+) -> Vec<(Quantity, f64)> {
+    let mut out = Vec::with_capacity(9);
+    let mut push = |q: Quantity, est: f64, truth: Option<f64>| {
+        if let Some(t) = truth {
+            out.push((q, est - t));
+        }
+    };
+    if let PoseOutcome::Pose(p) = &r.outcome {
+        push(Quantity::Pitch, p.pitch_deg, setting.pitch_deg);
+        push(Quantity::Yaw, p.yaw_deg, setting.yaw_deg);
+        push(Quantity::Roll, p.roll_deg, Some(0.0));
+        push(Quantity::Tx, p.t_mm[0], setting.tx_mm);
+        push(Quantity::Ty, p.t_mm[1], Some(0.0));
+        push(Quantity::Tz, p.t_mm[2], Some(seated_height_mm));
+    }
+    if let Some(f) = &r.forces {
+        push(Quantity::Medial, f.medial_n, setting.medial_n);
+        push(Quantity::Lateral, f.lateral_n, setting.lateral_n);
+        let known = setting.medial_n.zip(setting.lateral_n).map(|(m, l)| m - l);
+        push(Quantity::Imbalance, f.imbalance_n(), known);
+    }
+    out
 }

@@ -10,7 +10,7 @@ use clap::Args;
 use crate::analysis::{Event, FrameStatus};
 use crate::capture::CaptureReader;
 use crate::profile::Profile;
-use crate::report::{FramesLog, write_summary};
+use crate::report::Logs;
 
 /// Arguments of `replay`.
 #[derive(Debug, Args)]
@@ -31,8 +31,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let reader = CaptureReader::open(&args.capture)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("output directory {:?}", args.out))?;
-    let frames_path = args.out.join("frames.csv");
-    let mut log = FramesLog::create(&frames_path, false)?;
+    let mut logs = Logs::create(&args.out, false)?;
     let mut analyzer = crate::pipeline::analyzer(profile);
     let progress = std::io::stderr().is_terminal().then(|| {
         let bar = indicatif::ProgressBar::new_spinner();
@@ -42,19 +41,26 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let mut counts = [0u64; 3];
     let mut write_error = None;
     let report = reader.for_each(|raw| {
-        if let Event::Frame(record) = analyzer.packet(&raw, None) {
+        let event = analyzer.packet(&raw, None);
+        let finished = analyzer.drain_finished_settings();
+        if write_error.is_none() {
+            if let Err(e) = logs.settings(&finished) {
+                write_error = Some(e);
+            }
+        }
+        if let Event::Frame(record) = event {
             counts[match record.status() {
                 FrameStatus::Ok => 0,
                 FrameStatus::NoPose => 1,
                 FrameStatus::BadFrame => 2,
             }] += 1;
             if write_error.is_none() {
-                if let Err(e) = log.write(&record) {
+                if let Err(e) = logs.frame(&record) {
                     write_error = Some(e);
                 }
             }
             if let Some(bar) = &progress {
-                bar.set_message(format!("{} frames", log.rows()));
+                bar.set_message(format!("{} frames", logs.frames.rows()));
                 bar.tick();
             }
         }
@@ -66,7 +72,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         bar.finish_and_clear();
     }
     analyzer.link.parse = report.parse;
-    write_summary(&args.out.join("summary.csv"), &analyzer.summary)?;
+    logs.settings(&analyzer.finish())?;
+    logs.summary(&analyzer.summary)?;
     let p = &report.parse;
     let mut damage = format!(
         "{} damage events ({} bad crc, {} bad flags, {} too long, {} unknown type, {} short payload, {} truncated), {} garbage bytes",
@@ -88,7 +95,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     println!(
         "replayed {:?}: {} frames (ok {}, no_pose {}, bad_frame {}), {} force blocks rejected, {}; wrote {:?}",
         args.capture,
-        log.rows(),
+        logs.frames.rows(),
         counts[0],
         counts[1],
         counts[2],

@@ -9,7 +9,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::analysis::{FrameRecord, Quantity, SweepSummary};
+use crate::analysis::{FrameRecord, Quantity, SettingRow, SweepSummary};
 
 /// The columns of `frames.csv`, in order: those of the interface, then extras.
 pub const FRAME_COLUMNS: &[&str] = &[
@@ -42,6 +42,7 @@ pub const FRAME_COLUMNS: &[&str] = &[
     "gt_medial_n",
     "gt_lateral_n",
     // extras
+    "gt_kind",
     "host_time_us",
     "width",
     "height",
@@ -152,6 +153,14 @@ pub fn frame_row(r: &FrameRecord) -> Vec<String> {
     row.push(opt(setting.and_then(|s| s.tx_mm)));
     row.push(opt(setting.and_then(|s| s.medial_n)));
     row.push(opt(setting.and_then(|s| s.lateral_n)));
+    row.push(
+        match r.truth {
+            crate::analysis::GroundTruth::Setting(_) => "setting",
+            crate::analysis::GroundTruth::Moving(_) => "moving",
+            crate::analysis::GroundTruth::None => "",
+        }
+        .to_owned(),
+    );
     row.push(r.host_time_us.map(|t| t.to_string()).unwrap_or_default());
     row.push(h.width.to_string());
     row.push(h.height.to_string());
@@ -170,18 +179,68 @@ pub fn frame_row(r: &FrameRecord) -> Vec<String> {
     row
 }
 
-/// `frames.csv`, written a row at a time and flushed after each.
+/// The header of `by_setting.csv`.
+#[must_use]
+pub fn by_setting_header() -> Vec<String> {
+    let mut h: Vec<String> = [
+        "setting_index",
+        "gt_label",
+        "gt_pitch_deg",
+        "gt_yaw_deg",
+        "gt_tx_mm",
+        "gt_medial_n",
+        "gt_lateral_n",
+        "frames",
+        "no_pose",
+    ]
+    .iter()
+    .map(ToString::to_string)
+    .collect();
+    for q in Quantity::ALL {
+        let unit = q.unit().to_lowercase();
+        h.push(format!("{}_n", q.name()));
+        h.push(format!("{}_mean_{unit}", q.name()));
+        h.push(format!("{}_std_{unit}", q.name()));
+    }
+    h
+}
+
+/// One `by_setting.csv` row.
+#[must_use]
+pub fn by_setting_row(r: &SettingRow) -> Vec<String> {
+    let s = &r.setting;
+    let mut row = vec![
+        r.index.to_string(),
+        s.label.clone().unwrap_or_default(),
+        opt(s.pitch_deg),
+        opt(s.yaw_deg),
+        opt(s.tx_mm),
+        opt(s.medial_n),
+        opt(s.lateral_n),
+        r.frames.to_string(),
+        r.no_pose.to_string(),
+    ];
+    for q in Quantity::ALL {
+        let (mean, std) = r.mean_std(q);
+        row.push(r.errors[q as usize].n().to_string());
+        row.push(opt(mean));
+        row.push(opt(std));
+    }
+    row
+}
+
+/// An append-only CSV log, flushed after every row; the header goes in only when the
+/// file is new or empty.
 #[derive(Debug)]
-pub struct FramesLog {
+pub struct CsvLog {
     path: PathBuf,
     csv: csv::Writer<BufWriter<File>>,
     rows: u64,
 }
 
-impl FramesLog {
-    /// Creates `path` with its header row (or, with `append`, continues it, writing the
-    /// header only if the file is empty).
-    pub fn create(path: &Path, append: bool) -> Result<Self> {
+impl CsvLog {
+    /// Creates (or with `append` continues) `path`.
+    pub fn create(path: &Path, header: &[String], append: bool) -> Result<Self> {
         let io = |source| Error::Io {
             path: path.to_owned(),
             source,
@@ -198,7 +257,7 @@ impl FramesLog {
             .has_headers(false)
             .from_writer(BufWriter::new(file));
         if empty {
-            csv.write_record(FRAME_COLUMNS).map_err(|e| io(e.into()))?;
+            csv.write_record(header).map_err(|e| io(e.into()))?;
             csv.flush().map_err(io)?;
         }
         Ok(Self {
@@ -209,14 +268,12 @@ impl FramesLog {
     }
 
     /// Appends one row and flushes it to the OS.
-    pub fn write(&mut self, r: &FrameRecord) -> Result<()> {
+    pub fn write(&mut self, row: &[String]) -> Result<()> {
         let io = |source| Error::Io {
             path: self.path.clone(),
             source,
         };
-        self.csv
-            .write_record(frame_row(r))
-            .map_err(|e| io(e.into()))?;
+        self.csv.write_record(row).map_err(|e| io(e.into()))?;
         self.csv.flush().map_err(io)?;
         self.rows += 1;
         Ok(())
@@ -226,6 +283,46 @@ impl FramesLog {
     #[must_use]
     pub fn rows(&self) -> u64 {
         self.rows
+    }
+}
+
+/// `frames.csv`, written a row at a time and flushed after each.
+#[derive(Debug)]
+pub struct FramesLog(CsvLog);
+
+impl FramesLog {
+    /// Creates `path` with its header row (or, with `append`, continues it, writing the
+    /// header only if the file is empty).
+    pub fn create(path: &Path, append: bool) -> Result<Self> {
+        let header: Vec<String> = FRAME_COLUMNS.iter().map(ToString::to_string).collect();
+        CsvLog::create(path, &header, append).map(Self)
+    }
+
+    /// Appends one row and flushes it to the OS.
+    pub fn write(&mut self, r: &FrameRecord) -> Result<()> {
+        self.0.write(&frame_row(r))
+    }
+
+    /// Rows written by this writer.
+    #[must_use]
+    pub fn rows(&self) -> u64 {
+        self.0.rows()
+    }
+}
+
+/// `by_setting.csv`, a row per finished setting, flushed after each.
+#[derive(Debug)]
+pub struct BySettingLog(CsvLog);
+
+impl BySettingLog {
+    /// Creates (or with `append` continues) `path`.
+    pub fn create(path: &Path, append: bool) -> Result<Self> {
+        CsvLog::create(path, &by_setting_header(), append).map(Self)
+    }
+
+    /// Appends one finished setting.
+    pub fn write(&mut self, r: &SettingRow) -> Result<()> {
+        self.0.write(&by_setting_row(r))
     }
 }
 
@@ -314,5 +411,45 @@ mod tests {
         assert_eq!(num(1e20), "100000000000000000000");
         assert_eq!(num(-12.345_678_9), "-12.345679");
         assert_eq!(num(f64::NAN), "");
+    }
+}
+
+/// The three logs of a run in one directory: `frames.csv`, `by_setting.csv` (appended
+/// a row at a time) and `summary.csv` (rewritten whole at [`Logs::finish`]).
+#[derive(Debug)]
+pub struct Logs {
+    dir: PathBuf,
+    /// `frames.csv`
+    pub frames: FramesLog,
+    by_setting: BySettingLog,
+}
+
+impl Logs {
+    /// Creates the directory and the logs (or with `append` continues them).
+    pub fn create(dir: &Path, append: bool) -> Result<Self> {
+        std::fs::create_dir_all(dir).map_err(|source| Error::Io {
+            path: dir.to_owned(),
+            source,
+        })?;
+        Ok(Self {
+            dir: dir.to_owned(),
+            frames: FramesLog::create(&dir.join("frames.csv"), append)?,
+            by_setting: BySettingLog::create(&dir.join("by_setting.csv"), append)?,
+        })
+    }
+
+    /// Logs a frame.
+    pub fn frame(&mut self, r: &FrameRecord) -> Result<()> {
+        self.frames.write(r)
+    }
+
+    /// Logs finished settings.
+    pub fn settings(&mut self, rows: &[SettingRow]) -> Result<()> {
+        rows.iter().try_for_each(|r| self.by_setting.write(r))
+    }
+
+    /// Writes `summary.csv`.
+    pub fn summary(&self, s: &SweepSummary) -> Result<()> {
+        write_summary(&self.dir.join("summary.csv"), s)
     }
 }
