@@ -302,7 +302,7 @@ impl SimulatedStage {
                     let d = self.target[i] - self.position[i];
                     self.position[i] += d.clamp(-self.step[i], self.step[i]);
                 }
-                let settled = self.position == self.target;
+                let settled = (0..3).all(|i| (self.position[i] - self.target[i]).abs() < 1e-12);
                 let r: Vec<String> = (0..3)
                     .map(|i| crate::report::num(self.position[i] + self.scale_offset[i]))
                     .collect();
