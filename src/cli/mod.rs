@@ -9,6 +9,7 @@ mod link_args;
 mod profile;
 mod record;
 mod replay;
+mod report;
 
 use std::process::ExitCode;
 
@@ -37,6 +38,8 @@ pub enum Command {
     Record(record::RecordArgs),
     /// List receivers (serial and vendor bulk) and other serial ports.
     Devices(devices::DevicesArgs),
+    /// Plots (PNG) from the logs in DIR: errors per setting, imbalance, trajectory, heat maps.
+    Report(report::ReportArgs),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -50,6 +53,7 @@ pub fn main() -> ExitCode {
         Command::Info(a) => info::run(&a),
         Command::Record(a) => record::run(&a),
         Command::Devices(a) => devices::run(&a),
+        Command::Report(a) => report::run(&a),
     };
     match result {
         Ok(code) => code,

@@ -5,6 +5,8 @@
 //! Numbers are plain decimals (Rust's `Display` never writes exponents) rounded to
 //! 6 places; angles in degrees, lengths in millimetres, forces in newtons.
 
+pub mod plots;
+
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};

@@ -1,0 +1,33 @@
+//! `kneebench report DIR`: plots from the logs of a replay, record or sweep.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Args;
+
+use crate::report::plots;
+
+/// Arguments of `report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Directory holding frames.csv (the plots are written next to it).
+    pub dir: PathBuf,
+}
+
+/// Makes the plots.
+pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
+    let rows = plots::read_frames(&args.dir.join("frames.csv"))?;
+    let written = plots::make_all(&rows, &args.dir)?;
+    let names: Vec<String> = written
+        .iter()
+        .filter_map(|p| p.file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .collect();
+    println!(
+        "report {:?}: {} frames, wrote {}",
+        args.dir,
+        rows.len(),
+        names.join(", ")
+    );
+    Ok(ExitCode::SUCCESS)
+}

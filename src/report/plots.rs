@@ -1,0 +1,425 @@
+//! PNG plots of a run's logs (`kneebench report DIR`), drawn with plotters into a
+//! buffer and saved with `image` (plotters' own encoder pulls an older `image`).
+//!
+//! - `errors_vs_setting.png`: pitch, yaw and tx error against the setting (the
+//!   paper's Figure 16);
+//! - `imbalance.png`: measured against applied imbalance (Figure 17), when loads exist;
+//! - `trajectory.png`: the kinetic trajectory of P, YOZ and XOY views (Figure 18);
+//! - `heatmap_pitch_tx.png`, `heatmap_pitch_yaw.png`: mean |pitch error| over the grid.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+/// Why a plot could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The log could not be read.
+    #[error("log {path:?}: {message}")]
+    Log {
+        /// the file
+        path: PathBuf,
+        /// what was wrong
+        message: String,
+    },
+    /// Drawing or saving failed.
+    #[error("plot {path:?}: {message}")]
+    Draw {
+        /// the file
+        path: PathBuf,
+        /// what was wrong
+        message: String,
+    },
+}
+
+/// The `frames.csv` columns the plots use, one row.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PlotRow {
+    /// the setting in force was a `setting`
+    pub under_setting: bool,
+    /// estimates
+    pub pitch: Option<f64>,
+    /// estimates
+    pub yaw: Option<f64>,
+    /// estimates
+    pub tx: Option<f64>,
+    /// settings
+    pub gt_pitch: Option<f64>,
+    /// settings
+    pub gt_yaw: Option<f64>,
+    /// settings
+    pub gt_tx: Option<f64>,
+    /// trajectory point P
+    pub p: Option<[f64; 3]>,
+    /// measured imbalance
+    pub imbalance: Option<f64>,
+    /// applied imbalance
+    pub gt_imbalance: Option<f64>,
+}
+
+/// Reads `frames.csv`.
+pub fn read_frames(path: &Path) -> Result<Vec<PlotRow>, PlotError> {
+    let err = |m: String| PlotError::Log {
+        path: path.to_owned(),
+        message: m,
+    };
+    let mut rdr = csv::Reader::from_path(path).map_err(|e| err(e.to_string()))?;
+    let headers = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
+    let idx = |n: &str| headers.iter().position(|h| h == n);
+    let cols: Vec<Option<usize>> = [
+        "gt_kind",
+        "pitch_deg",
+        "yaw_deg",
+        "tx_mm",
+        "gt_pitch_deg",
+        "gt_yaw_deg",
+        "gt_tx_mm",
+        "p_x_mm",
+        "p_y_mm",
+        "p_z_mm",
+        "imbalance_n",
+        "gt_medial_n",
+        "gt_lateral_n",
+    ]
+    .iter()
+    .map(|n| idx(n))
+    .collect();
+    if cols[1].is_none() {
+        return Err(err("no pitch_deg column: not a frames.csv".into()));
+    }
+    let mut out = Vec::new();
+    for rec in rdr.records() {
+        let Ok(rec) = rec else { break }; // a torn last line after a crash
+        let get = |i: usize| {
+            cols[i]
+                .and_then(|c| rec.get(c))
+                .and_then(|s| s.parse::<f64>().ok())
+        };
+        let p = get(7).zip(get(8)).zip(get(9)).map(|((x, y), z)| [x, y, z]);
+        out.push(PlotRow {
+            under_setting: cols[0].and_then(|c| rec.get(c)) == Some("setting"),
+            pitch: get(1),
+            yaw: get(2),
+            tx: get(3),
+            gt_pitch: get(4),
+            gt_yaw: get(5),
+            gt_tx: get(6),
+            p,
+            imbalance: get(10),
+            gt_imbalance: get(11).zip(get(12)).map(|(m, l)| m - l),
+        });
+    }
+    Ok(out)
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // plotters has no font of its own with `ab_glyph`: use a bundled one
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            epaint_default_fonts::UBUNTU_LIGHT,
+        );
+    });
+}
+
+fn save(buf: &[u8], w: u32, h: u32, path: &Path) -> Result<(), PlotError> {
+    let img = image::RgbImage::from_raw(w, h, buf.to_vec()).ok_or_else(|| PlotError::Draw {
+        path: path.to_owned(),
+        message: "buffer size".into(),
+    })?;
+    img.save(path).map_err(|e| PlotError::Draw {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })
+}
+
+fn draw_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
+    move |e| PlotError::Draw {
+        path: path.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+fn range(v: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+    let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
+    if lo.is_finite() && hi.is_finite() && hi > lo {
+        let m = (hi - lo) * pad;
+        (lo - m, hi + m)
+    } else if lo.is_finite() {
+        (lo - 1.0, lo + 1.0)
+    } else {
+        (-1.0, 1.0)
+    }
+}
+
+type Pts = Vec<(f64, f64)>;
+
+/// A scatter chart of `(x, y)` points in `area`.
+fn scatter<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    pts: &Pts,
+    line: Option<&Pts>,
+) -> Result<(), String> {
+    let (x0, x1) = range(
+        pts.iter()
+            .map(|p| p.0)
+            .chain(line.into_iter().flatten().map(|p| p.0)),
+        0.05,
+    );
+    let (y0, y1) = range(
+        pts.iter()
+            .map(|p| p.1)
+            .chain(line.into_iter().flatten().map(|p| p.1)),
+        0.1,
+    );
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc(xlabel)
+        .y_desc(ylabel)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    if let Some(l) = line {
+        chart
+            .draw_series(LineSeries::new(l.iter().copied(), &BLACK))
+            .map_err(|e| e.to_string())?;
+    }
+    chart
+        .draw_series(
+            pts.iter()
+                .map(|&(x, y)| Circle::new((x, y), 2, BLUE.mix(0.6).filled())),
+        )
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// Makes every plot the rows allow into `dir`; returns the files written.
+pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    let mut written = Vec::new();
+    let settled: Vec<&PlotRow> = rows.iter().filter(|r| r.under_setting).collect();
+
+    // Figure 16: error against setting, one panel per axis
+    let path = dir.join("errors_vs_setting.png");
+    let (w, h) = (1500u32, 500u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(&path)(&e))?;
+        let panels = root.split_evenly((1, 3));
+        let axes: [(&str, &str, fn(&PlotRow) -> Option<(f64, f64)>); 3] = [
+            ("pitch error", "pitch setting (°)", |r| {
+                r.gt_pitch.zip(r.pitch).map(|(g, e)| (g, e - g))
+            }),
+            ("yaw error", "yaw setting (°)", |r| {
+                r.gt_yaw.zip(r.yaw).map(|(g, e)| (g, e - g))
+            }),
+            ("mediolateral translation error", "tx setting (mm)", |r| {
+                r.gt_tx.zip(r.tx).map(|(g, e)| (g, e - g))
+            }),
+        ];
+        for (panel, (title, xl, f)) in panels.iter().zip(axes) {
+            let pts: Pts = settled.iter().filter_map(|r| f(r)).collect();
+            let unit = if xl.contains("mm") {
+                "error (mm)"
+            } else {
+                "error (°)"
+            };
+            scatter(panel, title, xl, unit, &pts, None).map_err(|e| draw_err(&path)(&e))?;
+        }
+        root.present().map_err(|e| draw_err(&path)(&e))?;
+    }
+    save(&buf, w, h, &path)?;
+    written.push(path);
+
+    // Figure 17: measured against applied imbalance
+    let imb: Pts = settled
+        .iter()
+        .filter_map(|r| r.gt_imbalance.zip(r.imbalance))
+        .collect();
+    if !imb.is_empty() {
+        let path = dir.join("imbalance.png");
+        let (w, h) = (700u32, 600u32);
+        let mut buf = vec![0u8; (w * h * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| draw_err(&path)(&e))?;
+            let (lo, hi) = range(imb.iter().flat_map(|p| [p.0, p.1]), 0.05);
+            let ideal = vec![(lo, lo), (hi, hi)];
+            scatter(
+                &root,
+                "imbalance: measured against applied",
+                "applied medial − lateral (N)",
+                "measured (N)",
+                &imb,
+                Some(&ideal),
+            )
+            .map_err(|e| draw_err(&path)(&e))?;
+            root.present().map_err(|e| draw_err(&path)(&e))?;
+        }
+        save(&buf, w, h, &path)?;
+        written.push(path);
+    }
+
+    // Figure 18: the kinetic trajectory of P
+    let p: Vec<[f64; 3]> = rows.iter().filter_map(|r| r.p).collect();
+    if !p.is_empty() {
+        let path = dir.join("trajectory.png");
+        let (w, h) = (1200u32, 550u32);
+        let mut buf = vec![0u8; (w * h * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| draw_err(&path)(&e))?;
+            let panels = root.split_evenly((1, 2));
+            let yoz: Pts = p.iter().map(|q| (q[1], q[2])).collect();
+            let xoy: Pts = p.iter().map(|q| (q[0], q[1])).collect();
+            scatter(
+                &panels[0],
+                "trajectory of P, YOZ view",
+                "y (mm)",
+                "z (mm)",
+                &yoz,
+                Some(&yoz),
+            )
+            .map_err(|e| draw_err(&path)(&e))?;
+            scatter(
+                &panels[1],
+                "trajectory of P, XOY view",
+                "x (mm)",
+                "y (mm)",
+                &xoy,
+                Some(&xoy),
+            )
+            .map_err(|e| draw_err(&path)(&e))?;
+            root.present().map_err(|e| draw_err(&path)(&e))?;
+        }
+        save(&buf, w, h, &path)?;
+        written.push(path);
+    }
+
+    // accuracy heat maps over the grid
+    for (name, other, label, key) in [
+        (
+            "heatmap_pitch_tx.png",
+            "tx setting (mm)",
+            "tx",
+            (|r: &PlotRow| r.gt_tx) as fn(&PlotRow) -> Option<f64>,
+        ),
+        (
+            "heatmap_pitch_yaw.png",
+            "yaw setting (°)",
+            "yaw",
+            |r: &PlotRow| r.gt_yaw,
+        ),
+    ] {
+        let mut cells: BTreeMap<(i64, i64), (f64, u32)> = BTreeMap::new();
+        for r in &settled {
+            if let (Some(gp), Some(go), Some(e)) = (r.gt_pitch, key(r), r.pitch) {
+                let c = cells
+                    .entry(((gp * 100.0).round() as i64, (go * 100.0).round() as i64))
+                    .or_default();
+                c.0 += (e - gp).abs();
+                c.1 += 1;
+            }
+        }
+        if cells.is_empty() {
+            continue;
+        }
+        let path = dir.join(name);
+        heatmap(&cells, other, label, &path)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn heatmap(
+    cells: &BTreeMap<(i64, i64), (f64, u32)>,
+    other: &str,
+    label: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    let xs: Vec<i64> = {
+        let mut v: Vec<i64> = cells.keys().map(|k| k.0).collect();
+        v.dedup();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    let ys: Vec<i64> = {
+        let mut v: Vec<i64> = cells.keys().map(|k| k.1).collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    let max = cells
+        .values()
+        .map(|(s, n)| s / f64::from(*n))
+        .fold(1e-9, f64::max);
+    let (w, h) = (900u32, 600u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(path)(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("mean |pitch error| over pitch × {label} (max {max:.3}°)"),
+                ("sans-serif", 20),
+            )
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.5..xs.len() as f64 - 0.5, -0.5..ys.len() as f64 - 0.5)
+            .map_err(|e| draw_err(path)(&e))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("pitch setting (°)")
+            .y_desc(other)
+            .x_labels(xs.len())
+            .y_labels(ys.len())
+            .x_label_formatter(&|v| cell_label(&xs, *v))
+            .y_label_formatter(&|v| cell_label(&ys, *v))
+            .draw()
+            .map_err(|e| draw_err(path)(&e))?;
+        chart
+            .draw_series(cells.iter().map(|(k, (s, n))| {
+                let xi = xs.iter().position(|v| *v == k.0).unwrap_or(0) as f64;
+                let yi = ys.iter().position(|v| *v == k.1).unwrap_or(0) as f64;
+                let t = (s / f64::from(*n) / max).clamp(0.0, 1.0);
+                let color = RGBColor(
+                    (255.0 * t) as u8,
+                    (80.0 + 120.0 * (1.0 - t)) as u8,
+                    (255.0 * (1.0 - t)) as u8,
+                );
+                Rectangle::new([(xi - 0.5, yi - 0.5), (xi + 0.5, yi + 0.5)], color.filled())
+            }))
+            .map_err(|e| draw_err(path)(&e))?;
+        root.present().map_err(|e| draw_err(path)(&e))?;
+    }
+    save(&buf, w, h, path)
+}
+
+/// The grid value of a cell index, for tick labels at cell centres.
+fn cell_label(values: &[i64], at: f64) -> String {
+    let i = at.round();
+    if (at - i).abs() > 0.01 || i < 0.0 {
+        return String::new();
+    }
+    values
+        .get(i as usize)
+        .map_or(String::new(), |v| format!("{}", *v as f64 / 100.0))
+}
