@@ -158,6 +158,8 @@ fn range(v: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
 }
 
 type Pts = Vec<(f64, f64)>;
+/// Picks `(setting, error)` of one axis from a row.
+type ErrorOf = fn(&PlotRow) -> Option<(f64, f64)>;
 
 /// A scatter chart of `(x, y)` points in `area`.
 fn scatter<DB: DrawingBackend>(
@@ -221,7 +223,7 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| draw_err(&path)(&e))?;
         let panels = root.split_evenly((1, 3));
-        let axes: [(&str, &str, fn(&PlotRow) -> Option<(f64, f64)>); 3] = [
+        let axes: [(&str, &str, ErrorOf); 3] = [
             ("pitch error", "pitch setting (°)", |r| {
                 r.gt_pitch.zip(r.pitch).map(|(g, e)| (g, e - g))
             }),
