@@ -142,13 +142,18 @@ impl CaptureWriter {
         Ok(())
     }
 
-    /// Writes what is pending (a cut packet stays as it came), the queued host packets,
-    /// and closes the file (finishing the zstd frame).
+    /// Writes the queued host packets, then what is pending (a cut packet stays as it
+    /// came, at the very end), and closes the file (finishing the zstd frame).
+    ///
+    /// The host packets go before the pending bytes: those start at the last boundary the
+    /// parser settled, whereas after them a cut packet's header would read its length
+    /// over the host packets, and a reader would count a different kind of damage
+    /// (`too_long` or `bad_crc` instead of `truncated`) than the received stream had.
     pub fn finish(mut self) -> Result<u64> {
-        let p = std::mem::take(&mut self.pending);
-        self.write_all(&p)?;
         let q = std::mem::take(&mut self.queued);
         self.write_all(&q)?;
+        let p = std::mem::take(&mut self.pending);
+        self.write_all(&p)?;
         let io = |path: &Path, source| Error::Io { path: path.to_owned(), source };
         match self.sink {
             Sink::Raw(mut w) => w.flush().map_err(|e| io(&self.path, e))?,
