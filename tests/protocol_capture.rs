@@ -394,3 +394,66 @@ fn appending_after_a_raw_capture_was_cut_mid_packet() {
     assert_eq!(got, [a, b].concat());
     assert_eq!(report.parse.bad_crc + report.parse.truncated, 1);
 }
+
+#[test]
+fn appending_after_a_zstd_capture_was_cut_keeps_both_sessions() {
+    // A crash leaves the zstd frame unfinished and cut anywhere; recording resumes into the
+    // same file. Every packet whose block reached the disk and every packet after are read
+    // (the writer closes the cut frame before appending; without that, the reader failed at
+    // the seam and lost both the last blocks and the whole appended session).
+    let dir = tempfile::tempdir().unwrap();
+    let first = session(200, 6);
+    let second = session(50, 7);
+    let (a, _) = parse(&first);
+    let (b, _) = parse(&second);
+    let path = dir.path().join("whole.kcap.zst");
+    let mut w = CaptureWriter::create(&path, Compression::Zstd(1), false).unwrap();
+    let mut flushed = vec![(0u64, 0usize)]; // (file length, packets complete)
+    let mut model = StreamParser::new();
+    let mut complete = 0;
+    for chunk in first.chunks(150) {
+        w.received(chunk).unwrap();
+        model.feed(chunk, |_| complete += 1);
+        flushed.push((std::fs::metadata(&path).unwrap().len(), complete));
+    }
+    drop(w); // a crash: the frame is never finished
+    let crashed = std::fs::read(&path).unwrap();
+    for cut in [
+        crashed.len(),
+        crashed.len() - 1,
+        crashed.len() - 3,
+        crashed.len() / 2,
+        700,
+        13,
+        6,
+        5,
+        2,
+    ] {
+        let path = dir.path().join(format!("crash{cut}.kcap.zst"));
+        std::fs::write(&path, &crashed[..cut]).unwrap();
+        let mut w = CaptureWriter::create(&path, Compression::Zstd(1), true).unwrap();
+        w.received(&second).unwrap();
+        w.finish().unwrap();
+        let (got, report) = read(&path);
+        assert!(
+            report.compression_damage.is_none(),
+            "cut {cut}: {:?}",
+            report.compression_damage
+        );
+        assert!(got.len() >= b.len(), "cut {cut}");
+        let (before, after) = got.split_at(got.len() - b.len());
+        assert_eq!(after, &b[..], "cut {cut}: the appended session");
+        assert_eq!(before, &a[..before.len()], "cut {cut}: not a prefix");
+        let safe = flushed
+            .iter()
+            .filter(|f| f.0 <= cut as u64)
+            .map(|f| f.1)
+            .max()
+            .unwrap();
+        assert!(
+            before.len() >= safe,
+            "cut {cut}: {} of {safe} packets",
+            before.len()
+        );
+    }
+}

@@ -3,7 +3,7 @@
 //! so a crash or an unplug leaves a capture valid up to its last whole packet.
 
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::Path;
 
 use crate::protocol::{Annotation, StreamParser, packet};
@@ -68,9 +68,13 @@ impl CaptureWriter {
     /// Creates (or, with `append`, continues) a capture file.
     ///
     /// Appending to a raw capture is safe whatever state it was left in; appending to a
-    /// zstd one adds a new zstd frame, which readers take as the continuation.
+    /// zstd one adds a new zstd frame, which readers take as the continuation (a frame left
+    /// unfinished by a crash is first closed after its last whole block).
     pub fn create(path: &Path, compression: Compression, append: bool) -> Result<Self> {
         let io = |source| Error::Io { path: path.to_owned(), source };
+        if append && matches!(compression, Compression::Zstd(_)) && path.exists() {
+            finish_cut_zstd_frame(path).map_err(io)?;
+        }
         let file = OpenOptions::new().create(true).write(true).append(append).truncate(!append).open(path).map_err(io)?;
         let buf = BufWriter::with_capacity(1 << 20, file);
         let sink = match compression {
@@ -185,4 +189,104 @@ impl CaptureWriter {
     pub fn flush(&mut self) -> Result<()> {
         self.sink.out().flush().map_err(|source| Error::Io { path: self.path.clone(), source })
     }
+}
+
+/// Makes a zstd capture cut short by a crash appendable: a frame the recorder never
+/// finished is cut after its last whole block and closed with an empty last block.
+///
+/// Without this, a reader decodes the appended frame's bytes as the next block of the
+/// unfinished one, fails there and loses the whole appended session. The recorder flushes
+/// a block per packet, so only the packet being written at the crash is lost (the parser
+/// counts it as damage). Frames are walked by their headers (RFC 8878 §3.1.1); a frame
+/// with a declared content size or a content checksum cannot be closed this way (the
+/// recorder writes neither) and is left as it is, as is anything that is not zstd.
+fn finish_cut_zstd_frame(path: &Path) -> std::io::Result<()> {
+    fn read_at(r: &mut BufReader<&mut File>, len: u64, at: u64, buf: &mut [u8]) -> std::io::Result<bool> {
+        if at + buf.len() as u64 > len {
+            return Ok(false);
+        }
+        r.seek(SeekFrom::Start(at))?;
+        r.read_exact(buf)?;
+        Ok(true)
+    }
+    let mut file = OpenOptions::new().read(true).write(true).open(path)?;
+    let len = file.metadata()?.len();
+    let mut r = BufReader::new(&mut file);
+    let mut pos = 0u64;
+    // where to cut, and whether to close the frame there with an empty last block
+    let (cut, close) = 'frames: loop {
+        if pos == len {
+            return Ok(()); // every frame is whole
+        }
+        let mut word = [0u8; 4];
+        if !read_at(&mut r, len, pos, &mut word)? {
+            break (pos, false); // cut inside a magic number: drop the stub
+        }
+        if u32::from_le_bytes(word) & 0xFFFF_FFF0 == 0x184D_2A50 {
+            // a skippable frame, its size next
+            if !read_at(&mut r, len, pos + 4, &mut word)? {
+                break (pos, false);
+            }
+            pos += 8 + u64::from(u32::from_le_bytes(word));
+            if pos > len {
+                return Ok(());
+            }
+            continue;
+        }
+        if word != super::ZSTD_MAGIC {
+            return Ok(());
+        }
+        let mut fhd = [0u8; 1];
+        if !read_at(&mut r, len, pos + 4, &mut fhd)? {
+            break (pos, false);
+        }
+        let single_segment = fhd[0] & 0x20 != 0;
+        let checksum = fhd[0] & 0x04 != 0;
+        let fcs_len = match fhd[0] >> 6 {
+            0 => u64::from(single_segment),
+            1 => 2,
+            2 => 4,
+            _ => 8,
+        };
+        let did_len = [0, 1, 2, 4][usize::from(fhd[0] & 3)];
+        let header_len = 5 + u64::from(!single_segment) + did_len + fcs_len;
+        if pos + header_len > len {
+            break (pos, false); // cut inside the frame header: drop the stub
+        }
+        let closable = fcs_len == 0 && !checksum;
+        pos += header_len;
+        loop {
+            let mut bh = [0u8; 3];
+            let whole_header = read_at(&mut r, len, pos, &mut bh)?;
+            let h = u32::from(bh[0]) | u32::from(bh[1]) << 8 | u32::from(bh[2]) << 16;
+            let content = match (h >> 1) & 3 {
+                0 | 2 => u64::from(h >> 3), // raw, compressed
+                1 => 1,                     // RLE
+                _ => return Ok(()),         // reserved: not a frame we understand
+            };
+            if !whole_header || pos + 3 + content > len {
+                if !closable {
+                    return Ok(());
+                }
+                break 'frames (pos, true);
+            }
+            pos += 3 + content;
+            if h & 1 == 1 {
+                // the last block, then the checksum if any
+                pos += if checksum { 4 } else { 0 };
+                if pos > len {
+                    return Ok(());
+                }
+                break;
+            }
+        }
+    };
+    drop(r);
+    file.set_len(cut)?;
+    if close {
+        file.seek(SeekFrom::End(0))?;
+        // Last_Block = 1, Block_Type = raw, Block_Size = 0 (RFC 8878 §3.1.1.2.1)
+        file.write_all(&[0x01, 0x00, 0x00])?;
+    }
+    file.flush()
 }
