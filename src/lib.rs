@@ -17,3 +17,4 @@ pub mod profile;
 pub mod protocol;
 pub mod report;
 pub mod stats;
+pub mod sim;

@@ -6,6 +6,7 @@
 mod info;
 mod profile;
 mod replay;
+mod sim;
 
 use std::process::ExitCode;
 
@@ -30,6 +31,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Summarise a capture: packets, frames, time span, settings, damage.
     Info(info::InfoArgs),
+    /// Simulate the spacer, receiver and test platform: write a capture or serve live.
+    Sim(Box<sim::SimArgs>),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -41,6 +44,7 @@ pub fn main() -> ExitCode {
         Command::Profile(c) => profile::run(c),
         Command::Replay(a) => replay::run(&a),
         Command::Info(a) => info::run(&a),
+        Command::Sim(a) => sim::run(&a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,213 @@
+//! The six force sensors: compartment loads to ADC codes (`receiver-protocol.md` §3–4,
+//! `reference-device.md` §4).
+//!
+//! Each condyle rests on its compartment at the point straight under its axis (a
+//! cylinder on a plane touches along the line below the axis): the middle of the
+//! condyle, `x_F = ±(inner + outer) / 2` on the axis, carried into C by the pose.
+//! The three sensors under a compartment are a statically determinate support, so a
+//! load at the contact point splits over them by the contact's barycentric
+//! coordinates in their triangle (clamped to the triangle when the contact lies
+//! outside it). Forces become codes by `code = offset + F / gain` (the inverse of
+//! `F = gain · (code − offset)`), with Gaussian noise, and saturate at the range.
+
+use nalgebra::Vector3;
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use crate::geometry::Pose;
+use crate::profile::Profile;
+use crate::protocol::force::{CHANNELS, CODE_MAX, CODE_MIN, ForceSample};
+
+/// Loads on the two compartments, N.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Loads {
+    /// on the medial compartment
+    pub medial_n: f64,
+    /// on the lateral compartment
+    pub lateral_n: f64,
+}
+
+impl Loads {
+    /// Linear blend, `t` in 0..1.
+    #[must_use]
+    pub fn lerp(self, to: Self, t: f64) -> Self {
+        Self {
+            medial_n: self.medial_n + (to.medial_n - self.medial_n) * t,
+            lateral_n: self.lateral_n + (to.lateral_n - self.lateral_n) * t,
+        }
+    }
+}
+
+/// The force sensors of one profile.
+#[derive(Debug, Clone)]
+pub struct ForceModel {
+    positions: [(f64, f64); CHANNELS],
+    offsets: [f64; CHANNELS],
+    gains: [f64; CHANNELS],
+    medial: [bool; CHANNELS],
+    range_n: f64,
+    condyle_mid_x: f64,
+    /// σ of each channel's noise, N
+    pub noise_n: f64,
+}
+
+impl ForceModel {
+    /// The profile's sensors, with a noise σ in newtons.
+    #[must_use]
+    pub fn new(profile: &Profile, noise_n: f64) -> Self {
+        let ch = &profile.force.channel;
+        let f = &profile.femoral;
+        Self {
+            positions: std::array::from_fn(|i| (ch[i].x_mm, ch[i].y_mm)),
+            offsets: std::array::from_fn(|i| ch[i].offset),
+            gains: std::array::from_fn(|i| ch[i].gain_n_per_code),
+            medial: std::array::from_fn(|i| profile.is_medial(i)),
+            range_n: profile.force.range_n,
+            condyle_mid_x: (f.condyle_inner_x_mm + f.condyle_outer_x_mm) / 2.0,
+            noise_n: noise_n.max(0.0),
+        }
+    }
+
+    /// Where each condyle touches the spacer, `(x, y)` in C: `[x < 0 side, x > 0 side]`.
+    #[must_use]
+    pub fn contacts(&self, pose: &Pose) -> [(f64, f64); 2] {
+        let c = |x: f64| {
+            let p = pose.femoral_to_spacer(&Vector3::new(x, 0.0, 0.0));
+            (p.x, p.y)
+        };
+        let (a, b) = (c(-self.condyle_mid_x), c(self.condyle_mid_x));
+        if a.0 <= b.0 { [a, b] } else { [b, a] }
+    }
+
+    /// The noise-free force on each channel, N (before saturation).
+    #[must_use]
+    pub fn channel_forces(&self, loads: Loads, pose: &Pose) -> [f64; CHANNELS] {
+        let contacts = self.contacts(pose);
+        let mut out = [0.0; CHANNELS];
+        for side in 0..2 {
+            let negative_x = side == 0;
+            let chans: Vec<usize> = (0..CHANNELS)
+                .filter(|&i| (self.positions[i].0 < 0.0) == negative_x)
+                .collect();
+            if chans.is_empty() {
+                continue;
+            }
+            // the compartment's load: medial or lateral, whichever this side is
+            let load = if self.medial[chans[0]] {
+                loads.medial_n
+            } else {
+                loads.lateral_n
+            };
+            let weights = split(
+                &chans.iter().map(|&i| self.positions[i]).collect::<Vec<_>>(),
+                contacts[side],
+            );
+            for (&i, w) in chans.iter().zip(weights) {
+                out[i] = load * w;
+            }
+        }
+        out
+    }
+
+    /// One ADC sample: forces with noise, saturated at the range, as codes.
+    pub fn sample<R: Rng + ?Sized>(
+        &self,
+        sample_seq: u16,
+        loads: Loads,
+        pose: &Pose,
+        rng: &mut R,
+    ) -> ForceSample {
+        let forces = self.channel_forces(loads, pose);
+        let codes = std::array::from_fn(|i| {
+            let noise: f64 = if self.noise_n > 0.0 {
+                rng.sample::<f64, _>(StandardNormal) * self.noise_n
+            } else {
+                0.0
+            };
+            let f = (forces[i] + noise).min(self.range_n);
+            let code = (self.offsets[i] + f / self.gains[i]).round();
+            code.clamp(f64::from(CODE_MIN), f64::from(CODE_MAX)) as i32
+        });
+        ForceSample { sample_seq, codes }
+    }
+}
+
+/// Barycentric split of a unit load at `c` over three supports (clamped into the
+/// triangle); for any other count, an even split.
+fn split(supports: &[(f64, f64)], c: (f64, f64)) -> Vec<f64> {
+    if supports.len() != 3 {
+        let n = supports.len() as f64;
+        return vec![1.0 / n; supports.len()];
+    }
+    let [(x1, y1), (x2, y2), (x3, y3)] = [supports[0], supports[1], supports[2]];
+    let det = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3);
+    if det.abs() < 1e-9 {
+        return vec![1.0 / 3.0; 3];
+    }
+    let l1 = ((y2 - y3) * (c.0 - x3) + (x3 - x2) * (c.1 - y3)) / det;
+    let l2 = ((y3 - y1) * (c.0 - x3) + (x1 - x3) * (c.1 - y3)) / det;
+    let mut l = [l1, l2, 1.0 - l1 - l2].map(|v| v.max(0.0));
+    let sum: f64 = l.iter().sum();
+    for v in &mut l {
+        *v /= sum;
+    }
+    l.to_vec()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loads_go_to_their_compartments_and_back_through_the_profile() {
+        let p = Profile::reference();
+        let m = ForceModel::new(&p, 0.0);
+        let pose = Pose::from_setting(30.0, 10.0, 5.0, 37.0);
+        let loads = Loads {
+            medial_n: 40.0,
+            lateral_n: 25.0,
+        };
+        let f = m.channel_forces(loads, &pose);
+        let medial: f64 = (0..6).filter(|&i| p.is_medial(i)).map(|i| f[i]).sum();
+        let lateral: f64 = (0..6).filter(|&i| !p.is_medial(i)).map(|i| f[i]).sum();
+        assert!(
+            (medial - 40.0).abs() < 1e-9 && (lateral - 25.0).abs() < 1e-9,
+            "{f:?}"
+        );
+        assert!(f.iter().all(|&x| x >= 0.0));
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let s = m.sample(7, loads, &pose, &mut rng);
+        for i in 0..6 {
+            assert!(
+                (p.force_n(i, f64::from(s.codes[i])) - f[i]).abs() < 1e-5,
+                "channel {i}"
+            );
+        }
+        // a contact moved towards sensor 0 (y = +10) puts more of the load there
+        let fwd = Pose {
+            translation: Vector3::new(0.0, 6.0, 37.0),
+            ..pose
+        };
+        assert!(m.channel_forces(loads, &fwd)[0] > f[0]);
+    }
+
+    #[test]
+    fn saturates_at_the_range() {
+        let p = Profile::reference();
+        let m = ForceModel::new(&p, 0.0);
+        let pose = Pose::from_setting(0.0, 0.0, 0.0, 37.0);
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let s = m.sample(
+            0,
+            Loads {
+                medial_n: 400.0,
+                lateral_n: 0.0,
+            },
+            &pose,
+            &mut rng,
+        );
+        for i in 0..3 {
+            assert!((p.force_n(i, f64::from(s.codes[i])) - 45.0).abs() < 1e-4);
+        }
+    }
+}
