@@ -16,5 +16,5 @@ pub mod pipeline;
 pub mod profile;
 pub mod protocol;
 pub mod report;
-pub mod stats;
 pub mod sim;
+pub mod stats;

@@ -34,6 +34,8 @@ pub enum PlanKind {
 }
 
 /// Options of `kneebench sim`.
+// command-line switches are bools by nature
+#[allow(clippy::struct_excessive_bools)]
 #[derive(Debug, Args)]
 pub struct SimArgs {
     /// Device profile, by name or path.

@@ -233,7 +233,7 @@ mod tests {
         assert!(c.vignetting < b.vignetting && b.vignetting < h.vignetting);
         assert!(c.defocus_px < b.defocus_px && b.defocus_px < h.defocus_px);
         let [rc, rb, rh] = Preset::ALL.map(Preset::radio);
-        assert_eq!(rc.loss_probability(rc.rssi_dbm), 0.0);
+        assert!(rc.loss_probability(rc.rssi_dbm) <= 0.0);
         let (pb, ph) = (
             rb.loss_probability(rb.rssi_dbm),
             rh.loss_probability(rh.rssi_dbm),

@@ -63,7 +63,7 @@ impl ForceModel {
             gains: std::array::from_fn(|i| ch[i].gain_n_per_code),
             medial: std::array::from_fn(|i| profile.is_medial(i)),
             range_n: profile.force.range_n,
-            condyle_mid_x: (f.condyle_inner_x_mm + f.condyle_outer_x_mm) / 2.0,
+            condyle_mid_x: f64::midpoint(f.condyle_inner_x_mm, f.condyle_outer_x_mm),
             noise_n: noise_n.max(0.0),
         }
     }
@@ -84,7 +84,7 @@ impl ForceModel {
     pub fn channel_forces(&self, loads: Loads, pose: &Pose) -> [f64; CHANNELS] {
         let contacts = self.contacts(pose);
         let mut out = [0.0; CHANNELS];
-        for side in 0..2 {
+        for (side, &contact) in contacts.iter().enumerate() {
             let negative_x = side == 0;
             let chans: Vec<usize> = (0..CHANNELS)
                 .filter(|&i| (self.positions[i].0 < 0.0) == negative_x)
@@ -100,7 +100,7 @@ impl ForceModel {
             };
             let weights = split(
                 &chans.iter().map(|&i| self.positions[i]).collect::<Vec<_>>(),
-                contacts[side],
+                contact,
             );
             for (&i, w) in chans.iter().zip(weights) {
                 out[i] = load * w;
@@ -177,11 +177,8 @@ mod tests {
         assert!(f.iter().all(|&x| x >= 0.0));
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
         let s = m.sample(7, loads, &pose, &mut rng);
-        for i in 0..6 {
-            assert!(
-                (p.force_n(i, f64::from(s.codes[i])) - f[i]).abs() < 1e-5,
-                "channel {i}"
-            );
+        for (i, (&code, &force)) in s.codes.iter().zip(&f).enumerate() {
+            assert!((p.force_n(i, f64::from(code)) - force).abs() < 1e-5, "channel {i}");
         }
         // a contact moved towards sensor 0 (y = +10) puts more of the load there
         let fwd = Pose {

@@ -280,14 +280,11 @@ mod tests {
         let st = r.status(1_000_000);
         let mut kinds = Vec::new();
         let stats = parse_all(&st, |p| {
-            kinds.push((p.packet_type, Status::decode(p.payload).unwrap()))
+            kinds.push((p.packet_type, Status::decode(p.payload).unwrap()));
         });
         assert_eq!(stats.damage_events(), 0);
         assert_eq!(kinds[0].1.frames_forwarded, 1);
-        assert_eq!(
-            kinds[0].1.radio_ok + kinds[0].1.radio_crc_fail <= 2 * 240,
-            true
-        );
+        assert!(kinds[0].1.radio_ok + kinds[0].1.radio_crc_fail <= 2 * 240);
         let old = Receiver::new(ReceiverConfig::simulated(true), Preset::Bench.radio(), 1);
         assert!(old.is_streaming(), "older firmware streams from power-up");
     }

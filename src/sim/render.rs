@@ -29,6 +29,14 @@ use crate::profile::{ControlPointId, MarkerShape, Profile};
 use crate::protocol::frame::FORCE_ROWS;
 use crate::protocol::rgb565::pack_rgb8;
 
+/// Marks a pixel or corner with no ray (outside the image circle); a unit vector
+/// never has `z = −2`.
+const NO_RAY: [f32; 3] = [0.0, 0.0, -2.0];
+
+fn has_ray(r: &[f32; 3]) -> bool {
+    r[2] > -1.5
+}
+
 const LABEL_INVALID: u8 = 255;
 const LABEL_MISS: u8 = 0;
 const LABEL_NOTCH: u8 = 1;
@@ -216,7 +224,7 @@ pub struct Renderer {
     markers: Vec<Marker>,
     width: usize,
     height: usize,
-    /// unit ray per pixel centre; `[0; 3]` outside the image circle
+    /// unit ray per pixel centre; [`NO_RAY`] outside the image circle
     centre_rays: Vec<[f32; 3]>,
     /// unit ray per pixel corner, `(width + 1) × (height + 1)`, at `(i − ½, j − ½)`
     corner_rays: Vec<[f32; 3]>,
@@ -242,7 +250,7 @@ impl Renderer {
                 Some(d) if d.z.clamp(-1.0, 1.0).acos() < circle => {
                     [d.x as f32, d.y as f32, d.z as f32]
                 }
-                _ => [0.0; 3],
+                _ => NO_RAY,
             }
         };
         let mut centre_rays = Vec::with_capacity(w * h);
@@ -270,7 +278,7 @@ impl Renderer {
             .iter()
             .enumerate()
             .map(|(i, r)| {
-                if r[2] == 0.0 && r[0] == 0.0 && r[1] == 0.0 {
+                if !has_ray(r) {
                     return 0.0;
                 }
                 let off_axis = f64::from(r[2]).clamp(-1.0, 1.0).acos() / circle;
@@ -479,7 +487,7 @@ impl Renderer {
         intensity.fill(0.0);
         for i in FORCE_ROWS * w..w * h {
             let r = self.centre_rays[i];
-            if r == [0.0; 3] {
+            if !has_ray(&r) {
                 continue;
             }
             let smp = self.cast(&scene, [f64::from(r[0]), f64::from(r[1]), f64::from(r[2])]);
@@ -534,7 +542,7 @@ impl Renderer {
                     self.corner_rays[(v + 1) * (w + 1) + u],
                     self.corner_rays[(v + 1) * (w + 1) + u + 1],
                 ];
-                if !needs || corners.contains(&[0.0; 3]) {
+                if !needs || !corners.iter().all(has_ray) {
                     if let (Some(cov), true) = (coverage.as_deref_mut(), label >= LABEL_MARKER) {
                         cov[usize::from(label - LABEL_MARKER)]
                             .pixels
@@ -599,7 +607,7 @@ impl Renderer {
         let read_var = ap.noise_sigma * ap.noise_sigma;
         for i in FORCE_ROWS * w..w * h {
             let out = &mut pixels[2 * i..2 * i + 2];
-            if self.gain[i] == 0.0 {
+            if self.gain[i] <= 0.0 {
                 out.fill(0);
                 continue;
             }
