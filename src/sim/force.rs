@@ -178,7 +178,10 @@ mod tests {
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
         let s = m.sample(7, loads, &pose, &mut rng);
         for (i, (&code, &force)) in s.codes.iter().zip(&f).enumerate() {
-            assert!((p.force_n(i, f64::from(code)) - force).abs() < 1e-5, "channel {i}");
+            assert!(
+                (p.force_n(i, f64::from(code)) - force).abs() < 1e-5,
+                "channel {i}"
+            );
         }
         // a contact moved towards sensor 0 (y = +10) puts more of the load there
         let fwd = Pose {

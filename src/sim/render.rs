@@ -404,7 +404,7 @@ impl Renderer {
             label: LABEL_MISS,
             x: f64::NAN,
             s: f64::NAN,
-            intensity: self.appearance.shell_level,
+            intensity: self.appearance.shell_level * self.appearance.exposure,
         };
         if a <= 0.0 || disc < 0.0 {
             return miss;
@@ -430,7 +430,7 @@ impl Renderer {
                 label: LABEL_NOTCH,
                 x: p.x,
                 s,
-                intensity: self.appearance.notch_level,
+                intensity: self.appearance.notch_level * self.appearance.exposure,
             };
         }
         let len = d_f.norm();

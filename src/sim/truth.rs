@@ -6,7 +6,9 @@
 //! `d` from the condylar axis. For a platform setting (`φ = 0`, `t = [tx, 0, 37]`)
 //! that is the spec's `|α − θ| < acos(R / 37 mm)`; for any other pose it is the same
 //! geometry (a tangent from the lens to the cylinder). A pair is *shown whole* when
-//! both its markers face the camera, and every point of both outlines projects
+//! both its markers face the camera — the centre by that test, and every point of
+//! the printed outline too, so no marker is cut by the horizon — and every point of
+//! both outlines projects
 //! inside the lens's image circle and inside the image proper (rows 4 and up, with
 //! a margin of one pixel from the image edge).
 
@@ -28,8 +30,10 @@ pub struct PointTruth {
     pub position_c: Vector3<f64>,
     /// its projection with the camera model, px (`None` behind the lens)
     pub pixel: Option<Vector2<f64>>,
-    /// it faces the camera (`|α − α_c| < acos(R / d)`)
+    /// its centre faces the camera (`|α − α_c| < acos(R / d)`, the spec's test)
     pub facing: bool,
+    /// every point of its marker faces the camera (none is over the horizon)
+    pub fully_facing: bool,
     /// its whole marker outline lies inside the image circle and the image proper
     pub in_image: bool,
     /// angle between the surface normal and the line of sight, degrees
@@ -110,10 +114,17 @@ pub fn ground_truth_with_circle(
                 da -= std::f64::consts::TAU;
             }
             let facing = da.abs() < half_angle;
-            let in_image = inside(&position_c)
-                && m.outline(12)
+            let outline: Vec<Vector3<f64>> = m
+                .outline(12)
+                .iter()
+                .map(|&(x, s)| on_surface(x, s))
+                .collect();
+            let in_image =
+                inside(&position_c) && outline.iter().all(|p| inside(&pose.femoral_to_spacer(p)));
+            let fully_facing = facing
+                && outline
                     .iter()
-                    .all(|&(x, s)| inside(&pose.femoral_to_spacer(&on_surface(x, s))));
+                    .all(|p| Vector3::new(0.0, p.y, p.z).dot(&(lens_f - p)) > 0.0);
             let normal_f = Vector3::new(0.0, cp.position_f.y, cp.position_f.z) / r;
             let to_lens = (lens_f - cp.position_f).normalize();
             let obliquity_deg = normal_f.dot(&to_lens).clamp(-1.0, 1.0).acos().to_degrees();
@@ -122,6 +133,7 @@ pub fn ground_truth_with_circle(
                 position_c,
                 pixel: camera.project(&position_c),
                 facing,
+                fully_facing,
                 in_image,
                 obliquity_deg,
             }
@@ -131,7 +143,7 @@ pub fn ground_truth_with_circle(
     pairs.sort_unstable();
     pairs.retain(|&n| {
         let mut both = points.iter().filter(|p| p.id.pair == n);
-        both.clone().count() == 2 && both.all(|p| p.facing && p.in_image)
+        both.clone().count() == 2 && both.all(|p| p.fully_facing && p.in_image)
     });
     GroundTruth {
         points,
