@@ -18,5 +18,6 @@ pub mod pipeline;
 pub mod profile;
 pub mod protocol;
 pub mod report;
+pub mod sim;
 pub mod stats;
 pub mod sweep;

@@ -10,6 +10,7 @@ mod profile;
 mod record;
 mod replay;
 mod report;
+mod sim;
 
 use std::process::ExitCode;
 
@@ -40,6 +41,8 @@ pub enum Command {
     Devices(devices::DevicesArgs),
     /// Plots (PNG) from the logs in DIR: errors per setting, imbalance, trajectory, heat maps.
     Report(report::ReportArgs),
+    /// Simulate the spacer, receiver and test platform: write a capture or serve live.
+    Sim(Box<sim::SimArgs>),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -54,6 +57,7 @@ pub fn main() -> ExitCode {
         Command::Record(a) => record::run(&a),
         Command::Devices(a) => devices::run(&a),
         Command::Report(a) => report::run(&a),
+        Command::Sim(a) => sim::run(&a),
     };
     match result {
         Ok(code) => code,
