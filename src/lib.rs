@@ -18,6 +18,7 @@ pub mod pipeline;
 pub mod profile;
 pub mod protocol;
 pub mod report;
+pub mod session;
 pub mod sim;
 pub mod stats;
 pub mod sweep;

@@ -23,22 +23,19 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::analysis::{Analyzer, Event, FrameRecord, LinkStats, SweepSummary};
-use crate::capture::{CaptureWriter, Compression};
+use crate::analysis::{FrameRecord, LinkStats, SweepSummary};
+use crate::capture::Compression;
 use crate::link::{Connector, LinkState};
 use crate::profile::Profile;
-use crate::protocol::{Annotation, Info, PacketType, StreamParser, packet};
-use crate::report::Logs;
+use crate::protocol::{Annotation, Info, PacketType, packet};
+use crate::session::Session;
 
 /// Why the live path could not start or went wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// The capture could not be written.
+    /// The capture or a log could not be written.
     #[error(transparent)]
-    Capture(#[from] crate::capture::Error),
-    /// A log could not be written.
-    #[error(transparent)]
-    Report(#[from] crate::report::Error),
+    Session(#[from] crate::session::Error),
     /// The async runtime could not start.
     #[error("async runtime: {0}")]
     Runtime(std::io::Error),
@@ -314,34 +311,20 @@ fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
 }
 
 struct Processor {
-    parser: StreamParser,
-    analyzer: Analyzer,
-    writer: Option<CaptureWriter>,
-    logs: Option<Logs>,
-    pending_annotations: Vec<Annotation>,
+    session: Session,
     snap: Snapshot,
 }
 
 impl Processor {
     fn new(options: &LiveOptions, snap: Snapshot) -> Result<Self> {
-        let writer = match &options.record {
-            Some((path, compression)) => {
-                Some(CaptureWriter::create(path, *compression, options.append)?)
-            }
-            None => None,
-        };
-        let logs = match &options.log_dir {
-            Some(dir) => Some(Logs::create(dir, options.append)?),
-            None => None,
-        };
-        Ok(Self {
-            parser: StreamParser::new(),
-            analyzer: crate::pipeline::analyzer(options.profile.clone()),
-            writer,
-            logs,
-            pending_annotations: Vec::new(),
-            snap,
-        })
+        let record = options.record.as_ref().map(|(p, c)| (p.as_path(), *c));
+        let session = Session::new(
+            options.profile.clone(),
+            record,
+            options.log_dir.as_deref(),
+            options.append,
+        )?;
+        Ok(Self { session, snap })
     }
 
     fn run(
@@ -362,12 +345,7 @@ impl Processor {
                     }
                     self.snap.link_state = s;
                 }
-                LinkEvent::Annotate(a) => {
-                    if let Some(w) = self.writer.as_mut() {
-                        w.annotate(&a);
-                    }
-                    self.pending_annotations.push(a);
-                }
+                LinkEvent::Annotate(a) => self.session.annotate(a),
             }
             out.send_replace(Arc::new(self.snap.clone()));
         }
@@ -375,65 +353,25 @@ impl Processor {
     }
 
     fn bytes(&mut self, data: &[u8], host_time_us: u64, read_at: Instant) -> Result<()> {
-        if let Some(w) = self.writer.as_mut() {
-            w.received_at(data, Some(host_time_us))?;
-            self.snap.recorded_bytes = w.written();
-        }
-        let mut error = None;
-        let Self {
-            parser,
-            analyzer,
-            logs,
-            pending_annotations,
-            snap,
-            ..
-        } = self;
-        parser.feed(data, |raw| {
-            // annotations land before the next packet, exactly where the capture has them
-            for a in pending_annotations.drain(..) {
-                let mut bytes = Vec::new();
-                if a.encode(&mut bytes).is_ok() {
-                    crate::protocol::parser::parse_all(&bytes, |p| {
-                        analyzer.packet(&p, None);
-                    });
-                }
-            }
-            let event = analyzer.packet(&raw, Some(host_time_us));
-            let finished = analyzer.drain_finished_settings();
-            if let Some(logs) = logs.as_mut() {
-                if let Err(e) = logs.settings(&finished) {
-                    error.get_or_insert(e);
-                }
-            }
-            if let Event::Frame(record) = event {
-                if let Some(logs) = logs.as_mut() {
-                    if let Err(e) = logs.frame(&record) {
-                        error.get_or_insert(e);
-                    }
-                }
-                snap.frames += 1;
-                snap.last_frame = Some(Arc::new(*record));
-                snap.last_frame_read_at = Some(read_at);
-            }
-        });
-        self.snap.link = self.analyzer.link.clone();
-        self.snap.link.parse = *self.parser.stats();
-        self.snap.summary = self.analyzer.summary.clone();
-        self.snap.info.clone_from(&self.analyzer.info);
-        match error {
-            Some(e) => Err(e.into()),
-            None => Ok(()),
-        }
+        let snap = &mut self.snap;
+        self.session.bytes(data, Some(host_time_us), |record| {
+            snap.frames += 1;
+            snap.last_frame = Some(Arc::new(record.clone()));
+            snap.last_frame_read_at = Some(read_at);
+        })?;
+        let a = self.session.analyzer();
+        self.snap.link = a.link.clone();
+        self.snap.summary = a.summary.clone();
+        self.snap.info.clone_from(&a.info);
+        self.snap.recorded_bytes = self.session.recorded_bytes();
+        Ok(())
     }
 
     fn finish(mut self) -> Result<Snapshot> {
-        if let Some(w) = self.writer.take() {
-            self.snap.recorded_bytes = w.finish()?;
-        }
-        if let Some(logs) = self.logs.as_mut() {
-            logs.settings(&self.analyzer.finish())?;
-            logs.summary(&self.analyzer.summary)?;
-        }
+        let (analyzer, recorded) = self.session.finish()?;
+        self.snap.recorded_bytes = recorded;
+        self.snap.link = analyzer.link.clone();
+        self.snap.summary = analyzer.summary.clone();
         Ok(self.snap)
     }
 }

@@ -7,10 +7,10 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 
-use crate::analysis::{Event, FrameStatus};
+use crate::analysis::FrameStatus;
 use crate::capture::CaptureReader;
 use crate::profile::Profile;
-use crate::report::Logs;
+use crate::session::Session;
 
 /// Arguments of `replay`.
 #[derive(Debug, Args)]
@@ -31,38 +31,33 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let reader = CaptureReader::open(&args.capture)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("output directory {:?}", args.out))?;
-    let mut logs = Logs::create(&args.out, false)?;
-    let mut analyzer = crate::pipeline::analyzer(profile);
+    let mut session = Session::new(profile, None, Some(&args.out), false)?;
     let progress = std::io::stderr().is_terminal().then(|| {
         let bar = indicatif::ProgressBar::new_spinner();
         bar.set_message("replaying");
         bar
     });
     let mut counts = [0u64; 3];
+    let mut frames = 0u64;
     let mut write_error = None;
     let report = reader.for_each(|raw| {
-        let event = analyzer.packet(&raw, None);
-        let finished = analyzer.drain_finished_settings();
-        if write_error.is_none() {
-            if let Err(e) = logs.settings(&finished) {
-                write_error = Some(e);
-            }
+        if write_error.is_some() {
+            return;
         }
-        if let Event::Frame(record) = event {
+        let result = session.packet(&raw, |record| {
+            frames += 1;
             counts[match record.status() {
                 FrameStatus::Ok => 0,
                 FrameStatus::NoPose => 1,
                 FrameStatus::BadFrame => 2,
             }] += 1;
-            if write_error.is_none() {
-                if let Err(e) = logs.frame(&record) {
-                    write_error = Some(e);
-                }
-            }
             if let Some(bar) = &progress {
-                bar.set_message(format!("{} frames", logs.frames.rows()));
+                bar.set_message(format!("{frames} frames"));
                 bar.tick();
             }
+        });
+        if let Err(e) = result {
+            write_error = Some(e);
         }
     })?;
     if let Some(e) = write_error {
@@ -71,9 +66,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     if let Some(bar) = progress {
         bar.finish_and_clear();
     }
-    analyzer.link.parse = report.parse;
-    logs.settings(&analyzer.finish())?;
-    logs.summary(&analyzer.summary)?;
+    let (analyzer, _) = session.finish()?;
     let p = &report.parse;
     let mut damage = format!(
         "{} damage events ({} bad crc, {} bad flags, {} too long, {} unknown type, {} short payload, {} truncated), {} garbage bytes",
@@ -95,7 +88,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     println!(
         "replayed {:?}: {} frames (ok {}, no_pose {}, bad_frame {}), {} force blocks rejected, {}; wrote {:?}",
         args.capture,
-        logs.frames.rows(),
+        frames,
         counts[0],
         counts[1],
         counts[2],

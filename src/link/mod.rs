@@ -10,6 +10,7 @@
 
 pub mod devices;
 pub mod serial;
+pub mod sim_source;
 pub mod usb;
 
 use std::io;
