@@ -121,6 +121,11 @@ impl Session {
         )
     }
 
+    /// The analyzer, to adjust before the first packet.
+    pub fn analyzer_mut(&mut self) -> &mut Analyzer {
+        &mut self.analyzer
+    }
+
     /// The analyzer's state (link statistics, summary, receiver identity).
     #[must_use]
     pub fn analyzer(&self) -> &Analyzer {

@@ -31,6 +31,11 @@ pub struct BySetting {
 }
 
 impl BySetting {
+    /// Numbers the next setting `index` (a resumed sweep continues its numbering).
+    pub fn continue_from(&mut self, index: u64) {
+        self.next_index = index;
+    }
+
     /// A new annotation: finishes the setting in force, if any.
     pub fn on_truth(&mut self, truth: &GroundTruth) -> Option<SettingRow> {
         let done = self.current.take();

@@ -337,6 +337,11 @@ impl Analyzer {
         }
     }
 
+    /// Numbers the settings from `index` on (a resumed sweep continues its numbering).
+    pub fn continue_settings_from(&mut self, index: u64) {
+        self.by_setting.continue_from(index);
+    }
+
     /// Settings finished since the last call (a new annotation ended them), in order.
     pub fn drain_finished_settings(&mut self) -> Vec<SettingRow> {
         std::mem::take(&mut self.finished_settings)

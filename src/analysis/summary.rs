@@ -100,7 +100,8 @@ impl SweepSummary {
         &self.errors[q as usize]
     }
 
-    pub(super) fn on_frame(&mut self, r: &FrameRecord, seated_height_mm: f64) {
+    /// Adds one frame (it counts only under a `setting`).
+    pub fn on_frame(&mut self, r: &FrameRecord, seated_height_mm: f64) {
         let setting = match &r.truth {
             GroundTruth::Setting(s) => s,
             GroundTruth::Moving(_) => {

@@ -11,6 +11,7 @@ mod record;
 mod replay;
 mod report;
 mod sim;
+mod sweep;
 
 use std::process::ExitCode;
 
@@ -43,6 +44,8 @@ pub enum Command {
     Report(report::ReportArgs),
     /// Simulate the spacer, receiver and test platform: write a capture or serve live.
     Sim(Box<sim::SimArgs>),
+    /// Run a bench sweep (against the simulator with --simulate); resumes in --out.
+    Sweep(Box<sweep::SweepArgs>),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -58,6 +61,7 @@ pub fn main() -> ExitCode {
         Command::Devices(a) => devices::run(&a),
         Command::Report(a) => report::run(&a),
         Command::Sim(a) => sim::run(&a),
+        Command::Sweep(a) => sweep::run(&a),
     };
     match result {
         Ok(code) => code,

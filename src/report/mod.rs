@@ -6,6 +6,7 @@
 //! 6 places; angles in degrees, lengths in millimetres, forces in newtons.
 
 pub mod plots;
+pub mod resume;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};

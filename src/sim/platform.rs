@@ -212,7 +212,8 @@ pub struct Platform {
     annotations: Vec<Annotation>,
 }
 
-fn setting_label(s: &SettingSpec) -> String {
+/// The label the platform writes for a setting, e.g. `p30 y-5 t10`.
+pub fn setting_label(s: &SettingSpec) -> String {
     format!("p{} y{} t{}", s.pitch_deg, s.yaw_deg, s.tx_mm)
 }
 

@@ -1,0 +1,289 @@
+//! `kneebench sweep`: the bench sweep, end to end.
+//!
+//! `--simulate` runs the plan against the built-in simulator (spacer, receiver and
+//! test platform) unattended, as fast as the machine allows; otherwise the console
+//! streams from a receiver while a platform driver (`--platform manual` for the
+//! engineer at the bench, `--platform stage:PORT` for a motorised stage) sets each
+//! setting and reads its scales. Either way every setting gets a `moving` annotation
+//! while the platform moves and a `setting` one with the values read, and K frames are
+//! taken under it. Logs go to `--out DIR` (frames.csv, by_setting.csv, summary.csv),
+//! flushed row by row; running the same command again resumes where it stopped.
+
+use std::collections::HashSet;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::Args;
+
+use super::link_args::{Choice, LinkArgs};
+use crate::capture::Compression;
+use crate::live::{Live, LiveOptions};
+use crate::profile::Profile;
+use crate::protocol::Annotation;
+use crate::report::{resume, write_summary};
+use crate::session::Session;
+use crate::sim::{Emitted, Preset, SimConfig, Simulator};
+use crate::sweep::stage::{ManualPlatform, PlatformDriver, Reading, StagePlatform};
+use crate::sweep::{SweepPlan, finished_labels};
+
+/// Arguments of `sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Run against the built-in simulator (device, receiver and platform).
+    #[arg(long)]
+    pub simulate: bool,
+    /// Plan file (CSV or TOML); the profile's grid when absent.
+    #[arg(long)]
+    pub plan: Option<PathBuf>,
+    /// Frames taken per setting after settling.
+    #[arg(long, short = 'k', default_value_t = 4)]
+    pub frames_per_setting: u32,
+    /// Output directory for the logs; an existing one is resumed.
+    #[arg(long, env = "KNEEBENCH_OUT")]
+    pub out: PathBuf,
+    /// Also record the stream to this capture (appended on resume).
+    #[arg(long)]
+    pub capture: Option<PathBuf>,
+    /// Device profile (a path, or a name under profiles/).
+    #[arg(long, env = "KNEEBENCH_PROFILE", default_value = "reference")]
+    pub profile: String,
+    /// Simulator preset (`clean`, `bench`, `harsh`).
+    #[arg(long, default_value = "bench")]
+    pub preset: String,
+    /// Simulator resolution (240 or 480).
+    #[arg(long, default_value_t = 240)]
+    pub resolution: u32,
+    /// Simulator seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Platform driver with a real receiver: `manual` or `stage:PORT`.
+    #[arg(long, default_value = "manual")]
+    pub platform: String,
+    /// The receiver, without --simulate.
+    #[command(flatten)]
+    pub link: LinkArgs,
+}
+
+/// Runs the sweep.
+pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
+    let profile = Profile::find(&args.profile)?;
+    let plan = match &args.plan {
+        Some(p) => SweepPlan::load(p)?,
+        None => SweepPlan::grid(&profile),
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("output directory {:?}", args.out))?;
+    let by_setting = args.out.join("by_setting.csv");
+    resume::drop_torn_tail(&by_setting)?;
+    let done = finished_labels(&by_setting)?;
+    let frames_csv = args.out.join("frames.csv");
+    let kept = resume::truncate_frames(&frames_csv, &done)?;
+    let resuming = frames_csv.exists() || by_setting.exists();
+    let start = Instant::now();
+    let taken = if args.simulate {
+        simulate(args, &profile, &plan, &done, resuming)?
+    } else {
+        live(args, &profile, &plan, &done, resuming)?
+    };
+    let summary = resume::summary_from_frames(&frames_csv, profile.platform.seated_height_mm)?;
+    write_summary(&args.out.join("summary.csv"), &summary)?;
+    let pitch = summary.get(crate::analysis::Quantity::Pitch).summary();
+    println!(
+        "sweep {:?}: {} settings ({} done before, {} frames kept), {} frames now, {} without pose, max |pitch error| {}, in {:.1} s",
+        args.out,
+        plan.settings.len(),
+        done.len(),
+        kept,
+        taken,
+        summary.no_pose,
+        pitch.map_or_else(|| "-".to_owned(), |p| format!("{:.3}°", p.max_abs)),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn progress_bar(len: usize, done: usize) -> Option<indicatif::ProgressBar> {
+    std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(len as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} settings {msg} ({eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_position(done as u64);
+        bar
+    })
+}
+
+/// The simulated sweep. The simulator always runs the whole plan from its start, so
+/// the frames of every setting are the same whether a sweep ran straight through or
+/// was resumed; only the part from the first unfinished setting on is processed.
+fn simulate(
+    args: &SweepArgs,
+    profile: &Profile,
+    plan: &SweepPlan,
+    done: &HashSet<String>,
+    resuming: bool,
+) -> anyhow::Result<u64> {
+    let preset: Preset = args.preset.parse().map_err(anyhow::Error::msg)?;
+    let list: Vec<(f64, f64, f64)> = plan
+        .settings
+        .iter()
+        .map(|s| (s.pitch_deg, s.yaw_deg, s.tx_mm))
+        .collect();
+    let config = SimConfig {
+        preset,
+        resolution: args.resolution,
+        fps: if args.resolution >= 480 { 3.0 } else { 8.0 },
+        seed: args.seed,
+        plan: crate::sim::platform::Plan::settings(&list),
+        frames_per_setting: args.frames_per_setting,
+        ..SimConfig::default()
+    };
+    let mut sim = Simulator::new(profile, &config)?;
+    let record = args
+        .capture
+        .as_ref()
+        .map(|p| (p.as_path(), Compression::for_path(p)));
+    let mut session = Session::new(profile.clone(), record, Some(&args.out), resuming)?;
+    session
+        .analyzer_mut()
+        .continue_settings_from(done.len() as u64);
+    let bar = progress_bar(plan.settings.len(), done.len());
+    // index of the first unfinished setting: processing starts at the moving stretch
+    // before it (or at the very start)
+    let first = plan
+        .settings
+        .iter()
+        .position(|s| !done.contains(&sim_label(s)))
+        .unwrap_or(plan.settings.len());
+    let mut settings_seen = 0usize;
+    let mut processing = first == 0;
+    let mut frames = 0u64;
+    let mut host_time = None;
+    let mut out = Vec::new();
+    while !sim.finished() {
+        sim.step(&mut out);
+        for e in out.drain(..) {
+            match e {
+                Emitted::HostTime(t) => host_time = Some(t),
+                Emitted::Annotation(a) => {
+                    // the stretch of the first unfinished setting begins with the move
+                    // to it, or with the setting itself when nothing moves before it
+                    if !processing && settings_seen == first {
+                        processing = true;
+                    }
+                    if let Annotation::Setting(_) = a {
+                        settings_seen += 1;
+                        if let Some(bar) = &bar {
+                            bar.set_position(settings_seen.max(done.len()) as u64);
+                        }
+                    }
+                    if processing {
+                        session.annotate(a);
+                    }
+                }
+                Emitted::Receiver(bytes) => {
+                    let t = host_time.take();
+                    if processing {
+                        session.bytes(&bytes, t, |_| frames += 1)?;
+                    }
+                }
+            }
+        }
+    }
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    session.finish()?;
+    Ok(frames)
+}
+
+/// The label the simulated platform gives a setting.
+fn sim_label(s: &crate::sweep::PlannedSetting) -> String {
+    crate::sim::platform::setting_label(&crate::sim::platform::SettingSpec {
+        pitch_deg: s.pitch_deg,
+        yaw_deg: s.yaw_deg,
+        tx_mm: s.tx_mm,
+        loads: None,
+    })
+}
+
+/// The sweep with a real receiver and a platform driver.
+fn live(
+    args: &SweepArgs,
+    profile: &Profile,
+    plan: &SweepPlan,
+    done: &HashSet<String>,
+    resuming: bool,
+) -> anyhow::Result<u64> {
+    let connector = match args.link.choose()? {
+        Choice::Connector(c) => c,
+        Choice::None => bail!("no receiver found: give --port or --usb, or --simulate"),
+        Choice::Several(list) => bail!(
+            "several receivers ({}): choose one with --port or --usb",
+            list.join(", ")
+        ),
+    };
+    let mut driver: Box<dyn PlatformDriver> = match args.platform.split_once(':') {
+        None if args.platform == "manual" => Box::new(ManualPlatform::new(
+            std::io::stdin().lock(),
+            std::io::stderr(),
+        )),
+        Some(("stage", port)) => {
+            let p = serialport::new(port, 115_200)
+                .timeout(Duration::from_millis(100))
+                .open()
+                .with_context(|| format!("stage port {port:?}"))?;
+            Box::new(StagePlatform::new(p))
+        }
+        _ => bail!(
+            "platform {:?}: expected manual or stage:PORT",
+            args.platform
+        ),
+    };
+    let mut options = LiveOptions::new(profile.clone());
+    options.log_dir = Some(args.out.clone());
+    options.append = resuming;
+    options.record = args
+        .capture
+        .as_ref()
+        .map(|p| (p.clone(), Compression::for_path(p)));
+    let live = Live::start(connector, options)?;
+    let mut taken = 0;
+    for planned in plan.remaining(done) {
+        live.annotate(Annotation::Moving {
+            label: Some("platform moving".into()),
+        });
+        let reading = driver.set(&planned)?;
+        let values = match reading {
+            Reading::Values(v) => v,
+            Reading::Skip => continue,
+            Reading::Abort => break,
+        };
+        let before = live.snapshot().summary.frames_under_settings;
+        let mut setting = values.to_setting();
+        setting.label = Some(planned.label());
+        live.annotate(Annotation::Setting(setting));
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while live.snapshot().summary.frames_under_settings
+            < before + u64::from(args.frames_per_setting)
+        {
+            if Instant::now() > deadline {
+                bail!(
+                    "no frames from the receiver for 60 s at setting {:?}",
+                    planned.label()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        taken += u64::from(args.frames_per_setting);
+    }
+    live.annotate(Annotation::Moving {
+        label: Some("sweep finished".into()),
+    });
+    live.stop()?;
+    Ok(taken)
+}

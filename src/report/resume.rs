@@ -1,0 +1,177 @@
+//! Resuming a sweep from its logs: which settings are finished, cutting `frames.csv`
+//! back to the end of the last finished setting (the rows of a setting cut short are
+//! taken again), and the summary recomputed from `frames.csv` itself, so a resumed
+//! sweep and one run straight through end with the same logs.
+
+use std::collections::HashSet;
+use std::path::Path;
+
+use crate::analysis::{Forces, FrameRecord, GroundTruth, PoseOutcome, PoseRecord, SweepSummary};
+use crate::protocol::{FrameHeader, Setting};
+
+use super::{Error, Result};
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+    move |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+fn csv_err(path: &Path) -> impl Fn(csv::Error) -> Error + '_ {
+    move |e| Error::Io {
+        path: path.to_owned(),
+        source: std::io::Error::other(e),
+    }
+}
+
+/// Cuts `frames.csv` just after the last row taken under one of the `finished` setting
+/// labels (a torn last line goes too). Returns the rows kept.
+pub fn truncate_frames(frames_csv: &Path, finished: &HashSet<String>) -> Result<u64> {
+    if !frames_csv.exists() {
+        return Ok(0);
+    }
+    let mut rdr = csv::Reader::from_path(frames_csv).map_err(csv_err(frames_csv))?;
+    let headers = rdr.headers().map_err(csv_err(frames_csv))?.clone();
+    let col = |n: &str| headers.iter().position(|h| h == n);
+    let (Some(kind), Some(label)) = (col("gt_kind"), col("gt_label")) else {
+        return Err(io(frames_csv)(std::io::Error::other(
+            "not a frames.csv: no gt_kind or gt_label column",
+        )));
+    };
+    let mut keep_end = rdr.position().byte();
+    let mut kept = 0;
+    let mut rows = 0;
+    let mut rec = csv::StringRecord::new();
+    loop {
+        match rdr.read_record(&mut rec) {
+            Ok(true) => {}
+            Ok(false) | Err(_) => break,
+        }
+        if rec.len() != headers.len() {
+            break; // torn
+        }
+        rows += 1;
+        if &rec[kind] == "setting" && finished.contains(&rec[label]) {
+            keep_end = rdr.position().byte();
+            kept = rows;
+        }
+    }
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(frames_csv)
+        .map_err(io(frames_csv))?;
+    f.set_len(keep_end).map_err(io(frames_csv))?;
+    f.sync_all().map_err(io(frames_csv))?;
+    Ok(kept)
+}
+
+/// Cuts a torn last line off a CSV log (a crash in the middle of a write).
+pub fn drop_torn_tail(path: &Path) -> Result<()> {
+    let Ok(bytes) = std::fs::read(path) else {
+        return Ok(());
+    };
+    if bytes.is_empty() || bytes.ends_with(b"\n") {
+        return Ok(());
+    }
+    let end = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(io(path))?;
+    f.set_len(end as u64).map_err(io(path))
+}
+
+/// The records `frames.csv` holds, as far as the statistics need them.
+pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
+    let mut rdr = csv::Reader::from_path(frames_csv).map_err(csv_err(frames_csv))?;
+    let headers = rdr.headers().map_err(csv_err(frames_csv))?.clone();
+    let col = |n: &str| headers.iter().position(|h| h == n);
+    let cols: Vec<Option<usize>> = [
+        "frame_seq",
+        "status",
+        "pitch_deg",
+        "yaw_deg",
+        "roll_deg",
+        "tx_mm",
+        "ty_mm",
+        "tz_mm",
+        "medial_n",
+        "lateral_n",
+        "gt_kind",
+        "gt_label",
+        "gt_pitch_deg",
+        "gt_yaw_deg",
+        "gt_tx_mm",
+        "gt_medial_n",
+        "gt_lateral_n",
+    ]
+    .iter()
+    .map(|n| col(n))
+    .collect();
+    let mut out = Vec::new();
+    for rec in rdr.records() {
+        let Ok(rec) = rec else { break };
+        let s = |i: usize| cols[i].and_then(|c| rec.get(c)).unwrap_or("");
+        let f = |i: usize| s(i).parse::<f64>().ok();
+        let outcome = if s(1) == "ok" {
+            PoseOutcome::Pose(PoseRecord {
+                pitch_deg: f(2).unwrap_or(f64::NAN),
+                yaw_deg: f(3).unwrap_or(f64::NAN),
+                roll_deg: f(4).unwrap_or(f64::NAN),
+                t_mm: [
+                    f(5).unwrap_or(f64::NAN),
+                    f(6).unwrap_or(f64::NAN),
+                    f(7).unwrap_or(f64::NAN),
+                ],
+                ..PoseRecord::default()
+            })
+        } else {
+            PoseOutcome::NoPose(s(1).to_owned())
+        };
+        let forces = f(8).zip(f(9)).map(|(m, l)| Forces {
+            channel_n: [0.0; 6],
+            medial_n: m,
+            lateral_n: l,
+            samples: 1,
+        });
+        let label = (!s(11).is_empty()).then(|| s(11).to_owned());
+        let truth = match s(10) {
+            "setting" => GroundTruth::Setting(Setting {
+                pitch_deg: f(12),
+                yaw_deg: f(13),
+                tx_mm: f(14),
+                medial_n: f(15),
+                lateral_n: f(16),
+                label,
+                channel_n: None,
+            }),
+            "moving" => GroundTruth::Moving(label),
+            _ => GroundTruth::None,
+        };
+        out.push(FrameRecord {
+            header: FrameHeader {
+                frame_seq: s(0).parse().unwrap_or(0),
+                ..FrameHeader::default()
+            },
+            host_time_us: None,
+            offset: 0,
+            outcome,
+            forces,
+            force_block_error: None,
+            missing_samples: 0,
+            lost_rows: 0,
+            truth,
+        });
+    }
+    Ok(out)
+}
+
+/// The summary of the rows of `frames.csv`.
+pub fn summary_from_frames(frames_csv: &Path, seated_height_mm: f64) -> Result<SweepSummary> {
+    let mut s = SweepSummary::default();
+    for r in records(frames_csv)? {
+        s.on_frame(&r, seated_height_mm);
+    }
+    Ok(s)
+}
