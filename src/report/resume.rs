@@ -27,7 +27,10 @@ fn csv_err(path: &Path) -> impl Fn(csv::Error) -> Error + '_ {
 
 /// Cuts `frames.csv` just after the last row taken under one of the `finished` setting
 /// labels (a torn last line goes too). Returns the rows kept.
-pub fn truncate_frames(frames_csv: &Path, finished: &HashSet<String>) -> Result<u64> {
+pub fn truncate_frames<S: std::hash::BuildHasher>(
+    frames_csv: &Path,
+    finished: &HashSet<String, S>,
+) -> Result<u64> {
     if !frames_csv.exists() {
         return Ok(0);
     }
@@ -43,11 +46,7 @@ pub fn truncate_frames(frames_csv: &Path, finished: &HashSet<String>) -> Result<
     let mut kept = 0;
     let mut rows = 0;
     let mut rec = csv::StringRecord::new();
-    loop {
-        match rdr.read_record(&mut rec) {
-            Ok(true) => {}
-            Ok(false) | Err(_) => break,
-        }
+    while let Ok(true) = rdr.read_record(&mut rec) {
         if rec.len() != headers.len() {
             break; // torn
         }

@@ -213,6 +213,7 @@ pub struct Platform {
 }
 
 /// The label the platform writes for a setting, e.g. `p30 y-5 t10`.
+#[must_use]
 pub fn setting_label(s: &SettingSpec) -> String {
     format!("p{} y{} t{}", s.pitch_deg, s.yaw_deg, s.tx_mm)
 }
