@@ -11,5 +11,6 @@ pub mod camera;
 pub mod capture;
 pub mod cli;
 pub mod geometry;
+pub mod pose;
 pub mod profile;
 pub mod protocol;

@@ -21,6 +21,9 @@ pub struct Profile {
     pub platform: Platform,
     /// the reference sweep grid
     pub sweep: Sweep,
+    /// thresholds of the kinetic trajectory verdict (optional section)
+    #[serde(default)]
+    pub trajectory: TrajectorySection,
 }
 
 /// `[camera]`
@@ -200,4 +203,31 @@ pub struct Sweep {
     pub yaw_deg: GridRange,
     /// mediolateral translation, mm
     pub tx_mm: GridRange,
+}
+
+/// `[trajectory]`: thresholds of the kinetic trajectory checks (paper Section 4.4); every
+/// key is optional.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct TrajectorySection {
+    /// symmetry: largest |x| of the smoothed P allowed (distance from the YOZ plane), mm
+    pub symmetry_max_mm: f64,
+    /// smoothness: largest RMS of P about its local smoothing fit allowed, mm
+    pub smoothness_max_rms_mm: f64,
+    /// samples in the local smoothing fit (odd, ≥ 5)
+    pub smoothing_window: usize,
+    /// smoothness: largest RMS jerk of the smoothed P allowed, mm/s³ (no check if absent)
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jerk_max_mm_s3: Option<f64>,
+}
+
+impl Default for TrajectorySection {
+    fn default() -> Self {
+        Self {
+            symmetry_max_mm: 2.0,
+            smoothness_max_rms_mm: 0.5,
+            smoothing_window: 9,
+            jerk_max_mm_s3: None,
+        }
+    }
 }

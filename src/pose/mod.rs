@@ -1,0 +1,651 @@
+//! The femoral pose per frame from identified control points (the paper's Sections
+//! 4.2–4.4, conventions of `reference-device.md` §1 as in [`crate::geometry`]).
+//!
+//! # Calling it
+//!
+//! ```
+//! use kneebench::pose::{self, ImagePoint, Method, PoseInput};
+//! use kneebench::geometry::Pose;
+//! use kneebench::profile::Profile;
+//!
+//! let profile = Profile::reference();
+//! let camera = profile.camera(240, 240).unwrap();
+//! let truth = Pose::from_setting(30.0, 5.0, 2.0, 37.0);
+//! // what the vision stage would pass: raw (distorted) pixel centres with their 1σ
+//! let points: Vec<ImagePoint> = profile
+//!     .control_points()
+//!     .iter()
+//!     .filter_map(|c| {
+//!         let uv = camera.project(&truth.femoral_to_spacer(&c.position_f))?;
+//!         Some(ImagePoint { id: c.id, uv, sigma_px: 0.3 })
+//!     })
+//!     .collect();
+//! let input = PoseInput { points: &points, camera: &camera, profile: &profile, method: Method::Refined, prior: None };
+//! let solution = pose::solve(&input).unwrap();
+//! assert!((solution.euler.pitch - 30.0).abs() < 1e-6);
+//! ```
+//!
+//! # Methods
+//! - [`Method::PaperP4p`], the paper's instant pose: among the identified points, the two
+//!   whole pairs whose four image points enclose the biggest area are the rectangle of an
+//!   assistant frame A; the coplanar P4P is solved analytically ([`p4p`], equations
+//!   11–26 and Appendix A, with the corrections listed there) on unit rays from
+//!   [`Camera::unproject`], and composed with the known `[R_AF, t_AF]` by equation (10).
+//! - [`Method::Refined`], beyond the paper: Levenberg-Marquardt over all identified points
+//!   on the reprojection error in the camera model ([`refine`]), weighted by each point's
+//!   σ, started from the P4P pose, from its planar mirror (the two-fold ambiguity of a
+//!   planar target: both are kept and the lower `χ²` wins; the frame is flagged when the
+//!   two are close) and from the prior if given.
+//!
+//! Both report the ±1σ of `(θ, ψ, φ, t_x, t_y, t_z)` from `(JᵀWJ)⁻¹` (scaled by the
+//! reduced `χ²` when that exceeds one), the RMS pixel error over all identified points,
+//! and the trajectory point P in C (equation 27). A pose whose RMS error exceeds
+//! [`Limits::max_rms_px_at_240`] (scaled with the image width) is refused with the reason.
+//!
+//! [`trajectory`] holds the kinetic checks (symmetry, smoothness); [`accuracy`] turns
+//! solutions under known settings into the statistics of `reference-device.md` §6.
+
+// Comparisons are written `!(x > 0.0)` on purpose throughout: NaN must fail them.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+pub mod accuracy;
+pub mod p4p;
+pub mod refine;
+pub mod trajectory;
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::camera::Camera;
+use crate::geometry::{EulerDeg, Pose};
+use crate::profile::{ControlPointId, Profile};
+
+/// Why no pose was produced.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// Fewer points than the method needs.
+    #[error("pose: too few control points: {found} identified ({whole_pairs} whole pairs), {need}")]
+    TooFewPoints {
+        /// points given
+        found: usize,
+        /// pairs with both points
+        whole_pairs: usize,
+        /// what is needed
+        need: &'static str,
+    },
+    /// A pixel coordinate is NaN or infinite.
+    #[error("pose: point {id} has non-finite pixel coordinates ({u}, {v})")]
+    NonFinite {
+        /// the point
+        id: ControlPointId,
+        /// given u
+        u: f64,
+        /// given v
+        v: f64,
+    },
+    /// A point's σ is not a positive number.
+    #[error("pose: point {id} has sigma-px '{sigma}', needs a positive finite value")]
+    BadSigma {
+        /// the point
+        id: ControlPointId,
+        /// given σ
+        sigma: f64,
+    },
+    /// The id is not a control point of the profile.
+    #[error("pose: point {id} is not a control point of profile '{profile}'")]
+    UnknownPoint {
+        /// the point
+        id: ControlPointId,
+        /// profile name
+        profile: String,
+    },
+    /// The same id was given twice.
+    #[error("pose: point {id} is given twice")]
+    Duplicate {
+        /// the point
+        id: ControlPointId,
+    },
+    /// The pixel cannot be a ray of the lens (outside its image circle).
+    #[error("pose: point {id} at ({u:.2}, {v:.2}) px is outside the lens's image circle")]
+    OutsideLens {
+        /// the point
+        id: ControlPointId,
+        /// given u
+        u: f64,
+        /// given v
+        v: f64,
+    },
+    /// The points do not determine a pose (collinear, parallel sides, no valid root).
+    #[error("pose: degenerate configuration: {reason}")]
+    Degenerate {
+        /// what was degenerate
+        reason: String,
+    },
+    /// The solved pose puts a control point behind the camera.
+    #[error("pose: point {id} would be behind the camera (z = {z_mm:.3} mm)")]
+    BehindCamera {
+        /// the point
+        id: ControlPointId,
+        /// its depth
+        z_mm: f64,
+    },
+    /// The best pose still does not explain the points.
+    #[error(
+        "pose: implausible residual: rms {rms_px:.3} px over {points} points exceeds {limit_px:.3} px"
+    )]
+    ImplausibleResidual {
+        /// RMS reprojection error
+        rms_px: f64,
+        /// the limit at this resolution
+        limit_px: f64,
+        /// points used
+        points: usize,
+    },
+    /// The refinement found no finite pose from any start.
+    #[error("pose: refinement failed: {reason}")]
+    NoConvergence {
+        /// why
+        reason: String,
+    },
+    /// A trajectory could not be analysed.
+    #[error("pose: trajectory: {reason}")]
+    Trajectory {
+        /// why
+        reason: String,
+    },
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Which solver to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// the paper's analytic coplanar P4P on the biggest rectangle (Section 4.3)
+    PaperP4p,
+    /// Levenberg-Marquardt over all points, started from the P4P
+    #[default]
+    Refined,
+}
+
+/// One identified control point in the image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImagePoint {
+    /// which control point
+    pub id: ControlPointId,
+    /// its centre, raw (distorted) full-frame pixel coordinates
+    pub uv: Vector2<f64>,
+    /// 1σ of each coordinate, px
+    pub sigma_px: f64,
+}
+
+/// Everything one frame's pose needs.
+#[derive(Debug, Clone, Copy)]
+pub struct PoseInput<'a> {
+    /// the identified points
+    pub points: &'a [ImagePoint],
+    /// the camera at the frame's resolution
+    pub camera: &'a Camera,
+    /// the device (control points in F, trajectory point)
+    pub profile: &'a Profile,
+    /// which solver
+    pub method: Method,
+    /// e.g. the previous frame's pose: one more start for the refinement
+    pub prior: Option<&'a Pose>,
+}
+
+/// Acceptance limits of a solution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// largest RMS reprojection error accepted at 240 px width (scaled with the width)
+    pub max_rms_px_at_240: f64,
+    /// the frame is flagged ambiguous when the mirror candidate's `χ²` is within this of
+    /// the best one's
+    pub ambiguity_delta_chi2: f64,
+    /// iterations of the refinement per start
+    pub max_iterations: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        // 3 px at 240²: the vision stage's centroid bias is up to 1.5 px (spec §3); a
+        // wrong pair identity moves points by tens of pixels.
+        Self {
+            max_rms_px_at_240: 3.0,
+            ambiguity_delta_chi2: 4.0,
+            max_iterations: 30,
+        }
+    }
+}
+
+/// A second local minimum kept for the planar two-fold ambiguity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alternative {
+    /// its pose
+    pub pose: Pose,
+    /// its angles
+    pub euler: EulerDeg,
+    /// its whitened `χ²`
+    pub chi2: f64,
+    /// its RMS pixel error
+    pub rms_px: f64,
+}
+
+/// One frame's pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseSolution {
+    /// `[R_CF, t_CF]`
+    pub pose: Pose,
+    /// `θ, ψ, φ` in degrees
+    pub euler: EulerDeg,
+    /// ±1σ of `(θ°, ψ°, φ°, t_x, t_y, t_z mm)`; infinite where not determined
+    pub sigma: [f64; 6],
+    /// the pairs of the points the pose used, ascending
+    pub pairs_used: Vec<u8>,
+    /// RMS reprojection error over all identified points, px
+    pub rms_px: f64,
+    /// whitened `χ²` over all identified points
+    pub chi2: f64,
+    /// the mirror candidate is nearly as good: the pose may be the wrong one of two
+    pub ambiguity_flag: bool,
+    /// the best distinct other candidate, if any
+    pub alternative: Option<Alternative>,
+    /// P in C, mm (equation 27)
+    pub trajectory_point_c: Vector3<f64>,
+    /// the method that produced it
+    pub method: Method,
+    /// the pairs of the rectangle that started it (P4P)
+    pub rectangle: Option<(u8, u8)>,
+}
+
+/// Solves one frame with the default [`Limits`].
+pub fn solve(input: &PoseInput<'_>) -> Result<PoseSolution> {
+    solve_with(input, &Limits::default())
+}
+
+struct Checked {
+    /// per input point, its position in F
+    positions_f: Vec<Vector3<f64>>,
+    /// pairs with both points: (pair, index of L, index of R)
+    whole_pairs: Vec<(u8, usize, usize)>,
+}
+
+fn check(input: &PoseInput<'_>) -> Result<Checked> {
+    let cps = input.profile.control_points();
+    let mut positions_f = Vec::with_capacity(input.points.len());
+    for (i, p) in input.points.iter().enumerate() {
+        if !(p.uv.x.is_finite() && p.uv.y.is_finite()) {
+            return Err(Error::NonFinite {
+                id: p.id,
+                u: p.uv.x,
+                v: p.uv.y,
+            });
+        }
+        if !(p.sigma_px.is_finite() && p.sigma_px > 0.0) {
+            return Err(Error::BadSigma {
+                id: p.id,
+                sigma: p.sigma_px,
+            });
+        }
+        if input.points[..i].iter().any(|o| o.id == p.id) {
+            return Err(Error::Duplicate { id: p.id });
+        }
+        let cp = cps
+            .iter()
+            .find(|c| c.id == p.id)
+            .ok_or_else(|| Error::UnknownPoint {
+                id: p.id,
+                profile: input.profile.name.clone(),
+            })?;
+        positions_f.push(cp.position_f);
+    }
+    let mut whole_pairs = Vec::new();
+    for (i, p) in input.points.iter().enumerate() {
+        if !p.id.right {
+            if let Some(j) = input
+                .points
+                .iter()
+                .position(|o| o.id.pair == p.id.pair && o.id.right)
+            {
+                whole_pairs.push((p.id.pair, i, j));
+            }
+        }
+    }
+    whole_pairs.sort_unstable();
+    Ok(Checked {
+        positions_f,
+        whole_pairs,
+    })
+}
+
+/// The four input indices `C1 = iL, C2 = iR, C3 = jR, C4 = jL` of the two whole pairs
+/// whose image quadrilateral has the biggest area (Section 4.3).
+fn biggest_rectangle(
+    points: &[ImagePoint],
+    whole: &[(u8, usize, usize)],
+) -> Result<((u8, u8), [usize; 4])> {
+    // (area, pairs, corner indices, perimeter)
+    type Candidate = (f64, (u8, u8), [usize; 4], f64);
+    let mut best: Option<Candidate> = None;
+    for (a, &(pi, il, ir)) in whole.iter().enumerate() {
+        for &(pj, jl, jr) in &whole[a + 1..] {
+            let idx = [il, ir, jr, jl];
+            let c: Vec<Vector2<f64>> = idx.iter().map(|&k| points[k].uv).collect();
+            // shoelace
+            let mut twice = 0.0;
+            let mut perimeter = 0.0;
+            for k in 0..4 {
+                let (p, q) = (c[k], c[(k + 1) % 4]);
+                twice += p.x * q.y - q.x * p.y;
+                perimeter += (q - p).norm();
+            }
+            let area = 0.5 * twice.abs();
+            if best.as_ref().is_none_or(|b| area > b.0) {
+                best = Some((area, (pi, pj), idx, perimeter));
+            }
+        }
+    }
+    let (area, pairs, idx, perimeter) = best.ok_or(Error::TooFewPoints {
+        found: points.len(),
+        whole_pairs: whole.len(),
+        need: "the paper's P4P needs two whole pairs",
+    })?;
+    // A square has area / perimeter² = 1/16; a sliver below 1e-3 of that is collinear.
+    if !(area > 1e-3 / 16.0 * perimeter * perimeter && area > 1e-6) {
+        return Err(Error::Degenerate {
+            reason: format!(
+                "the rectangle of pairs {} and {} is collinear in the image (area {area:.3e} px²)",
+                pairs.0, pairs.1
+            ),
+        });
+    }
+    Ok((pairs, idx))
+}
+
+/// The paper's instant pose from the rectangle `idx` (equations 10–26).
+fn paper_p4p(input: &PoseInput<'_>, checked: &Checked, idx: [usize; 4]) -> Result<Pose> {
+    let mut rays = [Vector3::zeros(); 4];
+    let mut corners_f = [Vector3::zeros(); 4];
+    for (k, &i) in idx.iter().enumerate() {
+        let p = &input.points[i];
+        rays[k] = input
+            .camera
+            .unproject(p.uv.x, p.uv.y)
+            .ok_or(Error::OutsideLens {
+                id: p.id,
+                u: p.uv.x,
+                v: p.uv.y,
+            })?;
+        corners_f[k] = checked.positions_f[i];
+    }
+    let side1 = corners_f[1] - corners_f[0];
+    let side2 = corners_f[3] - corners_f[0];
+    let diagonal = corners_f[2] - corners_f[0];
+    let (d1, d2) = (side1.norm(), side2.norm());
+    if !(d1 > 0.0 && d2 > 0.0)
+        || side1.dot(&side2).abs() > 1e-6 * d1 * d2
+        || (diagonal - side1 - side2).norm() > 1e-6 * (d1 + d2)
+    {
+        return Err(Error::Degenerate {
+            reason: "the chosen pairs do not form a rectangle in the profile".into(),
+        });
+    }
+    let corners_c = p4p::solve_rectangle(&rays, d1, d2)?;
+    // (25), (26): the frame A seen from C; the same frame from the profile's geometry
+    let (axes_c, origin_c) = p4p::rectangle_frame(&corners_c)?;
+    let (axes_f, origin_f) = p4p::rectangle_frame(&corners_f)?;
+    let r_ca: Matrix3<f64> = axes_c.transpose(); // (8): C_A = R_CA (C_C − t_CA)
+    let t_ca = origin_c;
+    let r_af = axes_f; // (7): C_F = R_AF (C_A − t_AF)
+    let t_af = -axes_f.transpose() * origin_f;
+    // (10)
+    let pose = Pose {
+        rotation: r_af * r_ca,
+        translation: r_ca.transpose() * t_af + t_ca,
+    };
+    if !(pose.rotation.iter().all(|v| v.is_finite())
+        && pose.translation.iter().all(|v| v.is_finite()))
+    {
+        return Err(Error::Degenerate {
+            reason: "the P4P pose is not finite".into(),
+        });
+    }
+    Ok(pose)
+}
+
+/// The planar mirror of `pose`: the rectangle's plane reflected about the line of sight
+/// to its centre, turning about that centre. For a plane seen under perspective the
+/// reprojection error has a second local minimum near there.
+fn planar_mirror(pose: &Pose, corners_f: &[Vector3<f64>; 4]) -> Option<Pose> {
+    let corners_c = corners_f.map(|c| pose.femoral_to_spacer(&c));
+    let (axes, centre) = p4p::rectangle_frame(&corners_c).ok()?;
+    let n = axes.column(2).into_owned();
+    let sight = centre.try_normalize(1e-12)?;
+    let mirrored = sight * (2.0 * n.dot(&sight)) - n;
+    let axis = n.cross(&mirrored);
+    let angle = axis.norm().atan2(n.dot(&mirrored));
+    let q = nalgebra::Rotation3::from_scaled_axis(axis.try_normalize(1e-12)? * angle).into_inner();
+    // p' = Q (p − centre) + centre with p = R_CFᵀ p_F + t
+    Some(Pose {
+        rotation: pose.rotation * q.transpose(),
+        translation: q * (pose.translation - centre) + centre,
+    })
+}
+
+/// Solves one frame.
+pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
+    let checked = check(input)?;
+    let n = input.points.len();
+    let observations: Vec<refine::Observation> = input
+        .points
+        .iter()
+        .zip(&checked.positions_f)
+        .map(|(p, f)| refine::Observation {
+            position_f: *f,
+            uv: p.uv,
+            sigma_px: p.sigma_px,
+        })
+        .collect();
+    let rectangle = if checked.whole_pairs.len() >= 2
+        || input.method == Method::PaperP4p
+        || input.prior.is_none()
+    {
+        Some(biggest_rectangle(input.points, &checked.whole_pairs)?)
+    } else {
+        None
+    };
+    let p4p_pose = match rectangle {
+        Some((_, idx)) => Some(paper_p4p(input, &checked, idx)?),
+        None => None,
+    };
+    let rect = Rect {
+        rectangle,
+        p4p_pose,
+    };
+    let mut solution = match input.method {
+        Method::PaperP4p => paper_solution(input, &observations, &rect)?,
+        Method::Refined => refined_solution(input, limits, &checked, &observations, &rect)?,
+    };
+    // every identified point must be in front of the camera
+    for (p, f) in input.points.iter().zip(&checked.positions_f) {
+        let z = solution.pose.femoral_to_spacer(f).z;
+        if !(z > 0.0) {
+            return Err(Error::BehindCamera { id: p.id, z_mm: z });
+        }
+    }
+    let limit_px = limits.max_rms_px_at_240 * f64::from(input.camera.width) / 240.0;
+    if !(solution.rms_px <= limit_px) {
+        return Err(Error::ImplausibleResidual {
+            rms_px: solution.rms_px,
+            limit_px,
+            points: n,
+        });
+    }
+    solution.sigma = solution
+        .sigma
+        .map(|s| if s.is_finite() { s } else { f64::INFINITY });
+    Ok(solution)
+}
+
+/// The rectangle chosen and the paper's pose on it.
+struct Rect {
+    rectangle: Option<((u8, u8), [usize; 4])>,
+    p4p_pose: Option<Pose>,
+}
+
+/// [`Method::PaperP4p`]: the analytic pose, with σ from its four points.
+fn paper_solution(
+    input: &PoseInput<'_>,
+    observations: &[refine::Observation],
+    rect: &Rect,
+) -> Result<PoseSolution> {
+    let n = input.points.len();
+    let rectangle = rect.rectangle;
+    let p4p_pose = rect.p4p_pose;
+
+    let (pairs, idx) = rectangle.expect("P4P always has a rectangle");
+    let pose = p4p_pose.expect("P4P pose");
+    let used: Vec<refine::Observation> = idx.iter().map(|&i| observations[i]).collect();
+    let q = refine::params_of(&pose);
+    let (information, ..) =
+        refine::normal_equations(input.camera, &used, &q).ok_or_else(|| Error::Degenerate {
+            reason: "the P4P pose leaves the camera's domain".into(),
+        })?;
+    let (_, _, chi2, sq) =
+        refine::normal_equations(input.camera, observations, &q).ok_or_else(|| {
+            Error::Degenerate {
+                reason: "the P4P pose puts a point outside the camera's domain".into(),
+            }
+        })?;
+    // σ from the four points the pose used; the residual there is not known
+    // (two redundant equations), so χ² scaling uses the whole set's χ².
+    let cov = refine::covariance(&information, 0.0, 4);
+    Ok(build(
+        input,
+        pose,
+        cov.as_ref(),
+        vec![pairs.0, pairs.1],
+        (sq / n as f64).sqrt(),
+        chi2,
+        Method::PaperP4p,
+        Some(pairs),
+    ))
+}
+
+/// [`Method::Refined`]: LM from the P4P pose, its planar mirror and the prior.
+fn refined_solution(
+    input: &PoseInput<'_>,
+    limits: &Limits,
+    checked: &Checked,
+    observations: &[refine::Observation],
+    rect: &Rect,
+) -> Result<PoseSolution> {
+    let n = input.points.len();
+    let rectangle = rect.rectangle;
+    let p4p_pose = rect.p4p_pose;
+
+    if n < 4 {
+        return Err(Error::TooFewPoints {
+            found: n,
+            whole_pairs: checked.whole_pairs.len(),
+            need: "the refinement needs at least 4 points",
+        });
+    }
+    let mut starts = Vec::new();
+    if let (Some(pose), Some((_, idx))) = (p4p_pose, rectangle) {
+        starts.push(pose);
+        let corners_f = idx.map(|i| checked.positions_f[i]);
+        if let Some(m) = planar_mirror(&pose, &corners_f) {
+            starts.push(m);
+        }
+    }
+    if let Some(prior) = input.prior {
+        starts.push(*prior);
+    }
+    let mut candidates: Vec<refine::Refined> = starts
+        .iter()
+        .filter_map(|s| {
+            refine::levenberg_marquardt(
+                input.camera,
+                observations,
+                &refine::params_of(s),
+                limits.max_iterations,
+            )
+        })
+        .filter(|r| r.params.iter().all(|v| v.is_finite()) && r.chi2.is_finite())
+        .collect();
+    if candidates.is_empty() {
+        return Err(Error::NoConvergence {
+            reason: format!("no finite pose from {} starts", starts.len()),
+        });
+    }
+    candidates.sort_by(|a, b| a.chi2.total_cmp(&b.chi2));
+    let best = candidates[0];
+    let best_pose = refine::pose_of(&best.params);
+    let alternative = candidates[1..]
+        .iter()
+        .find(|c| {
+            let d = c.params - best.params;
+            d.fixed_rows::<3>(0).amax() > 0.05f64.to_radians() || d.fixed_rows::<3>(3).amax() > 0.05
+        })
+        .map(|c| {
+            let pose = refine::pose_of(&c.params);
+            Alternative {
+                pose,
+                euler: pose.euler(),
+                chi2: c.chi2,
+                rms_px: c.rms_px,
+            }
+        });
+    let cov = refine::covariance(&best.information, best.chi2, n);
+    let mut pairs: Vec<u8> = input.points.iter().map(|p| p.id.pair).collect();
+    pairs.sort_unstable();
+    pairs.dedup();
+    let mut s = build(
+        input,
+        best_pose,
+        cov.as_ref(),
+        pairs,
+        best.rms_px,
+        best.chi2,
+        Method::Refined,
+        rectangle.map(|r| r.0),
+    );
+    s.ambiguity_flag =
+        alternative.is_some_and(|a| a.chi2 - best.chi2 < limits.ambiguity_delta_chi2);
+    s.alternative = alternative;
+    Ok(s)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn build(
+    input: &PoseInput<'_>,
+    pose: Pose,
+    cov: Option<&nalgebra::Matrix6<f64>>,
+    pairs_used: Vec<u8>,
+    rms_px: f64,
+    chi2: f64,
+    method: Method,
+    rectangle: Option<(u8, u8)>,
+) -> PoseSolution {
+    let sigma = cov.map_or([f64::INFINITY; 6], |c| {
+        let mut s = [0.0; 6];
+        for (i, v) in s.iter_mut().enumerate() {
+            let sd = c[(i, i)].max(0.0).sqrt();
+            *v = if i < 3 { sd.to_degrees() } else { sd };
+        }
+        s
+    });
+    PoseSolution {
+        pose,
+        euler: pose.euler(),
+        sigma,
+        pairs_used,
+        rms_px,
+        chi2,
+        ambiguity_flag: false,
+        alternative: None,
+        trajectory_point_c: pose.femoral_to_spacer(&input.profile.trajectory_point()),
+        method,
+        rectangle,
+    }
+}

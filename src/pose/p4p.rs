@@ -1,0 +1,240 @@
+//! The paper's analytic coplanar P4P (Sections 4.2–4.3, equations 10–26, Appendix A).
+//!
+//! Four control points `C1 C2 C3 C4` forming a rectangle (`C1C2 = D1`, `C1C4 = D2`,
+//! `C1C3` the diagonal) are seen along unit rays `r1..r4` from the centre of projection
+//! `O`. With `x = |OC1|`, `γ1, γ2, γ3` the angles between `r1` and `r2, r3, r4`, and the
+//! feet `H_i` of the perpendiculars from `C1` onto the rays `OC2, OC3, OC4`, the paper
+//! writes `|H_i C_{i+1}| = k_i x` (its text calls these `C1H_i`; `C1H_i` is `x sin γ_i`).
+//! Then `OC2 = x (cos γ1 + k1) r2` and so on (equation 24).
+//!
+//! Corrections made here to the printed text (each checked on exact synthetic
+//! projections by `tests/pose_p4p.rs`):
+//! - (A1) `b1 = cos γ2 − cos γ1 (r2·r3)`: the text prints `cos² γ2`; (A4) likewise
+//!   `b2 = cos γ2 − cos γ3 (r4·r3)`.
+//! - (A4) `a2 = D2² / (D1² + D2²)`: the text repeats `D1²`; the angle at `C1` in the
+//!   triangle `C1C4C3` has cosine `D2 / √(D1² + D2²)`.
+//! - (A7) re-derived from (21): `m k1 k3 + n3 k1 + p k3 + q = 0` with `m = r2·r4`,
+//!   `n3 = cos γ3 m − cos γ1`, `p = cos γ1 m − cos γ3`,
+//!   `q = cos γ1 cos γ3 m − cos² γ1 + sin² γ3`: as printed.
+//! - (A8) re-derived by substituting `k1 = (a1 k² + b1 k + c1)/(d1 k + e1)` and
+//!   `k3 = (a2 k² + b2 k + c2)/(d2 k + e2)` into (A7) and multiplying by both
+//!   denominators: `g3 = m (a1 b2 + a2 b1) + n3 a1 d2 + p a2 d1`; the text prints
+//!   `n3 (a1 d2 + a2 d1)`. `f3, h3, i3, j3` are as printed.
+//! - (23) has a null space of dimension two (three equations, five unknowns), so "the
+//!   unique solution" needs a choice: among the combinations of the two null vectors
+//!   we take the one of the form `(k⁴, k³, k², k, 1)`. Writing the null space with
+//!   components 3 and 4 as free coordinates `(k, 1)` makes component 2 linear in `k`,
+//!   and `v2 = k²` is a quadratic; of its (at most two) roots we keep the one that also
+//!   best satisfies `v1 = k³`, `v0 = k⁴` and the three quartics, with positive depths.
+//!   With noise the discriminant may dip below zero: we then take the double root.
+//! - (26) gives the axes of A in C as columns; in the convention of (8)
+//!   (`C_A = R_CA (C_C − t_CA)`) that matrix is `R_CAᵀ`. With noise `C1C2` and `C1C4`
+//!   are not exactly orthogonal, so the second column is made orthogonal to the first
+//!   (Gram-Schmidt) to keep `R_CF` a rotation.
+
+use nalgebra::{Matrix3, Matrix5, Vector3};
+
+use super::{Error, Result};
+
+/// The paper's coefficients of one frame (Appendix A), kept for inspection in tests.
+#[derive(Debug, Clone, Copy)]
+pub struct Coefficients {
+    /// rows `(f_i, g_i, h_i, i_i, j_i)` of equation (23)
+    pub rows: [[f64; 5]; 3],
+    /// `(a1, b1, c1, d1, e1)` of (A1)
+    pub t1: [f64; 5],
+    /// `(a2, b2, c2, d2, e2)` of (A4)
+    pub t2: [f64; 5],
+}
+
+/// Appendix A: the coefficients of (17)–(22) from the rays and the rectangle's sides.
+#[must_use]
+pub fn coefficients(r: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Coefficients {
+    let (cg1, cg2, cg3) = (r[0].dot(&r[1]), r[0].dot(&r[2]), r[0].dot(&r[3]));
+    let (s1, s2, s3) = (1.0 - cg1 * cg1, 1.0 - cg2 * cg2, 1.0 - cg3 * cg3); // sin²
+    let diag2 = d1_mm * d1_mm + d2_mm * d2_mm;
+    // (A1): triangle C1C2C3, from (16)
+    let a1 = d1_mm * d1_mm / diag2;
+    let dd1 = r[1].dot(&r[2]);
+    let b1 = cg2 - cg1 * dd1; // corrected: the text prints cos² γ2
+    let c1 = a1 * s2 - cg1 * cg2 * dd1 + cg2 * cg2 + cg1 * cg1 - 1.0;
+    let e1 = cg2 * dd1 - cg1;
+    // (A2): k1² = a1 k2² + n1, from (11)/(12)
+    let n1 = a1 * s2 - s1;
+    // (A3): square (17) and use (A2)
+    let row1 = [
+        a1 * a1 - a1 * dd1 * dd1,
+        2.0 * (a1 * b1 - a1 * dd1 * e1),
+        b1 * b1 + 2.0 * a1 * c1 - a1 * e1 * e1 - n1 * dd1 * dd1,
+        2.0 * (b1 * c1 - n1 * dd1 * e1),
+        c1 * c1 - n1 * e1 * e1,
+    ];
+    // (A4): triangle C1C4C3
+    let a2 = d2_mm * d2_mm / diag2; // corrected: the text prints D1²
+    let dd2 = r[3].dot(&r[2]);
+    let b2 = cg2 - cg3 * dd2; // corrected as b1
+    let c2 = a2 * s2 - cg3 * cg2 * dd2 + cg2 * cg2 + cg3 * cg3 - 1.0;
+    let e2 = cg2 * dd2 - cg3;
+    // (A5)
+    let n2 = a2 * s2 - s3;
+    // (A6)
+    let row2 = [
+        a2 * a2 - a2 * dd2 * dd2,
+        2.0 * (a2 * b2 - a2 * dd2 * e2),
+        b2 * b2 + 2.0 * a2 * c2 - a2 * e2 * e2 - n2 * dd2 * dd2,
+        2.0 * (b2 * c2 - n2 * dd2 * e2),
+        c2 * c2 - n2 * e2 * e2,
+    ];
+    // (A7), re-derived from (21)
+    let m = r[1].dot(&r[3]);
+    let n3 = cg3 * m - cg1;
+    let p = cg1 * m - cg3;
+    let q = cg1 * cg3 * m - cg1 * cg1 + s3;
+    // (A8), re-derived; g3 corrected
+    let row3 = [
+        a1 * a2 * m,
+        m * (a1 * b2 + a2 * b1) + n3 * a1 * dd2 + p * a2 * dd1,
+        m * (a1 * c2 + a2 * c1 + b1 * b2)
+            + n3 * (a1 * e2 + b1 * dd2)
+            + p * (a2 * e1 + b2 * dd1)
+            + q * dd1 * dd2,
+        m * (b1 * c2 + b2 * c1)
+            + n3 * (c1 * dd2 + b1 * e2)
+            + p * (c2 * dd1 + b2 * e1)
+            + q * (e1 * dd2 + dd1 * e2),
+        m * c1 * c2 + n3 * c1 * e2 + p * e1 * c2 + q * e1 * e2,
+    ];
+    Coefficients {
+        rows: [row1, row2, row3],
+        t1: [a1, b1, c1, dd1, e1],
+        t2: [a2, b2, c2, dd2, e2],
+    }
+}
+
+/// Solves the coplanar P4P: the positions `OC1..OC4` in the camera frame (equation 24).
+///
+/// `rays` are unit vectors towards `C1..C4` in the order `C1C2 = D1`, `C1C4 = D2`.
+pub fn solve_rectangle(
+    rays: &[Vector3<f64>; 4],
+    d1_mm: f64,
+    d2_mm: f64,
+) -> Result<[Vector3<f64>; 4]> {
+    let co = coefficients(rays, d1_mm, d2_mm);
+    // (23): the null space of the 3×5 matrix by SVD. nalgebra's thin SVD of a 3×5 matrix
+    // only returns the row space, so the matrix is padded with two zero rows (same null
+    // space) and the right singular vectors of the two smallest singular values kept.
+    let mut a = Matrix5::zeros();
+    for (i, row) in co.rows.iter().enumerate() {
+        let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(Error::Degenerate {
+                reason: format!("equation (23) row {} is {row:?}", i + 1),
+            });
+        }
+        for (j, v) in row.iter().enumerate() {
+            a[(i, j)] = v / norm; // row scaling leaves the null space unchanged
+        }
+    }
+    let svd = a.svd_unordered(false, true);
+    let vt = svd.v_t.ok_or_else(|| Error::Degenerate {
+        reason: "svd of equation (23) failed".into(),
+    })?;
+    let mut order = [0usize, 1, 2, 3, 4];
+    order.sort_by(|&i, &j| svd.singular_values[i].total_cmp(&svd.singular_values[j]));
+    let (na, nb) = (vt.row(order[0]).transpose(), vt.row(order[1]).transpose());
+    // Re-express the null space with (v3, v4) as coordinates: p = N B⁻¹, so that
+    // v(k) = k p_a + p_b has v3 = k, v4 = 1.
+    let det = na[3] * nb[4] - nb[3] * na[4];
+    if det.is_nan() || det.abs() <= 1e-12 {
+        return Err(Error::Degenerate {
+            reason: format!("null space of (23) has no (k, 1) tail (det {det:.3e})"),
+        });
+    }
+    let pa = (na * nb[4] - nb * na[4]) / det;
+    let pb = (nb * na[3] - na * nb[3]) / det;
+    // v2 = k²: k² − pa2 k − pb2 = 0
+    let disc = pa[2] * pa[2] + 4.0 * pb[2];
+    let roots = if disc > 0.0 {
+        let s = disc.sqrt();
+        vec![0.5 * (pa[2] + s), 0.5 * (pa[2] - s)]
+    } else {
+        vec![0.5 * pa[2]]
+    };
+    let mut best: Option<(f64, [Vector3<f64>; 4])> = None;
+    for k2 in roots {
+        let Some(points) = points_from_k2(rays, &co, k2, d1_mm) else {
+            continue;
+        };
+        // consistency of the chosen combination with the (k⁴, k³, k², k, 1) form and
+        // with the three quartics of (23)
+        let v = [pa[0] * k2 + pb[0], pa[1] * k2 + pb[1]];
+        let scale = 1.0 + k2.abs().powi(4);
+        let mut score =
+            ((v[0] - k2.powi(4)).powi(2) + (v[1] - k2.powi(3)).powi(2)) / (scale * scale);
+        for row in &co.rows {
+            let q = (((row[0] * k2 + row[1]) * k2 + row[2]) * k2 + row[3]) * k2 + row[4];
+            score += q * q / (scale * scale);
+        }
+        if best.as_ref().is_none_or(|(s, _)| score < *s) {
+            best = Some((score, points));
+        }
+    }
+    best.map(|(_, p)| p).ok_or_else(|| Error::Degenerate {
+        reason: "no root of equation (23) gives positive depths for all four points".into(),
+    })
+}
+
+/// `k1`, `k3` from (17) and (19), `x` from (11), the points from (24); `None` when a
+/// depth is not positive or a denominator vanishes.
+fn points_from_k2(
+    rays: &[Vector3<f64>; 4],
+    co: &Coefficients,
+    k2: f64,
+    d1_mm: f64,
+) -> Option<[Vector3<f64>; 4]> {
+    let [a1, b1, c1, d1, e1] = co.t1;
+    let [a2, b2, c2, d2, e2] = co.t2;
+    let den1 = d1 * k2 + e1;
+    let den3 = d2 * k2 + e2;
+    if den1.abs() < 1e-15 || den3.abs() < 1e-15 {
+        return None;
+    }
+    let k1 = (a1 * k2 * k2 + b1 * k2 + c1) / den1; // (17)
+    let k3 = (a2 * k2 * k2 + b2 * k2 + c2) / den3; // (19)
+    let (cg1, cg2, cg3) = (
+        rays[0].dot(&rays[1]),
+        rays[0].dot(&rays[2]),
+        rays[0].dot(&rays[3]),
+    );
+    let x = d1_mm / ((1.0 - cg1 * cg1) + k1 * k1).sqrt(); // (11)
+    let depths = [x, x * (cg1 + k1), x * (cg2 + k2), x * (cg3 + k3)]; // (24)
+    if !depths.iter().all(|d| d.is_finite() && *d > 0.0) {
+        return None;
+    }
+    Some([
+        rays[0] * depths[0],
+        rays[1] * depths[1],
+        rays[2] * depths[2],
+        rays[3] * depths[3],
+    ])
+}
+
+/// The frame A of a rectangle from its four corners (any frame): origin at the centroid
+/// (equation 25) and axes as columns (equation 26, `C1C2`, `C1C4` orthogonalised, and
+/// their cross product).
+pub fn rectangle_frame(c: &[Vector3<f64>; 4]) -> Result<(Matrix3<f64>, Vector3<f64>)> {
+    let origin = (c[0] + c[1] + c[2] + c[3]) / 4.0; // (25)
+    let x = c[1] - c[0];
+    let y0 = c[3] - c[0];
+    let xn = x.try_normalize(1e-12).ok_or_else(|| Error::Degenerate {
+        reason: "rectangle side C1C2 has zero length".into(),
+    })?;
+    let y = y0 - xn * xn.dot(&y0);
+    let yn = y
+        .try_normalize(1e-9 * y0.norm().max(1e-300))
+        .ok_or_else(|| Error::Degenerate {
+            reason: "rectangle sides C1C2 and C1C4 are parallel".into(),
+        })?;
+    let z = xn.cross(&yn);
+    Ok((Matrix3::from_columns(&[xn, yn, z]), origin))
+}

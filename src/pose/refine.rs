@@ -1,0 +1,191 @@
+//! Levenberg-Marquardt on the reprojection error in the camera model, with analytic
+//! Jacobians, and the covariance of the pose parameters.
+//!
+//! The parameters are the pose's own quantities `q = (θ, ψ, φ, t_x, t_y, t_z)` so the
+//! covariance needs no change of variables: `R_CF = R_x(θ) R_y(φ) R_z(ψ)` (equation 5)
+//! and a control point is at `p_C = R_CFᵀ p_F + t_CF` (equation 6 inverted). Its pixel
+//! is `u(p_C)` with `∂u/∂p_C` from [`Camera::project_with_jacobian`]; `∂p_C/∂θ =
+//! (R_x' R_y R_z)ᵀ p_F` and likewise for `φ, ψ`; `∂p_C/∂t = I`. Gimbal lock (`φ = ±90°`)
+//! is far outside a knee's range.
+//!
+//! A hand-written 6-parameter LM: the `levenberg-marquardt` crate pins nalgebra 0.34
+//! (crates.md) and the normal equations here are a 6×6 Cholesky.
+
+use nalgebra::{Matrix2x3, Matrix3, Matrix6, SMatrix, Vector2, Vector3, Vector6};
+
+use crate::camera::Camera;
+use crate::geometry::{Pose, rotation_from_euler};
+
+/// One observation: a control point in F, its measured pixel and its 1σ (px).
+#[derive(Debug, Clone, Copy)]
+pub struct Observation {
+    /// position in F, mm
+    pub position_f: Vector3<f64>,
+    /// measured raw (distorted) pixel
+    pub uv: Vector2<f64>,
+    /// 1σ of each pixel coordinate, px
+    pub sigma_px: f64,
+}
+
+/// Pose parameters `(θ, ψ, φ, t_x, t_y, t_z)`, radians and mm.
+pub type Params = Vector6<f64>;
+
+/// The parameters of a pose.
+#[must_use]
+pub fn params_of(pose: &Pose) -> Params {
+    let e = pose.euler();
+    let t = pose.translation;
+    Params::new(
+        e.pitch.to_radians(),
+        e.yaw.to_radians(),
+        e.roll.to_radians(),
+        t.x,
+        t.y,
+        t.z,
+    )
+}
+
+/// The pose of parameters.
+#[must_use]
+pub fn pose_of(q: &Params) -> Pose {
+    Pose {
+        rotation: rotation_from_euler(q[0], q[1], q[2]),
+        translation: Vector3::new(q[3], q[4], q[5]),
+    }
+}
+
+/// `R_CFᵀ` and its derivatives by `θ, ψ, φ`, all transposed.
+fn rotation_and_derivatives(q: &Params) -> [Matrix3<f64>; 4] {
+    let (st, ct) = q[0].sin_cos();
+    let (ss, cs) = q[1].sin_cos();
+    let (sp, cp) = q[2].sin_cos();
+    let rx = Matrix3::new(1.0, 0.0, 0.0, 0.0, ct, -st, 0.0, st, ct);
+    let ry = Matrix3::new(cp, 0.0, sp, 0.0, 1.0, 0.0, -sp, 0.0, cp);
+    let rz = Matrix3::new(cs, -ss, 0.0, ss, cs, 0.0, 0.0, 0.0, 1.0);
+    let drx = Matrix3::new(0.0, 0.0, 0.0, 0.0, -st, -ct, 0.0, ct, -st);
+    let dry = Matrix3::new(-sp, 0.0, cp, 0.0, 0.0, 0.0, -cp, 0.0, -sp);
+    let drz = Matrix3::new(-ss, -cs, 0.0, cs, -ss, 0.0, 0.0, 0.0, 0.0);
+    [
+        (rx * ry * rz).transpose(),
+        (drx * ry * rz).transpose(),
+        (rx * ry * drz).transpose(),
+        (rx * dry * rz).transpose(),
+    ]
+}
+
+/// Normal equations at `q`: `H = JᵀJ`, `g = Jᵀr` and `χ² = rᵀr` of the whitened
+/// residuals, plus the unweighted squared pixel error; `None` if a point leaves the
+/// camera's domain.
+#[must_use]
+pub fn normal_equations(
+    camera: &Camera,
+    obs: &[Observation],
+    q: &Params,
+) -> Option<(Matrix6<f64>, Vector6<f64>, f64, f64)> {
+    let [rt, dth, dps, dph] = rotation_and_derivatives(q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    let mut h = Matrix6::zeros();
+    let mut g = Vector6::zeros();
+    let mut chi2 = 0.0;
+    let mut sq_px = 0.0;
+    for o in obs {
+        let p = rt * o.position_f + t;
+        let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian(&p)?;
+        let w = 1.0 / o.sigma_px;
+        let r = (uv - o.uv) * w;
+        let dq =
+            Matrix3::from_columns(&[dth * o.position_f, dps * o.position_f, dph * o.position_f]);
+        let mut j = SMatrix::<f64, 2, 6>::zeros();
+        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jp * dq * w));
+        j.fixed_view_mut::<2, 3>(0, 3).copy_from(&(jp * w));
+        h += j.transpose() * j;
+        g += j.transpose() * r;
+        chi2 += r.norm_squared();
+        sq_px += (uv - o.uv).norm_squared();
+    }
+    Some((h, g, chi2, sq_px))
+}
+
+/// The result of one refinement.
+#[derive(Debug, Clone, Copy)]
+pub struct Refined {
+    /// final parameters
+    pub params: Params,
+    /// `JᵀJ` of the whitened residuals at the solution
+    pub information: Matrix6<f64>,
+    /// `χ²` of the whitened residuals
+    pub chi2: f64,
+    /// RMS pixel error over the points (unweighted), px
+    pub rms_px: f64,
+    /// iterations taken
+    pub iterations: usize,
+}
+
+/// Levenberg-Marquardt from `start`; `None` when it cannot even evaluate the start.
+#[must_use]
+pub fn levenberg_marquardt(
+    camera: &Camera,
+    obs: &[Observation],
+    start: &Params,
+    max_iterations: usize,
+) -> Option<Refined> {
+    let mut q = *start;
+    let (mut h, mut g, mut chi2, mut sq) = normal_equations(camera, obs, &q)?;
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    while iterations < max_iterations {
+        iterations += 1;
+        let mut damped = h;
+        for i in 0..6 {
+            damped[(i, i)] += lambda * h[(i, i)].max(1e-12);
+        }
+        let Some(chol) = damped.cholesky() else {
+            lambda *= 10.0;
+            continue;
+        };
+        let step = chol.solve(&(-g));
+        let trial = q + step;
+        match normal_equations(camera, obs, &trial) {
+            Some((h2, g2, chi2_new, sq2)) if chi2_new <= chi2 => {
+                let gain = chi2 - chi2_new;
+                q = trial;
+                (h, g, sq) = (h2, g2, sq2);
+                chi2 = chi2_new;
+                lambda = (lambda * 0.1).max(1e-12);
+                let small_step = step.fixed_rows::<3>(0).amax() < 1e-12
+                    && step.fixed_rows::<3>(3).amax() < 1e-10;
+                if small_step || gain <= 1e-14 * chi2.max(1e-300) {
+                    break;
+                }
+            }
+            _ => {
+                lambda *= 10.0;
+                if lambda > 1e12 {
+                    break;
+                }
+            }
+        }
+    }
+    Some(Refined {
+        params: q,
+        information: h,
+        chi2,
+        rms_px: (sq / obs.len() as f64).sqrt(),
+        iterations,
+    })
+}
+
+/// The covariance of the parameters: `(JᵀWJ)⁻¹`, scaled by the reduced `χ²` when that
+/// exceeds 1 (the given σ were then too optimistic); `None` when `JᵀWJ` is singular
+/// (too few points for six parameters).
+#[must_use]
+pub fn covariance(information: &Matrix6<f64>, chi2: f64, n_obs: usize) -> Option<Matrix6<f64>> {
+    let cov = information.cholesky()?.inverse();
+    let dof = (2 * n_obs).saturating_sub(6);
+    let scale = if dof > 0 {
+        (chi2 / dof as f64).max(1.0)
+    } else {
+        1.0
+    };
+    cov.iter().all(|v| v.is_finite()).then(|| cov * scale)
+}
