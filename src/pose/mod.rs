@@ -50,6 +50,7 @@
 
 pub mod accuracy;
 pub mod p4p;
+pub mod planar;
 pub mod refine;
 pub mod trajectory;
 
@@ -127,6 +128,17 @@ pub enum Error {
         id: ControlPointId,
         /// its depth
         z_mm: f64,
+    },
+    /// The solved pose turns a control point's printed side away from the camera (the
+    /// signature of a wrong pair identity).
+    #[error(
+        "pose: point {id} would face away from the camera ({angle_deg:.1}° from its line of sight)"
+    )]
+    FacingAway {
+        /// the point
+        id: ControlPointId,
+        /// angle between its outward surface normal and the direction to the camera
+        angle_deg: f64,
     },
     /// The best pose still does not explain the points.
     #[error(
@@ -265,6 +277,8 @@ pub fn solve(input: &PoseInput<'_>) -> Result<PoseSolution> {
 struct Checked {
     /// per input point, its position in F
     positions_f: Vec<Vector3<f64>>,
+    /// per input point, its unit ray in C
+    rays: Vec<Vector3<f64>>,
     /// pairs with both points: (pair, index of L, index of R)
     whole_pairs: Vec<(u8, usize, usize)>,
 }
@@ -298,6 +312,19 @@ fn check(input: &PoseInput<'_>) -> Result<Checked> {
             })?;
         positions_f.push(cp.position_f);
     }
+    let mut rays = Vec::with_capacity(input.points.len());
+    for p in input.points {
+        rays.push(
+            input
+                .camera
+                .unproject(p.uv.x, p.uv.y)
+                .ok_or(Error::OutsideLens {
+                    id: p.id,
+                    u: p.uv.x,
+                    v: p.uv.y,
+                })?,
+        );
+    }
     let mut whole_pairs = Vec::new();
     for (i, p) in input.points.iter().enumerate() {
         if !p.id.right {
@@ -313,6 +340,7 @@ fn check(input: &PoseInput<'_>) -> Result<Checked> {
     whole_pairs.sort_unstable();
     Ok(Checked {
         positions_f,
+        rays,
         whole_pairs,
     })
 }
@@ -362,21 +390,10 @@ fn biggest_rectangle(
 }
 
 /// The paper's instant pose from the rectangle `idx` (equations 10–26).
-fn paper_p4p(input: &PoseInput<'_>, checked: &Checked, idx: [usize; 4]) -> Result<Pose> {
-    let mut rays = [Vector3::zeros(); 4];
-    let mut corners_f = [Vector3::zeros(); 4];
-    for (k, &i) in idx.iter().enumerate() {
-        let p = &input.points[i];
-        rays[k] = input
-            .camera
-            .unproject(p.uv.x, p.uv.y)
-            .ok_or(Error::OutsideLens {
-                id: p.id,
-                u: p.uv.x,
-                v: p.uv.y,
-            })?;
-        corners_f[k] = checked.positions_f[i];
-    }
+fn paper_p4p(checked: &Checked, idx: [usize; 4]) -> Result<Pose> {
+    // unit rays from Camera::unproject (checked in `check`)
+    let rays = idx.map(|i| checked.rays[i]);
+    let corners_f = idx.map(|i| checked.positions_f[i]);
     let side1 = corners_f[1] - corners_f[0];
     let side2 = corners_f[3] - corners_f[0];
     let diagonal = corners_f[2] - corners_f[0];
@@ -410,6 +427,33 @@ fn paper_p4p(input: &PoseInput<'_>, checked: &Checked, idx: [usize; 4]) -> Resul
         });
     }
     Ok(pose)
+}
+
+/// Every identified point must be in front of the camera and show it its printed side:
+/// the outward normal of the condylar cylinder (about `X_F`) within 100° of the line of
+/// sight (10° beyond grazing, for noise on the most oblique markers).
+fn physically_possible(input: &PoseInput<'_>, checked: &Checked, pose: &Pose) -> Result<()> {
+    for (p, f) in input.points.iter().zip(&checked.positions_f) {
+        let c = pose.femoral_to_spacer(f);
+        if !(c.z > 0.0) {
+            return Err(Error::BehindCamera {
+                id: p.id,
+                z_mm: c.z,
+            });
+        }
+        let Some(normal_f) = Vector3::new(0.0, f.y, f.z).try_normalize(1e-12) else {
+            continue;
+        };
+        let normal_c = pose.rotation.transpose() * normal_f;
+        let cos = normal_c.dot(&(-c)) / c.norm();
+        if !(cos > -(10f64.to_radians().sin())) {
+            return Err(Error::FacingAway {
+                id: p.id,
+                angle_deg: cos.clamp(-1.0, 1.0).acos().to_degrees(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// The planar mirror of `pose`: the rectangle's plane reflected about the line of sight
@@ -453,9 +497,11 @@ pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution
     } else {
         None
     };
-    let p4p_pose = match rectangle {
-        Some((_, idx)) => Some(paper_p4p(input, &checked, idx)?),
-        None => None,
+    let p4p_pose = match (rectangle, input.method) {
+        (Some((_, idx)), Method::PaperP4p) => Some(paper_p4p(&checked, idx)?),
+        // the refinement has other starts when the paper's chain fails on noisy rays
+        (Some((_, idx)), Method::Refined) => paper_p4p(&checked, idx).ok(),
+        (None, _) => None,
     };
     let rect = Rect {
         rectangle,
@@ -465,13 +511,7 @@ pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution
         Method::PaperP4p => paper_solution(input, &observations, &rect)?,
         Method::Refined => refined_solution(input, limits, &checked, &observations, &rect)?,
     };
-    // every identified point must be in front of the camera
-    for (p, f) in input.points.iter().zip(&checked.positions_f) {
-        let z = solution.pose.femoral_to_spacer(f).z;
-        if !(z > 0.0) {
-            return Err(Error::BehindCamera { id: p.id, z_mm: z });
-        }
-    }
+    physically_possible(input, &checked, &solution.pose)?;
     let limit_px = limits.max_rms_px_at_240 * f64::from(input.camera.width) / 240.0;
     if !(solution.rms_px <= limit_px) {
         return Err(Error::ImplausibleResidual {
@@ -531,6 +571,54 @@ fn paper_solution(
     ))
 }
 
+/// The starts of the refinement: the homography pose of the whole-pair rectangle that
+/// best explains all points and its planar mirror, the paper's P4P pose and its mirror,
+/// and the prior.
+fn refinement_starts(
+    input: &PoseInput<'_>,
+    checked: &Checked,
+    observations: &[refine::Observation],
+    rect: &Rect,
+) -> Vec<Pose> {
+    let chi2_at = |pose: &Pose| {
+        refine::normal_equations(input.camera, observations, &refine::params_of(pose))
+            .map_or(f64::INFINITY, |(_, _, chi2, _)| chi2)
+    };
+    let mut starts = Vec::with_capacity(5);
+    let rays = &checked.rays;
+    let whole = &checked.whole_pairs;
+    let mut best: Option<(f64, Pose, [usize; 4])> = None;
+    for (a, &(_, il, ir)) in whole.iter().enumerate() {
+        for &(_, jl, jr) in &whole[a + 1..] {
+            let idx = [il, ir, jr, jl];
+            let corners_f = idx.map(|i| checked.positions_f[i]);
+            let Some(pose) = planar::homography_pose(&idx.map(|i| rays[i]), &corners_f) else {
+                continue;
+            };
+            let chi2 = chi2_at(&pose);
+            if best.as_ref().is_none_or(|b| chi2 < b.0) {
+                best = Some((chi2, pose, idx));
+            }
+        }
+    }
+    let mut with_mirror = |pose: Pose, idx: [usize; 4]| {
+        starts.push(pose);
+        if let Some(m) = planar_mirror(&pose, &idx.map(|i| checked.positions_f[i])) {
+            starts.push(m);
+        }
+    };
+    if let Some((_, pose, idx)) = best {
+        with_mirror(pose, idx);
+    }
+    if let (Some(pose), Some((_, idx))) = (rect.p4p_pose, rect.rectangle) {
+        with_mirror(pose, idx);
+    }
+    if let Some(prior) = input.prior {
+        starts.push(*prior);
+    }
+    starts
+}
+
 /// [`Method::Refined`]: LM from the P4P pose, its planar mirror and the prior.
 fn refined_solution(
     input: &PoseInput<'_>,
@@ -541,7 +629,6 @@ fn refined_solution(
 ) -> Result<PoseSolution> {
     let n = input.points.len();
     let rectangle = rect.rectangle;
-    let p4p_pose = rect.p4p_pose;
 
     if n < 4 {
         return Err(Error::TooFewPoints {
@@ -550,33 +637,34 @@ fn refined_solution(
             need: "the refinement needs at least 4 points",
         });
     }
-    let mut starts = Vec::new();
-    if let (Some(pose), Some((_, idx))) = (p4p_pose, rectangle) {
-        starts.push(pose);
-        let corners_f = idx.map(|i| checked.positions_f[i]);
-        if let Some(m) = planar_mirror(&pose, &corners_f) {
-            starts.push(m);
+    let starts = refinement_starts(input, checked, observations, rect);
+    // Results that are not physically possible are dropped, keeping the first reason to
+    // report when nothing is left.
+    let mut first_reason: Option<Error> = None;
+    let mut candidates: Vec<refine::Refined> = Vec::with_capacity(starts.len());
+    for start in &starts {
+        let Some(r) = refine::levenberg_marquardt(
+            input.camera,
+            observations,
+            &refine::params_of(start),
+            limits.max_iterations,
+        ) else {
+            continue;
+        };
+        if !(r.params.iter().all(|v| v.is_finite()) && r.chi2.is_finite()) {
+            continue;
+        }
+        match physically_possible(input, checked, &refine::pose_of(&r.params)) {
+            Ok(()) => candidates.push(r),
+            Err(e) => {
+                first_reason.get_or_insert(e);
+            }
         }
     }
-    if let Some(prior) = input.prior {
-        starts.push(*prior);
-    }
-    let mut candidates: Vec<refine::Refined> = starts
-        .iter()
-        .filter_map(|s| {
-            refine::levenberg_marquardt(
-                input.camera,
-                observations,
-                &refine::params_of(s),
-                limits.max_iterations,
-            )
-        })
-        .filter(|r| r.params.iter().all(|v| v.is_finite()) && r.chi2.is_finite())
-        .collect();
     if candidates.is_empty() {
-        return Err(Error::NoConvergence {
+        return Err(first_reason.unwrap_or_else(|| Error::NoConvergence {
             reason: format!("no finite pose from {} starts", starts.len()),
-        });
+        }));
     }
     candidates.sort_by(|a, b| a.chi2.total_cmp(&b.chi2));
     let best = candidates[0];

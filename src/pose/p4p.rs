@@ -160,23 +160,22 @@ pub fn solve_rectangle(
     } else {
         vec![0.5 * pa[2]]
     };
+    // With noise the three quartics have no common root: each root is also polished
+    // to the least-squares common root of the (row-normalised) quartics by Newton steps,
+    // and among all candidates the one whose four points best form the profile's
+    // rectangle (the sides not used by (11)–(21): C2C3, C3C4, and the right angle at C1)
+    // is kept.
+    let rows: [[f64; 5]; 3] = [0, 1, 2].map(|i| [0, 1, 2, 3, 4].map(|j| a[(i, j)]));
     let mut best: Option<(f64, [Vector3<f64>; 4])> = None;
-    for k2 in roots {
-        let Some(points) = points_from_k2(rays, &co, k2, d1_mm) else {
-            continue;
-        };
-        // consistency of the chosen combination with the (k⁴, k³, k², k, 1) form and
-        // with the three quartics of (23)
-        let v = [pa[0] * k2 + pb[0], pa[1] * k2 + pb[1]];
-        let scale = 1.0 + k2.abs().powi(4);
-        let mut score =
-            ((v[0] - k2.powi(4)).powi(2) + (v[1] - k2.powi(3)).powi(2)) / (scale * scale);
-        for row in &co.rows {
-            let q = (((row[0] * k2 + row[1]) * k2 + row[2]) * k2 + row[3]) * k2 + row[4];
-            score += q * q / (scale * scale);
-        }
-        if best.as_ref().is_none_or(|(s, _)| score < *s) {
-            best = Some((score, points));
+    for root in roots {
+        for k2 in [root, polish_common_root(&rows, root)] {
+            let Some(points) = points_from_k2(rays, &co, k2, d1_mm) else {
+                continue;
+            };
+            let score = rectangle_misfit(&points, d1_mm, d2_mm);
+            if best.as_ref().is_none_or(|(s, _)| score < *s) {
+                best = Some((score, points));
+            }
         }
     }
     best.map(|(_, p)| p).ok_or_else(|| Error::Degenerate {
@@ -184,9 +183,43 @@ pub fn solve_rectangle(
     })
 }
 
-/// `k1`, `k3` from (17) and (19), `x` from (11), the points from (24); `None` when a
+/// Minimises `Σ q_i(k)²` over the three quartics of (23) by Newton steps from `k`.
+fn polish_common_root(rows: &[[f64; 5]; 3], mut k: f64) -> f64 {
+    for _ in 0..8 {
+        let (mut d1, mut d2) = (0.0, 0.0);
+        for r in rows {
+            let q = (((r[0] * k + r[1]) * k + r[2]) * k + r[3]) * k + r[4];
+            let dq = ((4.0 * r[0] * k + 3.0 * r[1]) * k + 2.0 * r[2]) * k + r[3];
+            let ddq = (12.0 * r[0] * k + 6.0 * r[1]) * k + 2.0 * r[2];
+            d1 += q * dq;
+            d2 += dq * dq + q * ddq;
+        }
+        if !(d2 > 0.0) {
+            break;
+        }
+        let step = d1 / d2;
+        k -= step;
+        if step.abs() < 1e-15 * (1.0 + k.abs()) {
+            break;
+        }
+    }
+    k
+}
+
+/// How far four points are from the profile's rectangle, mm².
+fn rectangle_misfit(c: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> f64 {
+    let side = |i: usize, j: usize| (c[j] - c[i]).norm();
+    let right_angle = (c[1] - c[0]).dot(&(c[3] - c[0])) / d1_mm;
+    (side(1, 2) - d2_mm).powi(2)
+        + (side(2, 3) - d1_mm).powi(2)
+        + (side(0, 3) - d2_mm).powi(2)
+        + right_angle * right_angle
+}
+
+/// `k1`, `k3` from (17) and (19), `x` from (11), the points from (24) for one `k2`; `None` when a
 /// depth is not positive or a denominator vanishes.
-fn points_from_k2(
+#[must_use]
+pub fn points_from_k2(
     rays: &[Vector3<f64>; 4],
     co: &Coefficients,
     k2: f64,

@@ -1,0 +1,218 @@
+//! Noisy synthetic points: the reported σ is calibrated, the refinement beats the
+//! paper's P4P, and the planar ambiguity is chosen by residual and flagged when close.
+
+mod pose_common;
+
+use kneebench::pose::{self, ImagePoint, Method, PoseInput, PoseSolution};
+use kneebench::profile::Profile;
+use pose_common::{pose_error, random_pose, visible_points, whole_pairs, with_noise};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Per parameter `(θ, ψ, φ, t_x, t_y, t_z)`: RMS of error / reported σ, over `trials`
+/// frames with at least `min_pairs` whole pairs.
+fn normalised_rms(
+    method: Method,
+    width: u32,
+    sigma_px: f64,
+    min_pairs: usize,
+    trials: usize,
+    seed: u64,
+) -> ([f64; 6], [f64; 6]) {
+    let profile = Profile::reference();
+    let camera = profile.camera(width, width).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut sum = [0.0; 6];
+    let mut abs_err = [0.0f64; 6];
+    let mut done = 0;
+    while done < trials {
+        let truth = random_pose(&mut rng);
+        let exact = visible_points(&profile, &camera, &truth, sigma_px);
+        if whole_pairs(&exact) < min_pairs {
+            continue;
+        }
+        let points = with_noise(&exact, sigma_px, &mut rng);
+        let input = PoseInput {
+            points: &points,
+            camera: &camera,
+            profile: &profile,
+            method,
+            prior: None,
+        };
+        let s: PoseSolution =
+            pose::solve(&input).unwrap_or_else(|e| panic!("{:?}: {e}", truth.euler()));
+        let (e, t) = (truth.euler(), truth.translation);
+        let err = [
+            s.euler.pitch - e.pitch,
+            s.euler.yaw - e.yaw,
+            s.euler.roll - e.roll,
+            s.pose.translation.x - t.x,
+            s.pose.translation.y - t.y,
+            s.pose.translation.z - t.z,
+        ];
+        for k in 0..6 {
+            sum[k] += (err[k] / s.sigma[k]).powi(2);
+            abs_err[k] = abs_err[k].max(err[k].abs());
+        }
+        done += 1;
+    }
+    (sum.map(|v| (v / trials as f64).sqrt()), abs_err)
+}
+
+#[test]
+fn reported_sigma_is_calibrated_for_the_refined_pose() {
+    for (width, seed) in [(240, 11), (480, 12)] {
+        let (ratio, worst) = normalised_rms(Method::Refined, width, 0.5, 3, 400, seed);
+        eprintln!("{width}: rms(error/σ) {ratio:.3?}, worst {worst:.3?}");
+        for (k, r) in ratio.iter().enumerate() {
+            assert!(
+                (1.0 / 1.5..=1.5).contains(r),
+                "{width}: parameter {k}: rms(error/σ) = {r:.3}"
+            );
+        }
+    }
+}
+
+/// Two whole pairs only: four coplanar points, where a plane's two-fold ambiguity lives.
+fn two_pairs_only(points: &[ImagePoint]) -> Option<Vec<ImagePoint>> {
+    let mut pairs: Vec<u8> = (1..=5)
+        .filter(|&k| points.iter().filter(|p| p.id.pair == k).count() == 2)
+        .collect();
+    pairs.truncate(2);
+    (pairs.len() == 2).then(|| {
+        points
+            .iter()
+            .filter(|p| pairs.contains(&p.id.pair))
+            .copied()
+            .collect()
+    })
+}
+
+#[test]
+fn planar_ambiguity_is_flagged_whenever_the_wrong_candidate_wins() {
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (mut with_alternative, mut wrong_pick) = (0, 0);
+    for _ in 0..1000 {
+        let truth = random_pose(&mut rng);
+        let Some(exact) = two_pairs_only(&visible_points(&profile, &camera, &truth, 0.5)) else {
+            continue;
+        };
+        let points = with_noise(&exact, 0.5, &mut rng);
+        let s = pose::solve(&PoseInput {
+            points: &points,
+            camera: &camera,
+            profile: &profile,
+            method: Method::Refined,
+            prior: None,
+        })
+        .unwrap();
+        let Some(alt) = s.alternative else {
+            assert!(!s.ambiguity_flag);
+            continue;
+        };
+        with_alternative += 1;
+        // both are kept and the better residual wins
+        assert!(s.chi2 <= alt.chi2);
+        if pose_error(&alt.pose, &truth).0 < pose_error(&s.pose, &truth).0 {
+            wrong_pick += 1;
+            assert!(
+                s.ambiguity_flag,
+                "{:?}: the mirror was nearer the truth but the frame is not flagged",
+                truth.euler()
+            );
+        }
+    }
+    assert!(
+        with_alternative > 5,
+        "the mirror start should survive in some frames ({with_alternative})"
+    );
+    eprintln!(
+        "two-pair frames with a distinct mirror minimum: {with_alternative}, of which the mirror was right: {wrong_pick}"
+    );
+}
+
+#[test]
+fn refinement_is_more_accurate_than_the_papers_p4p() {
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let (mut paper, mut refined) = (Vec::new(), Vec::new());
+    for _ in 0..300 {
+        let truth = random_pose(&mut rng);
+        let points = with_noise(
+            &visible_points(&profile, &camera, &truth, 0.3),
+            0.3,
+            &mut rng,
+        );
+        for (method, out) in [
+            (Method::PaperP4p, &mut paper),
+            (Method::Refined, &mut refined),
+        ] {
+            // the paper's chain may refuse a noisy frame; count it as a 90° error
+            let e = pose::solve(&PoseInput {
+                points: &points,
+                camera: &camera,
+                profile: &profile,
+                method,
+                prior: None,
+            })
+            .map_or(90.0, |s| pose_error(&s.pose, &truth).0);
+            out.push(e);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (p, r) = (median(&mut paper), median(&mut refined));
+    eprintln!("median largest angle error at 0.3 px: paper P4P {p:.3}°, refined {r:.3}°");
+    assert!(r < 0.5 * p, "refined {r} vs paper {p}");
+}
+
+#[test]
+fn a_wrong_pair_identity_is_refused() {
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let mut tried = 0;
+    while tried < 100 {
+        let truth = random_pose(&mut rng);
+        let exact = visible_points(&profile, &camera, &truth, 0.3);
+        if whole_pairs(&exact) < 3 {
+            continue;
+        }
+        tried += 1;
+        // the vision stage swapped two adjacent pairs' numbers
+        let present: Vec<u8> = (1..=5)
+            .filter(|&k| exact.iter().filter(|p| p.id.pair == k).count() == 2)
+            .collect();
+        let (a, b) = (present[0], present[1]);
+        let mut points = with_noise(&exact, 0.3, &mut rng);
+        for p in &mut points {
+            p.id.pair = if p.id.pair == a {
+                b
+            } else if p.id.pair == b {
+                a
+            } else {
+                p.id.pair
+            };
+        }
+        for method in [Method::PaperP4p, Method::Refined] {
+            let r = pose::solve(&PoseInput {
+                points: &points,
+                camera: &camera,
+                profile: &profile,
+                method,
+                prior: None,
+            });
+            assert!(
+                r.is_err(),
+                "{method:?} {:?}, pairs {a}<->{b} swapped: got a pose {:?}",
+                truth.euler(),
+                r.map(|s| s.euler)
+            );
+        }
+    }
+}
