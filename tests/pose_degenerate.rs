@@ -54,7 +54,7 @@ fn too_few_points() {
     // one whole pair and two single points: the refinement needs a prior to start
     let one_pair: Vec<ImagePoint> = points
         .iter()
-        .filter(|p| p.id.pair == 2 || (p.id.pair != 2 && !p.id.right))
+        .filter(|p| p.id.pair == 2 || !p.id.right)
         .copied()
         .collect();
     let e = solve(&one_pair, Method::Refined, None).unwrap_err();
@@ -165,7 +165,7 @@ fn outside_the_lens_and_behind_the_camera() {
     // femoral component below the camera cannot be evaluated, and says why
     let one_pair: Vec<ImagePoint> = points
         .iter()
-        .filter(|p| p.id.pair == 2 || (p.id.pair != 2 && !p.id.right))
+        .filter(|p| p.id.pair == 2 || !p.id.right)
         .copied()
         .collect();
     let below = Pose::from_setting(30.0, 0.0, 0.0, -37.0);

@@ -5,8 +5,12 @@
 //! jerk of the smoothed P. The thresholds are the profile's `[trajectory]` section.
 //!
 //! The smoothing fit is a local cubic least-squares fit (a Savitzky-Golay filter on the
-//! actual sample times, so dropped frames are fine) over `smoothing-window` samples:
-//! a slow flexion sweep is locally cubic, a knee that catches or jumps is not.
+//! actual sample times, so dropped frames are fine) over `smoothing-window-s` seconds:
+//! a slow flexion sweep is locally cubic over a second, a knee that catches or
+//! judders is not.
+
+// `!(x > 0.0)` on purpose: NaN must fail.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use nalgebra::{Matrix4, Vector3, Vector4};
 
@@ -51,19 +55,39 @@ impl TrajectoryReport {
     }
 }
 
-/// The smoothed P and its jerk at each sample.
+/// The smoothed P and its jerk at each sample, from a cubic fitted over the samples
+/// within `window_s` centred on it (shifted inwards at the ends).
 fn local_cubic(
     samples: &[TrajectorySample],
-    window: usize,
+    window_s: f64,
 ) -> Result<Vec<(Vector3<f64>, Vector3<f64>)>> {
     let n = samples.len();
-    let half = window / 2;
+    let (first, last) = (samples[0].time_s, samples[n - 1].time_s);
     let mut out = Vec::with_capacity(n);
-    for i in 0..n {
-        let start = i.saturating_sub(half).min(n - window);
-        let win = &samples[start..start + window];
-        let t0 = samples[i].time_s;
-        let scale = (win[window - 1].time_s - win[0].time_s).max(1e-12) / 2.0;
+    let (mut lo, mut hi) = (0usize, 0usize);
+    for s0 in samples {
+        let t0 = s0.time_s;
+        let start = (t0 - window_s / 2.0)
+            .max(first)
+            .min((last - window_s).max(first));
+        let end = start + window_s;
+        while lo < n && samples[lo].time_s < start - 1e-9 {
+            lo += 1;
+        }
+        hi = hi.max(lo);
+        while hi < n && samples[hi].time_s <= end + 1e-9 {
+            hi += 1;
+        }
+        let win = &samples[lo..hi];
+        if win.len() < 5 {
+            return Err(Error::Trajectory {
+                reason: format!(
+                    "only {} samples within {window_s} s around t = {t0:.3} s, the cubic fit needs 5",
+                    win.len()
+                ),
+            });
+        }
+        let scale = window_s / 2.0;
         let mut ata = Matrix4::zeros();
         let mut atb = [Vector4::zeros(); 3];
         for s in win {
@@ -75,9 +99,7 @@ fn local_cubic(
             }
         }
         let chol = ata.cholesky().ok_or_else(|| Error::Trajectory {
-            reason: format!(
-                "samples around t = {t0:.3} s do not determine a cubic (repeated times?)"
-            ),
+            reason: format!("samples around t = {t0:.3} s do not determine a cubic"),
         })?;
         let mut smooth = Vector3::zeros();
         let mut jerk = Vector3::zeros();
@@ -96,15 +118,18 @@ pub fn analyze(
     samples: &[TrajectorySample],
     limits: &TrajectorySection,
 ) -> Result<TrajectoryReport> {
-    let w = limits.smoothing_window;
-    if w < 5 || w % 2 == 0 {
+    let w = limits.smoothing_window_s;
+    if !(w.is_finite() && w > 0.0) {
         return Err(Error::Trajectory {
-            reason: format!("smoothing-window '{w}' must be odd and at least 5"),
+            reason: format!("smoothing-window-s '{w}' must be a positive duration"),
         });
     }
-    if samples.len() < w {
+    if samples.len() < 5 {
         return Err(Error::Trajectory {
-            reason: format!("{} samples, the smoothing window needs {w}", samples.len()),
+            reason: format!(
+                "{} samples, the smoothing fit needs at least 5",
+                samples.len()
+            ),
         });
     }
     for (i, s) in samples.iter().enumerate() {

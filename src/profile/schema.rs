@@ -214,8 +214,8 @@ pub struct TrajectorySection {
     pub symmetry_max_mm: f64,
     /// smoothness: largest RMS of P about its local smoothing fit allowed, mm
     pub smoothness_max_rms_mm: f64,
-    /// samples in the local smoothing fit (odd, ≥ 5)
-    pub smoothing_window: usize,
+    /// duration of the local smoothing fit, s (at least 5 samples)
+    pub smoothing_window_s: f64,
     /// smoothness: largest RMS jerk of the smoothed P allowed, mm/s³ (no check if absent)
     #[serde(skip_serializing_if = "Option::is_none")]
     pub jerk_max_mm_s3: Option<f64>,
@@ -226,7 +226,7 @@ impl Default for TrajectorySection {
         Self {
             symmetry_max_mm: 2.0,
             smoothness_max_rms_mm: 0.5,
-            smoothing_window: 9,
+            smoothing_window_s: 1.0,
             jerk_max_mm_s3: None,
         }
     }
