@@ -544,20 +544,14 @@ fn paper_solution(
 
     let (pairs, idx) = rectangle.expect("P4P always has a rectangle");
     let pose = p4p_pose.expect("P4P pose");
-    let used: Vec<refine::Observation> = idx.iter().map(|&i| observations[i]).collect();
     let q = refine::params_of(&pose);
-    let (information, ..) =
-        refine::normal_equations(input.camera, &used, &q).ok_or_else(|| Error::Degenerate {
-            reason: "the P4P pose leaves the camera's domain".into(),
-        })?;
-    let (_, _, chi2, sq) =
-        refine::normal_equations(input.camera, observations, &q).ok_or_else(|| {
-            Error::Degenerate {
+    let (information, _, chi2, sq) =
+        refine::normal_equations_of_some(input.camera, observations, &q, |i| idx.contains(&i))
+            .ok_or_else(|| Error::Degenerate {
                 reason: "the P4P pose puts a point outside the camera's domain".into(),
-            }
-        })?;
-    // σ from the four points the pose used; the residual there is not known
-    // (two redundant equations), so χ² scaling uses the whole set's χ².
+            })?;
+    // σ from the four points the pose used and their given σ, not rescaled: the P4P
+    // fits them up to two redundant equations, too few to judge the given σ by.
     let cov = refine::covariance(&information, 0.0, 4);
     Ok(build(
         input,
@@ -572,8 +566,8 @@ fn paper_solution(
 }
 
 /// The starts of the refinement: the homography pose of the whole-pair rectangle that
-/// best explains all points and its planar mirror, the paper's P4P pose and its mirror,
-/// and the prior.
+/// best explains all points and its planar mirror, the paper's P4P pose and its
+/// mirror, and the prior.
 fn refinement_starts(
     input: &PoseInput<'_>,
     checked: &Checked,
@@ -607,6 +601,9 @@ fn refinement_starts(
             starts.push(m);
         }
     };
+    // The paper's P4P pose is kept as a start next to the homography: on noisy rays it
+    // often lands in the other basin of a two-pair frame, which the mirror of the
+    // homography pose does not always reach (tests/pose_noise.rs).
     if let Some((_, pose, idx)) = best {
         with_mirror(pose, idx);
     }

@@ -32,7 +32,7 @@
 //!   are not exactly orthogonal, so the second column is made orthogonal to the first
 //!   (Gram-Schmidt) to keep `R_CF` a rotation.
 
-use nalgebra::{Matrix3, Matrix5, Vector3};
+use nalgebra::{Matrix3, Matrix3x5, Matrix5, Vector3};
 
 use super::{Error, Result};
 
@@ -120,10 +120,12 @@ pub fn solve_rectangle(
     d2_mm: f64,
 ) -> Result<[Vector3<f64>; 4]> {
     let co = coefficients(rays, d1_mm, d2_mm);
-    // (23): the null space of the 3×5 matrix by SVD. nalgebra's thin SVD of a 3×5 matrix
-    // only returns the row space, so the matrix is padded with two zero rows (same null
-    // space) and the right singular vectors of the two smallest singular values kept.
-    let mut a = Matrix5::zeros();
+    // (23): the null space of the 3×5 matrix by SVD. The thin SVD gives the row space
+    // (right singular vectors of the non-zero singular values); the null space is its
+    // orthogonal complement, spanned by the columns of the projector P = I − VᵀV. Its
+    // columns 3 and 4 are the two null vectors used below. (Rows are scaled to unit
+    // norm first, which leaves the null space unchanged.)
+    let mut a = Matrix3x5::zeros();
     for (i, row) in co.rows.iter().enumerate() {
         let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
         if !(norm.is_finite() && norm > 0.0) {
@@ -132,16 +134,25 @@ pub fn solve_rectangle(
             });
         }
         for (j, v) in row.iter().enumerate() {
-            a[(i, j)] = v / norm; // row scaling leaves the null space unchanged
+            a[(i, j)] = v / norm;
         }
     }
     let svd = a.svd_unordered(false, true);
     let vt = svd.v_t.ok_or_else(|| Error::Degenerate {
         reason: "svd of equation (23) failed".into(),
     })?;
-    let mut order = [0usize, 1, 2, 3, 4];
-    order.sort_by(|&i, &j| svd.singular_values[i].total_cmp(&svd.singular_values[j]));
-    let (na, nb) = (vt.row(order[0]).transpose(), vt.row(order[1]).transpose());
+    let largest = svd.singular_values.max();
+    let mut projector = Matrix5::identity();
+    for (i, sv) in svd.singular_values.iter().enumerate() {
+        if *sv > 1e-12 * largest {
+            let v = vt.row(i).transpose();
+            projector -= v * v.transpose();
+        }
+    }
+    let (na, nb) = (
+        projector.column(3).into_owned(),
+        projector.column(4).into_owned(),
+    );
     // Re-express the null space with (v3, v4) as coordinates: p = N B⁻¹, so that
     // v(k) = k p_a + p_b has v3 = k, v4 = 1.
     let det = na[3] * nb[4] - nb[3] * na[4];
@@ -154,11 +165,11 @@ pub fn solve_rectangle(
     let pb = (nb * na[3] - na * nb[3]) / det;
     // v2 = k²: k² − pa2 k − pb2 = 0
     let disc = pa[2] * pa[2] + 4.0 * pb[2];
-    let roots = if disc > 0.0 {
+    let (roots, n_roots) = if disc > 0.0 {
         let s = disc.sqrt();
-        vec![0.5 * (pa[2] + s), 0.5 * (pa[2] - s)]
+        ([0.5 * (pa[2] + s), 0.5 * (pa[2] - s)], 2)
     } else {
-        vec![0.5 * pa[2]]
+        ([0.5 * pa[2], 0.0], 1)
     };
     // With noise the three quartics have no common root: each root is also polished
     // to the least-squares common root of the (row-normalised) quartics by Newton steps,
@@ -167,7 +178,7 @@ pub fn solve_rectangle(
     // is kept.
     let rows: [[f64; 5]; 3] = [0, 1, 2].map(|i| [0, 1, 2, 3, 4].map(|j| a[(i, j)]));
     let mut best: Option<(f64, [Vector3<f64>; 4])> = None;
-    for root in roots {
+    for &root in &roots[..n_roots] {
         for k2 in [root, polish_common_root(&rows, root)] {
             let Some(points) = points_from_k2(rays, &co, k2, d1_mm) else {
                 continue;

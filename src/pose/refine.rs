@@ -82,17 +82,34 @@ pub fn normal_equations(
     obs: &[Observation],
     q: &Params,
 ) -> Option<(Matrix6<f64>, Vector6<f64>, f64, f64)> {
+    normal_equations_of_some(camera, obs, q, |_| true)
+}
+
+/// [`normal_equations`] with `H` and `g` summed over the observations `in_h` selects
+/// only (`χ²` and the pixel error still over all): one pass for the P4P's σ from its
+/// four points and its residual over all points.
+pub fn normal_equations_of_some(
+    camera: &Camera,
+    obs: &[Observation],
+    q: &Params,
+    in_h: impl Fn(usize) -> bool,
+) -> Option<(Matrix6<f64>, Vector6<f64>, f64, f64)> {
     let [rt, dth, dps, dph] = rotation_and_derivatives(q);
     let t = Vector3::new(q[3], q[4], q[5]);
     let mut h = Matrix6::zeros();
     let mut g = Vector6::zeros();
     let mut chi2 = 0.0;
     let mut sq_px = 0.0;
-    for o in obs {
+    for (i, o) in obs.iter().enumerate() {
         let p = rt * o.position_f + t;
         let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian(&p)?;
         let w = 1.0 / o.sigma_px;
         let r = (uv - o.uv) * w;
+        chi2 += r.norm_squared();
+        sq_px += (uv - o.uv).norm_squared();
+        if !in_h(i) {
+            continue;
+        }
         let dq =
             Matrix3::from_columns(&[dth * o.position_f, dps * o.position_f, dph * o.position_f]);
         let mut j = SMatrix::<f64, 2, 6>::zeros();
@@ -100,8 +117,6 @@ pub fn normal_equations(
         j.fixed_view_mut::<2, 3>(0, 3).copy_from(&(jp * w));
         h += j.transpose() * j;
         g += j.transpose() * r;
-        chi2 += r.norm_squared();
-        sq_px += (uv - o.uv).norm_squared();
     }
     Some((h, g, chi2, sq_px))
 }
@@ -152,9 +167,11 @@ pub fn levenberg_marquardt(
                 (h, g, sq) = (h2, g2, sq2);
                 chi2 = chi2_new;
                 lambda = (lambda * 0.1).max(1e-12);
-                let small_step = step.fixed_rows::<3>(0).amax() < 1e-12
-                    && step.fixed_rows::<3>(3).amax() < 1e-10;
-                if small_step || gain <= 1e-14 * chi2.max(1e-300) {
+                // converged when the step is far below any accuracy of interest
+                // (1e-9 rad, 1e-7 mm) or χ² no longer moves
+                let small_step =
+                    step.fixed_rows::<3>(0).amax() < 1e-9 && step.fixed_rows::<3>(3).amax() < 1e-7;
+                if small_step || gain <= 1e-12 * chi2.max(1e-300) {
                     break;
                 }
             }
