@@ -34,6 +34,7 @@ fn solve(
         profile: &profile,
         method,
         prior,
+        constraint: None,
     })
 }
 
@@ -194,6 +195,7 @@ fn mirrored_image_is_refused() {
             profile: &profile,
             method: m,
             prior: None,
+            constraint: None,
         });
         assert!(r.is_err(), "{m:?}: {:?}", r.map(|s| s.euler));
     }

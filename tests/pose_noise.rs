@@ -38,6 +38,7 @@ fn normalised_rms(
             profile: &profile,
             method,
             prior: None,
+            constraint: None,
         };
         let s: PoseSolution =
             pose::solve(&input).unwrap_or_else(|e| panic!("{:?}: {e}", truth.euler()));
@@ -106,6 +107,7 @@ fn planar_ambiguity_is_flagged_whenever_the_wrong_candidate_wins() {
             profile: &profile,
             method: Method::Refined,
             prior: None,
+            constraint: None,
         })
         .unwrap();
         let Some(alt) = s.alternative else {
@@ -157,6 +159,7 @@ fn refinement_is_more_accurate_than_the_papers_p4p() {
                 profile: &profile,
                 method,
                 prior: None,
+                constraint: None,
             })
             .map_or(90.0, |s| pose_error(&s.pose, &truth).0);
             out.push(e);
@@ -206,6 +209,7 @@ fn a_wrong_pair_identity_is_refused() {
                 profile: &profile,
                 method,
                 prior: None,
+                constraint: None,
             });
             assert!(
                 r.is_err(),

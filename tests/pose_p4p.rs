@@ -101,6 +101,7 @@ fn recovers_exact(method: Method, width: u32, trials: usize, seed: u64) {
             profile: &profile,
             method,
             prior: None,
+            constraint: None,
         };
         let s = pose::solve(&input).unwrap_or_else(|e| panic!("{truth:?}: {e}"));
         let (ang, mm) = pose_error(&s.pose, &truth);
@@ -144,6 +145,7 @@ fn p4p_uses_the_biggest_rectangle_and_reports_its_pairs() {
         profile: &profile,
         method: Method::PaperP4p,
         prior: None,
+        constraint: None,
     })
     .unwrap();
     // the biggest image quadrilateral over all whole pairs, computed here independently

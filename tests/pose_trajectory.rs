@@ -120,6 +120,7 @@ fn end_to_end_from_noisy_frames() {
                 profile: &profile,
                 method: Method::Refined,
                 prior: prior.as_ref(),
+                constraint: None,
             };
             let s = pose::solve(&input).unwrap();
             prior = Some(s.pose);

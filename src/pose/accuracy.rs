@@ -4,7 +4,7 @@
 
 use std::fmt::Write as _;
 
-use super::{ImagePoint, Method, PoseInput, PoseSolution, Result, solve};
+use super::{ImagePoint, Method, PoseInput, PosePrior, PoseSolution, Result, solve};
 use crate::camera::Camera;
 use crate::profile::Profile;
 
@@ -125,13 +125,15 @@ pub fn report<'a>(
     out
 }
 
-/// Solves every frame `(setting, detected points)` with `method` and reports the errors.
+/// Solves every frame `(setting, detected points)` with `method` (and the optional
+/// constraint, e.g. [`PosePrior::bench_platform`]) and reports the errors.
 #[must_use]
 pub fn evaluate(
     frames: &[(SettingPose, Vec<ImagePoint>)],
     camera: &Camera,
     profile: &Profile,
     method: Method,
+    constraint: Option<&PosePrior>,
 ) -> AccuracyReport {
     let solutions: Vec<(SettingPose, Result<PoseSolution>)> = frames
         .iter()
@@ -144,6 +146,7 @@ pub fn evaluate(
                     profile,
                     method,
                     prior: None,
+                    constraint,
                 }),
             )
         })

@@ -20,7 +20,7 @@
 //!         Some(ImagePoint { id: c.id, uv, sigma_px: 0.3 })
 //!     })
 //!     .collect();
-//! let input = PoseInput { points: &points, camera: &camera, profile: &profile, method: Method::Refined, prior: None };
+//! let input = PoseInput { points: &points, camera: &camera, profile: &profile, method: Method::Refined, prior: None, constraint: None };
 //! let solution = pose::solve(&input).unwrap();
 //! assert!((solution.euler.pitch - 30.0).abs() < 1e-6);
 //! ```
@@ -203,6 +203,59 @@ pub struct PoseInput<'a> {
     pub method: Method,
     /// e.g. the previous frame's pose: one more start for the refinement
     pub prior: Option<&'a Pose>,
+    /// known constraints as a Gaussian prior on some parameters (refinement only), e.g.
+    /// [`PosePrior::bench_platform`]; `None` for a free 6-DoF pose
+    pub constraint: Option<&'a PosePrior>,
+}
+
+/// A Gaussian prior on pose parameters: the refinement then minimises reprojection `χ²`
+/// plus `Σ ((q_k − mean_k)/σ_k)²` and reports the posterior σ.
+///
+/// Why: with two pairs only, the points lie on a short arc of the condylar cylinder
+/// and a pitch turn about `X_F` is nearly the same image as a shift in `t_y, t_z`, so a
+/// free pose has pitch σ of 0.3–0.5° at 0.1 px noise (240²). On the bench the platform
+/// fixes `φ = 0`, `t_y = 0` and `t_z` = the seated height.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PosePrior {
+    /// the prior mean
+    pub pose: Pose,
+    /// σ of `(θ°, ψ°, φ°, t_x, t_y, t_z mm)`; `f64::INFINITY` for a free parameter
+    pub sigma: [f64; 6],
+}
+
+impl PosePrior {
+    /// The bench platform (`reference-device.md` §5): `φ = 0 ± sigma_deg`,
+    /// `t_y = 0 ± sigma_mm`, `t_z = seated ± sigma_mm`; pitch, yaw and `t_x` free.
+    #[must_use]
+    pub fn bench_platform(seated_height_mm: f64, sigma_deg: f64, sigma_mm: f64) -> Self {
+        Self {
+            pose: Pose::from_setting(0.0, 0.0, 0.0, seated_height_mm),
+            sigma: [
+                f64::INFINITY,
+                f64::INFINITY,
+                sigma_deg,
+                f64::INFINITY,
+                sigma_mm,
+                sigma_mm,
+            ],
+        }
+    }
+
+    fn to_params(self) -> refine::ParamPrior {
+        let mut weight = refine::Params::zeros();
+        for (k, s) in self.sigma.iter().enumerate() {
+            let s = if k < 3 { s.to_radians() } else { *s };
+            weight[k] = if s.is_finite() && s > 0.0 {
+                1.0 / s
+            } else {
+                0.0
+            };
+        }
+        refine::ParamPrior {
+            mean: refine::params_of(&self.pose),
+            weight,
+        }
+    }
 }
 
 /// Acceptance limits of a solution.
@@ -635,6 +688,7 @@ fn refined_solution(
         });
     }
     let starts = refinement_starts(input, checked, observations, rect);
+    let constraint = input.constraint.map(|c| c.to_params());
     // Results that are not physically possible are dropped, keeping the first reason to
     // report when nothing is left.
     let mut first_reason: Option<Error> = None;
@@ -645,6 +699,7 @@ fn refined_solution(
             observations,
             &refine::params_of(start),
             limits.max_iterations,
+            constraint.as_ref(),
         ) else {
             continue;
         };
@@ -669,8 +724,10 @@ fn refined_solution(
     let alternative = candidates[1..]
         .iter()
         .find(|c| {
+            // a distinct minimum: more than 2σ away in the joint metric of the best
+            // one's information (closer is the same minimum, met from another start)
             let d = c.params - best.params;
-            d.fixed_rows::<3>(0).amax() > 0.05f64.to_radians() || d.fixed_rows::<3>(3).amax() > 0.05
+            (d.transpose() * best.information * d)[(0, 0)] > 4.0
         })
         .map(|c| {
             let pose = refine::pose_of(&c.params);

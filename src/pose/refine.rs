@@ -121,6 +121,37 @@ pub fn normal_equations_of_some(
     Some((h, g, chi2, sq_px))
 }
 
+/// A Gaussian prior on some pose parameters (a MAP term in the refinement): the residual
+/// `(q_k − mean_k) · weight_k` per parameter, `weight = 1/σ` (0 = free).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamPrior {
+    /// prior mean, parameter units (rad, mm)
+    pub mean: Params,
+    /// `1/σ` per parameter, 0 where free
+    pub weight: Params,
+}
+
+impl ParamPrior {
+    /// Adds the prior's terms to `H`, `g` and `χ²` at `q`.
+    fn add_to(&self, q: &Params, h: &mut Matrix6<f64>, g: &mut Vector6<f64>, chi2: &mut f64) {
+        for k in 0..6 {
+            let w = self.weight[k];
+            if w > 0.0 {
+                let mut d = q[k] - self.mean[k];
+                if k < 3 {
+                    // angles: the nearest turn
+                    d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                        - std::f64::consts::PI;
+                }
+                let r = d * w;
+                h[(k, k)] += w * w;
+                g[k] += w * r;
+                *chi2 += r * r;
+            }
+        }
+    }
+}
+
 /// The result of one refinement.
 #[derive(Debug, Clone, Copy)]
 pub struct Refined {
@@ -128,7 +159,7 @@ pub struct Refined {
     pub params: Params,
     /// `JᵀJ` of the whitened residuals at the solution
     pub information: Matrix6<f64>,
-    /// `χ²` of the whitened residuals
+    /// `χ²` of the whitened residuals (with the prior's terms, if any)
     pub chi2: f64,
     /// RMS pixel error over the points (unweighted), px
     pub rms_px: f64,
@@ -143,9 +174,18 @@ pub fn levenberg_marquardt(
     obs: &[Observation],
     start: &Params,
     max_iterations: usize,
+    prior: Option<&ParamPrior>,
 ) -> Option<Refined> {
+    // the cost: reprojection χ² plus the prior's, if any
+    let evaluate = |q: &Params| {
+        let (mut h, mut g, mut chi2, sq) = normal_equations(camera, obs, q)?;
+        if let Some(p) = prior {
+            p.add_to(q, &mut h, &mut g, &mut chi2);
+        }
+        Some((h, g, chi2, sq))
+    };
     let mut q = *start;
-    let (mut h, mut g, mut chi2, mut sq) = normal_equations(camera, obs, &q)?;
+    let (mut h, mut g, mut chi2, mut sq) = evaluate(&q)?;
     let mut lambda = 1e-3;
     let mut iterations = 0;
     while iterations < max_iterations {
@@ -160,7 +200,7 @@ pub fn levenberg_marquardt(
         };
         let step = chol.solve(&(-g));
         let trial = q + step;
-        match normal_equations(camera, obs, &trial) {
+        match evaluate(&trial) {
             Some((h2, g2, chi2_new, sq2)) if chi2_new <= chi2 => {
                 let gain = chi2 - chi2_new;
                 q = trial;

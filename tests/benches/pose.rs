@@ -54,6 +54,7 @@ fn paper_p4p_solve(bencher: Bencher, width: u32) {
             profile: &profile,
             method: Method::PaperP4p,
             prior: None,
+            constraint: None,
         }))
         .unwrap()
     });
@@ -88,6 +89,7 @@ fn refined_solve(bencher: Bencher, width: u32) {
             profile: &profile,
             method: Method::Refined,
             prior: None,
+            constraint: None,
         }))
         .unwrap()
     });
