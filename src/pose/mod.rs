@@ -25,22 +25,45 @@
 //! assert!((solution.euler.pitch - 30.0).abs() < 1e-6);
 //! ```
 //!
+//! `PoseInput::prior` (e.g. the previous frame's pose) is only one more start;
+//! `PoseInput::constraint` ([`PosePrior`], e.g. [`PosePrior::bench_platform`]) adds a
+//! Gaussian prior on some parameters to the refinement. Per-point `sigma_px` weights the
+//! refinement and sets the reported σ. Errors ([`Error`]) say why no pose was given:
+//! too few points, NaN, bad σ, unknown or repeated id, outside the lens, collinear or
+//! otherwise degenerate, behind the camera, facing away (a wrong pair identity),
+//! implausible residual.
+//!
 //! # Methods
 //! - [`Method::PaperP4p`], the paper's instant pose: among the identified points, the two
 //!   whole pairs whose four image points enclose the biggest area are the rectangle of an
 //!   assistant frame A; the coplanar P4P is solved analytically ([`p4p`], equations
 //!   11–26 and Appendix A, with the corrections listed there) on unit rays from
-//!   [`Camera::unproject`], and composed with the known `[R_AF, t_AF]` by equation (10).
+//!   [`Camera::unproject`], and composed with the known `[R_AF, t_AF]` by equation (10);
+//!   angles by equation (5) ([`crate::geometry::euler_from_rotation`]). Exact on exact
+//!   projections (to 1e-6° and 1e-6 mm, tested), but its chain amplifies pixel noise (each corner's
+//!   depth comes from a different subset of equations, and (17), (19) divide by terms
+//!   that can be near zero): on the reference sweep with 0.1 px noise at 240² it
+//!   refuses about 5 % of the frames and errs by up to ~13° in pitch
+//!   (`tests/pose_accuracy.rs` prints the table).
 //! - [`Method::Refined`], beyond the paper: Levenberg-Marquardt over all identified points
-//!   on the reprojection error in the camera model ([`refine`]), weighted by each point's
-//!   σ, started from the P4P pose, from its planar mirror (the two-fold ambiguity of a
-//!   planar target: both are kept and the lower `χ²` wins; the frame is flagged when the
-//!   two are close) and from the prior if given.
+//!   on the reprojection error in the camera model ([`refine`], analytic Jacobians),
+//!   weighted by each point's σ, started from the homography pose ([`planar`]) of the
+//!   whole-pair rectangle that best explains all points, from the paper's P4P pose, from
+//!   the planar mirror of each (the two-fold ambiguity of a planar target: all are kept,
+//!   the lowest `χ²` wins, and the frame is flagged when a distinct minimum is within
+//!   [`Limits::ambiguity_delta_chi2`]) and from the prior if given. Results that put a
+//!   point behind the camera or turn its printed side away are dropped.
 //!
 //! Both report the ±1σ of `(θ, ψ, φ, t_x, t_y, t_z)` from `(JᵀWJ)⁻¹` (scaled by the
-//! reduced `χ²` when that exceeds one), the RMS pixel error over all identified points,
-//! and the trajectory point P in C (equation 27). A pose whose RMS error exceeds
+//! reduced `χ²` when that exceeds one; calibrated within 10 % on Gaussian pixel noise,
+//! `tests/pose_noise.rs`), the RMS pixel error over all identified points, and the
+//! trajectory point P in C (equation 27). A pose whose RMS error exceeds
 //! [`Limits::max_rms_px_at_240`] (scaled with the image width) is refused with the reason.
+//!
+//! With two pairs only, the four points lie on a short arc of the condylar cylinder and a
+//! pitch turn about `X_F` looks almost like a shift in `t_y, t_z`: a free pose then has a
+//! pitch σ of 0.3–0.5° at 0.1 px (240²). On the bench, [`PosePrior::bench_platform`]
+//! removes that (the platform fixes `φ`, `t_y`, `t_z`).
 //!
 //! [`trajectory`] holds the kinetic checks (symmetry, smoothness); [`accuracy`] turns
 //! solutions under known settings into the statistics of `reference-device.md` §6.

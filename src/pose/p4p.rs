@@ -177,19 +177,52 @@ pub fn solve_rectangle(
     // rectangle (the sides not used by (11)–(21): C2C3, C3C4, and the right angle at C1)
     // is kept.
     let rows: [[f64; 5]; 3] = [0, 1, 2].map(|i| [0, 1, 2, 3, 4].map(|j| a[(i, j)]));
-    let mut best: Option<(f64, [Vector3<f64>; 4])> = None;
+    let misfit = |k2: f64| {
+        points_from_k2(rays, &co, k2, d1_mm).map(|p| (rectangle_misfit(&p, d1_mm, d2_mm), p))
+    };
+    let mut best: Option<(f64, f64, [Vector3<f64>; 4])> = None;
     for &root in &roots[..n_roots] {
         for k2 in [root, polish_common_root(&rows, root)] {
-            let Some(points) = points_from_k2(rays, &co, k2, d1_mm) else {
+            let Some((score, points)) = misfit(k2) else {
                 continue;
             };
-            let score = rectangle_misfit(&points, d1_mm, d2_mm);
-            if best.as_ref().is_none_or(|(s, _)| score < *s) {
-                best = Some((score, points));
+            if best.as_ref().is_none_or(|(s, ..)| score < *s) {
+                best = Some((score, k2, points));
             }
         }
     }
-    best.map(|(_, p)| p).ok_or_else(|| Error::Degenerate {
+    // The quartics' common root is sensitive to pixel noise (the three are nearly
+    // tangent there): a 0.1 px error can move the corners by millimetres while the true
+    // k2 would leave them within 0.1 mm. So k2 is finally polished on the rectangle
+    // misfit itself, by safeguarded Newton steps with numerical derivatives.
+    if let Some((mut score, mut k2, mut points)) = best {
+        for _ in 0..6 {
+            let h = 1e-6 * (1.0 + k2.abs());
+            let (Some((fp, _)), Some((fm, _))) = (misfit(k2 + h), misfit(k2 - h)) else {
+                break;
+            };
+            let d1 = (fp - fm) / (2.0 * h);
+            let d2 = (fp - 2.0 * score + fm) / (h * h);
+            if !(d2 > 0.0) {
+                break;
+            }
+            let mut step = d1 / d2;
+            let mut improved = false;
+            for _ in 0..4 {
+                if let Some((f, p)) = misfit(k2 - step).filter(|(f, _)| *f < score) {
+                    (score, k2, points) = (f, k2 - step, p);
+                    improved = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !improved || step.abs() < 1e-12 * (1.0 + k2.abs()) {
+                break;
+            }
+        }
+        best = Some((score, k2, points));
+    }
+    best.map(|(.., p)| p).ok_or_else(|| Error::Degenerate {
         reason: "no root of equation (23) gives positive depths for all four points".into(),
     })
 }
