@@ -4,7 +4,7 @@
 //! The parameters are the pose's own quantities `q = (θ, ψ, φ, t_x, t_y, t_z)` so the
 //! covariance needs no change of variables: `R_CF = R_x(θ) R_y(φ) R_z(ψ)` (equation 5)
 //! and a control point is at `p_C = R_CFᵀ p_F + t_CF` (equation 6 inverted). Its pixel
-//! is `u(p_C)` with `∂u/∂p_C` from [`Camera::project_with_jacobian`]; `∂p_C/∂θ =
+//! is `u(p_C)` with `∂u/∂p_C` from [`Camera::project_with_jacobian_fused`]; `∂p_C/∂θ =
 //! (R_x' R_y R_z)ᵀ p_F` and likewise for `φ, ψ`; `∂p_C/∂t = I`. Gimbal lock (`φ = ±90°`)
 //! is far outside a knee's range.
 //!
@@ -102,7 +102,7 @@ pub fn normal_equations_of_some(
     let mut sq_px = 0.0;
     for (i, o) in obs.iter().enumerate() {
         let p = rt * o.position_f + t;
-        let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian(&p)?;
+        let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian_fused(&p)?;
         let w = 1.0 / o.sigma_px;
         let r = (uv - o.uv) * w;
         chi2 += r.norm_squared();
