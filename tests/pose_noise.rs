@@ -89,36 +89,40 @@ fn two_pairs_only(points: &[ImagePoint]) -> Option<Vec<ImagePoint>> {
     })
 }
 
-#[test]
-fn planar_ambiguity_is_flagged_whenever_the_wrong_candidate_wins() {
+/// Over noisy two-pair frames with the component at `tz_mm`: (frames, frames with a
+/// distinct second minimum, flagged frames). Asserts on the way that both candidates
+/// are kept with the better residual winning, and that every frame where the other
+/// candidate was nearer the truth is flagged.
+fn ambiguity_counts(tz_mm: f64, trials: usize, seed: u64) -> (usize, usize, usize) {
     let profile = Profile::reference();
-    let camera = profile.camera(240, 240).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let (mut with_alternative, mut wrong_pick) = (0, 0);
-    for _ in 0..1000 {
-        let truth = random_pose(&mut rng);
+    let camera = profile.camera(480, 480).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut n, mut with_alternative, mut flagged) = (0, 0, 0);
+    while n < trials {
+        let mut truth = random_pose(&mut rng);
+        truth.translation.z = tz_mm;
         let Some(exact) = two_pairs_only(&visible_points(&profile, &camera, &truth, 0.5)) else {
             continue;
         };
+        n += 1;
         let points = with_noise(&exact, 0.5, &mut rng);
-        let s = pose::solve(&PoseInput {
+        let input = PoseInput {
             points: &points,
             camera: &camera,
             profile: &profile,
             method: Method::Refined,
             prior: None,
             constraint: None,
-        })
-        .unwrap();
+        };
+        let s = pose::solve(&input).unwrap_or_else(|e| panic!("{:?}: {e}", truth.euler()));
+        flagged += usize::from(s.ambiguity_flag);
         let Some(alt) = s.alternative else {
             assert!(!s.ambiguity_flag);
             continue;
         };
         with_alternative += 1;
-        // both are kept and the better residual wins
         assert!(s.chi2 <= alt.chi2);
         if pose_error(&alt.pose, &truth).0 < pose_error(&s.pose, &truth).0 {
-            wrong_pick += 1;
             assert!(
                 s.ambiguity_flag,
                 "{:?}: the mirror was nearer the truth but the frame is not flagged",
@@ -126,13 +130,19 @@ fn planar_ambiguity_is_flagged_whenever_the_wrong_candidate_wins() {
             );
         }
     }
-    assert!(
-        with_alternative > 5,
-        "the mirror start should survive in some frames ({with_alternative})"
-    );
-    eprintln!(
-        "two-pair frames with a distinct mirror minimum: {with_alternative}, of which the mirror was right: {wrong_pick}"
-    );
+    (n, with_alternative, flagged)
+}
+
+#[test]
+fn planar_ambiguity_is_flagged_whenever_the_wrong_candidate_wins() {
+    // Far away (weak perspective) a rectangle's mirror pose fits almost as well.
+    let (n, alt, flagged) = ambiguity_counts(200.0, 200, 5);
+    eprintln!("tz 200 mm: {n} two-pair frames, {alt} with a mirror minimum, {flagged} flagged");
+    assert!(alt > n / 2 && flagged > n / 4, "{n} {alt} {flagged}");
+    // At the spacer's 37 mm the fisheye's strong perspective tells them apart.
+    let (n, alt, flagged) = ambiguity_counts(37.0, 200, 6);
+    eprintln!("tz 37 mm: {n} two-pair frames, {alt} with a mirror minimum, {flagged} flagged");
+    assert!(flagged * 20 < n, "{n} {alt} {flagged}");
 }
 
 #[test]

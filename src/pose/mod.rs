@@ -296,10 +296,11 @@ pub struct Limits {
 impl Default for Limits {
     fn default() -> Self {
         // 3 px at 240²: the vision stage's centroid bias is up to 1.5 px (spec §3); a
-        // wrong pair identity moves points by tens of pixels.
+        // wrong pair identity moves points by tens of pixels. Δχ² 9 (3σ): with 4, an
+        // eighth of the wrong picks went unflagged in tests/pose_noise.rs.
         Self {
             max_rms_px_at_240: 3.0,
-            ambiguity_delta_chi2: 4.0,
+            ambiguity_delta_chi2: 9.0,
             max_iterations: 30,
         }
     }
@@ -749,7 +750,10 @@ fn refined_solution(
         .find(|c| {
             // a distinct minimum: more than 2σ away in the joint metric of the best
             // one's information (closer is the same minimum, met from another start)
-            let d = c.params - best.params;
+            let mut d = c.params - best.params;
+            for k in 0..3 {
+                d[k] = refine::wrap_angle(d[k]);
+            }
             (d.transpose() * best.information * d)[(0, 0)] > 4.0
         })
         .map(|c| {

@@ -152,6 +152,17 @@ impl ParamPrior {
     }
 }
 
+/// An angle in (−π, π].
+#[must_use]
+pub fn wrap_angle(a: f64) -> f64 {
+    let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    if w == -std::f64::consts::PI {
+        std::f64::consts::PI
+    } else {
+        w
+    }
+}
+
 /// The result of one refinement.
 #[derive(Debug, Clone, Copy)]
 pub struct Refined {
@@ -222,6 +233,18 @@ pub fn levenberg_marquardt(
                 }
             }
         }
+    }
+    // The canonical angles of the rotation (φ in [−90°, 90°], the others in (−180°,
+    // 180°]), so candidates from different starts compare directly: (θ + π, π − φ,
+    // ψ + π) is the same rotation. H is re-evaluated there (the φ column flips sign).
+    let canonical = params_of(&pose_of(&q));
+    let mut moved = canonical - q;
+    for k in 0..3 {
+        moved[k] = wrap_angle(moved[k]);
+    }
+    if moved.amax() > 1e-12 {
+        q = canonical;
+        (h, _, chi2, sq) = evaluate(&q)?;
     }
     Some(Refined {
         params: q,
