@@ -62,9 +62,10 @@ fn normalised_rms(
 
 #[test]
 fn reported_sigma_is_calibrated_for_the_refined_pose() {
-    for (width, seed) in [(240, 11), (480, 12)] {
-        let (ratio, worst) = normalised_rms(Method::Refined, width, 0.5, 3, 400, seed);
-        eprintln!("{width}: rms(error/σ) {ratio:.3?}, worst {worst:.3?}");
+    // every frame (two whole pairs or more), and frames with three or more
+    for (width, min_pairs, seed) in [(240, 2, 11), (480, 2, 12), (240, 3, 13)] {
+        let (ratio, worst) = normalised_rms(Method::Refined, width, 0.5, min_pairs, 400, seed);
+        eprintln!("{width}, ≥{min_pairs} pairs: rms(error/σ) {ratio:.3?}, worst {worst:.3?}");
         for (k, r) in ratio.iter().enumerate() {
             assert!(
                 (1.0 / 1.5..=1.5).contains(r),
@@ -229,4 +230,35 @@ fn a_wrong_pair_identity_is_refused() {
             );
         }
     }
+}
+
+#[test]
+fn per_point_sigma_weights_the_refinement() {
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let truth = kneebench::geometry::Pose::from_setting(40.0, 5.0, -3.0, 37.0);
+    let mut points = visible_points(&profile, &camera, &truth, 0.3);
+    assert!(whole_pairs(&points) >= 3);
+    // one point off by 2 px
+    let last = points.len() - 1;
+    points[last].uv.x += 2.0;
+    let solve_with_sigma = |sigma: f64, points: &mut Vec<ImagePoint>| {
+        points[last].sigma_px = sigma;
+        let input = PoseInput {
+            points,
+            camera: &camera,
+            profile: &profile,
+            method: Method::Refined,
+            prior: None,
+            constraint: None,
+        };
+        let s = pose::solve(&input).unwrap();
+        pose_error(&s.pose, &truth)
+    };
+    let (trusted, _) = solve_with_sigma(0.3, &mut points);
+    let (distrusted, _) = solve_with_sigma(30.0, &mut points);
+    assert!(
+        distrusted < 0.02 * trusted && distrusted < 0.01,
+        "σ 30 px: {distrusted}°, σ 0.3 px: {trusted}°"
+    );
 }
