@@ -15,6 +15,7 @@ pub mod geometry;
 pub mod link;
 pub mod live;
 pub mod pipeline;
+pub mod pose;
 pub mod profile;
 pub mod protocol;
 pub mod report;
