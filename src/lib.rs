@@ -13,3 +13,4 @@ pub mod cli;
 pub mod geometry;
 pub mod profile;
 pub mod protocol;
+pub mod vision;
