@@ -52,6 +52,8 @@ pub struct Bm3dParams {
     pub stack_wiener: usize,
     /// hard threshold in units of σ, stage 1
     pub lambda_3d: f32,
+    /// noise-variance factor μ² of the Wiener gain `|B|² / (|B|² + μ² σ²)`, stage 2
+    pub wiener_mu2: f32,
     /// block-distance threshold of stage 1, in the paper's units (8-bit squared, per pixel)
     pub tau_match_ht: f32,
     /// block-distance threshold of stage 2, same units
@@ -67,11 +69,14 @@ impl Default for Bm3dParams {
     fn default() -> Self {
         Self {
             sigma: 10.0 / 255.0,
-            search_radius: 11,
-            step: 3,
-            stack_ht: 16,
-            stack_wiener: 32,
-            lambda_3d: 2.7,
+            search_radius: 8,
+            step: 4,
+            stack_ht: 32,
+            stack_wiener: 64,
+            // the reference's values for white noise (`bm4d`'s fallback when the PSD is
+            // flat): λ = 3.0 and μ² = 0.4, not the 2007 paper's 2.7 and 1
+            lambda_3d: 3.0,
+            wiener_mu2: 0.4,
             tau_match_ht: 3000.0,
             tau_match_wiener: 400.0,
             kaiser_beta: 2.0,
@@ -163,37 +168,41 @@ struct Spectra {
 impl Spectra {
     fn new(img: &[f32], w: usize, h: usize, d: &[[f32; BLOCK]; BLOCK]) -> Self {
         let (pw, ph) = (w + 1 - BLOCK, h + 1 - BLOCK);
-        // row transforms: rt[y][v][x] = Σ_i D[v][i] img[y][x + i]  (planar per v)
-        let mut rt = vec![0.0f32; h * BLOCK * pw];
-        for y in 0..h {
-            let row = &img[y * w..(y + 1) * w];
-            for v in 0..BLOCK {
-                let out = &mut rt[(y * BLOCK + v) * pw..(y * BLOCK + v + 1) * pw];
-                for i in 0..BLOCK {
-                    let k = d[v][i];
-                    for (o, s) in out.iter_mut().zip(&row[i..i + pw]) {
-                        *o += k * s;
-                    }
-                }
+        // dcols[i][v] = D[v][i]: the contribution of input sample i to each output v
+        let mut dcols = [[0.0f32; BLOCK]; BLOCK];
+        for (v, row) in d.iter().enumerate() {
+            for (i, k) in row.iter().enumerate() {
+                dcols[i][v] = *k;
             }
         }
-        let mut coef = vec![[0.0f32; B2]; pw * ph];
-        let mut col = vec![0.0f32; BLOCK * pw];
-        for py in 0..ph {
-            for u in 0..BLOCK {
-                col.fill(0.0);
-                for j in 0..BLOCK {
-                    let k = d[u][j];
-                    let src = &rt[(py + j) * BLOCK * pw..(py + j + 1) * BLOCK * pw];
-                    for (o, s) in col.iter_mut().zip(src) {
-                        *o += k * s;
+        // row transforms, interleaved: rt[y·pw + x][v] = Σ_i D[v][i] img[y][x + i]
+        let mut rt = vec![[0.0f32; BLOCK]; h * pw];
+        for y in 0..h {
+            let row = &img[y * w..(y + 1) * w];
+            for (x, out) in rt[y * pw..(y + 1) * pw].iter_mut().enumerate() {
+                let mut acc = [0.0f32; BLOCK];
+                for (s, dc) in row[x..x + BLOCK].iter().zip(&dcols) {
+                    for v in 0..BLOCK {
+                        acc[v] += s * dc[v];
                     }
                 }
-                for v in 0..BLOCK {
-                    let plane = &col[v * pw..(v + 1) * pw];
-                    for (px, c) in plane.iter().enumerate() {
-                        coef[py * pw + px][u * BLOCK + v] = *c;
+                *out = acc;
+            }
+        }
+        // column transforms: coef[u][v] = Σ_j D[u][j] rt[py + j][v]
+        let mut coef = vec![[0.0f32; B2]; pw * ph];
+        for py in 0..ph {
+            for px in 0..pw {
+                let c = &mut coef[py * pw + px];
+                for (u, du) in d.iter().enumerate() {
+                    let mut acc = [0.0f32; BLOCK];
+                    for (j, k) in du.iter().enumerate() {
+                        let r = &rt[(py + j) * pw + px];
+                        for v in 0..BLOCK {
+                            acc[v] += k * r[v];
+                        }
                     }
+                    c[u * BLOCK..(u + 1) * BLOCK].copy_from_slice(&acc);
                 }
             }
         }
@@ -201,59 +210,106 @@ impl Spectra {
     }
 }
 
-/// The `k` best candidates of one reference block.
-#[derive(Clone)]
-struct Best {
+/// The `k` best candidates of every reference block, in flat arrays; the current
+/// worst distance of each reference is kept apart so the scan over all references
+/// for one search offset touches only that.
+struct Matches {
+    k: usize,
+    len: Vec<u8>,
+    worst: Vec<f32>,
     dist: Vec<f32>,
     pos: Vec<u32>,
-    worst: usize,
 }
 
-impl Best {
-    fn new(k: usize) -> Self {
+impl Matches {
+    fn new(refs: usize, k: usize, tau_ssd: f32) -> Self {
         Self {
-            dist: Vec::with_capacity(k),
-            pos: Vec::with_capacity(k),
-            worst: 0,
+            k,
+            len: vec![0; refs],
+            // until the list is full, anything under τ is taken
+            worst: vec![tau_ssd; refs],
+            dist: vec![0.0; refs * k],
+            pos: vec![0; refs * k],
         }
     }
 
-    #[inline]
-    fn offer(&mut self, d: f32, p: u32, k: usize) {
-        if self.dist.len() < k {
-            self.dist.push(d);
-            self.pos.push(p);
-            if self.dist.len() == k {
-                self.find_worst();
+    /// Offers candidate `p` at distance `d` to reference `r`; the common rejection is
+    /// inlined, the insertion is not.
+    #[inline(always)]
+    fn offer(&mut self, r: usize, d: f32, p: u32) {
+        if d < self.worst[r] {
+            self.insert(r, d, p);
+        }
+    }
+
+    /// Inserts into reference `r`'s list, a binary max-heap on distance (root = the
+    /// worst kept), so a replacement costs `log k`, not a scan.
+    #[inline(never)]
+    fn insert(&mut self, r: usize, d: f32, p: u32) {
+        let k = self.k;
+        let base = r * k;
+        let dist = &mut self.dist[base..base + k];
+        let pos = &mut self.pos[base..base + k];
+        let n = usize::from(self.len[r]);
+        if n < k {
+            // push and sift up
+            let mut i = n;
+            while i > 0 {
+                let parent = (i - 1) / 2;
+                if dist[parent] >= d {
+                    break;
+                }
+                dist[i] = dist[parent];
+                pos[i] = pos[parent];
+                i = parent;
             }
-        } else if d < self.dist[self.worst] {
-            self.dist[self.worst] = d;
-            self.pos[self.worst] = p;
-            self.find_worst();
-        }
-    }
-
-    fn find_worst(&mut self) {
-        let mut w = 0;
-        for (i, d) in self.dist.iter().enumerate() {
-            if *d > self.dist[w] {
-                w = i;
+            dist[i] = d;
+            pos[i] = p;
+            self.len[r] += 1;
+            if n + 1 == k {
+                self.worst[r] = dist[0];
             }
+            return;
         }
-        self.worst = w;
+        // replace the root and sift down
+        let mut i = 0;
+        loop {
+            let l = 2 * i + 1;
+            if l >= k {
+                break;
+            }
+            let c = if l + 1 < k && dist[l + 1] > dist[l] {
+                l + 1
+            } else {
+                l
+            };
+            if dist[c] <= d {
+                break;
+            }
+            dist[i] = dist[c];
+            pos[i] = pos[c];
+            i = c;
+        }
+        dist[i] = d;
+        pos[i] = p;
+        self.worst[r] = dist[0];
     }
 
-    /// Candidates sorted by distance, cut to a power of two.
-    fn group(&self, out: &mut Vec<u32>) {
-        let mut idx: Vec<usize> = (0..self.dist.len()).collect();
-        idx.sort_unstable_by(|a, b| self.dist[*a].total_cmp(&self.dist[*b]));
-        let n = if idx.is_empty() {
-            0
-        } else {
-            1 << idx.len().ilog2()
-        };
+    /// Reference `r`'s group, sorted by distance, cut to a power of two.
+    fn group(&self, r: usize, order: &mut Vec<(f32, u32)>, out: &mut Vec<u32>) {
+        let base = r * self.k;
+        let n = usize::from(self.len[r]);
+        order.clear();
+        order.extend(
+            self.dist[base..base + n]
+                .iter()
+                .copied()
+                .zip(self.pos[base..base + n].iter().copied()),
+        );
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        let m = if n == 0 { 0 } else { 1 << n.ilog2() };
         out.clear();
-        out.extend(idx[..n].iter().map(|i| self.pos[*i]));
+        out.extend(order[..m].iter().map(|o| o.1));
     }
 }
 
@@ -266,32 +322,40 @@ fn grid(n_pos: usize, step: usize) -> Vec<usize> {
     g
 }
 
-/// Block matching on `img` for every reference block: the `k` nearest blocks
-/// (the reference itself first, at distance 0) within `radius`, below `tau_ssd`.
+/// Block matching on `img` for the reference blocks `gx × gy` (index `iy·|gx| + ix`):
+/// the `k` nearest blocks (the reference itself first) within `radius`, below `tau_ssd`.
+#[allow(clippy::too_many_arguments)]
 fn match_blocks(
     img: &[f32],
     w: usize,
     h: usize,
-    refs: &[(usize, usize)],
+    gx: &[usize],
+    gy: &[usize],
     radius: usize,
     k: usize,
     tau_ssd: f32,
-) -> Vec<Best> {
+) -> Matches {
     let (pw, ph) = (w + 1 - BLOCK, h + 1 - BLOCK);
-    let mut best: Vec<Best> = refs
-        .iter()
-        .map(|&(x, y)| {
-            let mut b = Best::new(k);
-            b.offer(-1.0, (y * pw + x) as u32, k); // the reference always leads its group
-            b
-        })
-        .collect();
+    let nx = gx.len();
+    let mut best = Matches::new(nx * gy.len(), k, tau_ssd);
+    for (iy, &y) in gy.iter().enumerate() {
+        for (ix, &x) in gx.iter().enumerate() {
+            // the reference always leads its group
+            best.offer(iy * nx + ix, -1.0, (y * pw + x) as u32);
+        }
+    }
     let r = radius as isize;
     let mut sq = vec![0.0f32; w * h];
     let mut dist = vec![0.0f32; pw * ph];
     let mut acc = vec![0.0f32; w];
     let mut s2 = vec![0.0f32; w];
     let mut s4 = vec![0.0f32; w];
+    // the reference columns in [lo, hi), as an index range of gx
+    let cols = |lo: isize, hi: isize| {
+        let a = gx.partition_point(|&x| (x as isize) < lo);
+        let b = gx.partition_point(|&x| (x as isize) < hi);
+        a..b.max(a)
+    };
     for dy in 0..=r {
         for dx in -r..=r {
             if dy == 0 && dx <= 0 {
@@ -354,24 +418,27 @@ fn match_blocks(
                 }
             }
             // dist[y·pw + i] is the distance between block (x0 + i, y) and (x0 + i + dx, y + dy)
-            for (bi, &(rx, ry)) in refs.iter().enumerate() {
-                // the reference as the first block of the pair: candidate ref + δ
-                let (cx, cy) = (rx as isize + dx, ry + dyu);
-                if cx >= 0 && (cx as usize) < pw && cy < ph && rx >= x0 && rx - x0 < xw {
-                    let d = dist[ry * pw + rx - x0];
-                    if d < tau_ssd {
-                        best[bi].offer(d, (cy * pw + cx as usize) as u32, k);
+            let (x0i, xwi) = (x0 as isize, xw as isize);
+            // the reference as the first block of the pair: candidate ref + δ
+            let plus = cols(x0i, x0i + xwi);
+            // the reference as the second block: candidate ref − δ
+            let minus = cols(x0i + dx, x0i + dx + xwi);
+            for (iy, &ry) in gy.iter().enumerate() {
+                if ry < yh {
+                    let drow = &dist[ry * pw..ry * pw + pw];
+                    let cy = ry + dyu;
+                    for ix in plus.clone() {
+                        let rx = gx[ix];
+                        let cx = (rx as isize + dx) as usize;
+                        best.offer(iy * nx + ix, drow[rx - x0], (cy * pw + cx) as u32);
                     }
                 }
-                // the reference as the second block: candidate ref − δ
-                let (cx, cy) = (rx as isize - dx, ry as isize - dy);
-                if cx >= 0 && (cx as usize) < pw && cy >= 0 {
-                    let (cxu, cyu) = (cx as usize, cy as usize);
-                    if cxu >= x0 && cxu - x0 < xw && cyu < yh {
-                        let d = dist[cyu * pw + cxu - x0];
-                        if d < tau_ssd {
-                            best[bi].offer(d, (cyu * pw + cxu) as u32, k);
-                        }
+                if ry >= dyu && ry - dyu < yh {
+                    let cy = ry - dyu;
+                    let drow = &dist[cy * pw..cy * pw + pw];
+                    for ix in minus.clone() {
+                        let cx = (gx[ix] as isize - dx) as usize;
+                        best.offer(iy * nx + ix, drow[cx - x0], (cy * pw + cx) as u32);
                     }
                 }
             }
@@ -380,69 +447,85 @@ fn match_blocks(
     best
 }
 
-/// In-place orthonormal Haar transform across a stack of `n` spectra (n a power of
-/// two), fully decomposed; `tmp` holds `n` rows.
-fn haar_forward(stack: &mut [[f32; B2]], tmp: &mut [[f32; B2]]) {
+/// One level of the orthonormal Haar butterfly between rows `i` and `i + stride`
+/// for every `i` a multiple of `2·stride`. The butterfly is its own inverse.
+fn haar_level(stack: &mut [[f32; B2]], stride: usize) {
     let s = std::f32::consts::FRAC_1_SQRT_2;
-    let mut len = stack.len();
-    while len > 1 {
-        let half = len / 2;
-        for i in 0..half {
-            let (a, b) = (stack[2 * i], stack[2 * i + 1]);
-            for c in 0..B2 {
-                tmp[i][c] = (a[c] + b[c]) * s;
-                tmp[half + i][c] = (a[c] - b[c]) * s;
-            }
+    for i in (0..stack.len()).step_by(2 * stride) {
+        let (lo, hi) = stack.split_at_mut(i + stride);
+        let (a, b) = (&mut lo[i], &mut hi[0]);
+        for (x, y) in a.iter_mut().zip(b.iter_mut()) {
+            let (p, q) = (*x, *y);
+            *x = (p + q) * s;
+            *y = (p - q) * s;
         }
-        stack[..len].copy_from_slice(&tmp[..len]);
-        len = half;
     }
 }
 
-/// Inverse of [`haar_forward`].
-fn haar_inverse(stack: &mut [[f32; B2]], tmp: &mut [[f32; B2]]) {
-    let s = std::f32::consts::FRAC_1_SQRT_2;
-    let n = stack.len();
-    let mut len = 2;
-    while len <= n {
-        let half = len / 2;
-        for i in 0..half {
-            let (a, d) = (stack[i], stack[half + i]);
-            for c in 0..B2 {
-                tmp[2 * i][c] = (a[c] + d[c]) * s;
-                tmp[2 * i + 1][c] = (a[c] - d[c]) * s;
-            }
-        }
-        stack[..len].copy_from_slice(&tmp[..len]);
-        len *= 2;
+/// In-place orthonormal Haar transform across a stack of `n` spectra (`n` a power
+/// of two), fully decomposed. The coefficients stay in place (in-place lifting
+/// order, not the textbook order), which is all the coefficient-wise shrinkage and
+/// [`haar_inverse`] need.
+fn haar_forward(stack: &mut [[f32; B2]]) {
+    let mut stride = 1;
+    while stride < stack.len() {
+        haar_level(stack, stride);
+        stride *= 2;
+    }
+}
+
+/// Inverse of [`haar_forward`]: the same levels in reverse order.
+fn haar_inverse(stack: &mut [[f32; B2]]) {
+    let mut stride = stack.len() / 2;
+    while stride >= 1 {
+        haar_level(stack, stride);
+        stride /= 2;
     }
 }
 
 /// Inverse 2-D DCT of one block: `X = Dᵀ C D`.
+///
+/// Uses the DCT's symmetry `D[u][7 − i] = ±D[u][i]` (+ for even `u`): each pass
+/// computes the even and odd halves for `i < 4` and forms `x[i] = E + O`,
+/// `x[7 − i] = E − O`, half the multiplications of the plain product.
 #[inline]
 fn idct2(c: &[f32; B2], d: &[[f32; BLOCK]; BLOCK], out: &mut [f32; B2]) {
-    let mut t = [0.0f32; B2];
-    // t[i][v] = Σ_u D[u][i] C[u][v]
-    for i in 0..BLOCK {
-        let mut row = [0.0f32; BLOCK];
-        for u in 0..BLOCK {
-            let k = d[u][i];
+    const H: usize = BLOCK / 2;
+    // pass 1, rows: t[i][:] = Σ_u D[u][i] C[u][:]
+    let mut t = [[0.0f32; BLOCK]; BLOCK];
+    for i in 0..H {
+        let (mut e, mut o) = ([0.0f32; BLOCK], [0.0f32; BLOCK]);
+        for u in (0..BLOCK).step_by(2) {
+            let (ke, ko) = (d[u][i], d[u + 1][i]);
+            let (ce, co) = (
+                &c[u * BLOCK..(u + 1) * BLOCK],
+                &c[(u + 1) * BLOCK..(u + 2) * BLOCK],
+            );
             for v in 0..BLOCK {
-                row[v] += k * c[u * BLOCK + v];
+                e[v] += ke * ce[v];
+                o[v] += ko * co[v];
             }
         }
-        t[i * BLOCK..(i + 1) * BLOCK].copy_from_slice(&row);
-    }
-    // X[i][j] = Σ_v t[i][v] D[v][j]
-    for i in 0..BLOCK {
-        let mut row = [0.0f32; BLOCK];
         for v in 0..BLOCK {
-            let k = t[i * BLOCK + v];
-            for j in 0..BLOCK {
-                row[j] += k * d[v][j];
+            t[i][v] = e[v] + o[v];
+            t[BLOCK - 1 - i][v] = e[v] - o[v];
+        }
+    }
+    // pass 2, columns: X[i][j] = Σ_v t[i][v] D[v][j], the same split over j
+    for (i, ti) in t.iter().enumerate() {
+        let (mut e, mut o) = ([0.0f32; H], [0.0f32; H]);
+        for v in (0..BLOCK).step_by(2) {
+            let (ke, ko) = (ti[v], ti[v + 1]);
+            for j in 0..H {
+                e[j] += ke * d[v][j];
+                o[j] += ko * d[v + 1][j];
             }
         }
-        out[i * BLOCK..(i + 1) * BLOCK].copy_from_slice(&row);
+        let row = &mut out[i * BLOCK..(i + 1) * BLOCK];
+        for j in 0..H {
+            row[j] = e[j] + o[j];
+            row[BLOCK - 1 - j] = e[j] - o[j];
+        }
     }
 }
 
@@ -464,16 +547,20 @@ impl Aggregate {
         }
     }
 
-    fn add(&mut self, pos: u32, block: &[f32; B2], weight: f32, kaiser: &[f32; B2]) {
+    /// Adds `block` at `pos` with the per-pixel weights `win` (group weight × Kaiser).
+    fn add(&mut self, pos: u32, block: &[f32; B2], win: &[f32; B2]) {
         let (px, py) = (pos as usize % self.pw, pos as usize / self.pw);
         for i in 0..BLOCK {
             let o = (py + i) * self.w + px;
             let num = &mut self.num[o..o + BLOCK];
             let den = &mut self.den[o..o + BLOCK];
+            let (b, k) = (
+                &block[i * BLOCK..(i + 1) * BLOCK],
+                &win[i * BLOCK..(i + 1) * BLOCK],
+            );
             for j in 0..BLOCK {
-                let kw = weight * kaiser[i * BLOCK + j];
-                num[j] += kw * block[i * BLOCK + j];
-                den[j] += kw;
+                num[j] += k[j] * b[j];
+                den[j] += k[j];
             }
         }
     }
@@ -501,12 +588,8 @@ pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32
     let d = dct_matrix();
     let kaiser = kaiser_window(p.kaiser_beta);
     let (pw, ph) = (w + 1 - BLOCK, h + 1 - BLOCK);
-    let refs: Vec<(usize, usize)> = {
-        let (gx, gy) = (grid(pw, p.step), grid(ph, p.step));
-        gy.iter()
-            .flat_map(|&y| gx.iter().map(move |&x| (x, y)))
-            .collect()
-    };
+    let (gx, gy) = (grid(pw, p.step), grid(ph, p.step));
+    let n_refs = gx.len() * gy.len();
     // the paper's τ_match is on ‖·‖²/N² in 8-bit units
     let tau = |t: f32| t * B2 as f32 / (255.0 * 255.0);
     let sigma2 = p.sigma * p.sigma;
@@ -517,7 +600,8 @@ pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32
         noisy,
         w,
         h,
-        &refs,
+        &gx,
+        &gy,
         p.search_radius,
         p.stack_ht,
         tau(p.tau_match_ht),
@@ -525,31 +609,32 @@ pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32
     let thr = p.lambda_3d * p.sigma;
     let mut agg = Aggregate::new(w, h);
     let mut stack = vec![[0.0f32; B2]; p.stack_ht.max(p.stack_wiener)];
-    let mut tmp = stack.clone();
     let mut members = Vec::new();
+    let mut order = Vec::new();
     let mut block = [0.0f32; B2];
-    for g in &groups {
-        g.group(&mut members);
+    for r in 0..n_refs {
+        groups.group(r, &mut order, &mut members);
         let n = members.len();
         for (s, &m) in stack.iter_mut().zip(&members) {
             *s = noisy_spec.coef[m as usize];
         }
-        haar_forward(&mut stack[..n], &mut tmp);
-        let mut kept = 0usize;
+        haar_forward(&mut stack[..n]);
+        // branch-free so it vectorises; per-lane counts summed at the end
+        let mut kept_lanes = [0u32; B2];
         for s in &mut stack[..n] {
-            for c in s.iter_mut() {
-                if c.abs() < thr {
-                    *c = 0.0;
-                } else {
-                    kept += 1;
-                }
+            for (c, k) in s.iter_mut().zip(&mut kept_lanes) {
+                let keep = c.abs() >= thr;
+                *c = if keep { *c } else { 0.0 };
+                *k += u32::from(keep);
             }
         }
-        haar_inverse(&mut stack[..n], &mut tmp);
+        let kept: u32 = kept_lanes.iter().sum();
+        haar_inverse(&mut stack[..n]);
         let weight = 1.0 / (sigma2 * kept.max(1) as f32);
+        let win: [f32; B2] = std::array::from_fn(|i| weight * kaiser[i]);
         for (s, &m) in stack[..n].iter().zip(&members) {
             idct2(s, &d, &mut block);
-            agg.add(m, &block, weight, &kaiser);
+            agg.add(m, &block, &win);
         }
     }
     let basic = agg.finish(noisy);
@@ -563,36 +648,41 @@ pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32
         &basic,
         w,
         h,
-        &refs,
+        &gx,
+        &gy,
         p.search_radius,
         p.stack_wiener,
         tau(p.tau_match_wiener),
     );
     let mut agg = Aggregate::new(w, h);
     let mut guide = stack.clone();
-    for g in &groups {
-        g.group(&mut members);
+    let mu2_sigma2 = p.wiener_mu2 * sigma2;
+    for r in 0..n_refs {
+        groups.group(r, &mut order, &mut members);
         let n = members.len();
         for ((s, b), &m) in stack.iter_mut().zip(guide.iter_mut()).zip(&members) {
             *s = noisy_spec.coef[m as usize];
             *b = basic_spec.coef[m as usize];
         }
-        haar_forward(&mut stack[..n], &mut tmp);
-        haar_forward(&mut guide[..n], &mut tmp);
-        let mut energy = 0.0f32;
+        haar_forward(&mut stack[..n]);
+        haar_forward(&mut guide[..n]);
+        // per-lane sums: a single f32 accumulator would keep this loop scalar
+        let mut energy_lanes = [0.0f32; B2];
         for (s, b) in stack[..n].iter_mut().zip(&guide[..n]) {
-            for (c, bc) in s.iter_mut().zip(b) {
+            for ((c, bc), e) in s.iter_mut().zip(b).zip(&mut energy_lanes) {
                 let b2 = bc * bc;
-                let gain = b2 / (b2 + sigma2);
+                let gain = b2 / (b2 + mu2_sigma2);
                 *c *= gain;
-                energy += gain * gain;
+                *e += gain * gain;
             }
         }
-        haar_inverse(&mut stack[..n], &mut tmp);
+        let energy: f32 = energy_lanes.iter().sum();
+        haar_inverse(&mut stack[..n]);
         let weight = 1.0 / (sigma2 * energy.max(1e-6));
+        let win: [f32; B2] = std::array::from_fn(|i| weight * kaiser[i]);
         for (s, &m) in stack[..n].iter().zip(&members) {
             idct2(s, &d, &mut block);
-            agg.add(m, &block, weight, &kaiser);
+            agg.add(m, &block, &win);
         }
     }
     Ok(agg.finish(&basic))
