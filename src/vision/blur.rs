@@ -19,12 +19,21 @@ pub const BOX_MIN_SIGMA: f32 = 2.0;
 /// Box passes per axis.
 const PASSES: usize = 3;
 
+/// From this σ on, the blur runs on a grid decimated by [`decimation`]: a surround
+/// of σ ≥ 24 px has no detail a coarse grid cannot carry, and the MSR's two large
+/// scales (σ = 56.6 and 176.8 px) then cost a few per cent of a full-resolution
+/// pass. The cell average (variance `(f² − 1)/12`) and the bilinear upsampling
+/// (variance `f²/6`) are subtracted from σ² so the total is still σ².
+pub const DECIMATE_MIN_SIGMA: f32 = 24.0;
+
 /// Reusable buffers so repeated filtering allocates nothing.
 #[derive(Debug, Default, Clone)]
 pub struct BlurScratch {
     a: Vec<f32>,
     b: Vec<f32>,
     acc: Vec<f32>,
+    coarse: Vec<f32>,
+    coarse_out: Vec<f32>,
 }
 
 /// Index `i` (any integer) reflected into `0..n`: `… c b a | a b c … | … c b a`.
@@ -81,10 +90,103 @@ pub fn gaussian_blur(
         convolve_cols(&scratch.a, width, height, &k, out);
         return;
     }
+    if sigma >= DECIMATE_MIN_SIGMA && width >= 16 && height >= 16 {
+        decimated_blur(src, width, height, sigma, out, scratch);
+        return;
+    }
+    box_blur(width, height, sigma, out, scratch);
+}
+
+/// The decimation factor for σ: 4 or 8, keeping at least 6 coarse px of σ.
+#[must_use]
+pub fn decimation(sigma: f32) -> usize {
+    if sigma >= 48.0 { 8 } else { 4 }
+}
+
+/// Cell-average down by `f`, box-Gaussian on the coarse grid, bilinear up.
+fn decimated_blur(
+    src: &[f32],
+    w: usize,
+    h: usize,
+    sigma: f32,
+    out: &mut Vec<f32>,
+    scratch: &mut BlurScratch,
+) {
+    let f = decimation(sigma);
+    let (cw, ch) = (w.div_ceil(f), h.div_ceil(f));
+    // cell averages (edge cells average the pixels they have)
+    let mut coarse = std::mem::take(&mut scratch.coarse);
+    coarse.clear();
+    coarse.resize(cw * ch, 0.0);
+    for y in 0..h {
+        let crow = &mut coarse[(y / f) * cw..(y / f + 1) * cw];
+        for (cx, chunk) in src[y * w..(y + 1) * w].chunks(f).enumerate() {
+            crow[cx] += chunk.iter().sum::<f32>();
+        }
+    }
+    for cy in 0..ch {
+        let rows = (h - cy * f).min(f) as f32;
+        for cx in 0..cw {
+            let cols = (w - cx * f).min(f) as f32;
+            coarse[cy * cw + cx] /= rows * cols;
+        }
+    }
+    let ff = (f * f) as f32;
+    let s2 = sigma * sigma - (ff - 1.0) / 12.0 - ff / 6.0;
+    let coarse_sigma = s2.max(0.0).sqrt() / f as f32;
+    let mut blurred = std::mem::take(&mut scratch.coarse_out);
+    blurred.clear();
+    blurred.extend_from_slice(&coarse);
+    box_blur(cw, ch, coarse_sigma, &mut blurred, scratch);
+    // bilinear taps: fine x at coarse coordinate (x + ½)/f − ½, clamped
+    let taps = |n: usize, cn: usize| -> Vec<(usize, usize, f32)> {
+        (0..n)
+            .map(|x| {
+                let c = ((x as f32 + 0.5) / f as f32 - 0.5).clamp(0.0, (cn - 1) as f32);
+                let i0 = (c.floor() as usize).min(cn.saturating_sub(2));
+                let i1 = (i0 + 1).min(cn - 1);
+                (i0, i1, c - i0 as f32)
+            })
+            .collect()
+    };
+    let (tx, ty) = (taps(w, cw), taps(h, ch));
+    // coarse rows upsampled along x, then fine rows as blends of two of those
+    let mut wide = std::mem::take(&mut scratch.a);
+    wide.clear();
+    wide.resize(ch * w, 0.0);
+    for cy in 0..ch {
+        let crow = &blurred[cy * cw..(cy + 1) * cw];
+        for (o, &(i0, i1, t)) in wide[cy * w..(cy + 1) * w].iter_mut().zip(&tx) {
+            *o = crow[i0] + t * (crow[i1] - crow[i0]);
+        }
+    }
+    out.resize(w * h, 0.0);
+    for (y, &(j0, j1, t)) in ty.iter().enumerate() {
+        let (r0, r1) = (&wide[j0 * w..(j0 + 1) * w], &wide[j1 * w..(j1 + 1) * w]);
+        for ((o, a), b) in out[y * w..(y + 1) * w].iter_mut().zip(r0).zip(r1) {
+            *o = a + t * (b - a);
+        }
+    }
+    scratch.a = wide;
+    scratch.coarse = coarse;
+    scratch.coarse_out = blurred;
+}
+
+/// Box-Gaussian of `out` in place (3 box passes per axis).
+fn box_blur(
+    width: usize,
+    height: usize,
+    sigma: f32,
+    out: &mut Vec<f32>,
+    scratch: &mut BlurScratch,
+) {
+    if !(sigma > 0.0) {
+        return;
+    }
     let radii = box_radii(sigma);
-    let BlurScratch { a, b, acc } = scratch;
-    a.resize(src.len(), 0.0);
-    b.resize(src.len(), 0.0);
+    let BlurScratch { a, b, acc, .. } = scratch;
+    a.resize(width * height, 0.0);
+    b.resize(width * height, 0.0);
     // vertical passes on the image, ping-ponging between `out` and `a`
     for &r in &radii {
         box_cols(out, width, height, r, a, acc);
@@ -153,26 +255,29 @@ pub fn gaussian_kernel(sigma: f32) -> Vec<f32> {
     k
 }
 
-/// Direct horizontal convolution with reflected edges.
+/// Direct horizontal convolution with reflected edges; the interior as shifted
+/// whole-row multiply-adds (vectorised), the `r` samples at each end by index.
 pub fn convolve_rows(src: &[f32], w: usize, h: usize, k: &[f32], dst: &mut [f32]) {
-    let r = (k.len() / 2) as isize;
+    let r = k.len() / 2;
     for y in 0..h {
         let s = &src[y * w..(y + 1) * w];
         let d = &mut dst[y * w..(y + 1) * w];
-        for (x, dv) in d.iter_mut().enumerate() {
+        if w > 2 * r {
+            let inner = &mut d[r..w - r];
+            inner.fill(0.0);
+            for (j, kv) in k.iter().enumerate() {
+                for (o, v) in inner.iter_mut().zip(&s[j..j + w - 2 * r]) {
+                    *o += kv * v;
+                }
+            }
+        }
+        for x in (0..r.min(w)).chain((w.saturating_sub(r)).max(r.min(w))..w) {
             let xi = x as isize;
-            *dv = if xi >= r && xi + r < w as isize {
-                let base = (xi - r) as usize;
-                k.iter()
-                    .zip(&s[base..base + k.len()])
-                    .map(|(a, b)| a * b)
-                    .sum()
-            } else {
-                k.iter()
-                    .enumerate()
-                    .map(|(j, kv)| kv * s[reflect(xi + j as isize - r, w)])
-                    .sum()
-            };
+            d[x] = k
+                .iter()
+                .enumerate()
+                .map(|(j, kv)| kv * s[reflect(xi + j as isize - r as isize, w)])
+                .sum();
         }
     }
 }
