@@ -19,12 +19,14 @@ pub const BOX_MIN_SIGMA: f32 = 2.0;
 /// Box passes per axis.
 const PASSES: usize = 3;
 
-/// From this σ on, the blur runs on a grid decimated by [`decimation`]: a surround
-/// of σ ≥ 24 px has no detail a coarse grid cannot carry, and the MSR's two large
-/// scales (σ = 56.6 and 176.8 px) then cost a few per cent of a full-resolution
-/// pass. The cell average (variance `(f² − 1)/12`) and the bilinear upsampling
-/// (variance `f²/6`) are subtracted from σ² so the total is still σ².
-pub const DECIMATE_MIN_SIGMA: f32 = 24.0;
+/// Coarse pixels of σ kept when decimating: from σ = 2·this on, the blur runs on a
+/// grid decimated by [`decimation`] (2, 4 or 8). A surround this wide has no detail
+/// a coarse grid cannot carry, and the MSR's scales (σ = 10.6, 56.6 and 176.8 px at
+/// 240²) then cost a fraction of full-resolution passes. The cell average
+/// (variance `(f² − 1)/12`) and the bilinear upsampling (variance `f²/6`) are
+/// subtracted from σ² so the total is still σ²; `tests/vision_preprocess.rs`
+/// checks the result against a direct convolution.
+pub const DECIMATE_KEEP_SIGMA: f32 = 5.0;
 
 /// Reusable buffers so repeated filtering allocates nothing.
 #[derive(Debug, Default, Clone)]
@@ -90,17 +92,22 @@ pub fn gaussian_blur(
         convolve_cols(&scratch.a, width, height, &k, out);
         return;
     }
-    if sigma >= DECIMATE_MIN_SIGMA && width >= 16 && height >= 16 {
+    if decimation(sigma) > 1 && width >= 32 && height >= 32 {
         decimated_blur(src, width, height, sigma, out, scratch);
         return;
     }
     box_blur(width, height, sigma, out, scratch);
 }
 
-/// The decimation factor for σ: 4 or 8, keeping at least 6 coarse px of σ.
+/// The decimation factor for σ: the largest of 1, 2, 4, 8 that keeps at least
+/// [`DECIMATE_KEEP_SIGMA`] coarse pixels of σ.
 #[must_use]
 pub fn decimation(sigma: f32) -> usize {
-    if sigma >= 48.0 { 8 } else { 4 }
+    let mut f = 1;
+    while f < 8 && sigma / (2 * f) as f32 >= DECIMATE_KEEP_SIGMA {
+        f *= 2;
+    }
+    f
 }
 
 /// Cell-average down by `f`, box-Gaussian on the coarse grid, bilinear up.

@@ -125,7 +125,12 @@ impl Retinex {
         out.origin_row = img.origin_row;
         out.row_valid.clone_from(&img.row_valid);
         out.data.resize(n, 0.0);
-        if equal {
+        if equal && p.scales.len() == 3 {
+            // the paper's case, in its own loop so it vectorises
+            for ((o, s), m) in out.data.iter_mut().zip(&self.src).zip(&self.product) {
+                *o = s * inv_cbrt(*m);
+            }
+        } else if equal {
             let k = p.scales.len();
             for ((o, s), m) in out.data.iter_mut().zip(&self.src).zip(&self.product) {
                 *o = s * inv_root(*m, k);
@@ -157,8 +162,10 @@ fn inv_root(x: f32, k: usize) -> f32 {
 #[inline]
 #[must_use]
 pub fn inv_cbrt(x: f32) -> f32 {
-    // 0x54aa_aaab = 4/3 · 0x3f80_0000 (the bits of 1.0), so 1.0 maps to 1.0
-    let mut y = f32::from_bits(0x54aa_aaab_u32.wrapping_sub(x.to_bits() / 3));
+    // 0x54aa_aaab = 4/3 · 0x3f80_0000 (the bits of 1.0), so 1.0 maps to 1.0; the
+    // division by 3 as a multiply-high, which vectorises
+    let third = ((u64::from(x.to_bits()) * 0xaaaa_aaab) >> 33) as u32;
+    let mut y = f32::from_bits(0x54aa_aaab_u32.wrapping_sub(third));
     for _ in 0..3 {
         y = y * (4.0 - x * y * y * y) * (1.0 / 3.0);
     }
@@ -169,13 +176,25 @@ pub fn inv_cbrt(x: f32) -> f32 {
 fn normalise(img: &mut GrayImage, clip: f32) {
     let w = img.width;
     let valid = |y: usize| img.row_valid[y];
-    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    // lane-wise extremes: a scalar f32 min/max chain does not vectorise
+    const L: usize = 8;
+    let (mut lo8, mut hi8) = ([f32::INFINITY; L], [f32::NEG_INFINITY; L]);
     for y in (0..img.height).filter(|&y| valid(y)) {
-        for &v in &img.data[y * w..(y + 1) * w] {
-            lo = lo.min(v);
-            hi = hi.max(v);
+        let row = &img.data[y * w..(y + 1) * w];
+        let mut chunks = row.chunks_exact(L);
+        for c in &mut chunks {
+            for i in 0..L {
+                lo8[i] = if c[i] < lo8[i] { c[i] } else { lo8[i] };
+                hi8[i] = if c[i] > hi8[i] { c[i] } else { hi8[i] };
+            }
+        }
+        for (i, &v) in chunks.remainder().iter().enumerate() {
+            lo8[i] = lo8[i].min(v);
+            hi8[i] = hi8[i].max(v);
         }
     }
+    let mut lo = lo8.iter().copied().fold(f32::INFINITY, f32::min);
+    let mut hi = hi8.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     if !lo.is_finite() || !hi.is_finite() {
         img.data.fill(0.0);
         return;
