@@ -91,7 +91,7 @@ fn inverse_cube_root_is_accurate() {
     }
 }
 
-/// Equations (1)–(4) written out: r_k = ln S − ln(F_k ∗ S), R = exp(Σ W_k r_k), then
+/// Equations (1)–(4) written out: `r_k = ln S − ln(F_k ∗ S)`, `R = exp(Σ W_k r_k)`, then
 /// min-max normalisation.
 fn msr_textbook(img: &GrayImage, p: &MsrParams) -> Vec<f32> {
     let s: Vec<f32> = img.data.iter().map(|v| v + p.offset).collect();

@@ -82,7 +82,7 @@ pub fn gaussian_blur(
     assert_eq!(src.len(), width * height, "image length");
     out.clear();
     out.extend_from_slice(src);
-    if !(sigma > 0.0) {
+    if sigma.is_nan() || sigma <= 0.0 {
         return;
     }
     if sigma < BOX_MIN_SIGMA {
@@ -187,7 +187,7 @@ fn box_blur(
     out: &mut Vec<f32>,
     scratch: &mut BlurScratch,
 ) {
-    if !(sigma > 0.0) {
+    if sigma.is_nan() || sigma <= 0.0 {
         return;
     }
     let radii = box_radii(sigma);

@@ -9,7 +9,7 @@ use crate::protocol::rgb565::green8;
 ///
 /// Row `y` of the image is row `origin_row + y` of the full frame, the coordinate
 /// system of [`crate::camera::Camera`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct GrayImage {
     /// width, px
     pub width: usize,

@@ -101,18 +101,6 @@ pub struct Preprocessed {
     pub timings: StageTimings,
 }
 
-impl Default for GrayImage {
-    fn default() -> Self {
-        Self {
-            width: 0,
-            height: 0,
-            origin_row: 0,
-            data: Vec::new(),
-            row_valid: Vec::new(),
-        }
-    }
-}
-
 /// The pre-processing chain with its reusable buffers and cached remap table.
 #[derive(Debug, Default)]
 pub struct Preprocessor {
@@ -129,7 +117,7 @@ impl Preprocessor {
         if let Denoiser::Bm3d(p) = &config.denoiser {
             p.validate()?;
         }
-        if config.undistorted_view && !(config.view_zoom > 0.0) {
+        if config.undistorted_view && (config.view_zoom.is_nan() || config.view_zoom <= 0.0) {
             return Err(Error::Parameter(format!(
                 "undistorted view zoom {} must be positive",
                 config.view_zoom

@@ -60,12 +60,12 @@ impl MsrParams {
                 self.weights.len()
             )));
         }
-        if let Some(c) = self.scales.iter().find(|c| !(**c > 0.0) || !c.is_finite()) {
+        if let Some(c) = self.scales.iter().find(|c| !c.is_finite() || **c <= 0.0) {
             return Err(Error::Parameter(format!(
                 "msr scale {c} is not a positive number"
             )));
         }
-        if !(self.offset > 0.0) {
+        if self.offset.is_nan() || self.offset <= 0.0 {
             return Err(Error::Parameter(format!(
                 "msr offset {} must be positive",
                 self.offset
@@ -174,10 +174,10 @@ pub fn inv_cbrt(x: f32) -> f32 {
 
 /// Linear stretch to `[0, 1]` between the (clipped) extremes of the valid rows.
 fn normalise(img: &mut GrayImage, clip: f32) {
-    let w = img.width;
-    let valid = |y: usize| img.row_valid[y];
     // lane-wise extremes: a scalar f32 min/max chain does not vectorise
     const L: usize = 8;
+    let w = img.width;
+    let valid = |y: usize| img.row_valid[y];
     let (mut lo8, mut hi8) = ([f32::INFINITY; L], [f32::NEG_INFINITY; L]);
     for y in (0..img.height).filter(|&y| valid(y)) {
         let row = &img.data[y * w..(y + 1) * w];

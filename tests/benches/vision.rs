@@ -62,7 +62,7 @@ fn gaussian_240(bencher: Bencher, sigma: f32) {
             sigma,
             &mut out,
             &mut s,
-        )
+        );
     });
 }
 

@@ -10,13 +10,18 @@
 //!    is shrunk by the empirical Wiener gain `|B|² / (|B|² + σ²)` of the basic
 //!    stack's; weight `1 / (σ² Σ gain²)`.
 //!
-//! Parameters follow the reference implementation's default profile (PyPI `bm3d`
-//! 4.0, profile `np`) except: the stage-1 block transform is the DCT rather than
-//! bior1.5 (both are orthonormal 8×8 transforms; the DCT lets both stages share the
-//! noisy image's precomputed block spectra), and the search window is 2·11+1 = 23
-//! rather than 39 px, which is what brings one 240² frame under 125 ms on one core
-//! (`tests/benches/vision.rs`); `tests/vision_bm3d.md` records the PSNR against the
-//! reference.
+//! Parameters follow the reference implementation (Python package `bm3d` 4.0, profile `np`,
+//! which for white noise uses `λ_3D = 3.0`): 8×8 blocks, Kaiser β = 2, `τ_match` 3000
+//! and 400, Haar across the stack. Where this differs, measured on the cross-check
+//! frames (`tests/scripts/bm3d_crosscheck.py`, table in `tests/vision_bm3d.md`):
+//! - the stage-1 block transform is the DCT rather than bior1.5 (both orthonormal;
+//!   the DCT lets both stages share the noisy image's precomputed block spectra);
+//! - the Wiener gain uses μ² = 1 (the 2007 paper), not the reference's 0.4, which
+//!   cost 0.7 dB here;
+//! - search window 17 px (not 39: +0.05 dB at most on these frames, 4× the
+//!   matching cost), reference step 4 (not 3) and stacks of 32 / 64 (not 16 / 32):
+//!   the larger stacks gain 0.3 dB on smooth spacer images and the coarser step
+//!   pays for them, so one 240² frame fits 125 ms on one core.
 //!
 //! How it is fast:
 //! - every 8×8 block's 2-D spectrum is computed once per image, separably (row
@@ -65,7 +70,7 @@ pub struct Bm3dParams {
 }
 
 impl Default for Bm3dParams {
-    /// The reference's `np` profile at σ = 10/255, search window 23.
+    /// For σ = 10/255; see the module documentation for the choices.
     fn default() -> Self {
         Self {
             sigma: 10.0 / 255.0,
@@ -73,10 +78,10 @@ impl Default for Bm3dParams {
             step: 4,
             stack_ht: 32,
             stack_wiener: 64,
-            // the reference's values for white noise (`bm4d`'s fallback when the PSD is
-            // flat): λ = 3.0 and μ² = 0.4, not the 2007 paper's 2.7 and 1
+            // the reference's λ for white noise (`bm4d`'s fallback for a flat PSD);
+            // its μ² = 0.4 measured 0.7 dB worse here than the 2007 paper's 1
             lambda_3d: 3.0,
-            wiener_mu2: 0.4,
+            wiener_mu2: 1.0,
             tau_match_ht: 3000.0,
             tau_match_wiener: 400.0,
             kaiser_beta: 2.0,
@@ -89,7 +94,7 @@ impl Bm3dParams {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<()> {
         let bad = |what: String| Err(Error::Parameter(what));
-        if !(self.sigma > 0.0) || !self.sigma.is_finite() {
+        if !self.sigma.is_finite() || self.sigma <= 0.0 {
             return bad(format!("bm3d sigma {} must be positive", self.sigma));
         }
         if self.step == 0 || self.step > BLOCK {
@@ -235,6 +240,7 @@ impl Matches {
 
     /// Offers candidate `p` at distance `d` to reference `r`; the common rejection is
     /// inlined, the insertion is not.
+    #[allow(clippy::inline_always)] // measured: the call overhead was 15 % of BM3D
     #[inline(always)]
     fn offer(&mut self, r: usize, d: f32, p: u32) {
         if d < self.worst[r] {
@@ -324,7 +330,8 @@ fn grid(n_pos: usize, step: usize) -> Vec<usize> {
 
 /// Block matching on `img` for the reference blocks `gx × gy` (index `iy·|gx| + ix`):
 /// the `k` nearest blocks (the reference itself first) within `radius`, below `tau_ssd`.
-#[allow(clippy::too_many_arguments)]
+// one loop nest over the search offsets; split up it would only pass its buffers around
+#[allow(clippy::too_many_arguments, clippy::too_many_lines)]
 fn match_blocks(
     img: &[f32],
     w: usize,
@@ -575,44 +582,43 @@ impl Aggregate {
     }
 }
 
-/// Denoises a `w × h` image (both stages unless `p.wiener` is false).
-pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32>> {
-    p.validate()?;
-    if w < BLOCK || h < BLOCK || noisy.len() != w * h {
-        return Err(Error::ImageSize {
-            width: w,
-            height: h,
-            len: noisy.len(),
-        });
-    }
-    let d = dct_matrix();
-    let kaiser = kaiser_window(p.kaiser_beta);
-    let (pw, ph) = (w + 1 - BLOCK, h + 1 - BLOCK);
-    let (gx, gy) = (grid(pw, p.step), grid(ph, p.step));
-    let n_refs = gx.len() * gy.len();
-    // the paper's τ_match is on ‖·‖²/N² in 8-bit units
-    let tau = |t: f32| t * B2 as f32 / (255.0 * 255.0);
-    let sigma2 = p.sigma * p.sigma;
-    let noisy_spec = Spectra::new(noisy, w, h, &d);
+/// What both stages share: geometry, transforms, reference grid.
+struct Setup {
+    w: usize,
+    h: usize,
+    d: [[f32; BLOCK]; BLOCK],
+    kaiser: [f32; B2],
+    gx: Vec<usize>,
+    gy: Vec<usize>,
+    sigma2: f32,
+}
 
-    // stage 1: hard thresholding
-    let groups = match_blocks(
-        noisy,
-        w,
-        h,
-        &gx,
-        &gy,
-        p.search_radius,
-        p.stack_ht,
-        tau(p.tau_match_ht),
-    );
+impl Setup {
+    fn n_refs(&self) -> usize {
+        self.gx.len() * self.gy.len()
+    }
+
+    /// Block matching on `img`; the paper's `τ_match` is on `‖·‖²/N²` in 8-bit units.
+    fn matches(&self, img: &[f32], radius: usize, k: usize, tau_match: f32) -> Matches {
+        let tau_ssd = tau_match * B2 as f32 / (255.0 * 255.0);
+        match_blocks(img, self.w, self.h, &self.gx, &self.gy, radius, k, tau_ssd)
+    }
+}
+
+/// Stage 1: hard thresholding of the noisy stacks; the basic estimate.
+fn hard_threshold_stage(
+    setup: &Setup,
+    noisy: &[f32],
+    noisy_spec: &Spectra,
+    p: &Bm3dParams,
+) -> Vec<f32> {
+    let groups = setup.matches(noisy, p.search_radius, p.stack_ht, p.tau_match_ht);
     let thr = p.lambda_3d * p.sigma;
-    let mut agg = Aggregate::new(w, h);
-    let mut stack = vec![[0.0f32; B2]; p.stack_ht.max(p.stack_wiener)];
-    let mut members = Vec::new();
-    let mut order = Vec::new();
+    let mut agg = Aggregate::new(setup.w, setup.h);
+    let mut stack = vec![[0.0f32; B2]; p.stack_ht];
+    let (mut members, mut order) = (Vec::new(), Vec::new());
     let mut block = [0.0f32; B2];
-    for r in 0..n_refs {
+    for r in 0..setup.n_refs() {
         groups.group(r, &mut order, &mut members);
         let n = members.len();
         for (s, &m) in stack.iter_mut().zip(&members) {
@@ -630,34 +636,27 @@ pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32
         }
         let kept: u32 = kept_lanes.iter().sum();
         haar_inverse(&mut stack[..n]);
-        let weight = 1.0 / (sigma2 * kept.max(1) as f32);
-        let win: [f32; B2] = std::array::from_fn(|i| weight * kaiser[i]);
+        let weight = 1.0 / (setup.sigma2 * kept.max(1) as f32);
+        let win: [f32; B2] = std::array::from_fn(|i| weight * setup.kaiser[i]);
         for (s, &m) in stack[..n].iter().zip(&members) {
-            idct2(s, &d, &mut block);
+            idct2(s, &setup.d, &mut block);
             agg.add(m, &block, &win);
         }
     }
-    let basic = agg.finish(noisy);
-    if !p.wiener {
-        return Ok(basic);
-    }
+    agg.finish(noisy)
+}
 
-    // stage 2: Wiener filtering guided by the basic estimate
-    let basic_spec = Spectra::new(&basic, w, h, &d);
-    let groups = match_blocks(
-        &basic,
-        w,
-        h,
-        &gx,
-        &gy,
-        p.search_radius,
-        p.stack_wiener,
-        tau(p.tau_match_wiener),
-    );
-    let mut agg = Aggregate::new(w, h);
+/// Stage 2: Wiener filtering of the noisy stacks guided by the basic estimate's.
+fn wiener_stage(setup: &Setup, noisy_spec: &Spectra, basic: &[f32], p: &Bm3dParams) -> Vec<f32> {
+    let basic_spec = Spectra::new(basic, setup.w, setup.h, &setup.d);
+    let groups = setup.matches(basic, p.search_radius, p.stack_wiener, p.tau_match_wiener);
+    let mut agg = Aggregate::new(setup.w, setup.h);
+    let mut stack = vec![[0.0f32; B2]; p.stack_wiener];
     let mut guide = stack.clone();
-    let mu2_sigma2 = p.wiener_mu2 * sigma2;
-    for r in 0..n_refs {
+    let (mut members, mut order) = (Vec::new(), Vec::new());
+    let mut block = [0.0f32; B2];
+    let mu2_sigma2 = p.wiener_mu2 * setup.sigma2;
+    for r in 0..setup.n_refs() {
         groups.group(r, &mut order, &mut members);
         let n = members.len();
         for ((s, b), &m) in stack.iter_mut().zip(guide.iter_mut()).zip(&members) {
@@ -678,12 +677,40 @@ pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32
         }
         let energy: f32 = energy_lanes.iter().sum();
         haar_inverse(&mut stack[..n]);
-        let weight = 1.0 / (sigma2 * energy.max(1e-6));
-        let win: [f32; B2] = std::array::from_fn(|i| weight * kaiser[i]);
+        let weight = 1.0 / (setup.sigma2 * energy.max(1e-6));
+        let win: [f32; B2] = std::array::from_fn(|i| weight * setup.kaiser[i]);
         for (s, &m) in stack[..n].iter().zip(&members) {
-            idct2(s, &d, &mut block);
+            idct2(s, &setup.d, &mut block);
             agg.add(m, &block, &win);
         }
     }
-    Ok(agg.finish(&basic))
+    agg.finish(basic)
+}
+
+/// Denoises a `w × h` image (both stages unless `p.wiener` is false).
+pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32>> {
+    p.validate()?;
+    if w < BLOCK || h < BLOCK || noisy.len() != w * h {
+        return Err(Error::ImageSize {
+            width: w,
+            height: h,
+            len: noisy.len(),
+        });
+    }
+    let (pw, ph) = (w + 1 - BLOCK, h + 1 - BLOCK);
+    let setup = Setup {
+        w,
+        h,
+        d: dct_matrix(),
+        kaiser: kaiser_window(p.kaiser_beta),
+        gx: grid(pw, p.step),
+        gy: grid(ph, p.step),
+        sigma2: p.sigma * p.sigma,
+    };
+    let noisy_spec = Spectra::new(noisy, w, h, &setup.d);
+    let basic = hard_threshold_stage(&setup, noisy, &noisy_spec, p);
+    if !p.wiener {
+        return Ok(basic);
+    }
+    Ok(wiener_stage(&setup, &noisy_spec, &basic, p))
 }

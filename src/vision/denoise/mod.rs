@@ -73,7 +73,7 @@ impl Denoiser {
         match self {
             Self::None => out.data.clone_from(&img.data),
             Self::Gaussian { sigma } => {
-                if !(*sigma >= 0.0) || !sigma.is_finite() {
+                if !sigma.is_finite() || *sigma < 0.0 {
                     return Err(Error::Parameter(format!(
                         "gaussian denoiser sigma {sigma} is invalid"
                     )));
