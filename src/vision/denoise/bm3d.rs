@@ -363,11 +363,15 @@ fn match_blocks(
         let b = gx.partition_point(|&x| (x as isize) < hi);
         a..b.max(a)
     };
-    for dy in 0..=r {
-        for dx in -r..=r {
-            if dy == 0 && dx <= 0 {
-                continue; // δ and −δ share one distance image; δ = 0 is the reference
-            }
+    // δ and −δ share one distance image; δ = 0 is the reference. Nearest offsets
+    // first, so that among equally distant blocks (flat regions) the nearer win
+    let mut offsets: Vec<(isize, isize)> = (0..=r)
+        .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+        .filter(|&(dx, dy)| dy > 0 || dx > 0)
+        .collect();
+    offsets.sort_by_key(|&(dx, dy)| dx * dx + dy * dy);
+    for (dx, dy) in offsets {
+        {
             let (dxu, dyu) = (dx.unsigned_abs(), dy as usize);
             if dxu >= pw || dyu >= ph {
                 continue;
@@ -457,15 +461,22 @@ fn match_blocks(
 /// One level of the orthonormal Haar butterfly between rows `i` and `i + stride`
 /// for every `i` a multiple of `2·stride`. The butterfly is its own inverse.
 fn haar_level(stack: &mut [[f32; B2]], stride: usize) {
-    let s = std::f32::consts::FRAC_1_SQRT_2;
     for i in (0..stack.len()).step_by(2 * stride) {
         let (lo, hi) = stack.split_at_mut(i + stride);
-        let (a, b) = (&mut lo[i], &mut hi[0]);
-        for (x, y) in a.iter_mut().zip(b.iter_mut()) {
-            let (p, q) = (*x, *y);
-            *x = (p + q) * s;
-            *y = (p - q) * s;
-        }
+        butterfly(&mut lo[i], &mut hi[0]);
+    }
+}
+
+/// `(a, b) ← ((a + b)/√2, (a − b)/√2)`. Not inlined: as a function of two `&mut`
+/// arrays the compiler knows they do not overlap and vectorises it; inlined into the
+/// level loop it went scalar (measured: a quarter of BM3D's time).
+#[inline(never)]
+fn butterfly(a: &mut [f32; B2], b: &mut [f32; B2]) {
+    let s = std::f32::consts::FRAC_1_SQRT_2;
+    for c in 0..B2 {
+        let (p, q) = (a[c], b[c]);
+        a[c] = (p + q) * s;
+        b[c] = (p - q) * s;
     }
 }
 
@@ -536,6 +547,16 @@ fn idct2(c: &[f32; B2], d: &[[f32; BLOCK]; BLOCK], out: &mut [f32; B2]) {
     }
 }
 
+/// `num += k·b`, `den += k` over one block row; a separate function over fixed-size
+/// arrays so it vectorises (inlined into [`Aggregate::add`] it stayed scalar).
+#[inline(never)]
+fn add_row(num: &mut [f32; BLOCK], den: &mut [f32; BLOCK], b: &[f32; BLOCK], k: &[f32; BLOCK]) {
+    for j in 0..BLOCK {
+        num[j] += k[j] * b[j];
+        den[j] += k[j];
+    }
+}
+
 /// Accumulates the weighted, windowed blocks of a filtered stack.
 struct Aggregate {
     w: usize,
@@ -557,18 +578,20 @@ impl Aggregate {
     /// Adds `block` at `pos` with the per-pixel weights `win` (group weight × Kaiser).
     fn add(&mut self, pos: u32, block: &[f32; B2], win: &[f32; B2]) {
         let (px, py) = (pos as usize % self.pw, pos as usize / self.pw);
-        for i in 0..BLOCK {
+        for ((b, k), i) in block
+            .chunks_exact(BLOCK)
+            .zip(win.chunks_exact(BLOCK))
+            .zip(0..)
+        {
             let o = (py + i) * self.w + px;
-            let num = &mut self.num[o..o + BLOCK];
-            let den = &mut self.den[o..o + BLOCK];
-            let (b, k) = (
-                &block[i * BLOCK..(i + 1) * BLOCK],
-                &win[i * BLOCK..(i + 1) * BLOCK],
+            let num: &mut [f32; BLOCK] = (&mut self.num[o..o + BLOCK]).try_into().expect("8 wide");
+            let den: &mut [f32; BLOCK] = (&mut self.den[o..o + BLOCK]).try_into().expect("8 wide");
+            add_row(
+                num,
+                den,
+                b.try_into().expect("8 wide"),
+                k.try_into().expect("8 wide"),
             );
-            for j in 0..BLOCK {
-                num[j] += k[j] * b[j];
-                den[j] += k[j];
-            }
         }
     }
 
