@@ -480,10 +480,45 @@ fn butterfly(a: &mut [f32; B2], b: &mut [f32; B2]) {
     }
 }
 
+/// Gathers the members' spectra into `stack` and applies the Haar transform of
+/// [`haar_forward`], its first level fused with the gathering (one pass over the
+/// data instead of a copy and a pass).
+fn gather_haar(stack: &mut [[f32; B2]], spectra: &Spectra, members: &[u32]) {
+    let n = members.len();
+    if n == 1 {
+        stack[0] = spectra.coef[members[0] as usize];
+        return;
+    }
+    let s = std::f32::consts::FRAC_1_SQRT_2;
+    for (pair, out) in members.chunks_exact(2).zip(stack[..n].chunks_exact_mut(2)) {
+        let (a, b) = (
+            &spectra.coef[pair[0] as usize],
+            &spectra.coef[pair[1] as usize],
+        );
+        let (lo, hi) = out.split_at_mut(1);
+        butterfly_into(a, b, &mut lo[0], &mut hi[0], s);
+    }
+    let mut stride = 2;
+    while stride < n {
+        haar_level(&mut stack[..n], stride);
+        stride *= 2;
+    }
+}
+
+/// `(x, y) = ((a + b)·s, (a − b)·s)`; not inlined, for the reason of [`butterfly`].
+#[inline(never)]
+fn butterfly_into(a: &[f32; B2], b: &[f32; B2], x: &mut [f32; B2], y: &mut [f32; B2], s: f32) {
+    for c in 0..B2 {
+        x[c] = (a[c] + b[c]) * s;
+        y[c] = (a[c] - b[c]) * s;
+    }
+}
+
 /// In-place orthonormal Haar transform across a stack of `n` spectra (`n` a power
 /// of two), fully decomposed. The coefficients stay in place (in-place lifting
 /// order, not the textbook order), which is all the coefficient-wise shrinkage and
-/// [`haar_inverse`] need.
+/// [`haar_inverse`] need. The filter uses [`gather_haar`]; this is its reference.
+#[cfg(test)]
 fn haar_forward(stack: &mut [[f32; B2]]) {
     let mut stride = 1;
     while stride < stack.len() {
@@ -644,10 +679,7 @@ fn hard_threshold_stage(
     for r in 0..setup.n_refs() {
         groups.group(r, &mut order, &mut members);
         let n = members.len();
-        for (s, &m) in stack.iter_mut().zip(&members) {
-            *s = noisy_spec.coef[m as usize];
-        }
-        haar_forward(&mut stack[..n]);
+        gather_haar(&mut stack, noisy_spec, &members);
         // branch-free so it vectorises; per-lane counts summed at the end
         let mut kept_lanes = [0u32; B2];
         for s in &mut stack[..n] {
@@ -682,12 +714,8 @@ fn wiener_stage(setup: &Setup, noisy_spec: &Spectra, basic: &[f32], p: &Bm3dPara
     for r in 0..setup.n_refs() {
         groups.group(r, &mut order, &mut members);
         let n = members.len();
-        for ((s, b), &m) in stack.iter_mut().zip(guide.iter_mut()).zip(&members) {
-            *s = noisy_spec.coef[m as usize];
-            *b = basic_spec.coef[m as usize];
-        }
-        haar_forward(&mut stack[..n]);
-        haar_forward(&mut guide[..n]);
+        gather_haar(&mut stack, noisy_spec, &members);
+        gather_haar(&mut guide, &basic_spec, &members);
         // per-lane sums: a single f32 accumulator would keep this loop scalar
         let mut energy_lanes = [0.0f32; B2];
         for (s, b) in stack[..n].iter_mut().zip(&guide[..n]) {
@@ -736,4 +764,90 @@ pub fn bm3d(noisy: &[f32], w: usize, h: usize, p: &Bm3dParams) -> Result<Vec<f32
         return Ok(basic);
     }
     Ok(wiener_stage(&setup, &noisy_spec, &basic, p))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pseudo_random(n: usize, seed: u32) -> Vec<f32> {
+        let mut x = seed;
+        (0..n)
+            .map(|_| {
+                x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (x >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+            })
+            .collect()
+    }
+
+    #[test]
+    fn block_spectra_invert_to_the_blocks() {
+        let (w, h) = (13, 11);
+        let img = pseudo_random(w * h, 1);
+        let d = dct_matrix();
+        let spec = Spectra::new(&img, w, h, &d);
+        let pw = w + 1 - BLOCK;
+        for (py, px) in [(0, 0), (3, 5), (h - BLOCK, w - BLOCK)] {
+            let mut block = [0.0; B2];
+            idct2(&spec.coef[py * pw + px], &d, &mut block);
+            for i in 0..BLOCK {
+                for j in 0..BLOCK {
+                    let e = (block[i * BLOCK + j] - img[(py + i) * w + px + j]).abs();
+                    assert!(e < 1e-5, "block ({px}, {py}) pixel ({j}, {i}) off by {e}");
+                }
+            }
+            // orthonormal: the spectrum carries the block's energy
+            let energy: f32 = spec.coef[py * pw + px].iter().map(|c| c * c).sum();
+            let direct: f32 = (0..B2)
+                .map(|k| img[(py + k / BLOCK) * w + px + k % BLOCK].powi(2))
+                .sum();
+            assert!((energy - direct).abs() < 1e-4 * direct.max(1.0));
+        }
+    }
+
+    #[test]
+    fn haar_is_orthonormal_and_gathering_fuses_its_first_level() {
+        let (w, h) = (16, 16);
+        let img = pseudo_random(w * h, 7);
+        let spec = Spectra::new(&img, w, h, &dct_matrix());
+        for n in [1usize, 2, 4, 16, 64] {
+            let members: Vec<u32> = (0..n as u32)
+                .map(|i| (i * 7) % spec.coef.len() as u32)
+                .collect();
+            let original: Vec<[f32; B2]> = members.iter().map(|&m| spec.coef[m as usize]).collect();
+            let mut plain = original.clone();
+            haar_forward(&mut plain);
+            let mut fused = vec![[0.0; B2]; n];
+            gather_haar(&mut fused, &spec, &members);
+            let energy = |s: &[[f32; B2]]| s.iter().flatten().map(|c| c * c).sum::<f32>();
+            assert!((energy(&plain) - energy(&original)).abs() < 1e-4 * energy(&original));
+            for (a, b) in plain.iter().flatten().zip(fused.iter().flatten()) {
+                assert!((a - b).abs() < 1e-6);
+            }
+            haar_inverse(&mut fused);
+            for (a, b) in fused.iter().flatten().zip(original.iter().flatten()) {
+                assert!((a - b).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn matches_keep_the_nearest_and_the_reference_first() {
+        let mut m = Matches::new(1, 4, 10.0);
+        m.offer(0, -1.0, 99);
+        for (d, p) in [
+            (5.0, 1),
+            (3.0, 2),
+            (8.0, 3),
+            (1.0, 4),
+            (12.0, 5),
+            (2.0, 6),
+            (4.0, 7),
+        ] {
+            m.offer(0, d, p);
+        }
+        let (mut order, mut out) = (Vec::new(), Vec::new());
+        m.group(0, &mut order, &mut out);
+        assert_eq!(out, vec![99, 4, 6, 2]);
+    }
 }
