@@ -1,14 +1,15 @@
 //! BM3D (Dabov, Foi, Katkovnik, Egiazarian 2007, the paper's [23]): both stages.
 //!
-//! 1. **Hard thresholding.** For reference blocks on a grid of step 3, the 16 most
-//!    similar 8×8 blocks in a search window are stacked; the stack is transformed
+//! 1. **Hard thresholding.** For reference blocks on a grid ([`Bm3dParams::step`]),
+//!    the most similar 8×8 blocks in a search window (up to [`Bm3dParams::stack_ht`],
+//!    cut to a power of two) are stacked; the stack is transformed
 //!    (2-D DCT of each block, 1-D Haar across the stack), coefficients below
 //!    `λ_3D σ` are zeroed, the stack is transformed back and every block is added
 //!    into the image with weight `1 / (σ² N_nonzero)` times a Kaiser window.
 //! 2. **Wiener filtering.** Blocks are matched again on the basic estimate of stage 1,
-//!    stacks of up to 32 are built from both images, and the noisy stack's spectrum
-//!    is shrunk by the empirical Wiener gain `|B|² / (|B|² + σ²)` of the basic
-//!    stack's; weight `1 / (σ² Σ gain²)`.
+//!    stacks of up to [`Bm3dParams::stack_wiener`] are built from both images, and
+//!    the noisy stack's spectrum is shrunk by the empirical Wiener gain
+//!    `|B|² / (|B|² + μ² σ²)` of the basic stack's; weight `1 / (σ² Σ gain²)`.
 //!
 //! Parameters follow the reference implementation (Python package `bm3d` 4.0, profile `np`,
 //! which for white noise uses `λ_3D = 3.0`): 8×8 blocks, Kaiser β = 2, `τ_match` 3000
@@ -18,10 +19,12 @@
 //!   the DCT lets both stages share the noisy image's precomputed block spectra);
 //! - the Wiener gain uses μ² = 1 (the 2007 paper), not the reference's 0.4, which
 //!   cost 0.7 dB here;
-//! - search window 17 px (not 39: +0.05 dB at most on these frames, 4× the
-//!   matching cost), reference step 4 (not 3) and stacks of 32 / 64 (not 16 / 32):
-//!   the larger stacks gain 0.3 dB on smooth spacer images and the coarser step
-//!   pays for them, so one 240² frame fits 125 ms on one core.
+//! - search window 17 px (not 39: in a trial the wider window gained 0.04–0.13 dB
+//!   on the spacer frames for about 5× the matching cost; it matters for textures
+//!   of longer period, the cross-check's `textured` row), reference step 4 (not 3)
+//!   and stacks of 32 / 64 (not 16 / 32): the larger stacks gain about 0.3 dB on
+//!   smooth spacer images and the coarser step pays for them, so one 240² frame
+//!   takes about 100 ms of one core.
 //!
 //! How it is fast:
 //! - every 8×8 block's 2-D spectrum is computed once per image, separably (row
@@ -30,8 +33,10 @@
 //!   this equals the spectra's distance) are computed per search offset for every
 //!   block at once: squared-difference image, then an 8×8 box sum by running sums,
 //!   all loops contiguous and vectorised; offsets ±δ share one image;
-//! - each reference keeps its best candidates in a small array (no sort of the
-//!   whole window).
+//! - each reference keeps its best candidates in a small max-heap (no sort of the
+//!   whole window);
+//! - the inner loops work on fixed-size arrays in small non-inlined functions,
+//!   where the compiler vectorises them (baseline SSE2; `unsafe` is forbidden).
 //!
 //! Written here rather than taken from `bm3d_core` 0.12, which takes 273 ms per 240²
 //! frame (`crates.md`).
