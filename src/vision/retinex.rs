@@ -3,7 +3,7 @@
 //!
 //! - (1) `R = S / (F ∗ S)`, (3) `r = ln S − ln(F ∗ S)`;
 //! - (2) `F(x, y) = exp(−(x² + y²)/c²)`. The OCR text prints the surround without its
-//!   normalising constant; as in Jobson et al. (the paper's [24]) `F` is scaled so
+//!   normalising constant; as in Jobson et al. (the paper's ref. 24) `F` is scaled so
 //!   `∬F = 1`, otherwise `r` would carry an arbitrary offset per scale. `exp(−r²/c²)`
 //!   is a Gaussian of standard deviation `σ = c/√2` (not `c`): 10.6, 56.6 and 176.8 px
 //!   for `c = 15, 80, 250`;

@@ -1,4 +1,4 @@
-//! BM3D (Dabov, Foi, Katkovnik, Egiazarian 2007, the paper's [23]): both stages.
+//! BM3D (Dabov, Foi, Katkovnik, Egiazarian 2007, the paper's ref. 23): both stages.
 //!
 //! 1. **Hard thresholding.** For reference blocks on a grid ([`Bm3dParams::step`]),
 //!    the most similar 8×8 blocks in a search window (up to [`Bm3dParams::stack_ht`],

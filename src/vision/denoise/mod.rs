@@ -1,4 +1,4 @@
-//! Denoising: BM3D as the paper uses it (Section 4.1, its [23]) for offline quality,
+//! Denoising: BM3D as the paper uses it (Section 4.1, its ref. 23) for offline quality,
 //! and a small Gaussian for live use, where BM3D's ≈ 100 ms would not leave room for
 //! detection at the link's frame rate.
 
