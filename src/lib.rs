@@ -23,3 +23,4 @@ pub mod session;
 pub mod sim;
 pub mod stats;
 pub mod sweep;
+pub mod vision;
