@@ -1,0 +1,106 @@
+//! Issue 7: latency from a FRAME's last byte read off the link to its record in the
+//! screen state, with the recorder and the CSV logs running (target ≤ 20 ms at 240²).
+//!
+//! A link source hands out one simulated frame per iteration; the time measured runs
+//! from handing its bytes to the reader until the screen's `watch` shows the frame.
+//! `cargo bench --bench live`
+
+use std::io;
+use std::sync::mpsc;
+use std::time::Duration;
+
+use kneebench::link::{Connector, LinkSource};
+use kneebench::live::{Live, LiveOptions};
+use kneebench::profile::Profile;
+use kneebench::sim::{Emitted, SimConfig, Simulator};
+
+fn main() {
+    divan::main();
+}
+
+struct ChannelSource(mpsc::Receiver<Vec<u8>>, Vec<u8>);
+
+impl LinkSource for ChannelSource {
+    fn describe(&self) -> String {
+        "bench channel".into()
+    }
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if self.1.is_empty() {
+            match self.0.recv_timeout(Duration::from_millis(100)) {
+                Ok(b) => self.1 = b,
+                Err(mpsc::RecvTimeoutError::Timeout) => return Ok(0),
+                Err(mpsc::RecvTimeoutError::Disconnected) => return Err(io::ErrorKind::UnexpectedEof.into()),
+            }
+        }
+        let n = buf.len().min(self.1.len());
+        buf[..n].copy_from_slice(&self.1[..n]);
+        self.1.drain(..n);
+        Ok(n)
+    }
+    fn send(&mut self, _: &[u8]) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+struct ChannelConnector(Option<mpsc::Receiver<Vec<u8>>>);
+
+impl Connector for ChannelConnector {
+    fn describe(&self) -> String {
+        "bench channel".into()
+    }
+    fn connect(&mut self) -> io::Result<Box<dyn LinkSource>> {
+        let rx = self.0.take().ok_or_else(|| io::Error::other("connected once"))?;
+        Ok(Box::new(ChannelSource(rx, Vec::new())))
+    }
+}
+
+/// Simulated 240² frames (whole packets) of the reference sweep.
+fn frames(n: usize) -> Vec<Vec<u8>> {
+    let profile = Profile::reference();
+    let config = SimConfig { plan: kneebench::sim::platform::Plan::grid(&profile), frames_per_setting: 1, ..SimConfig::default() };
+    let mut sim = Simulator::new(&profile, &config).unwrap();
+    let mut out = Vec::new();
+    let mut frames = Vec::new();
+    while frames.len() < n && !sim.finished() {
+        sim.step(&mut out);
+        for e in out.drain(..) {
+            if let Emitted::Receiver(b) = e {
+                if b.len() > 100_000 {
+                    frames.push(b);
+                }
+            }
+        }
+    }
+    frames
+}
+
+#[divan::bench(sample_count = 60, sample_size = 1)]
+fn frame_to_screen_state_240(bencher: divan::Bencher) {
+    let dir = tempfile::tempdir().unwrap();
+    let (tx, rx) = mpsc::channel();
+    let mut options = LiveOptions::new(Profile::reference());
+    options.record = Some((dir.path().join("bench.kcap"), kneebench::capture::Compression::Raw));
+    options.log_dir = Some(dir.path().to_owned());
+    let live = Live::start(Box::new(ChannelConnector(Some(rx))), options).unwrap();
+    let mut watch = live.watch();
+    let frames = frames(60);
+    let mut i = 0;
+    bencher.bench_local(|| {
+        let before = watch.borrow().frames;
+        tx.send(frames[i % frames.len()].clone()).unwrap();
+        i += 1;
+        while watch.borrow().frames == before {
+            // blocking wait for the next snapshot
+            futures_lite_block(&mut watch);
+        }
+    });
+    drop(tx);
+    let _ = live.stop();
+}
+
+fn futures_lite_block(w: &mut tokio::sync::watch::Receiver<std::sync::Arc<kneebench::live::Snapshot>>) {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+    rt.block_on(async {
+        let _ = tokio::time::timeout(Duration::from_millis(200), w.changed()).await;
+    });
+}
