@@ -119,30 +119,33 @@ impl CaptureWriter {
         self.pending.extend_from_slice(data);
         let mut ends = Vec::new();
         self.parser.feed(data, |p| ends.push((p.offset, p.offset + p.bytes.len() as u64)));
+        // One pass with a cursor: cutting the buffer after every packet copied the rest
+        // each time, quadratic in a read holding many packets (3 MB/s on 256 KiB pieces
+        // of STATUS packets, bench `record_capture`).
+        let mut chunk = std::mem::take(&mut self.pending);
+        let mut done = 0;
         for (start, end) in ends {
             let s = (start - self.pending_base) as usize;
             let e = (end - self.pending_base) as usize;
             // garbage before the packet, then host packets, then the packet itself
-            let chunk = std::mem::take(&mut self.pending);
-            self.write_all(&chunk[..s])?;
+            self.write_all(&chunk[done..s])?;
             if !self.queued.is_empty() {
                 let q = std::mem::take(&mut self.queued);
                 self.write_all(&q)?;
             }
             self.write_all(&chunk[s..e])?;
-            self.pending = chunk[e..].to_vec();
-            self.pending_base = end;
+            done = e;
             self.flush()?;
         }
         // Garbage the parser has given up on can go out now; a possible packet start
         // stays pending so nothing is inserted inside it.
-        let settled = (self.parser.consumed_offset() - self.pending_base) as usize;
-        if settled > 0 && settled <= self.pending.len() {
-            let rest = self.pending.split_off(settled);
-            let g = std::mem::replace(&mut self.pending, rest);
-            self.write_all(&g)?;
-            self.pending_base += settled as u64;
+        let settled = ((self.parser.consumed_offset() - self.pending_base) as usize).max(done);
+        self.write_all(&chunk[done..settled])?;
+        if settled > 0 {
+            chunk.drain(..settled);
         }
+        self.pending = chunk;
+        self.pending_base += settled as u64;
         Ok(())
     }
 

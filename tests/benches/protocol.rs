@@ -94,3 +94,34 @@ fn copy_alone(bencher: Bencher, side: u16) {
             black_box(buf.len())
         });
 }
+
+/// The capture writer on the same stream, as the recorder feeds it: 16 KiB reads of the
+/// 240² stream, and 256 KiB pieces of a STATUS-only stream (many packets per piece).
+#[divan::bench(args = ["frames_16k", "status_256k"], sample_count = 20)]
+fn record_capture(bencher: Bencher, kind: &str) {
+    use kneebench::capture::{CaptureWriter, Compression};
+    let (stream, chunk) = if kind == "frames_16k" {
+        (clean_stream(240), 16 * 1024)
+    } else {
+        let mut s = Vec::new();
+        for t in 0..8_000_000 / 44 {
+            Status {
+                receiver_time_us: t,
+                ..Status::default()
+            }
+            .encode(&mut s);
+        }
+        (s, 256 * 1024)
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bench.kcap");
+    bencher
+        .counter(BytesCount::of_slice(&stream))
+        .bench_local(|| {
+            let mut w = CaptureWriter::create(&path, Compression::Raw, false).unwrap();
+            for piece in stream.chunks(chunk) {
+                w.received(piece).unwrap();
+            }
+            w.finish().unwrap()
+        });
+}
