@@ -457,3 +457,54 @@ fn appending_after_a_zstd_capture_was_cut_keeps_both_sessions() {
         );
     }
 }
+
+#[test]
+fn a_damaged_zstd_capture_keeps_the_packets_before_the_damage() {
+    // A flipped byte inside a zstd capture: zstd fails the whole read it was found in,
+    // which held every packet of a short capture; the reader decodes again to keep them.
+    // At most 1 KiB of stream (here 24 STATUS packets) before the damage may be lost.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("c.kcap.zst");
+    let received = session(3000, 8);
+    let mut w = CaptureWriter::create(&path, Compression::Zstd(1), false).unwrap();
+    let mut flushed = vec![(0u64, 0usize)];
+    let mut model = StreamParser::new();
+    let mut complete = 0;
+    for chunk in received.chunks(1000) {
+        w.received(chunk).unwrap();
+        model.feed(chunk, |_| complete += 1);
+        flushed.push((std::fs::metadata(&path).unwrap().len(), complete));
+    }
+    w.finish().unwrap();
+    let whole = std::fs::read(&path).unwrap();
+    let (all, _) = parse(&received);
+    let mut detected = 0;
+    for k in 1..12 {
+        let at = whole.len() * k / 12;
+        let mut bad = whole.clone();
+        bad[at] ^= 0x55;
+        std::fs::write(&path, &bad).unwrap();
+        let (got, report) = read(&path);
+        // intact packets only, in order (an undetected bit error garbles some bytes)
+        let mut rest = all.iter();
+        assert!(
+            got.iter().all(|g| rest.any(|a| a == g)),
+            "flip at {at}: not a subsequence"
+        );
+        if report.compression_damage.is_some() {
+            detected += 1;
+            let safe = flushed
+                .iter()
+                .filter(|f| f.0 <= at as u64)
+                .map(|f| f.1)
+                .max()
+                .unwrap();
+            assert!(
+                got.len() + 24 >= safe,
+                "flip at {at}: {} of {safe} packets",
+                got.len()
+            );
+        }
+    }
+    assert!(detected >= 3, "only {detected} flips detected");
+}

@@ -106,6 +106,13 @@ impl CaptureReader {
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) if self.compressed => {
                     compression_damage = Some(e.to_string());
+                    // The failing read decoded the good blocks before the damage too, but
+                    // returns none of it (zstd reports the error for the whole call): up to
+                    // a read's worth of packets, or all of a short capture, were lost.
+                    // Decode once more, in small reads, and take what lies past the bytes
+                    // already fed: at most one small read is lost now.
+                    let fed = parser.stats().bytes;
+                    recover_before_damage(&self.path, fed, |b| parser.feed(b, &mut on_packet));
                     break;
                 }
                 Err(source) => return Err(Error::Io { path: self.path, source }),
@@ -118,6 +125,25 @@ impl CaptureReader {
             compression_damage,
             file_bytes: self.file_bytes,
         })
+    }
+}
+
+/// Decodes a damaged zstd capture again from the start in 1 KiB reads, handing on
+/// everything past the first `skip` bytes until the damage.
+fn recover_before_damage(path: &Path, skip: u64, mut feed: impl FnMut(&[u8])) {
+    let Ok(file) = File::open(path) else { return };
+    let Ok(mut decoder) = zstd::stream::read::Decoder::new(file) else { return };
+    let mut buf = [0u8; 1024];
+    let mut at = 0u64;
+    while let Ok(n) = decoder.read(&mut buf) {
+        if n == 0 {
+            break;
+        }
+        let from = skip.saturating_sub(at).min(n as u64) as usize;
+        at += n as u64;
+        if from < n {
+            feed(&buf[from..n]);
+        }
     }
 }
 
