@@ -8,8 +8,8 @@
 //! - every delivered packet is the input's own bytes at its offset, with a sync, a length
 //!   that matches and a CRC-32 that checks, and decodes with its type's decoder;
 //! - accounting: delivered packet bytes + garbage + bytes of skipped bad-flag packets =
-//!   bytes fed (bad-flag bytes are not counted by the parser, so they are bounded: each
-//!   skipped packet is 12 ..= 12 + 1 MiB bytes; with none, the sum is exact);
+//!   bytes fed, exactly (the parser does not count bad-flag bytes: [`reference`] does, and
+//!   each skipped packet is also checked to be 12 ..= 12 + 1 MiB bytes);
 //! - the bytes held back never exceed one largest packet plus one feed piece;
 //! - packets and counters equal those of [`reference`], a whole-buffer transcription of
 //!   the independent checker's loop (`shared/tools/kcap.py`, `iter_packets`), written
@@ -103,12 +103,15 @@ fn check_packet(data: &[u8], offset: u64, t: PacketType, bytes: &[u8]) {
 
 /// The checker's algorithm on a whole buffer: find a sync, then decide in the spec's
 /// order (length limit, truncation, CRC, flags, type, payload size).
-fn reference(buf: &[u8]) -> (Vec<(u64, PacketType, usize)>, ParseStats) {
+/// Also returns the bytes of the packets skipped for their flags, which the parser does
+/// not count, to close the byte accounting exactly.
+fn reference(buf: &[u8]) -> (Vec<(u64, PacketType, usize)>, ParseStats, u64) {
     let mut st = ParseStats {
         bytes: buf.len() as u64,
         ..ParseStats::default()
     };
     let mut out = Vec::new();
+    let mut skipped = 0u64;
     let n = buf.len();
     let mut i = 0;
     while i < n {
@@ -150,6 +153,7 @@ fn reference(buf: &[u8]) -> (Vec<(u64, PacketType, usize)>, ParseStats) {
         }
         if flags != 0 {
             st.bad_flags += 1;
+            skipped += (end - j) as u64;
             i = end;
             continue;
         }
@@ -182,7 +186,7 @@ fn reference(buf: &[u8]) -> (Vec<(u64, PacketType, usize)>, ParseStats) {
         out.push((j as u64, t, end - j));
         i = end;
     }
-    (out, st)
+    (out, st, skipped)
 }
 
 fuzz_target!(|input: &[u8]| {
@@ -199,7 +203,7 @@ fuzz_target!(|input: &[u8]| {
     assert_eq!(stats.bytes, data.len() as u64);
     assert_eq!(stats.total_packets(), chunked.len() as u64);
 
-    let (ref_packets, ref_stats) = reference(data);
+    let (ref_packets, ref_stats, ref_skipped) = reference(data);
     let ours: Vec<_> = chunked.iter().map(|(o, t, b)| (*o, *t, b.len())).collect();
     assert_eq!(
         ours, ref_packets,
@@ -225,6 +229,10 @@ fuzz_target!(|input: &[u8]| {
         stats.bytes
     );
     let skipped = stats.bytes - accounted;
+    assert_eq!(
+        skipped, ref_skipped,
+        "bytes fed = packets + garbage + bad-flag packets"
+    );
     let min_skipped = stats.bad_flags * (HEADER_LEN + CRC_LEN) as u64;
     let max_skipped = stats.bad_flags * MAX_PACKET as u64;
     assert!(
