@@ -81,7 +81,8 @@ fn crc32_alone(bencher: Bencher, side: u16) {
 #[divan::bench(args = [240, 480])]
 fn copy_alone(bencher: Bencher, side: u16) {
     let stream = clean_stream(side);
-    let mut buf = Vec::with_capacity(1 << 21);
+    // about the parser's own buffer: one 240² packet and a feed piece
+    let mut buf = Vec::with_capacity(256 * 1024);
     bencher
         .counter(BytesCount::of_slice(&stream))
         .bench_local(|| {
