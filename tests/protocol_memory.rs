@@ -13,7 +13,9 @@ use std::time::Instant;
 use kneebench::capture::{CaptureReader, CaptureWriter, Compression};
 use kneebench::protocol::{FrameHeader, PacketType, Status, StreamParser, frame};
 
-/// Peak resident set of this process, KiB (Linux).
+/// Peak resident set of this process, KiB (Linux). The kernel folds per-thread RSS
+/// counters in lazily, so two readings can differ by a few pages either way: compare with
+/// `saturating_sub`.
 fn vm_hwm_kib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
@@ -107,9 +109,9 @@ fn multi_gigabyte_streams_keep_memory_flat() {
     assert_eq!(frames_seen, sent);
     assert_eq!(st.bad_crc, sent / 64);
     assert!(
-        end - warm < 1024,
+        end.saturating_sub(warm) < 1024,
         "peak grew by {} KiB after 256 MiB",
-        end - warm
+        end.saturating_sub(warm)
     );
     assert!(end - start < 8 * 1024, "peak grew by {} KiB", end - start);
 
@@ -152,9 +154,9 @@ fn multi_gigabyte_streams_keep_memory_flat() {
     assert_eq!(report.parse.bytes, written);
     assert!(report.parse.count(PacketType::HostTime) > 0);
     assert!(
-        end - warm < 1024,
+        end.saturating_sub(warm) < 1024,
         "peak grew by {} KiB after 256 MiB",
-        end - warm
+        end.saturating_sub(warm)
     );
     assert!(end - start < 16 * 1024, "peak grew by {} KiB", end - start);
 }
