@@ -1,3 +1,4 @@
+#![allow(clippy::float_cmp)] // exact statistics of exact inputs
 //! The accuracy harness (`pose::accuracy`), and the accuracy table on the reference
 //! sweep with synthetic detections. Regenerate the table with
 //! `cargo test --release --test pose_accuracy -- --ignored --nocapture`.

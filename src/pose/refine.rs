@@ -154,6 +154,7 @@ impl ParamPrior {
 
 /// An angle in (−π, π].
 #[must_use]
+#[allow(clippy::float_cmp)] // −π exactly is the one value to move to the other end
 pub fn wrap_angle(a: f64) -> f64 {
     let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     if w == -std::f64::consts::PI {

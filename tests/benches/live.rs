@@ -29,7 +29,9 @@ impl LinkSource for ChannelSource {
             match self.0.recv_timeout(Duration::from_millis(100)) {
                 Ok(b) => self.1 = b,
                 Err(mpsc::RecvTimeoutError::Timeout) => return Ok(0),
-                Err(mpsc::RecvTimeoutError::Disconnected) => return Err(io::ErrorKind::UnexpectedEof.into()),
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    return Err(io::ErrorKind::UnexpectedEof.into());
+                }
             }
         }
         let n = buf.len().min(self.1.len());
@@ -49,7 +51,10 @@ impl Connector for ChannelConnector {
         "bench channel".into()
     }
     fn connect(&mut self) -> io::Result<Box<dyn LinkSource>> {
-        let rx = self.0.take().ok_or_else(|| io::Error::other("connected once"))?;
+        let rx = self
+            .0
+            .take()
+            .ok_or_else(|| io::Error::other("connected once"))?;
         Ok(Box::new(ChannelSource(rx, Vec::new())))
     }
 }
@@ -57,7 +62,11 @@ impl Connector for ChannelConnector {
 /// Simulated 240² frames (whole packets) of the reference sweep.
 fn frames(n: usize) -> Vec<Vec<u8>> {
     let profile = Profile::reference();
-    let config = SimConfig { plan: kneebench::sim::platform::Plan::grid(&profile), frames_per_setting: 1, ..SimConfig::default() };
+    let config = SimConfig {
+        plan: kneebench::sim::platform::Plan::grid(&profile),
+        frames_per_setting: 1,
+        ..SimConfig::default()
+    };
     let mut sim = Simulator::new(&profile, &config).unwrap();
     let mut out = Vec::new();
     let mut frames = Vec::new();
@@ -79,7 +88,10 @@ fn frame_to_screen_state_240(bencher: divan::Bencher) {
     let dir = tempfile::tempdir().unwrap();
     let (tx, rx) = mpsc::channel();
     let mut options = LiveOptions::new(Profile::reference());
-    options.record = Some((dir.path().join("bench.kcap"), kneebench::capture::Compression::Raw));
+    options.record = Some((
+        dir.path().join("bench.kcap"),
+        kneebench::capture::Compression::Raw,
+    ));
     options.log_dir = Some(dir.path().to_owned());
     let live = Live::start(Box::new(ChannelConnector(Some(rx))), options).unwrap();
     let mut watch = live.watch();
@@ -98,8 +110,13 @@ fn frame_to_screen_state_240(bencher: divan::Bencher) {
     let _ = live.stop();
 }
 
-fn futures_lite_block(w: &mut tokio::sync::watch::Receiver<std::sync::Arc<kneebench::live::Snapshot>>) {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+fn futures_lite_block(
+    w: &mut tokio::sync::watch::Receiver<std::sync::Arc<kneebench::live::Snapshot>>,
+) {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()
+        .unwrap();
     rt.block_on(async {
         let _ = tokio::time::timeout(Duration::from_millis(200), w.changed()).await;
     });
