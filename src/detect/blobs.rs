@@ -1,0 +1,704 @@
+//! Dark-blob detection: local background, adaptive threshold, connected components,
+//! rejection, and sub-pixel centres.
+//!
+//! Connected components (two-pass labelling with union-find, 8-connected) stand in
+//! for Suzuki-Abe contour tracing: the detector never needs the contour itself, only
+//! each region's pixels and whether it touches invalid pixels, and the model-based
+//! footprint fit (`identify.rs`) replaces polygon approximation, which cannot tell a
+//! square from a triangle on a sliver anyway.
+
+use nalgebra::{Matrix2, Matrix6, Vector2, Vector6};
+
+use super::GrayImage;
+
+/// Why a dark region is not taken as a marker.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejection {
+    /// too few pixels (noise)
+    TooSmall,
+    /// too many pixels or too wide (the notch, the shell interior)
+    TooLarge,
+    /// touches a lost row, the force rows, the image edge or the image circle
+    Cut,
+    /// too little contrast with its surround (edge of a highlight, shading)
+    Faint,
+}
+
+/// One dark region of the thresholded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Blob {
+    /// pixels below the threshold
+    pub pixels: usize,
+    /// bounding box `[u0, v0, u1, v1]`, inclusive
+    pub bbox: [usize; 4],
+    /// darkness-weighted centroid `(u, v)`, px, full-frame, not bias-corrected
+    pub centroid: Vector2<f64>,
+    /// area estimated from the darkness (`Σ (B − I) / (B − M)`), px²
+    pub area: f64,
+    /// darkness-weighted central second moments / area, px²
+    pub cov: Matrix2<f64>,
+    /// darkness-weighted central third moments / area `[μ30, μ21, μ12, μ03]`, px³
+    pub m3: [f64; 4],
+    /// relative contrast `(B − M) / B` at its darkest
+    pub contrast: f64,
+    /// standard error of the centroid from the image noise, px
+    pub sigma_px: f64,
+    /// why it was rejected, if it was
+    pub rejected: Option<Rejection>,
+    /// pixels darker than half way from the background to the marker's core
+    /// level `(u, v)`, by row: the marker's extent, free of blur and of contrast
+    pub half_level: Vec<(u16, u16)>,
+    /// pixels round it where the metal is too dark to tell the marker from it
+    pub unmeasurable: Vec<(u16, u16)>,
+}
+
+/// Tuning of the blob stage; lengths are given at 240² and scale with the width.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlobConfig {
+    /// half-width of the square of the background closing, px at 240² (more than the
+    /// largest marker's half-width)
+    pub background_radius: f64,
+    /// a pixel is dark below this fraction of its background
+    pub threshold: f64,
+    /// smallest region kept, px at 240²
+    pub min_pixels: f64,
+    /// largest region kept, px at 240²
+    pub max_pixels: f64,
+    /// largest bounding-box side kept, px at 240²
+    pub max_extent: f64,
+    /// smallest relative contrast `(B − M)/B` kept
+    pub min_contrast: f64,
+    /// margin round a region for its sub-pixel centre, px at 240²
+    pub margin: f64,
+}
+
+impl Default for BlobConfig {
+    fn default() -> Self {
+        Self {
+            background_radius: 18.0,
+            threshold: 0.8,
+            min_pixels: 3.0,
+            max_pixels: 1600.0,
+            max_extent: 70.0,
+            min_contrast: 0.3,
+            margin: 4.0,
+        }
+    }
+}
+
+/// Scratch buffers reused from frame to frame.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Scratch {
+    valid: Vec<bool>,
+    smooth: Vec<f32>,
+    background: Vec<f32>,
+    integral: Vec<f64>,
+    line: Vec<f32>,
+    count: Vec<u32>,
+    labels: Vec<u32>,
+    parent: Vec<u32>,
+}
+
+/// Per-frame intermediate results the identification stage may look at.
+pub(crate) struct BlobStage {
+    pub(crate) blobs: Vec<Blob>,
+    /// the noise estimate, intensity units
+    pub(crate) noise: f64,
+}
+
+/// Box sums over `mask`ed values via a summed-area table: O(1) per pixel whatever
+/// the radius. Writes the masked mean into `out` (0 where the box holds nothing).
+fn masked_box_mean(
+    values: &[f32],
+    mask: impl Fn(usize) -> bool,
+    w: usize,
+    h: usize,
+    r: usize,
+    integral: &mut Vec<f64>,
+    count: &mut Vec<u32>,
+    out: &mut [f32],
+) {
+    let (w1, h1) = (w + 1, h + 1);
+    integral.clear();
+    integral.resize(w1 * h1, 0.0);
+    count.clear();
+    count.resize(w1 * h1, 0);
+    for v in 0..h {
+        let mut row_sum = 0.0f64;
+        let mut row_n = 0u32;
+        for u in 0..w {
+            let i = v * w + u;
+            if mask(i) {
+                row_sum += f64::from(values[i]);
+                row_n += 1;
+            }
+            let j = (v + 1) * w1 + u + 1;
+            integral[j] = integral[j - w1] + row_sum;
+            count[j] = count[j - w1] + row_n;
+        }
+    }
+    for v in 0..h {
+        let (v0, v1) = (v.saturating_sub(r), (v + r + 1).min(h));
+        for u in 0..w {
+            let (u0, u1) = (u.saturating_sub(r), (u + r + 1).min(w));
+            let s = integral[v1 * w1 + u1] - integral[v0 * w1 + u1] - integral[v1 * w1 + u0]
+                + integral[v0 * w1 + u0];
+            let n = count[v1 * w1 + u1] + count[v0 * w1 + u0]
+                - count[v0 * w1 + u1]
+                - count[v1 * w1 + u0];
+            out[v * w + u] = if n > 0 {
+                (s / f64::from(n)) as f32
+            } else {
+                0.0
+            };
+        }
+    }
+}
+
+/// Running maximum (or minimum) over a window of `2r + 1` along one line of
+/// `len` values `stride` apart, in place: van Herk / Gil-Werman, three comparisons
+/// per value whatever `r`. Beyond the ends the line is padded with `pad`.
+fn running_extreme(
+    data: &mut [f32],
+    start: usize,
+    stride: usize,
+    len: usize,
+    r: usize,
+    max: bool,
+    pad: f32,
+    buf: &mut Vec<f32>,
+) {
+    let k = 2 * r + 1;
+    let n = len + 2 * r;
+    let blocks = n.div_ceil(k);
+    let total = blocks * k;
+    buf.clear();
+    buf.resize(3 * total, pad);
+    let (x, rest) = buf.split_at_mut(total);
+    let (g, hh) = rest.split_at_mut(total);
+    for i in 0..len {
+        x[r + i] = data[start + i * stride];
+    }
+    let op = |a: f32, b: f32| if max { a.max(b) } else { a.min(b) };
+    for b in 0..blocks {
+        let o = b * k;
+        g[o] = x[o];
+        for i in 1..k {
+            g[o + i] = op(g[o + i - 1], x[o + i]);
+        }
+        hh[o + k - 1] = x[o + k - 1];
+        for i in (0..k - 1).rev() {
+            hh[o + i] = op(hh[o + i + 1], x[o + i]);
+        }
+    }
+    // window of padded positions [i, i + 2r] is centred on output i
+    for i in 0..len {
+        data[start + i * stride] = op(hh[i], g[i + 2 * r]);
+    }
+}
+
+/// Grey-level closing with a `(2r + 1)²` square: rows then columns, max then min.
+/// Padding keeps the image edge from darkening the background.
+fn closing(img: &mut [f32], buf: &mut Vec<f32>, w: usize, h: usize, r: usize) {
+    for (max, pad) in [(true, 0.0f32), (false, f32::MAX)] {
+        for v in 0..h {
+            running_extreme(img, v * w, 1, w, r, max, pad, buf);
+        }
+        for u in 0..w {
+            running_extreme(img, u, w, h, r, max, pad, buf);
+        }
+    }
+}
+
+fn find(parent: &mut [u32], mut x: u32) -> u32 {
+    while parent[x as usize] != x {
+        let p = parent[parent[x as usize] as usize];
+        parent[x as usize] = p;
+        x = p;
+    }
+    x
+}
+
+/// Accumulates a region during labelling.
+#[derive(Debug, Clone, Copy)]
+struct Region {
+    pixels: usize,
+    bbox: [usize; 4],
+    touches_invalid: bool,
+    darkest: f32,
+}
+
+/// Runs the blob stage on one frame. `circle` marks the pixels inside the lens's
+/// image circle.
+pub(crate) fn detect_blobs(
+    image: &GrayImage,
+    circle: &[bool],
+    cfg: &BlobConfig,
+    s: &mut Scratch,
+) -> BlobStage {
+    let (w, h) = (image.width, image.height);
+    let n = w * h;
+    let scale = w as f64 / 240.0;
+    let data = &image.data;
+
+    // validity: rows that arrived, not the force rows, inside the image circle
+    s.valid.clear();
+    s.valid.extend((0..n).map(|i| {
+        let v = i / w;
+        v >= crate::protocol::frame::FORCE_ROWS && image.row_valid[v] && circle[i]
+    }));
+    let valid = &s.valid;
+
+    // a light smoothing (3×3 box at 240², 5×5 at 480²) for the threshold only, so
+    // sensor noise of σ ≈ 8/255 does not speckle the mask
+    let rs = (scale.round() as usize).max(1);
+    s.smooth.resize(n, 0.0);
+    s.background.resize(n, 0.0);
+    masked_box_mean(
+        data,
+        |i| valid[i],
+        w,
+        h,
+        rs,
+        &mut s.integral,
+        &mut s.count,
+        &mut s.smooth,
+    );
+    // background: a grey-level closing (dilation then erosion with a square of side
+    // 2r + 1, r larger than the largest marker's half-width). It fills dark features
+    // smaller than the square (the markers) and keeps what is larger (the shell, the
+    // notch) and any monotone shading (vignetting, the metal darkening towards the
+    // silhouette), so a pixel is dark only against its own surround.
+    let rb = (cfg.background_radius * scale).round() as usize;
+    s.background.copy_from_slice(&s.smooth);
+    closing(&mut s.background, &mut s.line, w, h, rb);
+    let thr = cfg.threshold as f32;
+    let dark = |i: usize| valid[i] && s.smooth[i] < thr * s.background[i];
+
+    // two-pass 8-connected labelling with union-find
+    s.labels.clear();
+    s.labels.resize(n, 0);
+    s.parent.clear();
+    s.parent.push(0);
+    for v in 0..h {
+        for u in 0..w {
+            let i = v * w + u;
+            if !dark(i) {
+                continue;
+            }
+            let mut neigh = [0u32; 4];
+            let mut k = 0;
+            if u > 0 && s.labels[i - 1] != 0 {
+                neigh[k] = s.labels[i - 1];
+                k += 1;
+            }
+            if v > 0 {
+                let base = i - w;
+                if u > 0 && s.labels[base - 1] != 0 {
+                    neigh[k] = s.labels[base - 1];
+                    k += 1;
+                }
+                if s.labels[base] != 0 {
+                    neigh[k] = s.labels[base];
+                    k += 1;
+                }
+                if u + 1 < w && s.labels[base + 1] != 0 {
+                    neigh[k] = s.labels[base + 1];
+                    k += 1;
+                }
+            }
+            if k == 0 {
+                let l = s.parent.len() as u32;
+                s.parent.push(l);
+                s.labels[i] = l;
+            } else {
+                let mut root = find(&mut s.parent, neigh[0]);
+                for &l in &neigh[1..k] {
+                    let r2 = find(&mut s.parent, l);
+                    if r2 != root {
+                        let (lo, hi) = if r2 < root { (r2, root) } else { (root, r2) };
+                        s.parent[hi as usize] = lo;
+                        root = lo;
+                    }
+                }
+                s.labels[i] = root;
+            }
+        }
+    }
+    // resolve to compact region indices (1-based), gather region statistics
+    let mut compact = vec![0u32; s.parent.len()];
+    let mut regions: Vec<Region> = Vec::new();
+    for l in 1..s.parent.len() as u32 {
+        let r = find(&mut s.parent, l);
+        if r == l {
+            regions.push(Region {
+                pixels: 0,
+                bbox: [usize::MAX, usize::MAX, 0, 0],
+                touches_invalid: false,
+                darkest: f32::MAX,
+            });
+            compact[l as usize] = regions.len() as u32;
+        }
+    }
+    for l in 1..s.parent.len() {
+        let r = find(&mut s.parent, l as u32);
+        compact[l] = compact[r as usize];
+    }
+    for v in 0..h {
+        for u in 0..w {
+            let i = v * w + u;
+            let l = s.labels[i];
+            if l == 0 {
+                continue;
+            }
+            let c = compact[l as usize];
+            s.labels[i] = c;
+            let reg = &mut regions[c as usize - 1];
+            reg.pixels += 1;
+            reg.bbox[0] = reg.bbox[0].min(u);
+            reg.bbox[1] = reg.bbox[1].min(v);
+            reg.bbox[2] = reg.bbox[2].max(u);
+            reg.bbox[3] = reg.bbox[3].max(v);
+            reg.darkest = reg.darkest.min(s.smooth[i]);
+            if !reg.touches_invalid {
+                let edge = u == 0 || v == 0 || u + 1 == w || v + 1 == h;
+                reg.touches_invalid = edge
+                    || !valid[i - 1]
+                    || !valid[i + 1]
+                    || !valid[i - w]
+                    || !valid[i + w]
+                    || !valid[i - w - 1]
+                    || !valid[i - w + 1]
+                    || !valid[i + w - 1]
+                    || !valid[i + w + 1];
+            }
+        }
+    }
+
+    let margin = (cfg.margin * scale).ceil() as usize;
+    let (min_px, max_px) = (
+        cfg.min_pixels * scale * scale,
+        cfg.max_pixels * scale * scale,
+    );
+    let max_extent = cfg.max_extent * scale;
+    let mut noise_samples: Vec<f64> = Vec::new();
+    let mut blobs = Vec::with_capacity(regions.len());
+    for (k, reg) in regions.iter().enumerate() {
+        let label = k as u32 + 1;
+        let extent = (reg.bbox[2] - reg.bbox[0]).max(reg.bbox[3] - reg.bbox[1]) as f64 + 1.0;
+        let mut rejected = if reg.touches_invalid {
+            Some(Rejection::Cut)
+        } else if (reg.pixels as f64) < min_px {
+            Some(Rejection::TooSmall)
+        } else if reg.pixels as f64 > max_px || extent > max_extent {
+            Some(Rejection::TooLarge)
+        } else {
+            None
+        };
+        let mut blob = Blob {
+            pixels: reg.pixels,
+            bbox: reg.bbox,
+            centroid: Vector2::new(
+                (reg.bbox[0] + reg.bbox[2]) as f64 / 2.0,
+                (reg.bbox[1] + reg.bbox[3]) as f64 / 2.0,
+            ),
+            area: reg.pixels as f64,
+            cov: Matrix2::zeros(),
+            m3: [0.0; 4],
+            contrast: 0.0,
+            sigma_px: f64::NAN,
+            rejected,
+            half_level: Vec::new(),
+            unmeasurable: Vec::new(),
+        };
+        if rejected.is_none() {
+            match measure(
+                image,
+                valid,
+                &s.labels,
+                label,
+                reg,
+                margin,
+                1.0 - cfg.threshold + 0.1,
+                &mut noise_samples,
+            ) {
+                Some(m) => {
+                    blob.centroid = m.centroid;
+                    blob.area = m.area;
+                    blob.cov = m.cov;
+                    blob.m3 = m.m3;
+                    blob.half_level = m.half_level;
+                    blob.unmeasurable = m.unmeasurable;
+                    blob.contrast = m.contrast;
+                    blob.sigma_px = m.sigma_rel;
+                    if m.contrast < cfg.min_contrast {
+                        rejected = Some(Rejection::Faint);
+                    }
+                }
+                None => rejected = Some(Rejection::Cut),
+            }
+            blob.rejected = rejected;
+        }
+        blobs.push(blob);
+    }
+    // noise from the background-plane residuals of all measured blobs (MAD)
+    let noise = if noise_samples.is_empty() {
+        2.0 / 255.0
+    } else {
+        let mid = noise_samples.len() / 2;
+        noise_samples.select_nth_unstable_by(mid, f64::total_cmp);
+        (1.4826 * noise_samples[mid]).max(0.5 / 255.0)
+    };
+    for b in &mut blobs {
+        b.sigma_px *= noise;
+    }
+    BlobStage { blobs, noise }
+}
+
+struct Measured {
+    centroid: Vector2<f64>,
+    area: f64,
+    cov: Matrix2<f64>,
+    m3: [f64; 4],
+    half_level: Vec<(u16, u16)>,
+    unmeasurable: Vec<(u16, u16)>,
+    contrast: f64,
+    /// centroid standard error per unit of noise σ
+    sigma_rel: f64,
+}
+
+/// Sub-pixel measurement of one region: a background plane `B = a + b u + c v` fitted
+/// robustly to the border of the region's window (valid pixels of no region), then
+/// darkness `d = B − I` over the window (pixels of other regions left out). The
+/// centroid of `d / B` is the coverage centroid when the marker's contrast scales
+/// with the local lighting (both surfaces are lit by the same LEDs).
+fn measure(
+    image: &GrayImage,
+    valid: &[bool],
+    labels: &[u32],
+    label: u32,
+    reg: &Region,
+    margin: usize,
+    foreign_darkness: f64,
+    noise_samples: &mut Vec<f64>,
+) -> Option<Measured> {
+    let (w, h) = (image.width, image.height);
+    let u0 = reg.bbox[0].checked_sub(margin)?;
+    let v0 = reg.bbox[1].checked_sub(margin)?;
+    let u1 = reg.bbox[2] + margin;
+    let v1 = reg.bbox[3] + margin;
+    if u1 >= w || v1 >= h {
+        return None;
+    }
+    let (uc, vc) = ((u0 + u1) as f64 / 2.0, (v0 + v1) as f64 / 2.0);
+    // chessboard distance to the region inside the window (two-pass chamfer), so
+    // the support is the region dilated by `margin`, not its whole bounding box
+    let (ww, wh) = (u1 - u0 + 1, v1 - v0 + 1);
+    let mut dist = vec![u16::MAX; ww * wh];
+    for y in 0..wh {
+        for x in 0..ww {
+            if labels[(v0 + y) * w + u0 + x] == label {
+                dist[y * ww + x] = 0;
+            }
+        }
+    }
+    for y in 0..wh {
+        for x in 0..ww {
+            let mut d = dist[y * ww + x];
+            if x > 0 {
+                d = d.min(dist[y * ww + x - 1].saturating_add(1));
+            }
+            if y > 0 {
+                for dx in [-1i64, 0, 1] {
+                    let xx = x as i64 + dx;
+                    if xx >= 0 && (xx as usize) < ww {
+                        d = d.min(dist[(y - 1) * ww + xx as usize].saturating_add(1));
+                    }
+                }
+            }
+            dist[y * ww + x] = d;
+        }
+    }
+    for y in (0..wh).rev() {
+        for x in (0..ww).rev() {
+            let mut d = dist[y * ww + x];
+            if x + 1 < ww {
+                d = d.min(dist[y * ww + x + 1].saturating_add(1));
+            }
+            if y + 1 < wh {
+                for dx in [-1i64, 0, 1] {
+                    let xx = x as i64 + dx;
+                    if xx >= 0 && (xx as usize) < ww {
+                        d = d.min(dist[(y + 1) * ww + xx as usize].saturating_add(1));
+                    }
+                }
+            }
+            dist[y * ww + x] = d;
+        }
+    }
+    let m16 = margin as u16;
+    // the outer two layers of the support, for the background plane
+    let mut ring: Vec<(f64, f64, f64)> = Vec::new();
+    for y in 0..wh {
+        for x in 0..ww {
+            let d = dist[y * ww + x];
+            let i = (v0 + y) * w + u0 + x;
+            if d + 1 >= m16 && d <= m16 && valid[i] && labels[i] == 0 {
+                ring.push((
+                    (u0 + x) as f64 - uc,
+                    (v0 + y) as f64 - vc,
+                    f64::from(image.data[i]),
+                ));
+            }
+        }
+    }
+    if ring.len() < 12 {
+        return None;
+    }
+    // quadratic background surface (the lit metal curves away towards the
+    // silhouette, which a plane does not follow), in coordinates scaled to ~1
+    let sc = 1.0 / ((u1 - u0).max(v1 - v0) as f64 / 2.0).max(1.0);
+    let basis = |x: f64, y: f64| {
+        let (x, y) = (x * sc, y * sc);
+        Vector6::new(1.0, x, y, x * x, x * y, y * y)
+    };
+    let fit = |pts: &[(f64, f64, f64)]| -> Option<Vector6<f64>> {
+        let mut a = Matrix6::zeros();
+        let mut b = Vector6::zeros();
+        for &(x, y, z) in pts {
+            let r = basis(x, y);
+            a += r * r.transpose();
+            b += r * z;
+        }
+        for k in 3..6 {
+            a[(k, k)] += 1e-6;
+        }
+        a.cholesky().map(|c| c.solve(&b))
+    };
+    let mut surface = fit(&ring)?;
+    let resid = |p: &Vector6<f64>, q: &(f64, f64, f64)| q.2 - p.dot(&basis(q.0, q.1));
+    let mut abs: Vec<f64> = ring.iter().map(|q| resid(&surface, q).abs()).collect();
+    let mid = abs.len() / 2;
+    abs.select_nth_unstable_by(mid, f64::total_cmp);
+    let mad = abs[mid].max(1e-4);
+    let kept: Vec<_> = ring
+        .iter()
+        .copied()
+        .filter(|q| resid(&surface, q).abs() < 3.0 * 1.4826 * mad)
+        .collect();
+    if kept.len() >= 12 {
+        surface = fit(&kept)?;
+    }
+    noise_samples.extend(kept.iter().map(|q| resid(&surface, q).abs()));
+
+    let bg = |u: usize, v: usize| surface.dot(&basis(u as f64 - uc, v as f64 - vc));
+    let mut samples: Vec<(f64, f64, f64)> = Vec::with_capacity((u1 - u0 + 1) * (v1 - v0 + 1));
+    let (mut s0, mut su, mut sv) = (0.0, 0.0, 0.0);
+    let mut s_bg2 = 0.0;
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            let i = v * w + u;
+            if dist[(v - v0) * ww + u - u0] > m16
+                || !valid[i]
+                || (labels[i] != 0 && labels[i] != label)
+            {
+                continue;
+            }
+            let b = bg(u, v);
+            if b <= 1e-6 {
+                continue;
+            }
+            let d = (b - f64::from(image.data[i])) / b;
+            // an unlabelled pixel far darker than its background is not this
+            // marker's blur but something else dark (the shell, the notch)
+            if labels[i] == 0 && d > foreign_darkness {
+                continue;
+            }
+            let (x, y) = (u as f64 - uc, v as f64 - vc);
+            s0 += d;
+            su += d * x;
+            sv += d * y;
+            s_bg2 += 1.0 / (b * b);
+            samples.push((x, y, d));
+        }
+    }
+    if s0 <= 0.0 {
+        return None;
+    }
+    let (mx, my) = (su / s0, sv / s0);
+    let (mut cxx, mut cyy, mut cxy) = (0.0, 0.0, 0.0);
+    let mut m3 = [0.0; 4];
+    for &(x, y, d) in &samples {
+        let (x, y) = (x - mx, y - my);
+        cxx += d * x * x;
+        cyy += d * y * y;
+        cxy += d * x * y;
+        m3[0] += d * x * x * x;
+        m3[1] += d * x * x * y;
+        m3[2] += d * x * y * y;
+        m3[3] += d * y * y * y;
+    }
+    let cov = Matrix2::new(cxx, cxy, cxy, cyy) / s0;
+    // half-level region: darkness above half the core's (the 70th percentile of
+    // the region's own pixels), over the pixels where the marker can be told from
+    // the metal at all: near the silhouette the metal darkens to the markers' own
+    // level, and those pixels say nothing about the shape
+    let mut core: Vec<(f64, f64)> = samples
+        .iter()
+        .filter(|q| {
+            let (u, v) = ((q.0 + uc).round() as usize, (q.1 + vc).round() as usize);
+            labels[v * w + u] == label
+        })
+        .map(|q| {
+            (
+                q.2,
+                bg((q.0 + uc).round() as usize, (q.1 + vc).round() as usize),
+            )
+        })
+        .collect();
+    let (d_core, b_core) = if core.is_empty() {
+        (0.0, 0.0)
+    } else {
+        let at = (core.len() * 7 / 10).min(core.len() - 1);
+        *core
+            .select_nth_unstable_by(at, |a, b| a.0.total_cmp(&b.0))
+            .1
+    };
+    let marker_level = b_core * (1.0 - d_core);
+    let contrast_core = b_core - marker_level;
+    let mut half_level: Vec<(u16, u16)> = Vec::new();
+    let mut unmeasurable: Vec<(u16, u16)> = Vec::new();
+    for q in &samples {
+        let (u, v) = ((q.0 + uc).round() as usize, (q.1 + vc).round() as usize);
+        let b = bg(u, v);
+        let px = (u as u16, v as u16);
+        if b - marker_level < 0.5 * contrast_core {
+            unmeasurable.push(px);
+        } else if (b - f64::from(image.data[v * w + u])) >= 0.5 * (b - marker_level) {
+            half_level.push(px);
+        }
+    }
+    for m in &mut m3 {
+        *m /= s0;
+    }
+    // the darkest relative level, M, from the smoothed minimum
+    let bc = bg(
+        ((reg.bbox[0] + reg.bbox[2]) / 2).max(u0),
+        ((reg.bbox[1] + reg.bbox[3]) / 2).max(v0),
+    );
+    let contrast = ((bc - f64::from(reg.darkest)) / bc).clamp(0.0, 1.0);
+    // centroid error per unit noise: σ_c² ≈ Σ (x − c)² / B² / s0² (both axes averaged)
+    let npx = ((u1 - u0 + 1) * (v1 - v0 + 1)) as f64;
+    let spread = (cov.trace() / 2.0 + ((u1 - u0) as f64).powi(2) / 12.0).max(0.0);
+    let sigma_rel = (spread * s_bg2 / npx * npx).sqrt() / s0;
+    Some(Measured {
+        centroid: Vector2::new(uc + mx, vc + my),
+        area: s0 / contrast.max(1e-3),
+        cov,
+        m3,
+        half_level,
+        unmeasurable,
+        contrast,
+        sigma_rel,
+    })
+}

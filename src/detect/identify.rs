@@ -1,0 +1,463 @@
+//! Identification of the control points 1L…5R among the kept blobs, by fitting the
+//! model of the femoral component (see the module docs of [`super`]).
+//!
+//! The layout repeats every 30° of arc: a rotation by 30° about `X_F` carries pair
+//! `i` exactly onto pair `i + 1`, so assignments shifted by whole pairs fit the
+//! centres equally well and differ only in the markers' shapes (footprint areas:
+//! triangle 15.6 mm², round 19.6 mm², square 25 mm²) and in which markers must be
+//! visible beyond the ends. Every assignment is therefore tried together with its
+//! shifts, and scored on the footprints; a winner without a clear margin is not
+//! reported.
+
+use nalgebra::{Rotation3, Vector2, Vector3};
+
+use super::DetectConfig;
+use super::IdentifiedPoint;
+use super::blobs::{Blob, BlobStage};
+use super::model::{Footprint, MarkerModel, Visibility, fit_pose, footprint};
+use crate::camera::Camera;
+use crate::geometry::Pose;
+use crate::profile::Profile;
+
+/// A coarse pose with its control points' projections (`None`: not facing).
+#[derive(Debug, Clone)]
+struct GridPose {
+    pose: Pose,
+    points: Vec<Option<Vector2<f64>>>,
+}
+
+/// The identification stage for one camera.
+#[derive(Debug, Clone)]
+pub(crate) struct Identifier {
+    camera: Camera,
+    models: Vec<MarkerModel>,
+    radius: f64,
+    grid: Vec<GridPose>,
+    cfg: DetectConfig,
+    scale: f64,
+}
+
+/// A candidate assignment, `(blob index, model index)`, with its pose.
+#[derive(Debug, Clone)]
+struct Hypothesis {
+    pose: Pose,
+    assign: Vec<(usize, usize)>,
+    score: f64,
+}
+
+/// The chosen assignment.
+#[derive(Debug, Clone)]
+pub(crate) struct Outcome {
+    pose: Pose,
+    /// `(blob, model, margin over the best conflicting assignment)`
+    assign: Vec<(usize, usize, f64)>,
+    pub(crate) margin: f64,
+    /// every assignment tried, best first
+    pub(crate) alternatives: Vec<super::Alternative>,
+}
+
+impl Identifier {
+    pub(crate) fn new(profile: &Profile, camera: &Camera, cfg: &DetectConfig) -> Self {
+        let models = MarkerModel::from_profile(profile);
+        let radius = profile.femoral.condyle_radius_mm;
+        let seated = profile.platform.seated_height_mm;
+        let mut grid = Vec::new();
+        // the component seated on the spacer, pitch over more than the platform's
+        // range so the ends of the range have neighbours
+        for pitch in (-4..=13).map(|k| f64::from(k) * 10.0) {
+            for yaw in (-2..=2).map(|k| f64::from(k) * 10.0) {
+                for tx in (-4..=4).map(|k| f64::from(k) * 5.0) {
+                    let pose = Pose::from_setting(pitch, yaw, tx, seated);
+                    let vis = Visibility::new(&pose, radius);
+                    let points = models
+                        .iter()
+                        .map(|m| {
+                            if !vis.faces(m.alpha, 0.0) {
+                                return None;
+                            }
+                            let p = camera.project(&pose.femoral_to_spacer(&m.position_f))?;
+                            (p.x >= 0.0
+                                && p.y >= 0.0
+                                && p.x < f64::from(camera.width)
+                                && p.y < f64::from(camera.height))
+                            .then_some(p)
+                        })
+                        .collect();
+                    grid.push(GridPose { pose, points });
+                }
+            }
+        }
+        Self {
+            camera: *camera,
+            models,
+            radius,
+            grid,
+            cfg: *cfg,
+            scale: f64::from(camera.width) / 240.0,
+        }
+    }
+
+    /// Picks the identities of the kept blobs, or `None` when nothing is clear.
+    pub(crate) fn identify(
+        &self,
+        stage: &BlobStage,
+        valid: &dyn Fn(f64, f64) -> bool,
+    ) -> Option<Outcome> {
+        let cands: Vec<usize> = (0..stage.blobs.len())
+            .filter(|&i| stage.blobs[i].rejected.is_none())
+            .collect();
+        if cands.len() < 3 {
+            return None;
+        }
+        let blobs = &stage.blobs;
+        // 1. coarse grid: a capped chamfer distance both ways
+        let gate2 = (15.0 * self.scale).powi(2);
+        let mut scored: Vec<(f64, usize)> = self
+            .grid
+            .iter()
+            .enumerate()
+            .map(|(k, g)| {
+                let mut s = 0.0;
+                for &c in &cands {
+                    let b = blobs[c].centroid;
+                    let d = g
+                        .points
+                        .iter()
+                        .flatten()
+                        .map(|p| (p - b).norm_squared())
+                        .fold(gate2, f64::min);
+                    s += d;
+                }
+                for p in g.points.iter().flatten() {
+                    let d = cands
+                        .iter()
+                        .map(|&c| (blobs[c].centroid - p).norm_squared())
+                        .fold(gate2, f64::min);
+                    s += d;
+                }
+                (s, k)
+            })
+            .collect();
+        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // best per pitch row, then the best few rows
+        let mut seeds: Vec<usize> = Vec::new();
+        let mut pitches: Vec<i64> = Vec::new();
+        for &(_, k) in &scored {
+            let p = (self.grid[k].pose.euler().pitch / 10.0).round() as i64;
+            if !pitches.contains(&p) {
+                pitches.push(p);
+                seeds.push(k);
+                if seeds.len() == 4 {
+                    break;
+                }
+            }
+        }
+        // 2. ICP from each seed, then the ±30°/±60° shifts of each result
+        let mut hyps: Vec<Hypothesis> = Vec::new();
+        let mut push = |h: Option<(Pose, Vec<(usize, usize)>)>, hyps: &mut Vec<Hypothesis>| {
+            if let Some((pose, assign)) = h {
+                if !hyps.iter().any(|x| x.assign == assign) {
+                    hyps.push(Hypothesis {
+                        pose,
+                        assign,
+                        score: f64::INFINITY,
+                    });
+                }
+            }
+        };
+        for &k in &seeds {
+            let h = self.icp(self.grid[k].pose, blobs, &cands);
+            push(h, &mut hyps);
+        }
+        let base: Vec<Pose> = hyps.iter().map(|h| h.pose).collect();
+        for pose in base {
+            for shift in [-2.0, -1.0, 1.0, 2.0] {
+                let rx =
+                    Rotation3::from_axis_angle(&Vector3::x_axis(), (30.0f64 * shift).to_radians());
+                let shifted = Pose {
+                    rotation: rx.matrix() * pose.rotation,
+                    translation: pose.translation,
+                };
+                let h = self.icp(shifted, blobs, &cands);
+                push(h, &mut hyps);
+            }
+        }
+        if hyps.is_empty() {
+            return None;
+        }
+        // 3. refit each with bias-corrected centres, then score on footprints
+        for h in &mut hyps {
+            h.pose = self.corrected_fit(&h.pose, &h.assign, blobs, 1);
+            h.score = self.score(&h.pose, &h.assign, blobs, &cands, valid);
+        }
+        hyps.sort_by(|a, b| a.score.total_cmp(&b.score));
+        let best = &hyps[0];
+        if !best.score.is_finite() {
+            return None;
+        }
+        let mut assign = Vec::new();
+        let mut margin_all = f64::INFINITY;
+        for &(b, m) in &best.assign {
+            let conflict = hyps[1..]
+                .iter()
+                .filter(|h| h.assign.iter().any(|&(b2, m2)| (b2 == b) != (m2 == m)))
+                .map(|h| h.score - best.score)
+                .fold(f64::INFINITY, f64::min);
+            margin_all = margin_all.min(conflict);
+            if conflict >= self.cfg.min_margin {
+                assign.push((b, m, conflict));
+            }
+        }
+        let alternatives = hyps
+            .iter()
+            .map(|h| super::Alternative {
+                score: h.score,
+                assignment: h
+                    .assign
+                    .iter()
+                    .map(|&(b, m)| (b, self.models[m].id))
+                    .collect(),
+            })
+            .collect();
+        Some(Outcome {
+            pose: best.pose,
+            assign,
+            margin: margin_all,
+            alternatives,
+        })
+    }
+
+    /// Nearest-blob assignment and pose fit, alternated until the assignment settles.
+    fn icp(
+        &self,
+        start: Pose,
+        blobs: &[Blob],
+        cands: &[usize],
+    ) -> Option<(Pose, Vec<(usize, usize)>)> {
+        let mut pose = start;
+        let mut prev: Vec<(usize, usize)> = Vec::new();
+        for it in 0..8 {
+            let gate = if it == 0 { 20.0 } else { 8.0 } * self.scale;
+            let vis = Visibility::new(&pose, self.radius);
+            let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+            for (mi, m) in self.models.iter().enumerate() {
+                if !vis.faces(m.alpha, 0.0) {
+                    continue;
+                }
+                let Some(p) = self.camera.project(&pose.femoral_to_spacer(&m.position_f)) else {
+                    continue;
+                };
+                for &c in cands {
+                    let d = (blobs[c].centroid - p).norm();
+                    if d < gate {
+                        pairs.push((d, c, mi));
+                    }
+                }
+            }
+            pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut assign: Vec<(usize, usize)> = Vec::new();
+            for &(_, c, mi) in &pairs {
+                if !assign.iter().any(|&(c2, m2)| c2 == c || m2 == mi) {
+                    assign.push((c, mi));
+                }
+            }
+            if assign.len() < 4 {
+                return None;
+            }
+            assign.sort_unstable();
+            let pts: Vec<_> = assign
+                .iter()
+                .map(|&(_, m)| self.models[m].position_f)
+                .collect();
+            let obs: Vec<_> = assign.iter().map(|&(c, _)| blobs[c].centroid).collect();
+            let w = vec![1.0; pts.len()];
+            let (p, _) = fit_pose(&self.camera, &pose, &pts, &obs, &w, 8)?;
+            pose = p;
+            if assign == prev {
+                break;
+            }
+            prev = assign;
+        }
+        // the lens must be outside the cylinder, the component in front of it
+        let lens = pose.spacer_to_femoral(&Vector3::zeros());
+        if lens.y.hypot(lens.z) < self.radius * 1.05 || pose.translation.z <= 0.0 {
+            return None;
+        }
+        Some((pose, prev))
+    }
+
+    /// The pose refitted to centres corrected by the footprint offsets of the
+    /// current pose, `rounds` times.
+    fn corrected_fit(
+        &self,
+        start: &Pose,
+        assign: &[(usize, usize)],
+        blobs: &[Blob],
+        rounds: usize,
+    ) -> Pose {
+        let pts: Vec<_> = assign
+            .iter()
+            .map(|&(_, m)| self.models[m].position_f)
+            .collect();
+        let w = vec![1.0; pts.len()];
+        let mut pose = *start;
+        for _ in 0..rounds {
+            let fps = self.footprints(&pose);
+            let obs: Vec<_> = assign
+                .iter()
+                .map(|&(b, m)| match &fps[m] {
+                    Some(fp) => blobs[b].centroid - (fp.centroid - fp.point),
+                    None => blobs[b].centroid,
+                })
+                .collect();
+            if let Some((p, _)) = fit_pose(&self.camera, &pose, &pts, &obs, &w, 6) {
+                pose = p;
+            }
+        }
+        pose
+    }
+
+    fn footprints(&self, pose: &Pose) -> Vec<Option<Footprint>> {
+        let vis = Visibility::new(pose, self.radius);
+        self.models
+            .iter()
+            .map(|m| footprint(&self.camera, pose, &vis, m))
+            .collect()
+    }
+
+    /// χ²-like score of an assignment at its pose: centres against the predicted
+    /// footprint centroids, measured areas against predicted ones, markers predicted
+    /// whole in the valid image but not found, blobs left over.
+    fn score(
+        &self,
+        pose: &Pose,
+        assign: &[(usize, usize)],
+        blobs: &[Blob],
+        cands: &[usize],
+        valid: &dyn Fn(f64, f64) -> bool,
+    ) -> f64 {
+        let cfg = &self.cfg;
+        let fps = self.footprints(pose);
+        let vis = Visibility::new(pose, self.radius);
+        let sp2 = (cfg.position_sigma * self.scale).powi(2);
+        let mut s = 0.0;
+        let big = |fp: &Footprint| fp.minor_width() >= cfg.min_width_for_area * self.scale;
+        for &(c, m) in assign {
+            let Some(fp) = &fps[m] else {
+                return f64::INFINITY;
+            };
+            let b = &blobs[c];
+            s += (b.centroid - fp.centroid).norm_squared() / sp2;
+            if big(fp) {
+                // shape: the half-level region against the predicted footprint
+                let (hit, pred) = fp.overlap(&b.half_level);
+                let (_, pred_all) = (0, pred);
+                let (hit_unmeasurable, _) = fp.overlap(&b.unmeasurable);
+                let pred = pred_all.saturating_sub(hit_unmeasurable);
+                let xor = (pred + b.half_level.len()).saturating_sub(2 * hit) as f64;
+                // pixels misclassified per pixel of outline: a fraction of a pixel
+                // when the shape is right, the area difference when it is not
+                let e = xor / fp.perimeter().max(1.0);
+                s += e * e / (cfg.shape_sigma * cfg.shape_sigma);
+                if std::env::var_os("DETECT_DEBUG").is_some() {
+                    eprintln!(
+                        "  {} blob {c}: pos {:.1} xor {e:.3} pred {pred} meas {} hit {hit} area {:.0}",
+                        self.models[m].id,
+                        (b.centroid - fp.centroid).norm_squared() / sp2,
+                        b.half_level.len(),
+                        fp.area
+                    );
+                }
+            }
+            if !vis.faces(self.models[m].alpha, 0.0) {
+                s += cfg.missing_cost;
+            }
+        }
+        let min_area = cfg.blobs.min_pixels * self.scale * self.scale * 2.0;
+        for (m, fp) in fps.iter().enumerate() {
+            if assign.iter().any(|&(_, m2)| m2 == m) {
+                continue;
+            }
+            let Some(fp) = fp else { continue };
+            if !fp.facing || fp.area < min_area || fp.minor_width() < 1.5 * self.scale {
+                continue;
+            }
+            // the predicted footprint and a margin round it must be valid image
+            let (du, dv) = (
+                2.0 * fp.cov[(0, 0)].sqrt() + 3.0,
+                2.0 * fp.cov[(1, 1)].sqrt() + 3.0,
+            );
+            let c = fp.centroid;
+            let inside = [(0.0, 0.0), (du, 0.0), (-du, 0.0), (0.0, dv), (0.0, -dv)]
+                .iter()
+                .all(|&(a, b)| valid(c.x + a, c.y + b));
+            if inside {
+                s += cfg.missing_cost;
+            }
+        }
+        let extra = cands.len() - assign.len();
+        if std::env::var_os("DETECT_DEBUG").is_some() {
+            eprintln!(
+                "score {:.1} (extra {extra})",
+                s + extra as f64 * cfg.extra_cost
+            );
+        }
+        s + extra as f64 * cfg.extra_cost
+    }
+
+    /// Bias correction and the final pose fit: the predicted footprint centroid minus
+    /// the predicted control-point projection is subtracted from each measured
+    /// centroid, the pose refitted, and the correction taken again.
+    pub(crate) fn refine(&self, stage: &BlobStage, o: &Outcome) -> (Vec<IdentifiedPoint>, Pose) {
+        let blobs = &stage.blobs;
+        let pts: Vec<_> = o
+            .assign
+            .iter()
+            .map(|&(_, m, _)| self.models[m].position_f)
+            .collect();
+        let sigma: Vec<f64> = o
+            .assign
+            .iter()
+            .map(|&(b, _, _)| blobs[b].sigma_px.max(0.02 * self.scale))
+            .collect();
+        let w: Vec<f64> = sigma.iter().map(|s| 1.0 / (s * s)).collect();
+        let mut pose = o.pose;
+        let corrected = |pose: &Pose| -> Vec<Vector2<f64>> {
+            let fps = self.footprints(pose);
+            o.assign
+                .iter()
+                .map(|&(b, m, _)| match &fps[m] {
+                    Some(fp) => blobs[b].centroid - (fp.centroid - fp.point),
+                    None => blobs[b].centroid,
+                })
+                .collect()
+        };
+        for _ in 0..2 {
+            let obs = corrected(&pose);
+            if let Some((p, _)) = fit_pose(&self.camera, &pose, &pts, &obs, &w, 10) {
+                pose = p;
+            }
+        }
+        let obs = corrected(&pose);
+        let max_r = self.cfg.max_residual * self.scale;
+        let mut out: Vec<IdentifiedPoint> = o
+            .assign
+            .iter()
+            .zip(&obs)
+            .zip(&sigma)
+            .filter_map(|((&(_, m, margin), uv), &s)| {
+                let p = self
+                    .camera
+                    .project(&pose.femoral_to_spacer(&self.models[m].position_f))?;
+                ((uv - p).norm() <= max_r).then(|| IdentifiedPoint {
+                    id: self.models[m].id,
+                    uv: *uv,
+                    sigma_px: s,
+                    confidence: 1.0 - (-margin / 2.0).exp(),
+                })
+            })
+            .collect();
+        out.sort_by_key(|p| p.id);
+        (out, pose)
+    }
+}

@@ -1,0 +1,436 @@
+//! Marker detection and identification: from one grayscale frame to the control
+//! points 1L…5R with sub-pixel, bias-corrected centres (issue 4; the paper's
+//! Section 4.3, made robust for the wide-angle view of `reference-device.md` §2–3).
+//!
+//! # API
+//!
+//! ```no_run
+//! use kneebench::detect::{Detector, DetectConfig, GrayImage};
+//! use kneebench::profile::Profile;
+//! # fn frame() -> kneebench::protocol::frame::FrameView<'static> { unimplemented!() }
+//! let profile = Profile::reference();
+//! let camera = profile.camera(240, 240).unwrap();
+//! let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+//! let image = GrayImage::from_frame(&frame()).unwrap();
+//! let detection = detector.detect(&image).unwrap();
+//! for p in &detection.points {
+//!     println!("{} at {:?} ± {:.2} px (confidence {:.2})", p.id, p.uv, p.sigma_px, p.confidence);
+//! }
+//! ```
+//!
+//! Input is a [`GrayImage`]: one intensity per pixel (0–1, the G channel of the
+//! RGB565 frame, or a pre-processed image such as the Multi-Scale Retinex output) in
+//! full-frame coordinates, with a per-row validity flag (lost rows, and rows 0–3,
+//! which hold the force block, are invalid). Output is a [`Detection`]: the
+//! identified points in **raw (distorted) pixel coordinates**, the dark regions
+//! considered ([`Blob`], with why each rejected one was rejected) and per-stage
+//! timings.
+//!
+//! # Stages
+//!
+//! 1. **Blobs** (`blobs.rs`). A local background from two box means over the valid
+//!    pixels (summed-area tables, O(1) per pixel; the second pass leaves out pixels
+//!    already dark so a large marker does not pull its own background down); a pixel
+//!    is dark below `threshold ×` background (markers are darker than the surface
+//!    around them, the notch and shell darker still). 8-connected components; a
+//!    region touching a lost row, the force rows, the image edge or the lens's image
+//!    circle is *cut*; too small is noise; too large or too wide is the notch or the
+//!    shell interior; too little contrast is a highlight's edge. The centre of each
+//!    kept region is the centroid of its relative darkness `(B − I)/B` over a window
+//!    round it, `B` a plane fitted robustly to the window's border: this is the
+//!    marker's coverage centroid, unbiased by blur.
+//! 2. **Identification** (`identify.rs`). The ten markers' footprints are modelled
+//!    on the cylinder. Candidate poses from a coarse grid (projections precomputed)
+//!    seed an ICP of nearest-blob assignment and a six-parameter Gauss-Newton pose
+//!    fit; every converged assignment, and its ±30°/±60° shifts along the arc (the
+//!    layout repeats every 30°, so shapes are the only thing that tells them apart),
+//!    is scored by how well each predicted footprint (area, centroid) matches its
+//!    blob, markers predicted whole but not found, and blobs left over. The best
+//!    assignment wins only by a margin over every assignment that gives a blob a
+//!    different identity; where the margin is too small the points concerned are
+//!    left out, never given a doubtful identity.
+//! 3. **Centroid bias** — the area centroid of a foreshortened blob lies up to
+//!    ~1.5 px (240²) from the projected control point. With the fitted pose each
+//!    marker's predicted footprint centroid minus its predicted control-point
+//!    projection is subtracted from the measured centroid, the pose refitted and the
+//!    correction taken again (one iteration).
+
+mod blobs;
+mod identify;
+mod model;
+
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector2;
+
+pub use blobs::{Blob, BlobConfig, Rejection};
+
+use crate::camera::Camera;
+use crate::geometry::Pose;
+use crate::profile::{ControlPointId, Profile};
+use crate::protocol::frame::{FORCE_ROWS, FrameView};
+use crate::protocol::rgb565::green8;
+
+/// Why detection could not run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum Error {
+    /// The image's size does not match what the detector was built for.
+    #[error("detect: image is {got_w}x{got_h} but the detector was built for {want_w}x{want_h}")]
+    Size {
+        /// image width, px
+        got_w: usize,
+        /// image height, px
+        got_h: usize,
+        /// detector width, px
+        want_w: usize,
+        /// detector height, px
+        want_h: usize,
+    },
+    /// The buffers of an image do not agree with its dimensions.
+    #[error("detect: {what} has {len} entries, expected {need}")]
+    Buffer {
+        /// which buffer
+        what: &'static str,
+        /// its length
+        len: usize,
+        /// what it should be
+        need: usize,
+    },
+    /// A tuning value out of range.
+    #[error("detect: {what} '{value}' is out of range ({allowed})")]
+    Config {
+        /// which value
+        what: &'static str,
+        /// the bad value
+        value: f64,
+        /// what is allowed
+        allowed: &'static str,
+    },
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// A grayscale frame in full-frame coordinates with its row validity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GrayImage {
+    /// px
+    pub width: usize,
+    /// px
+    pub height: usize,
+    /// intensity per pixel, 0–1, row-major
+    pub data: Vec<f32>,
+    /// per row: it arrived and holds image (rows 0–3 are forced invalid)
+    pub row_valid: Vec<bool>,
+}
+
+impl GrayImage {
+    /// From intensities and the row validity; rows 0–3 are marked invalid.
+    pub fn new(
+        width: usize,
+        height: usize,
+        data: Vec<f32>,
+        mut row_valid: Vec<bool>,
+    ) -> Result<Self> {
+        if data.len() != width * height {
+            return Err(Error::Buffer {
+                what: "image data",
+                len: data.len(),
+                need: width * height,
+            });
+        }
+        if row_valid.len() != height {
+            return Err(Error::Buffer {
+                what: "row validity",
+                len: row_valid.len(),
+                need: height,
+            });
+        }
+        for r in row_valid.iter_mut().take(FORCE_ROWS) {
+            *r = false;
+        }
+        Ok(Self {
+            width,
+            height,
+            data,
+            row_valid,
+        })
+    }
+
+    /// The G channel of RGB565 pixels (OV7670 byte order) with the rows lost listed.
+    pub fn from_rgb565(
+        width: usize,
+        height: usize,
+        pixels: &[u8],
+        lost_rows: &[usize],
+    ) -> Result<Self> {
+        if pixels.len() != width * height * 2 {
+            return Err(Error::Buffer {
+                what: "rgb565 pixels",
+                len: pixels.len(),
+                need: width * height * 2,
+            });
+        }
+        let data = pixels
+            .chunks_exact(2)
+            .map(|p| f32::from(green8(p[0], p[1])) / 255.0)
+            .collect();
+        let mut valid = vec![true; height];
+        for &r in lost_rows {
+            if let Some(v) = valid.get_mut(r) {
+                *v = false;
+            }
+        }
+        Self::new(width, height, data, valid)
+    }
+
+    /// The G channel of a FRAME, its line-valid bitmap as the row validity.
+    pub fn from_frame(frame: &FrameView<'_>) -> Result<Self> {
+        let (w, h) = (frame.width(), frame.height());
+        let lost: Vec<usize> = (0..h).filter(|&r| !frame.row_valid(r)).collect();
+        Self::from_rgb565(w, h, frame.pixels, &lost)
+    }
+}
+
+/// Tuning of the detector. Lengths are at 240² and scale with the image width.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectConfig {
+    /// the blob stage
+    pub blobs: BlobConfig,
+    /// the lens's image circle, degrees off axis; pixels beyond are not image
+    pub image_circle_deg: f64,
+    /// score margin the chosen identities need over any conflicting assignment
+    /// (a score is a sum of squared normalised residuals, so this is like χ²)
+    pub min_margin: f64,
+    /// σ of a centre against its predicted footprint centroid when scoring, px at 240²
+    pub position_sigma: f64,
+    /// σ of the shape mismatch of a footprint: pixels of the blob's half-level
+    /// region and of the predicted footprint that are not in both, per pixel of the
+    /// predicted outline
+    pub shape_sigma: f64,
+    /// σ of the third-moment mismatch of a footprint, relative to its size^1.5
+    pub skew_sigma: f64,
+    /// footprints narrower than this (px at 240²) are not compared by shape
+    pub min_width_for_area: f64,
+    /// score of a marker predicted whole in the valid image but not found
+    pub missing_cost: f64,
+    /// score of a kept blob no marker accounts for
+    pub extra_cost: f64,
+    /// an identified point whose bias-corrected residual exceeds this (px at 240²)
+    /// after the final fit is left out
+    pub max_residual: f64,
+}
+
+impl Default for DetectConfig {
+    fn default() -> Self {
+        Self {
+            blobs: BlobConfig::default(),
+            image_circle_deg: 87.5,
+            min_margin: 12.0,
+            position_sigma: 0.7,
+            shape_sigma: 0.35,
+            skew_sigma: 0.03,
+            min_width_for_area: 5.0,
+            missing_cost: 9.0,
+            extra_cost: 4.0,
+            max_residual: 2.0,
+        }
+    }
+}
+
+/// One identified control point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IdentifiedPoint {
+    /// which point
+    pub id: ControlPointId,
+    /// its image, raw (distorted) pixel coordinates, full frame, bias-corrected
+    pub uv: Vector2<f64>,
+    /// standard error of `uv` (noise and model), px
+    pub sigma_px: f64,
+    /// 0–1: how clearly the identity beats the best conflicting one
+    pub confidence: f64,
+}
+
+/// One identity assignment the identification stage scored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Alternative {
+    /// χ²-like score, lower is better
+    pub score: f64,
+    /// `(index into Detection::blobs, identity)`
+    pub assignment: Vec<(usize, ControlPointId)>,
+}
+
+/// Wall-clock time of each stage of one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StageTimings {
+    /// background, threshold, labelling, sub-pixel centres
+    pub blobs: Duration,
+    /// hypotheses, pose fits, scoring
+    pub identify: Duration,
+    /// centroid bias correction and final fit
+    pub refine: Duration,
+}
+
+/// The outcome for one frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Detection {
+    /// identified control points, in profile order
+    pub points: Vec<IdentifiedPoint>,
+    /// every dark region considered (rejected ones say why)
+    pub blobs: Vec<Blob>,
+    /// the pose of the chosen assignment (a by-product, for seeding a pose stage)
+    pub pose: Option<Pose>,
+    /// score margin of the chosen assignment over the best conflicting one
+    pub margin: f64,
+    /// the assignments scored, best first (for diagnosis)
+    pub alternatives: Vec<Alternative>,
+    /// per-stage timings
+    pub timings: StageTimings,
+}
+
+/// The detector for one camera and one profile; reuses its buffers between frames.
+#[derive(Debug, Clone)]
+pub struct Detector {
+    camera: Camera,
+    config: DetectConfig,
+    circle: Vec<bool>,
+    identifier: identify::Identifier,
+    scratch: blobs::Scratch,
+}
+
+impl Detector {
+    /// Prepares the detector: image-circle mask, marker models, the coarse pose grid.
+    pub fn new(profile: &Profile, camera: &Camera, config: DetectConfig) -> Result<Self> {
+        let checks = [
+            (
+                "threshold",
+                config.blobs.threshold,
+                config.blobs.threshold > 0.0 && config.blobs.threshold < 1.0,
+                "0 < t < 1",
+            ),
+            (
+                "background radius",
+                config.blobs.background_radius,
+                config.blobs.background_radius >= 2.0,
+                "≥ 2 px",
+            ),
+            (
+                "image circle",
+                config.image_circle_deg,
+                config.image_circle_deg > 10.0 && config.image_circle_deg <= 90.0,
+                "10° to 90°",
+            ),
+            (
+                "min margin",
+                config.min_margin,
+                config.min_margin >= 0.0,
+                "≥ 0",
+            ),
+            (
+                "shape sigma",
+                config.shape_sigma,
+                config.shape_sigma > 0.0,
+                "> 0",
+            ),
+            (
+                "skew sigma",
+                config.skew_sigma,
+                config.skew_sigma > 0.0,
+                "> 0",
+            ),
+            (
+                "position sigma",
+                config.position_sigma,
+                config.position_sigma > 0.0,
+                "> 0",
+            ),
+        ];
+        for (what, value, ok, allowed) in checks {
+            if !ok || !value.is_finite() {
+                return Err(Error::Config {
+                    what,
+                    value,
+                    allowed,
+                });
+            }
+        }
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let cos_circle = config.image_circle_deg.to_radians().cos();
+        let mut circle = Vec::with_capacity(w * h);
+        for v in 0..h {
+            for u in 0..w {
+                circle.push(
+                    camera
+                        .unproject(u as f64, v as f64)
+                        .is_some_and(|d| d.z > cos_circle),
+                );
+            }
+        }
+        Ok(Self {
+            camera: *camera,
+            config,
+            identifier: identify::Identifier::new(profile, camera, &config),
+            circle,
+            scratch: blobs::Scratch::default(),
+        })
+    }
+
+    /// The camera it was built for.
+    #[must_use]
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// Detects and identifies the control points of one frame.
+    pub fn detect(&mut self, image: &GrayImage) -> Result<Detection> {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        if image.width != w || image.height != h {
+            return Err(Error::Size {
+                got_w: image.width,
+                got_h: image.height,
+                want_w: w,
+                want_h: h,
+            });
+        }
+        if image.data.len() != w * h || image.row_valid.len() != h {
+            return Err(Error::Buffer {
+                what: "image data",
+                len: image.data.len(),
+                need: w * h,
+            });
+        }
+        let t0 = Instant::now();
+        let stage = blobs::detect_blobs(image, &self.circle, &self.config.blobs, &mut self.scratch);
+        let t1 = Instant::now();
+        let valid = |u: f64, v: f64| -> bool {
+            let (ui, vi) = (u.round(), v.round());
+            if ui < 0.0 || vi < 0.0 || ui >= w as f64 || vi >= h as f64 {
+                return false;
+            }
+            let (ui, vi) = (ui as usize, vi as usize);
+            image.row_valid[vi] && vi >= FORCE_ROWS && self.circle[vi * w + ui]
+        };
+        let outcome = self.identifier.identify(&stage, &valid);
+        let t2 = Instant::now();
+        let (points, pose, margin, alternatives) = match outcome {
+            Some(o) => {
+                let pts = self.identifier.refine(&stage, &o);
+                (pts.0, Some(pts.1), o.margin, o.alternatives)
+            }
+            None => (Vec::new(), None, 0.0, Vec::new()),
+        };
+        let t3 = Instant::now();
+        Ok(Detection {
+            points,
+            blobs: stage.blobs,
+            pose,
+            margin,
+            alternatives,
+            timings: StageTimings {
+                blobs: t1 - t0,
+                identify: t2 - t1,
+                refine: t3 - t2,
+            },
+        })
+    }
+}

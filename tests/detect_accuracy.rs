@@ -1,0 +1,294 @@
+//! Acceptance of marker detection and identification (issue 4) on the simulator.
+//!
+//! Every frame is rendered for a sweep setting with the preset's appearance, loses
+//! rows as the preset's radio would, and goes through the detector. Against the
+//! simulator's ground truth:
+//! - a *false identity* is a reported point whose nearest projected control point is
+//!   another one, or which lies more than 3 px (at 240²) from its own;
+//! - a frame is *identified correctly* when every marker of every pair shown whole
+//!   (and not touched by a lost row) is reported, and no false identity;
+//! - the centre error is measured on the reported points of pairs shown whole.
+//!
+//! The full sweep (490 settings × bench/harsh × 240²/480², plus clean) is
+//! `#[ignore]`d: run it in release with
+//! `cargo test --release --test detect_accuracy -- --ignored --nocapture`.
+//! The normal suite runs a spread subset.
+
+use kneebench::detect::{DetectConfig, Detector, GrayImage};
+use kneebench::geometry::Pose;
+use kneebench::profile::Profile;
+use kneebench::sim::Preset;
+use kneebench::sim::render::Renderer;
+use kneebench::sim::truth::ground_truth;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+#[derive(Debug, Default, Clone)]
+struct Tally {
+    frames: usize,
+    frames_two_pairs: usize,
+    frames_correct: usize,
+    required_markers: usize,
+    missed_markers: usize,
+    false_identities: usize,
+    reported: usize,
+    sq_err: f64,
+    n_err: usize,
+    max_err: f64,
+    detect_ms: f64,
+    failures: Vec<String>,
+}
+
+impl Tally {
+    fn rms(&self) -> f64 {
+        (self.sq_err / self.n_err.max(1) as f64).sqrt()
+    }
+}
+
+fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32) -> Tally {
+    let camera = profile.camera(res, res).unwrap();
+    let mut renderer = Renderer::new(profile, &camera, preset.appearance());
+    let mut detector = Detector::new(profile, &camera, DetectConfig::default()).unwrap();
+    let radio = preset.radio();
+    let p_loss = radio.loss_probability(radio.rssi_dbm);
+    let scale = f64::from(res) / 240.0;
+    let mut t = Tally::default();
+    for (k, &(pitch, yaw, tx)) in settings.iter().enumerate() {
+        let pose = Pose::from_setting(pitch, yaw, tx, profile.platform.seated_height_mm);
+        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed ^ (k as u64) << 8 ^ u64::from(res));
+        let mut img = renderer.render(&pose, &mut rng);
+        let w = res as usize;
+        let lost: Vec<usize> = (4..w).filter(|_| rng.random::<f64>() < p_loss).collect();
+        for &r in &lost {
+            img.pixels[r * w * 2..(r + 1) * w * 2].fill(0);
+        }
+        let gray = GrayImage::from_rgb565(w, w, &img.pixels, &lost).unwrap();
+        let det = detector.detect(&gray).unwrap();
+        t.detect_ms +=
+            (det.timings.blobs + det.timings.identify + det.timings.refine).as_secs_f64() * 1e3;
+        let truth = ground_truth(profile, &camera, &pose);
+        t.frames += 1;
+        let mut ok = true;
+        let label = format!("{preset} {res} p{pitch} y{yaw} t{tx}");
+        for p in &det.points {
+            t.reported += 1;
+            let own = truth.point(p.id).and_then(|q| q.pixel);
+            let nearest = truth
+                .points
+                .iter()
+                .filter_map(|q| q.pixel.map(|px| ((px - p.uv).norm(), q.id)))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let err = own.map_or(f64::INFINITY, |o| (o - p.uv).norm());
+            if nearest.is_none_or(|n| n.1 != p.id) || err > 3.0 * scale {
+                t.false_identities += 1;
+                ok = false;
+                t.failures
+                    .push(format!("{label}: false {} err {err:.2}", p.id));
+                continue;
+            }
+            if truth.shown_whole(p.id.pair) {
+                let e = err / scale;
+                t.sq_err += e * e;
+                t.n_err += 1;
+                t.max_err = t.max_err.max(e);
+            }
+        }
+        if truth.pairs_shown_whole.len() >= 2 {
+            t.frames_two_pairs += 1;
+            let cov = renderer.marker_coverage(&pose);
+            for c in &cov {
+                if !truth.shown_whole(c.id.pair) {
+                    continue;
+                }
+                // a marker a lost row runs through (or right next to) cannot be whole
+                let cut = c.pixels.iter().any(|&(_, v, _)| {
+                    lost.iter()
+                        .any(|&r| (r as i64 - i64::from(v)).abs() <= (2.0 * scale) as i64)
+                });
+                if cut {
+                    continue;
+                }
+                t.required_markers += 1;
+                if !det.points.iter().any(|p| p.id == c.id) {
+                    t.missed_markers += 1;
+                    ok = false;
+                    t.failures.push(format!(
+                        "{label}: missed {} (margin {:.1})",
+                        c.id, det.margin
+                    ));
+                }
+            }
+            if ok {
+                t.frames_correct += 1;
+            }
+        }
+    }
+    t
+}
+
+fn table_row(preset: Preset, res: u32, t: &Tally) -> String {
+    format!(
+        "| {preset} | {res} | {} | {} | {} | {}/{} | {} | {:.3} | {:.3} | {:.2} |",
+        t.frames,
+        t.frames_two_pairs,
+        t.frames_correct,
+        t.missed_markers,
+        t.required_markers,
+        t.false_identities,
+        t.rms(),
+        t.max_err,
+        t.detect_ms / t.frames as f64,
+    )
+}
+
+const HEADER: &str = "| preset | res | frames | ≥2 pairs whole | identified correctly | missed markers | false identities | centre RMS (px@240) | centre max (px@240) | ms/frame |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |";
+
+/// 20 settings spread over the grid (every 24th, offset so all pitches appear).
+fn subset(profile: &Profile) -> Vec<(f64, f64, f64)> {
+    profile.sweep_grid().into_iter().step_by(24).collect()
+}
+
+#[test]
+fn subset_identifies_without_false_identities() {
+    let profile = Profile::reference();
+    let settings = subset(&profile);
+    assert!(settings.len() >= 20);
+    println!("{HEADER}");
+    for (preset, res) in [
+        (Preset::Clean, 240),
+        (Preset::Bench, 240),
+        (Preset::Harsh, 240),
+    ] {
+        let t = run(&profile, &settings, preset, res);
+        println!("{}", table_row(preset, res, &t));
+        for f in t.failures.iter().take(10) {
+            println!("  {f}");
+        }
+        assert_eq!(t.false_identities, 0, "{preset} {res}: {:?}", t.failures);
+        assert_eq!(
+            t.frames_correct, t.frames_two_pairs,
+            "{preset} {res}: {:?}",
+            t.failures
+        );
+        let limit = if preset == Preset::Clean { 0.05 } else { 0.15 };
+        if preset != Preset::Harsh {
+            assert!(
+                t.rms() <= limit,
+                "{preset} {res}: centre RMS {:.3} px",
+                t.rms()
+            );
+        }
+    }
+}
+
+#[test]
+#[ignore = "full sweep: run in release with --ignored"]
+fn full_sweep_table() {
+    let profile = Profile::reference();
+    let settings = profile.sweep_grid();
+    println!("{HEADER}");
+    for res in [240, 480] {
+        for preset in Preset::ALL {
+            let t = run(&profile, &settings, preset, res);
+            println!("{}", table_row(preset, res, &t));
+            for f in t.failures.iter().take(15) {
+                println!("  {f}");
+            }
+        }
+    }
+}
+
+/// Diagnosis of one setting: `DETECT_SETTING="pitch,yaw,tx" DETECT_PRESET=bench`.
+#[test]
+#[ignore = "diagnosis"]
+fn diagnose_one() {
+    let profile = Profile::reference();
+    let s: Vec<f64> = std::env::var("DETECT_SETTING")
+        .unwrap_or("30,0,0".into())
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let preset: Preset = std::env::var("DETECT_PRESET")
+        .unwrap_or("clean".into())
+        .parse()
+        .unwrap();
+    let res: u32 = std::env::var("DETECT_RES")
+        .unwrap_or("240".into())
+        .parse()
+        .unwrap();
+    let camera = profile.camera(res, res).unwrap();
+    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
+    let pose = Pose::from_setting(s[0], s[1], s[2], 37.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let img = renderer.render(&pose, &mut rng);
+    let w = res as usize;
+    let gray = GrayImage::from_rgb565(w, w, &img.pixels, &[]).unwrap();
+    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let det = detector.detect(&gray).unwrap();
+    if let Ok(path) = std::env::var("DETECT_PNG") {
+        let bytes: Vec<u8> = gray.data.iter().map(|&x| (x * 255.0) as u8).collect();
+        image::GrayImage::from_raw(res, res, bytes)
+            .unwrap()
+            .save(path)
+            .unwrap();
+    }
+    if let Ok(c) = std::env::var("DETECT_CROP") {
+        let c: Vec<usize> = c.split(',').map(|x| x.parse().unwrap()).collect();
+        for v in c[2]..c[3] {
+            let row: Vec<String> = (c[0]..c[1])
+                .map(|u| format!("{:3}", (gray.data[v * w + u] * 255.0) as u8))
+                .collect();
+            println!("{v:3} {}", row.join(""));
+        }
+    }
+    let truth = ground_truth(&profile, &camera, &pose);
+    println!("whole pairs {:?}", truth.pairs_shown_whole);
+    for c in renderer.marker_coverage(&pose) {
+        let t = truth.point(c.id).unwrap();
+        println!(
+            "truth {} cov centroid {:?} area {:.1} point {:?} obl {:.0}",
+            c.id,
+            c.centroid().map(|v| (v.x, v.y)),
+            c.area(),
+            t.pixel.map(|v| (v.x, v.y)),
+            t.obliquity_deg
+        );
+    }
+    for (i, b) in det.blobs.iter().enumerate() {
+        if b.pixels > 2 {
+            println!(
+                "blob {i} px {} c ({:.2},{:.2}) area {:.1} contrast {:.2} cov [{:.1} {:.1} {:.1}] m3 {:.1?} {:?}",
+                b.pixels,
+                b.centroid.x,
+                b.centroid.y,
+                b.area,
+                b.contrast,
+                b.cov[(0, 0)],
+                b.cov[(0, 1)],
+                b.cov[(1, 1)],
+                b.m3,
+                b.rejected
+            );
+        }
+    }
+    for a in &det.alternatives {
+        let ids: Vec<String> = a
+            .assignment
+            .iter()
+            .map(|(b, id)| format!("{b}:{id}"))
+            .collect();
+        println!("alt {:.1} {}", a.score, ids.join(" "));
+    }
+    for p in &det.points {
+        let t = truth.point(p.id).unwrap().pixel.unwrap();
+        println!(
+            "point {} uv ({:.3},{:.3}) err {:.3} conf {:.3}",
+            p.id,
+            p.uv.x,
+            p.uv.y,
+            (p.uv - t).norm(),
+            p.confidence
+        );
+    }
+    println!("{:?}", det.timings);
+}
