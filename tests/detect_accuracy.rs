@@ -37,6 +37,9 @@ struct Tally {
     max_err: f64,
     detect_ms: f64,
     failures: Vec<String>,
+    /// margins of frames whose best assignment was right / wrong
+    margins_right: Vec<f64>,
+    margins_wrong: Vec<f64>,
 }
 
 impl Tally {
@@ -68,6 +71,23 @@ fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32
             (det.timings.blobs + det.timings.identify + det.timings.refine).as_secs_f64() * 1e3;
         let truth = ground_truth(profile, &camera, &pose);
         t.frames += 1;
+        if let Some(best) = det.alternatives.first() {
+            let right = best.assignment.iter().all(|&(b, id)| {
+                truth
+                    .point(id)
+                    .and_then(|q| q.pixel)
+                    .is_some_and(|px| (px - det.blobs[b].centroid).norm() < 4.0 * scale)
+            });
+            let second = det
+                .alternatives
+                .get(1)
+                .map_or(f64::INFINITY, |a| a.score - best.score);
+            if right {
+                t.margins_right.push(second);
+            } else {
+                t.margins_wrong.push(second);
+            }
+        }
         let mut ok = true;
         let label = format!("{preset} {res} p{pitch} y{yaw} t{tx}");
         for p in &det.points {
@@ -161,6 +181,12 @@ fn subset_identifies_without_false_identities() {
     ] {
         let t = run(&profile, &settings, preset, res);
         println!("{}", table_row(preset, res, &t));
+        let mut mr = t.margins_right.clone();
+        mr.sort_by(f64::total_cmp);
+        let mut mw = t.margins_wrong.clone();
+        mw.sort_by(f64::total_cmp);
+        println!("  best right, margin to next: {mr:.1?}");
+        println!("  best wrong, margin to next: {mw:.1?}");
         for f in t.failures.iter().take(10) {
             println!("  {f}");
         }

@@ -22,6 +22,9 @@ pub enum Rejection {
     Cut,
     /// too little contrast with its surround (edge of a highlight, shading)
     Faint,
+    /// its darkness has no sensible spread (a strip along the notch or shell, not a
+    /// printed marker)
+    Irregular,
 }
 
 /// One dark region of the thresholded frame.
@@ -433,6 +436,8 @@ pub(crate) fn detect_blobs(
                     blob.sigma_px = m.sigma_rel;
                     if m.contrast < cfg.min_contrast {
                         rejected = Some(Rejection::Faint);
+                    } else if !(m.cov[(0, 0)] > 0.0 && m.cov.determinant() > 0.0) {
+                        rejected = Some(Rejection::Irregular);
                     }
                 }
                 None => rejected = Some(Rejection::Cut),
@@ -592,9 +597,9 @@ fn measure(
     noise_samples.extend(kept.iter().map(|q| resid(&surface, q).abs()));
 
     let bg = |u: usize, v: usize| surface.dot(&basis(u as f64 - uc, v as f64 - vc));
-    let mut samples: Vec<(f64, f64, f64)> = Vec::with_capacity((u1 - u0 + 1) * (v1 - v0 + 1));
-    let (mut s0, mut su, mut sv) = (0.0, 0.0, 0.0);
-    let mut s_bg2 = 0.0;
+    // samples (x, y, I, B) over the support
+    let mut samples: Vec<[f64; 4]> = Vec::with_capacity((u1 - u0 + 1) * (v1 - v0 + 1));
+    let mut own: Vec<(f64, f64)> = Vec::with_capacity(reg.pixels);
     for v in v0..=v1 {
         for u in u0..=u1 {
             let i = v * w + u;
@@ -608,18 +613,52 @@ fn measure(
             if b <= 1e-6 {
                 continue;
             }
-            let d = (b - f64::from(image.data[i])) / b;
+            let x = f64::from(image.data[i]);
             // an unlabelled pixel far darker than its background is not this
             // marker's blur but something else dark (the shell, the notch)
-            if labels[i] == 0 && d > foreign_darkness {
+            if labels[i] == 0 && (b - x) / b > foreign_darkness {
                 continue;
             }
-            let (x, y) = (u as f64 - uc, v as f64 - vc);
-            s0 += d;
-            su += d * x;
-            sv += d * y;
-            s_bg2 += 1.0 / (b * b);
-            samples.push((x, y, d));
+            samples.push([u as f64 - uc, v as f64 - vc, x, b]);
+            if labels[i] == label {
+                own.push((x, b));
+            }
+        }
+    }
+    if own.is_empty() {
+        return None;
+    }
+    // The marker's own level M: printed matt black, it is lit mostly by the light
+    // scattered in the shell, so it is nearly uniform while the metal round it is
+    // not. M is the median of the darkest third of the region's pixels; B_c the
+    // median background over the region.
+    own.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let marker_level = own[own.len() / 6].0;
+    let mut bs: Vec<f64> = own.iter().map(|o| o.1).collect();
+    let mid = bs.len() / 2;
+    let b_core = *bs.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let contrast_core = (b_core - marker_level).max(1e-4);
+    // coverage estimate f = (B − I) / (B − M): 1 inside, 0 on bare metal, the
+    // covered fraction in between, blur or not; where B − M is small (the metal as
+    // dark as the marker) the pixel says little and is floored
+    let floor = 0.25 * contrast_core;
+    let (mut s0, mut su, mut sv) = (0.0, 0.0, 0.0);
+    let mut s_var = 0.0;
+    let mut half_level: Vec<(u16, u16)> = Vec::new();
+    let mut unmeasurable: Vec<(u16, u16)> = Vec::new();
+    for q in &samples {
+        let [x, y, i, b] = *q;
+        let c = b - marker_level;
+        let f = (b - i) / c.max(floor);
+        s0 += f;
+        su += f * x;
+        sv += f * y;
+        s_var += 1.0 / (c.max(floor) * c.max(floor));
+        let px = ((x + uc).round() as u16, (y + vc).round() as u16);
+        if c < 0.5 * contrast_core {
+            unmeasurable.push(px);
+        } else if f >= 0.5 {
+            half_level.push(px);
         }
     }
     if s0 <= 0.0 {
@@ -628,72 +667,31 @@ fn measure(
     let (mx, my) = (su / s0, sv / s0);
     let (mut cxx, mut cyy, mut cxy) = (0.0, 0.0, 0.0);
     let mut m3 = [0.0; 4];
-    for &(x, y, d) in &samples {
+    let mut spread = 0.0;
+    for q in &samples {
+        let [x, y, i, b] = *q;
+        let f = (b - i) / (b - marker_level).max(floor);
         let (x, y) = (x - mx, y - my);
-        cxx += d * x * x;
-        cyy += d * y * y;
-        cxy += d * x * y;
-        m3[0] += d * x * x * x;
-        m3[1] += d * x * x * y;
-        m3[2] += d * x * y * y;
-        m3[3] += d * y * y * y;
+        cxx += f * x * x;
+        cyy += f * y * y;
+        cxy += f * x * y;
+        m3[0] += f * x * x * x;
+        m3[1] += f * x * x * y;
+        m3[2] += f * x * y * y;
+        m3[3] += f * y * y * y;
+        spread += (x * x + y * y) / 2.0;
     }
     let cov = Matrix2::new(cxx, cxy, cxy, cyy) / s0;
-    // half-level region: darkness above half the core's (the 70th percentile of
-    // the region's own pixels), over the pixels where the marker can be told from
-    // the metal at all: near the silhouette the metal darkens to the markers' own
-    // level, and those pixels say nothing about the shape
-    let mut core: Vec<(f64, f64)> = samples
-        .iter()
-        .filter(|q| {
-            let (u, v) = ((q.0 + uc).round() as usize, (q.1 + vc).round() as usize);
-            labels[v * w + u] == label
-        })
-        .map(|q| {
-            (
-                q.2,
-                bg((q.0 + uc).round() as usize, (q.1 + vc).round() as usize),
-            )
-        })
-        .collect();
-    let (d_core, b_core) = if core.is_empty() {
-        (0.0, 0.0)
-    } else {
-        let at = (core.len() * 7 / 10).min(core.len() - 1);
-        *core
-            .select_nth_unstable_by(at, |a, b| a.0.total_cmp(&b.0))
-            .1
-    };
-    let marker_level = b_core * (1.0 - d_core);
-    let contrast_core = b_core - marker_level;
-    let mut half_level: Vec<(u16, u16)> = Vec::new();
-    let mut unmeasurable: Vec<(u16, u16)> = Vec::new();
-    for q in &samples {
-        let (u, v) = ((q.0 + uc).round() as usize, (q.1 + vc).round() as usize);
-        let b = bg(u, v);
-        let px = (u as u16, v as u16);
-        if b - marker_level < 0.5 * contrast_core {
-            unmeasurable.push(px);
-        } else if (b - f64::from(image.data[v * w + u])) >= 0.5 * (b - marker_level) {
-            half_level.push(px);
-        }
-    }
     for m in &mut m3 {
         *m /= s0;
     }
-    // the darkest relative level, M, from the smoothed minimum
-    let bc = bg(
-        ((reg.bbox[0] + reg.bbox[2]) / 2).max(u0),
-        ((reg.bbox[1] + reg.bbox[3]) / 2).max(v0),
-    );
-    let contrast = ((bc - f64::from(reg.darkest)) / bc).clamp(0.0, 1.0);
-    // centroid error per unit noise: σ_c² ≈ Σ (x − c)² / B² / s0² (both axes averaged)
-    let npx = ((u1 - u0 + 1) * (v1 - v0 + 1)) as f64;
-    let spread = (cov.trace() / 2.0 + ((u1 - u0) as f64).powi(2) / 12.0).max(0.0);
-    let sigma_rel = (spread * s_bg2 / npx * npx).sqrt() / s0;
+    let contrast = (contrast_core / b_core).clamp(0.0, 1.0);
+    // centroid error per unit of pixel noise σ: Σ (x − c)² / (B − M)² / (Σ f)²,
+    // averaged over the two axes
+    let sigma_rel = (spread * s_var / samples.len() as f64).sqrt() / s0;
     Some(Measured {
         centroid: Vector2::new(uc + mx, vc + my),
-        area: s0 / contrast.max(1e-3),
+        area: s0,
         cov,
         m3,
         half_level,

@@ -19,6 +19,19 @@ use crate::camera::Camera;
 use crate::geometry::Pose;
 use crate::profile::Profile;
 
+/// A blob more than this fraction of whose predicted footprint lies where the
+/// metal is as dark as the marker has a centre and shape that cannot be trusted.
+const MAX_UNMEASURABLE: f64 = 0.12;
+
+/// The fraction of a footprint's pixels that are unmeasurable round a blob.
+fn unmeasurable_fraction(fp: &Footprint, b: &Blob) -> f64 {
+    if b.unmeasurable.is_empty() {
+        return 0.0;
+    }
+    let (hit, pred) = fp.overlap(&b.unmeasurable);
+    hit as f64 / pred.max(1) as f64
+}
+
 /// A coarse pose with its control points' projections (`None`: not facing).
 #[derive(Debug, Clone)]
 struct GridPose {
@@ -342,36 +355,40 @@ impl Identifier {
         let sp2 = (cfg.position_sigma * self.scale).powi(2);
         let mut s = 0.0;
         let big = |fp: &Footprint| fp.minor_width() >= cfg.min_width_for_area * self.scale;
+        // a blob no better explained than by "a stray blob where a marker was
+        // missed" costs no more than that, so one badly measured blob cannot sink
+        // the right assignment
+        let cap = cfg.extra_cost + cfg.missing_cost;
         for &(c, m) in assign {
             let Some(fp) = &fps[m] else {
                 return f64::INFINITY;
             };
             let b = &blobs[c];
-            s += (b.centroid - fp.centroid).norm_squared() / sp2;
-            if big(fp) {
-                // shape: the half-level region against the predicted footprint
-                let (hit, pred) = fp.overlap(&b.half_level);
-                let (_, pred_all) = (0, pred);
+            let unreliable = unmeasurable_fraction(fp, b) > MAX_UNMEASURABLE;
+            let spread = if unreliable { 16.0 } else { 1.0 };
+            let mut cost = (b.centroid - fp.centroid).norm_squared() / (sp2 * spread);
+            if big(fp) && !unreliable {
+                // shape: the half-level region against the predicted footprint, over
+                // the pixels where the marker can be told from the metal
+                let (hit, pred_all) = fp.overlap(&b.half_level);
                 let (hit_unmeasurable, _) = fp.overlap(&b.unmeasurable);
                 let pred = pred_all.saturating_sub(hit_unmeasurable);
                 let xor = (pred + b.half_level.len()).saturating_sub(2 * hit) as f64;
                 // pixels misclassified per pixel of outline: a fraction of a pixel
                 // when the shape is right, the area difference when it is not
                 let e = xor / fp.perimeter().max(1.0);
-                s += e * e / (cfg.shape_sigma * cfg.shape_sigma);
-                if std::env::var_os("DETECT_DEBUG").is_some() {
-                    eprintln!(
-                        "  {} blob {c}: pos {:.1} xor {e:.3} pred {pred} meas {} hit {hit} area {:.0}",
-                        self.models[m].id,
-                        (b.centroid - fp.centroid).norm_squared() / sp2,
-                        b.half_level.len(),
-                        fp.area
-                    );
-                }
+                cost += e * e / (cfg.shape_sigma * cfg.shape_sigma);
             }
             if !vis.faces(self.models[m].alpha, 0.0) {
-                s += cfg.missing_cost;
+                cost += cfg.missing_cost;
             }
+            if std::env::var_os("DETECT_DEBUG").is_some() {
+                eprintln!(
+                    "  {} blob {c}: cost {cost:.1} unreliable {unreliable}",
+                    self.models[m].id
+                );
+            }
+            s += cost.min(cap);
         }
         let min_area = cfg.blobs.min_pixels * self.scale * self.scale * 2.0;
         for (m, fp) in fps.iter().enumerate() {
@@ -392,7 +409,9 @@ impl Identifier {
                 .iter()
                 .all(|&(a, b)| valid(c.x + a, c.y + b));
             if inside {
-                s += cfg.missing_cost;
+                // a sliver may well go undetected; a marker seen broad must not
+                let w = fp.minor_width() / self.scale;
+                s += cfg.missing_cost * ((w - 3.0) / 5.0).clamp(0.0, 1.0);
             }
         }
         let extra = cands.len() - assign.len();
@@ -439,6 +458,7 @@ impl Identifier {
             }
         }
         let obs = corrected(&pose);
+        let fps = self.footprints(&pose);
         let max_r = self.cfg.max_residual * self.scale;
         let mut out: Vec<IdentifiedPoint> = o
             .assign
