@@ -97,6 +97,8 @@ pub(crate) struct Scratch {
     background: Vec<f32>,
     integral: Vec<f64>,
     line: Vec<f32>,
+    line2: Vec<f32>,
+    pooled: Vec<f32>,
     count: Vec<u32>,
     labels: Vec<u32>,
     parent: Vec<u32>,
@@ -109,51 +111,42 @@ pub(crate) struct BlobStage {
     pub(crate) noise: f64,
 }
 
-/// Box sums over `mask`ed values via a summed-area table: O(1) per pixel whatever
-/// the radius. Writes the masked mean into `out` (0 where the box holds nothing).
-fn masked_box_mean(
-    values: &[f32],
-    mask: impl Fn(usize) -> bool,
-    w: usize,
-    h: usize,
-    r: usize,
-    integral: &mut Vec<f64>,
-    count: &mut Vec<u32>,
-    out: &mut [f32],
-) {
-    let (w1, h1) = (w + 1, h + 1);
-    integral.clear();
-    integral.resize(w1 * h1, 0.0);
-    count.clear();
-    count.resize(w1 * h1, 0);
+/// Mean over a `(2r + 1)²` box (shrunk at the image edges), separable running sums.
+fn box_smooth(src: &[f32], dst: &mut [f32], tmp: &mut Vec<f32>, w: usize, h: usize, r: usize) {
+    tmp.clear();
+    tmp.resize(w * h, 0.0);
+    // rows: horizontal sums
     for v in 0..h {
-        let mut row_sum = 0.0f64;
-        let mut row_n = 0u32;
+        let row = &src[v * w..(v + 1) * w];
+        let out = &mut tmp[v * w..(v + 1) * w];
+        let mut acc = 0.0f32;
+        for &x in &row[..r.min(w)] {
+            acc += x;
+        }
         for u in 0..w {
-            let i = v * w + u;
-            if mask(i) {
-                row_sum += f64::from(values[i]);
-                row_n += 1;
+            if u + r < w {
+                acc += row[u + r];
             }
-            let j = (v + 1) * w1 + u + 1;
-            integral[j] = integral[j - w1] + row_sum;
-            count[j] = count[j - w1] + row_n;
+            if u > r {
+                acc -= row[u - r - 1];
+            }
+            let n = (u + r).min(w - 1) + 1 - u.saturating_sub(r);
+            out[u] = acc / n as f32;
         }
     }
+    // columns: vertical sums of the row means, a whole row at a time
     for v in 0..h {
-        let (v0, v1) = (v.saturating_sub(r), (v + r + 1).min(h));
-        for u in 0..w {
-            let (u0, u1) = (u.saturating_sub(r), (u + r + 1).min(w));
-            let s = integral[v1 * w1 + u1] - integral[v0 * w1 + u1] - integral[v1 * w1 + u0]
-                + integral[v0 * w1 + u0];
-            let n = count[v1 * w1 + u1] + count[v0 * w1 + u0]
-                - count[v0 * w1 + u1]
-                - count[v1 * w1 + u0];
-            out[v * w + u] = if n > 0 {
-                (s / f64::from(n)) as f32
-            } else {
-                0.0
-            };
+        let (v0, v1) = (v.saturating_sub(r), (v + r).min(h - 1));
+        let out = &mut dst[v * w..(v + 1) * w];
+        out.copy_from_slice(&tmp[v0 * w..(v0 + 1) * w]);
+        for vv in v0 + 1..=v1 {
+            for (o, &x) in out.iter_mut().zip(&tmp[vv * w..(vv + 1) * w]) {
+                *o += x;
+            }
+        }
+        let inv = 1.0 / (v1 - v0 + 1) as f32;
+        for o in out.iter_mut() {
+            *o *= inv;
         }
     }
 }
@@ -182,7 +175,9 @@ fn running_extreme(
     for i in 0..len {
         x[r + i] = data[start + i * stride];
     }
-    let op = |a: f32, b: f32| if max { a.max(b) } else { a.min(b) };
+    // plain comparisons: the values are never NaN, and f32::max's NaN handling
+    // costs here
+    let op = |a: f32, b: f32| if (a > b) == max { a } else { b };
     for b in 0..blocks {
         let o = b * k;
         g[o] = x[o];
@@ -200,16 +195,82 @@ fn running_extreme(
     }
 }
 
+/// Running maximum (or minimum) over `2r + 1` rows, for all columns at once: van
+/// Herk / Gil-Werman with whole rows as the unit, so the inner loops run along
+/// memory (a column-at-a-time pass was the blob stage's bottleneck, measured).
+fn running_extreme_rows(
+    img: &mut [f32],
+    w: usize,
+    h: usize,
+    r: usize,
+    max: bool,
+    pad: f32,
+    g: &mut Vec<f32>,
+    hh: &mut Vec<f32>,
+) {
+    let k = 2 * r + 1;
+    let n = h + 2 * r;
+    let total = n.div_ceil(k) * k;
+    g.clear();
+    g.resize(total * w, pad);
+    hh.clear();
+    hh.resize(total * w, pad);
+    let x = |row: usize| -> Option<&[f32]> {
+        (row >= r && row < r + h).then(|| &img[(row - r) * w..(row - r + 1) * w])
+    };
+    let op = |a: f32, b: f32| if (a > b) == max { a } else { b };
+    for o in (0..total).step_by(k) {
+        // prefix extreme within the block
+        for i in 0..k {
+            let row = o + i;
+            let (before, cur) = g.split_at_mut(row * w);
+            let cur = &mut cur[..w];
+            match x(row) {
+                Some(src) => cur.copy_from_slice(src),
+                None => cur.fill(pad),
+            }
+            if i > 0 {
+                let prev = &before[(row - 1) * w..row * w];
+                for (c, &p) in cur.iter_mut().zip(prev) {
+                    *c = op(*c, p);
+                }
+            }
+        }
+        // suffix extreme within the block
+        for i in (0..k).rev() {
+            let row = o + i;
+            let (cur, after) = hh.split_at_mut((row + 1) * w);
+            let cur = &mut cur[row * w..];
+            match x(row) {
+                Some(src) => cur.copy_from_slice(src),
+                None => cur.fill(pad),
+            }
+            if i + 1 < k {
+                let next = &after[..w];
+                for (c, &p) in cur.iter_mut().zip(next) {
+                    *c = op(*c, p);
+                }
+            }
+        }
+    }
+    for v in 0..h {
+        let out = &mut img[v * w..(v + 1) * w];
+        let a = &hh[v * w..(v + 1) * w];
+        let b = &g[(v + 2 * r) * w..(v + 2 * r + 1) * w];
+        for ((o, &p), &q) in out.iter_mut().zip(a).zip(b) {
+            *o = op(p, q);
+        }
+    }
+}
+
 /// Grey-level closing with a `(2r + 1)²` square: rows then columns, max then min.
 /// Padding keeps the image edge from darkening the background.
-fn closing(img: &mut [f32], buf: &mut Vec<f32>, w: usize, h: usize, r: usize) {
+fn closing(img: &mut [f32], buf: &mut Vec<f32>, buf2: &mut Vec<f32>, w: usize, h: usize, r: usize) {
     for (max, pad) in [(true, 0.0f32), (false, f32::MAX)] {
         for v in 0..h {
             running_extreme(img, v * w, 1, w, r, max, pad, buf);
         }
-        for u in 0..w {
-            running_extreme(img, u, w, h, r, max, pad, buf);
-        }
+        running_extreme_rows(img, w, h, r, max, pad, buf, buf2);
     }
 }
 
@@ -246,35 +307,71 @@ pub(crate) fn detect_blobs(
 
     // validity: rows that arrived, not the force rows, inside the image circle
     s.valid.clear();
-    s.valid.extend((0..n).map(|i| {
-        let v = i / w;
-        v >= crate::protocol::frame::FORCE_ROWS && image.row_valid[v] && circle[i]
-    }));
+    s.valid.resize(n, false);
+    for v in crate::protocol::frame::FORCE_ROWS..h {
+        if image.row_valid[v] {
+            s.valid[v * w..(v + 1) * w].copy_from_slice(&circle[v * w..(v + 1) * w]);
+        }
+    }
     let valid = &s.valid;
 
     // a light smoothing (3×3 box at 240², 5×5 at 480²) for the threshold only, so
-    // sensor noise of σ ≈ 8/255 does not speckle the mask
+    // sensor noise of σ ≈ 8/255 does not speckle the mask. Separable running sums
+    // over the raw values: lost rows are zero, so their neighbours come out dark
+    // and touch invalid pixels, which cuts them anyway.
     let rs = (scale.round() as usize).max(1);
     s.smooth.resize(n, 0.0);
     s.background.resize(n, 0.0);
-    masked_box_mean(
-        data,
-        |i| valid[i],
-        w,
-        h,
-        rs,
-        &mut s.integral,
-        &mut s.count,
-        &mut s.smooth,
-    );
+    box_smooth(data, &mut s.smooth, &mut s.line, w, h, rs);
     // background: a grey-level closing (dilation then erosion with a square of side
     // 2r + 1, r larger than the largest marker's half-width). It fills dark features
     // smaller than the square (the markers) and keeps what is larger (the shell, the
     // notch) and any monotone shading (vignetting, the metal darkening towards the
     // silhouette), so a pixel is dark only against its own surround.
-    let rb = (cfg.background_radius * scale).round() as usize;
-    s.background.copy_from_slice(&s.smooth);
-    closing(&mut s.background, &mut s.line, w, h, rb);
+    // Computed on a grid pooled by `p` (max over p × p cells, which keeps the
+    // background and drops thin dark features) so it costs the same at any
+    // resolution, then read back per pixel from the cell it falls in.
+    let p = ((2.0 * scale).round() as usize).max(1);
+    let (pw, ph) = (w.div_ceil(p), h.div_ceil(p));
+    s.pooled.clear();
+    s.pooled.resize(pw * ph, 0.0);
+    for v in 0..h {
+        let row = &s.smooth[v * w..(v + 1) * w];
+        let out = &mut s.pooled[(v / p) * pw..(v / p + 1) * pw];
+        for (u, &x) in row.iter().enumerate() {
+            let o = &mut out[u / p];
+            if x > *o {
+                *o = x;
+            }
+        }
+    }
+    let rb = ((cfg.background_radius * scale) / p as f64)
+        .round()
+        .max(1.0) as usize;
+    closing(&mut s.pooled, &mut s.line, &mut s.line2, pw, ph, rb);
+    // bilinear read-back between cell centres: a blocky background would cut
+    // staircase blobs out of every smooth shading gradient
+    let inv = 1.0 / p as f32;
+    let half = (p as f32 - 1.0) / 2.0;
+    for v in 0..h {
+        let fy = ((v as f32 - half) * inv).clamp(0.0, (ph - 1) as f32);
+        let y0 = fy as usize;
+        let y1 = (y0 + 1).min(ph - 1);
+        let ty = fy - y0 as f32;
+        let (r0, r1) = (
+            &s.pooled[y0 * pw..(y0 + 1) * pw],
+            &s.pooled[y1 * pw..(y1 + 1) * pw],
+        );
+        for (u, o) in s.background[v * w..(v + 1) * w].iter_mut().enumerate() {
+            let fx = ((u as f32 - half) * inv).clamp(0.0, (pw - 1) as f32);
+            let x0 = fx as usize;
+            let x1 = (x0 + 1).min(pw - 1);
+            let tx = fx - x0 as f32;
+            let top = r0[x0] + tx * (r0[x1] - r0[x0]);
+            let bottom = r1[x0] + tx * (r1[x1] - r1[x0]);
+            *o = top + ty * (bottom - top);
+        }
+    }
     let thr = cfg.threshold as f32;
     let dark = |i: usize| valid[i] && s.smooth[i] < thr * s.background[i];
 
@@ -699,4 +796,43 @@ fn measure(
         contrast,
         sigma_rel,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closing against a direct (2r+1)² max-then-min, on a small random image.
+    #[test]
+    fn closing_matches_the_direct_definition() {
+        let (w, h, r) = (23usize, 17usize, 3usize);
+        let img: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 101) as f32 / 100.0)
+            .collect();
+        let direct = |src: &[f32], max: bool| -> Vec<f32> {
+            let mut out = vec![0.0; w * h];
+            for v in 0..h {
+                for u in 0..w {
+                    let mut e = if max { 0.0f32 } else { f32::MAX };
+                    for dv in -(r as i64)..=r as i64 {
+                        for du in -(r as i64)..=r as i64 {
+                            let (uu, vv) = (u as i64 + du, v as i64 + dv);
+                            if uu >= 0 && vv >= 0 && (uu as usize) < w && (vv as usize) < h {
+                                let x = src[vv as usize * w + uu as usize];
+                                e = if max { e.max(x) } else { e.min(x) };
+                            }
+                        }
+                    }
+                    out[v * w + u] = e;
+                }
+            }
+            out
+        };
+        let want = direct(&direct(&img, true), false);
+        let mut got = img.clone();
+        closing(&mut got, &mut Vec::new(), &mut Vec::new(), w, h, r);
+        assert_eq!(got, want);
+        // a closing never darkens
+        assert!(got.iter().zip(&img).all(|(c, x)| c >= x));
+    }
 }

@@ -203,6 +203,41 @@ impl Identifier {
             h.pose = self.corrected_fit(&h.pose, &h.assign, blobs, 1);
             h.score = self.score(&h.pose, &h.assign, blobs, &cands, valid);
         }
+        // leave-one-out: a stray blob taken for a marker drags the pose and sinks
+        // the right assignment, so each assignment is also tried without its
+        // worst-fitting blob
+        let mut more: Vec<Hypothesis> = Vec::new();
+        for h in &hyps {
+            if h.assign.len() <= 4 {
+                continue;
+            }
+            let fps = self.footprints(&h.pose);
+            let worst = h
+                .assign
+                .iter()
+                .enumerate()
+                .filter_map(|(k, &(c, m))| {
+                    fps[m]
+                        .as_ref()
+                        .map(|fp| (k, (blobs[c].centroid - fp.centroid).norm()))
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((k, _)) = worst {
+                let mut assign = h.assign.clone();
+                assign.remove(k);
+                if hyps.iter().chain(&more).any(|x| x.assign == assign) {
+                    continue;
+                }
+                let pose = self.corrected_fit(&h.pose, &assign, blobs, 2);
+                let score = self.score(&pose, &assign, blobs, &cands, valid);
+                more.push(Hypothesis {
+                    pose,
+                    assign,
+                    score,
+                });
+            }
+        }
+        hyps.extend(more);
         hyps.sort_by(|a, b| a.score.total_cmp(&b.score));
         let best = &hyps[0];
         if !best.score.is_finite() {
