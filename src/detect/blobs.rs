@@ -372,8 +372,27 @@ pub(crate) fn detect_blobs(
             *o = top + ty * (bottom - top);
         }
     }
+    // Sensor noise: the closing is a maximum filter, so in dim regions it sits a
+    // couple of noise σ above the true level and a pure ratio would call the noisy
+    // dim metal dark. The smoothed image's noise σ_s comes from the median
+    // deviation of the raw pixels from their box mean (valid pixels, sampled), and
+    // a pixel must be darker than the ratio threshold by 3 σ_s.
+    let mut devs: Vec<f32> = (0..n)
+        .step_by(7)
+        .filter(|&i| valid[i])
+        .map(|i| (data[i] - s.smooth[i]).abs())
+        .collect();
+    let sigma_raw = if devs.is_empty() {
+        0.0
+    } else {
+        let mid = devs.len() / 2;
+        let box_n = ((2 * rs + 1) * (2 * rs + 1)) as f32;
+        // I − mean has variance σ²(1 − 1/n); the median of |N(0, σ)| is 0.6745 σ
+        *devs.select_nth_unstable_by(mid, f32::total_cmp).1 / 0.6745 / (1.0 - 1.0 / box_n).sqrt()
+    };
+    let sigma_s = sigma_raw / (2 * rs + 1) as f32;
     let thr = cfg.threshold as f32;
-    let dark = |i: usize| valid[i] && s.smooth[i] < thr * s.background[i];
+    let dark = |i: usize| valid[i] && s.smooth[i] < thr * s.background[i] - 3.0 * sigma_s;
 
     // two-pass 8-connected labelling with union-find
     s.labels.clear();
