@@ -214,11 +214,21 @@ fn full_sweep_table() {
     let profile = Profile::reference();
     let settings = profile.sweep_grid();
     println!("{HEADER}");
+    let only: Option<Preset> = std::env::var("DETECT_PRESET")
+        .ok()
+        .map(|p| p.parse().unwrap());
+    let only_res: Option<u32> = std::env::var("DETECT_RES").ok().map(|r| r.parse().unwrap());
     for res in [240, 480] {
+        if only_res.is_some_and(|r| r != res) {
+            continue;
+        }
         for preset in Preset::ALL {
+            if only.is_some_and(|p| p != preset) {
+                continue;
+            }
             let t = run(&profile, &settings, preset, res);
             println!("{}", table_row(preset, res, &t));
-            for f in t.failures.iter().take(15) {
+            for f in t.failures.iter().filter(|f| f.contains("false")).take(30) {
                 println!("  {f}");
             }
         }

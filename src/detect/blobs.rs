@@ -95,11 +95,9 @@ pub(crate) struct Scratch {
     valid: Vec<bool>,
     smooth: Vec<f32>,
     background: Vec<f32>,
-    integral: Vec<f64>,
     line: Vec<f32>,
     line2: Vec<f32>,
     pooled: Vec<f32>,
-    count: Vec<u32>,
     labels: Vec<u32>,
     parent: Vec<u32>,
 }
@@ -154,6 +152,7 @@ fn box_smooth(src: &[f32], dst: &mut [f32], tmp: &mut Vec<f32>, w: usize, h: usi
 /// Running maximum (or minimum) over a window of `2r + 1` along one line of
 /// `len` values `stride` apart, in place: van Herk / Gil-Werman, three comparisons
 /// per value whatever `r`. Beyond the ends the line is padded with `pad`.
+#[allow(clippy::too_many_arguments)] // one line of an image and its scratch: all needed
 fn running_extreme(
     data: &mut [f32],
     start: usize,
@@ -198,6 +197,7 @@ fn running_extreme(
 /// Running maximum (or minimum) over `2r + 1` rows, for all columns at once: van
 /// Herk / Gil-Werman with whole rows as the unit, so the inner loops run along
 /// memory (a column-at-a-time pass was the blob stage's bottleneck, measured).
+#[allow(clippy::too_many_arguments)] // the image, the window and two scratch rows
 fn running_extreme_rows(
     img: &mut [f32],
     w: usize,
@@ -593,6 +593,7 @@ struct Measured {
 /// darkness `d = B − I` over the window (pixels of other regions left out). The
 /// centroid of `d / B` is the coverage centroid when the marker's contrast scales
 /// with the local lighting (both surfaces are lit by the same LEDs).
+#[allow(clippy::too_many_arguments)] // the frame, its masks, one region and its tuning
 fn measure(
     image: &GrayImage,
     valid: &[bool],
@@ -795,7 +796,7 @@ fn measure(
         m3[1] += f * x * x * y;
         m3[2] += f * x * y * y;
         m3[3] += f * y * y * y;
-        spread += (x * x + y * y) / 2.0;
+        spread += 0.5 * (x * x + y * y);
     }
     let cov = Matrix2::new(cxx, cxy, cxy, cyy) / s0;
     for m in &mut m3 {

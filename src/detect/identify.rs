@@ -167,7 +167,7 @@ impl Identifier {
         }
         // 2. ICP from each seed, then the ±30°/±60° shifts of each result
         let mut hyps: Vec<Hypothesis> = Vec::new();
-        let mut push = |h: Option<(Pose, Vec<(usize, usize)>)>, hyps: &mut Vec<Hypothesis>| {
+        let push = |h: Option<(Pose, Vec<(usize, usize)>)>, hyps: &mut Vec<Hypothesis>| {
             if let Some((pose, assign)) = h {
                 if !hyps.iter().any(|x| x.assign == assign) {
                     hyps.push(Hypothesis {
@@ -182,11 +182,59 @@ impl Identifier {
             let h = self.icp(self.grid[k].pose, blobs, &cands);
             push(h, &mut hyps);
         }
-        let base: Vec<Pose> = hyps.iter().map(|h| h.pose).collect();
-        for pose in base {
-            for shift in [-2.0, -1.0, 1.0, 2.0] {
-                let rx =
-                    Rotation3::from_axis_angle(&Vector3::x_axis(), (30.0f64 * shift).to_radians());
+        let base: Vec<(Pose, Vec<(usize, usize)>)> =
+            hyps.iter().map(|h| (h.pose, h.assign.clone())).collect();
+        for (pose, assign) in base {
+            for shift in [-2i32, -1, 1, 2] {
+                // the same blobs relabelled `shift` pairs along the arc: an exact
+                // symmetry of the layout, so the pose is the old one turned by 30°
+                // per pair about X_F (whichever sense fits)
+                let relabelled: Vec<(usize, usize)> = assign
+                    .iter()
+                    .filter_map(|&(c, m)| {
+                        let id = self.models[m].id;
+                        let pair = i32::from(id.pair) + shift;
+                        self.models
+                            .iter()
+                            .position(|x| i32::from(x.id.pair) == pair && x.id.right == id.right)
+                            .map(|m2| (c, m2))
+                    })
+                    .collect();
+                if relabelled.len() >= 4 {
+                    let pts: Vec<_> = relabelled
+                        .iter()
+                        .map(|&(_, m)| self.models[m].position_f)
+                        .collect();
+                    let obs: Vec<_> = relabelled.iter().map(|&(c, _)| blobs[c].centroid).collect();
+                    let w = vec![1.0; pts.len()];
+                    let best = [1.0, -1.0]
+                        .iter()
+                        .filter_map(|sense| {
+                            let rx = Rotation3::from_axis_angle(
+                                &Vector3::x_axis(),
+                                (30.0 * f64::from(shift) * sense).to_radians(),
+                            );
+                            let start = Pose {
+                                rotation: rx.matrix() * pose.rotation,
+                                translation: pose.translation,
+                            };
+                            fit_pose(&self.camera, &start, &pts, &obs, &w, 10)
+                        })
+                        .min_by(|a, b| a.1.total_cmp(&b.1));
+                    if let Some((p, rms)) = best {
+                        if rms < 3.0 * self.scale {
+                            let mut relabelled = relabelled;
+                            relabelled.sort_unstable();
+                            push(Some((p, relabelled)), &mut hyps);
+                        }
+                    }
+                }
+                // and what an ICP from the turned pose settles on (it may take in
+                // blobs the relabelled set leaves out)
+                let rx = Rotation3::from_axis_angle(
+                    &Vector3::x_axis(),
+                    (30.0 * f64::from(shift)).to_radians(),
+                );
                 let shifted = Pose {
                     rotation: rx.matrix() * pose.rotation,
                     translation: pose.translation,
@@ -325,6 +373,35 @@ impl Identifier {
                 break;
             }
             prev = assign;
+        }
+        // trimmed: a match far off the fitted pose (a stray blob, or a marker whose
+        // centre is ruined) is dropped and the pose refitted, while four remain
+        for _ in 0..3 {
+            if prev.len() <= 4 {
+                break;
+            }
+            let worst = prev
+                .iter()
+                .enumerate()
+                .filter_map(|(k, &(c, m))| {
+                    let p = self
+                        .camera
+                        .project(&pose.femoral_to_spacer(&self.models[m].position_f))?;
+                    Some((k, (blobs[c].centroid - p).norm()))
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let Some((k, r)) = worst else { break };
+            if r < 3.0 * self.scale {
+                break;
+            }
+            prev.remove(k);
+            let pts: Vec<_> = prev
+                .iter()
+                .map(|&(_, m)| self.models[m].position_f)
+                .collect();
+            let obs: Vec<_> = prev.iter().map(|&(c, _)| blobs[c].centroid).collect();
+            let w = vec![1.0; pts.len()];
+            pose = fit_pose(&self.camera, &pose, &pts, &obs, &w, 8)?.0;
         }
         // the lens must be outside the cylinder, the component in front of it
         let lens = pose.spacer_to_femoral(&Vector3::zeros());
@@ -474,7 +551,19 @@ impl Identifier {
             .iter()
             .map(|&(b, _, _)| blobs[b].sigma_px.max(0.02 * self.scale))
             .collect();
-        let w: Vec<f64> = sigma.iter().map(|s| 1.0 / (s * s)).collect();
+        let fps0 = self.footprints(&o.pose);
+        // unreliable centres barely steer the final pose
+        let w: Vec<f64> = o
+            .assign
+            .iter()
+            .zip(&sigma)
+            .map(|(&(b, m, _), s)| {
+                let bad = fps0[m]
+                    .as_ref()
+                    .is_none_or(|fp| unmeasurable_fraction(fp, &blobs[b]) > MAX_UNMEASURABLE);
+                (if bad { 1e-4 } else { 1.0 }) / (s * s)
+            })
+            .collect();
         let mut pose = o.pose;
         let corrected = |pose: &Pose| -> Vec<Vector2<f64>> {
             let fps = self.footprints(pose);
@@ -500,7 +589,13 @@ impl Identifier {
             .iter()
             .zip(&obs)
             .zip(&sigma)
-            .filter_map(|((&(_, m, margin), uv), &s)| {
+            .filter_map(|((&(b, m, margin), uv), &s)| {
+                // a centre whose marker partly sits where the metal is as dark as
+                // the marker is biased: left out
+                let fp = fps[m].as_ref()?;
+                if unmeasurable_fraction(fp, &blobs[b]) > MAX_UNMEASURABLE {
+                    return None;
+                }
                 let p = self
                     .camera
                     .project(&pose.femoral_to_spacer(&self.models[m].position_f))?;

@@ -282,6 +282,8 @@ pub struct Detection {
     pub pose: Option<Pose>,
     /// score margin of the chosen assignment over the best conflicting one
     pub margin: f64,
+    /// the image noise σ estimated round the blobs, intensity units (0–1)
+    pub noise: f64,
     /// the assignments scored, best first (for diagnosis)
     pub alternatives: Vec<Alternative>,
     /// per-stage timings
@@ -421,6 +423,7 @@ impl Detector {
         };
         let t3 = Instant::now();
         Ok(Detection {
+            noise: stage.noise,
             points,
             blobs: stage.blobs,
             pose,

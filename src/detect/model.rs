@@ -16,7 +16,6 @@ use crate::profile::{ControlPointId, MarkerShape, Profile};
 #[derive(Debug, Clone)]
 pub(crate) struct MarkerModel {
     pub(crate) id: ControlPointId,
-    pub(crate) shape: MarkerShape,
     /// control point (marker centre / triangle centroid) in F, mm
     pub(crate) position_f: Vector3<f64>,
     /// arc angle of the centre, rad
@@ -37,8 +36,6 @@ pub(crate) struct Footprint {
     pub(crate) centroid: Vector2<f64>,
     /// central second moments / area, px²
     pub(crate) cov: Matrix2<f64>,
-    /// central third moments / area `[μ30, μ21, μ12, μ03]`, px³
-    pub(crate) m3: [f64; 4],
     /// the control point's projection, px
     pub(crate) point: Vector2<f64>,
     /// every outline point faces the camera
@@ -75,7 +72,6 @@ impl MarkerModel {
                     .collect();
                 Self {
                     id: cp.id,
-                    shape: cp.marker,
                     position_f: cp.position_f,
                     alpha: cp.alpha,
                     outline_f,
@@ -146,11 +142,12 @@ impl Visibility {
     }
 }
 
+/// `(area, centroid, central second moments / area, [μ30, μ21, μ12, μ03] / area)`.
+pub(crate) type PolygonMoments = (f64, Vector2<f64>, Matrix2<f64>, [f64; 4]);
+
 /// Area, centroid, and central second and third moments (per unit area) of a
 /// polygon, by Green's theorem over its edges; `None` for a degenerate polygon.
-pub(crate) fn polygon_moments(
-    pts: &[Vector2<f64>],
-) -> Option<(f64, Vector2<f64>, Matrix2<f64>, [f64; 4])> {
+pub(crate) fn polygon_moments(pts: &[Vector2<f64>]) -> Option<PolygonMoments> {
     let n = pts.len();
     if n < 3 {
         return None;
@@ -208,12 +205,11 @@ pub(crate) fn footprint(
     for pf in &m.outline_f {
         pts.push(camera.project(&(rt * pf + pose.translation))?);
     }
-    let (area, centroid, cov, m3) = polygon_moments(&pts)?;
+    let (area, centroid, cov, _) = polygon_moments(&pts)?;
     Some(Footprint {
         area,
         centroid,
         cov,
-        m3,
         point,
         facing: vis.faces(m.alpha, m.half_arc),
         outline: pts,
