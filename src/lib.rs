@@ -11,6 +11,7 @@ pub mod analysis;
 pub mod camera;
 pub mod capture;
 pub mod cli;
+pub mod detect;
 pub mod geometry;
 pub mod link;
 pub mod live;
