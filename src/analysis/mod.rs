@@ -75,11 +75,24 @@ pub enum PoseOutcome {
     BadFrame(String),
 }
 
-/// The vision + pose stage, plugged into the analyzer. The foundation has none: every
-/// usable frame is `no_pose` until a solver is given.
+/// What the stage may know about a frame besides its pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SolveContext {
+    /// a platform `setting` is in force (the bench rig holds φ, t_y, t_z), as opposed
+    /// to kinetic motion or a moving platform
+    pub under_setting: bool,
+}
+
+/// The vision + pose stage, plugged into the analyzer. Without one every usable frame
+/// is `no_pose`.
 pub trait FrameSolver: Send {
     /// Solves one supported frame (240² or 480² RGB565).
-    fn solve(&mut self, frame: &FrameView<'_>, profile: &Profile) -> PoseOutcome;
+    fn solve(
+        &mut self,
+        frame: &FrameView<'_>,
+        profile: &Profile,
+        context: &SolveContext,
+    ) -> PoseOutcome;
 }
 
 /// The ground truth in force, from the last ANNOTATION.
@@ -372,7 +385,13 @@ impl Analyzer {
             };
         let outcome = if header.is_supported() {
             match self.solver.as_mut() {
-                Some(s) => s.solve(view, &self.profile),
+                Some(s) => s.solve(
+                    view,
+                    &self.profile,
+                    &SolveContext {
+                        under_setting: matches!(self.truth, GroundTruth::Setting(_)),
+                    },
+                ),
                 None => PoseOutcome::NoPose("no pose stage in this build".into()),
             }
         } else {

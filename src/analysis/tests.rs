@@ -152,7 +152,7 @@ fn unsupported_frames_are_bad_frames() {
 fn pose_errors_are_estimate_minus_setting() {
     struct Fixed;
     impl FrameSolver for Fixed {
-        fn solve(&mut self, _: &FrameView<'_>, _: &Profile) -> PoseOutcome {
+        fn solve(&mut self, _: &FrameView<'_>, _: &Profile, _: &SolveContext) -> PoseOutcome {
             PoseOutcome::Pose(PoseRecord {
                 pairs: vec![2, 3],
                 pitch_deg: 31.0,
