@@ -141,7 +141,7 @@ impl Preset {
                 defocus_px: 0.6,
                 noise_sigma: 3.0 / 255.0,
                 shot_noise: 0.0004,
-                supersampling: 4,
+                supersampling: 3,
                 ..base
             },
             Self::Harsh => Appearance {
@@ -153,7 +153,7 @@ impl Preset {
                 defocus_px: 1.1,
                 noise_sigma: 6.0 / 255.0,
                 shot_noise: 0.0012,
-                supersampling: 4,
+                supersampling: 3,
                 ..base
             },
         }

@@ -138,7 +138,7 @@ impl Marker {
     pub(crate) fn sdf(&self, x: f64, s: f64) -> f64 {
         let (dx, ds) = (x - self.x, s - self.s);
         match self.shape {
-            MarkerShape::Round => dx.hypot(ds) - self.size / 2.0,
+            MarkerShape::Round => (dx * dx + ds * ds).sqrt() - self.size / 2.0,
             MarkerShape::Square => dx.abs().max(ds.abs()) - self.size / 2.0,
             MarkerShape::Triangle => {
                 // Equilateral, centroid at the origin, apex towards +s (increasing α):
@@ -222,6 +222,8 @@ pub struct Renderer {
     inner: f64,
     outer: f64,
     markers: Vec<Marker>,
+    /// the highlight's exponent, whole (`powi` is far cheaper than `powf` per ray)
+    shininess: i32,
     width: usize,
     height: usize,
     /// unit ray per pixel centre; [`NO_RAY`] outside the image circle
@@ -311,6 +313,7 @@ impl Renderer {
             inner: f.condyle_inner_x_mm,
             outer: f.condyle_outer_x_mm,
             markers: Marker::from_profile(profile),
+            shininess: appearance.shininess.round().clamp(1.0, 1000.0) as i32,
             width: w,
             height: h,
             centre_rays,
@@ -391,10 +394,8 @@ impl Renderer {
         }
     }
 
-    /// Casts one ray (direction in C, any length) and shades its hit.
-    fn cast(&self, scene: &Scene, d: [f64; 3]) -> Sample {
-        let d_c = Vector3::new(d[0], d[1], d[2]);
-        let d_f = scene.rot * d_c;
+    /// Casts one ray (direction already turned into F, any length) and shades its hit.
+    fn cast(&self, scene: &Scene, d_f: Vector3<f64>) -> Sample {
         let o = &scene.origin;
         let a = d_f.y * d_f.y + d_f.z * d_f.z;
         let b = o.y * d_f.y + o.z * d_f.z;
@@ -420,7 +421,7 @@ impl Renderer {
             return miss;
         }
         let p = o + d_f * t;
-        let s = self.radius * p.y.atan2(-p.z);
+        let s = self.radius * fast_atan2(p.y, -p.z);
         let ax = p.x.abs();
         if ax > self.outer {
             return Sample { x: p.x, s, ..miss };
@@ -451,7 +452,7 @@ impl Renderer {
         } else {
             let diffuse = ap.metal_albedo * (cos_i * falloff) as f32;
             let spec = if ap.highlight > 0.0 {
-                ap.highlight * (cos_i.powf(f64::from(ap.shininess)) * falloff.sqrt()) as f32
+                ap.highlight * (cos_i.powi(self.shininess) * falloff.sqrt()) as f32
             } else {
                 0.0
             };
@@ -465,12 +466,14 @@ impl Renderer {
         }
     }
 
-    /// Whether a surface pixel's footprint may hold a marker or condyle boundary.
-    fn near_edge(&self, x: f64, s: f64, foot: f64) -> bool {
+    /// Whether a surface pixel's footprint may hold a condyle's edge.
+    fn near_condyle_edge(&self, x: f64, foot: f64) -> bool {
         let ax = x.abs();
-        if (ax - self.inner).abs() < foot || (ax - self.outer).abs() < foot {
-            return true;
-        }
+        (ax - self.inner).abs() < foot || (ax - self.outer).abs() < foot
+    }
+
+    /// Whether a surface pixel's footprint may hold a marker's boundary.
+    fn near_marker(&self, x: f64, s: f64, foot: f64) -> bool {
         self.markers
             .iter()
             .any(|m| (s - m.s).abs() <= m.bound + foot && m.sdf(x, s).abs() < foot)
@@ -490,13 +493,19 @@ impl Renderer {
             if !has_ray(&r) {
                 continue;
             }
-            let smp = self.cast(&scene, [f64::from(r[0]), f64::from(r[1]), f64::from(r[2])]);
+            let smp = self.cast(
+                &scene,
+                scene.rot * Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2])),
+            );
             labels[i] = smp.label;
             hits[i] = [smp.x as f32, smp.s as f32];
             intensity[i] = smp.intensity;
         }
-        let n = usize::from(self.appearance.supersampling.max(1));
-        let inv = 1.0 / n as f64;
+        // The full grid where a marker's edge may cross (its centroid must be
+        // unbiased); a coarser one at the other edges (silhouette, notch, condyle
+        // ends), which only shape the image.
+        let n_fine = usize::from(self.appearance.supersampling.max(1));
+        let n_coarse = n_fine.min(3);
         for v in FORCE_ROWS..h {
             for u in 0..w {
                 let i = v * w + u;
@@ -505,7 +514,10 @@ impl Renderer {
                     continue;
                 }
                 let mut differs = false;
+                let mut marker_edge = false;
                 let mut foot = 0.0f64;
+                // a surface neighbour of a pixel off the surface (silhouette, notch)
+                let mut surface_neighbour: Option<[f32; 2]> = None;
                 for dv in -1i32..=1 {
                     for du in -1i32..=1 {
                         let (uu, vv) = (u as i32 + du, v as i32 + dv);
@@ -523,19 +535,35 @@ impl Renderer {
                             continue;
                         }
                         differs |= lj != label;
+                        marker_edge |= lj != label && (lj >= LABEL_MARKER || label >= LABEL_MARKER);
+                        if lj >= LABEL_METAL && label < LABEL_METAL {
+                            surface_neighbour = Some(hits[j]);
+                        }
                         if label >= LABEL_METAL && lj >= LABEL_METAL && (du == 0 || dv == 0) {
                             let dx = f64::from(hits[j][0] - hits[i][0]);
                             let ds = f64::from(hits[j][1] - hits[i][1]);
-                            foot = foot.max(dx.hypot(ds));
+                            foot = foot.max((dx * dx + ds * ds).sqrt());
                         }
                     }
                 }
-                let needs = n > 1
-                    && (differs
-                        || (label >= LABEL_METAL && {
-                            let foot = if foot > 0.0 { foot } else { 1.0 };
-                            self.near_edge(f64::from(hits[i][0]), f64::from(hits[i][1]), foot)
-                        }));
+                if label >= LABEL_METAL && !marker_edge {
+                    let foot = if foot > 0.0 { foot } else { 1.0 };
+                    let (x, s) = (f64::from(hits[i][0]), f64::from(hits[i][1]));
+                    marker_edge = self.near_marker(x, s, foot);
+                    differs |= marker_edge || self.near_condyle_edge(x, foot);
+                }
+                if let (Some([x, s]), false) = (surface_neighbour, marker_edge) {
+                    // a marker seen at grazing incidence may lie in a sliver by the
+                    // horizon, within a pixel of a surface neighbour; the margin is far
+                    // more than one pixel's footprint there
+                    marker_edge = self.markers.iter().any(|m| {
+                        (f64::from(s) - m.s).abs() <= m.bound + 2.0
+                            && (f64::from(x) - m.x).abs() <= m.bound + 2.0
+                    });
+                }
+                let n = if marker_edge { n_fine } else { n_coarse };
+                let needs = n > 1 && differs;
+                let inv = 1.0 / n as f64;
                 let corners = [
                     self.corner_rays[v * (w + 1) + u],
                     self.corner_rays[v * (w + 1) + u + 1],
@@ -550,21 +578,20 @@ impl Renderer {
                     }
                     continue;
                 }
+                // the corner rays turned into F once; sub-pixel rays blend them (the rotation
+                // is linear, so blending before or after it is the same)
+                let corners = corners.map(|c| {
+                    scene.rot * Vector3::new(f64::from(c[0]), f64::from(c[1]), f64::from(c[2]))
+                });
                 let mut sum = 0.0f32;
                 let mut counts = [0u16; 16];
                 for sv in 0..n {
                     let fv = (sv as f64 + 0.5) * inv;
                     for su in 0..n {
                         let fu = (su as f64 + 0.5) * inv;
-                        let mut d = [0.0f64; 3];
-                        for (k, dk) in d.iter_mut().enumerate() {
-                            let top = f64::from(corners[0][k]) * (1.0 - fu)
-                                + f64::from(corners[1][k]) * fu;
-                            let bottom = f64::from(corners[2][k]) * (1.0 - fu)
-                                + f64::from(corners[3][k]) * fu;
-                            *dk = top * (1.0 - fv) + bottom * fv;
-                        }
-                        let smp = self.cast(&scene, d);
+                        let top = corners[0] * (1.0 - fu) + corners[1] * fu;
+                        let bottom = corners[2] * (1.0 - fu) + corners[3] * fu;
+                        let smp = self.cast(&scene, top * (1.0 - fv) + bottom * fv);
                         sum += smp.intensity;
                         if smp.label >= LABEL_MARKER {
                             let k = usize::from(smp.label - LABEL_MARKER);
@@ -616,10 +643,41 @@ impl Renderer {
                 let n: f32 = rng.sample(StandardNormal);
                 x += n * (read_var + ap.shot_noise * x.max(0.0)).sqrt();
             }
-            let to8 = |t: f32| (x * t * 255.0).round().clamp(0.0, 255.0) as u8;
+            // `as u8` saturates (and takes NaN to 0), so no clamp is needed
+            let to8 = |t: f32| (x * t * 255.0 + 0.5) as u8;
             out.copy_from_slice(&pack_rgb8(to8(TINT[0]), to8(TINT[1]), to8(TINT[2])));
         }
     }
+}
+
+/// `atan2(y, x)` by Abramowitz & Stegun 4.4.49 (|error| ≤ 2·10⁻⁸ rad, smooth):
+/// libm's `atan2` was a third of the frame time (perf), and 2·10⁻⁸ rad on a 20 mm
+/// radius is 4·10⁻⁷ mm, far below a pixel.
+fn fast_atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let mut r = a
+        * (1.0
+            + s * (-0.333_331_452_8
+                + s * (0.199_935_508_5
+                    + s * (-0.142_088_994_4
+                        + s * (0.106_562_639_3
+                            + s * (-0.075_289_640_0
+                                + s * (0.042_909_613_8
+                                    + s * (-0.016_165_736_7 + s * 0.002_866_225_7))))))));
+    if ay > ax {
+        r = FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = PI - r;
+    }
+    if y < 0.0 { -r } else { r }
 }
 
 /// Separable Gaussian along rows, edges clamped. Written here because it is a
@@ -659,6 +717,18 @@ fn blur_columns(src: &[f32], dst: &mut [f32], w: usize, h: usize, taps: &[f32]) 
 mod tests {
     use super::*;
     use crate::profile::Profile;
+
+    #[test]
+    fn fast_atan2_matches_libm() {
+        let mut worst = 0.0f64;
+        for i in -200..=200 {
+            for j in -200..=200 {
+                let (y, x) = (f64::from(i) * 0.37, f64::from(j) * 0.53);
+                worst = worst.max((fast_atan2(y, x) - y.atan2(x)).abs());
+            }
+        }
+        assert!(worst < 5e-8, "{worst}");
+    }
 
     #[test]
     fn triangle_sdf_has_apex_towards_increasing_alpha() {
