@@ -188,6 +188,45 @@ fn rendered_marker_centroids_land_on_the_projected_markers_at_480_clean() {
 }
 
 #[test]
+fn across_the_whole_reference_grid_at_240_the_markers_land_where_projected() {
+    // the "done when": every setting of the grid, every marker shown whole
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let grid = profile.sweep_grid();
+    let dev = deviations(&profile, &camera, &grid);
+    assert!(
+        dev.len() >= 2 * 2 * grid.len(),
+        "at least two pairs per setting: {}",
+        dev.len()
+    );
+    let worst = dev
+        .iter()
+        .max_by(|a, b| a.to_outline.total_cmp(&b.to_outline))
+        .unwrap();
+    // The 0.1 px requirement is at 480² (tested above, where the worst is about
+    // 0.03 px). At 240² the obliquely seen markers are slivers two pixels wide, and
+    // the 8 × 8 sub-pixel grid's quantisation shows: a little more room here.
+    assert!(
+        worst.to_outline < 0.12,
+        "{}: {:.4} px",
+        worst.label,
+        worst.to_outline
+    );
+    let drift = dev.iter().map(|d| d.to_point).fold(0.0, f64::max);
+    assert!(
+        drift < 1.65,
+        "spec §3: up to about 1.5 px at 240², found {drift:.3}"
+    );
+    eprintln!(
+        "{} markers over {} settings: worst {:.4} px from the projected outline ({}), drift from the control point up to {drift:.3} px",
+        dev.len(),
+        grid.len(),
+        worst.to_outline,
+        worst.label
+    );
+}
+
+#[test]
 fn brown_conrady_cameras_render_as_they_project() {
     let profile = Profile::reference();
     let camera = Camera {
