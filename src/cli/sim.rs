@@ -241,16 +241,23 @@ fn serve(
     let start = Instant::now();
     let mut out = Vec::new();
     let mut buf = [0u8; 4096];
+    let mut stalled = false;
     loop {
         let elapsed = start.elapsed();
         if args.duration_s.is_some_and(|d| elapsed.as_secs_f64() >= d) {
             return Ok(std::process::ExitCode::SUCCESS);
         }
         let sim_now_us = (elapsed.as_secs_f64() * args.speed * 1e6) as u64;
-        if sim.next_event_us() <= sim_now_us {
-            sim.step(&mut out);
-        } else {
-            let wait_us = ((sim.next_event_us() - sim_now_us) as f64 / args.speed) as u64;
+        // Host commands are read before anything else, so they act at once even
+        // while the simulation is catching up with the wall clock.
+        let due = sim.next_event_us() <= sim_now_us;
+        let waiting = link.bytes_to_read().unwrap_or(0) > 0;
+        if waiting || !due {
+            let wait_us = if due || waiting {
+                1_000
+            } else {
+                ((sim.next_event_us() - sim_now_us) as f64 / args.speed) as u64
+            };
             link.set_timeout(Duration::from_micros(wait_us.clamp(1_000, 20_000)))?;
             match link.read(&mut buf) {
                 Ok(n) if n > 0 => sim.host_bytes(&buf[..n], &mut out),
@@ -263,6 +270,9 @@ fn serve(
                 Err(e) => return Err(e).context("reading host commands"),
             }
         }
+        if due {
+            sim.step(&mut out);
+        }
         for e in out.drain(..) {
             let bytes = match e {
                 Emitted::Receiver(b) => b,
@@ -270,14 +280,25 @@ fn serve(
                 Emitted::HostTime(t) if args.live_annotations => host_time_packet(t),
                 _ => continue,
             };
+            // A host that reads gets every packet whole (a frame is 115 kB, far more
+            // than a pty's buffer, so a write waits for the reader). A host that stops
+            // reading stalls the link: then, as a receiver's USB buffer overflows,
+            // packets are dropped (or cut) after a short wait, until one goes through.
+            link.set_timeout(if stalled {
+                Duration::from_millis(10)
+            } else {
+                Duration::from_secs(1)
+            })?;
             match link.write_all(&bytes) {
-                Ok(()) => {}
-                // no host reading: the receiver's USB buffer overflows, bytes are lost
+                Ok(()) => stalled = false,
                 Err(e)
                     if matches!(
                         e.kind(),
                         std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
-                    ) => {}
+                    ) =>
+                {
+                    stalled = true;
+                }
                 Err(e) => return Err(e).context("writing to the host"),
             }
         }
