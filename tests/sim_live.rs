@@ -1,7 +1,7 @@
 //! `kneebench sim --pty`: a live receiver on a pseudo-terminal, answering the host's
 //! commands as the receiver firmware does.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
