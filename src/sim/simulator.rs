@@ -5,8 +5,10 @@
 //! the forces at 30 Hz; each frame's force block carries the samples taken since the
 //! previous frame. The device clock runs from its own origin with a small drift
 //! against the receiver's (20 ppm). STATUS goes out at every whole second of the
-//! receiver's clock. A capturing host would stamp HOST_TIME when a STATUS arrives
-//! ([`Emitted::HostTime`], on an epoch of 2026-01-01T00:00:00Z plus receiver time).
+//! receiver's clock. A capturing host stamps HOST_TIME before each FRAME and STATUS
+//! it receives ([`Emitted::HostTime`]: 2026-01-01T00:00:00Z plus receiver time, plus,
+//! for a frame, the time its rows take on the radio, 80 % of the fastest frame
+//! period at that resolution).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -370,6 +372,8 @@ impl Simulator {
             self.stats.frames_sent += 1;
             self.stats.lost_rows += u64::from(lost_rows);
             self.last_frame_packet.clone_from(&p);
+            let on_air_us = if self.width == 480 { 266_667 } else { 100_000 };
+            out.push(Emitted::HostTime(HOST_EPOCH_US + t_frame + on_air_us));
             self.emit_packets(vec![p], out);
         }
     }
