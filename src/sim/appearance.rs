@@ -49,6 +49,21 @@ pub struct Appearance {
     pub pattern_seed: u64,
 }
 
+impl Appearance {
+    /// The brightest a noise-free pixel can be: ambient, diffuse and highlight at
+    /// normal incidence at the reference distance, at full exposure.
+    #[must_use]
+    pub fn brightest(&self) -> f32 {
+        self.exposure * (self.surface_ambient + self.metal_albedo + self.highlight)
+    }
+
+    /// The sensor noise σ at an intensity: `√(read² + shot · I)`.
+    #[must_use]
+    pub fn noise_sigma_at(&self, intensity: f32) -> f32 {
+        (self.noise_sigma * self.noise_sigma + self.shot_noise * intensity.max(0.0)).sqrt()
+    }
+}
+
 /// The image circle used when nothing else is said: pixels whose ray is this far off
 /// the optical axis, or farther, are black.
 pub const DEFAULT_IMAGE_CIRCLE_DEG: f64 = 88.0;
@@ -152,7 +167,7 @@ impl Preset {
                 unevenness: 0.25,
                 defocus_px: 1.1,
                 noise_sigma: 6.0 / 255.0,
-                shot_noise: 0.0012,
+                shot_noise: 0.0004,
                 supersampling: 3,
                 ..base
             },
@@ -232,6 +247,11 @@ mod tests {
         );
         assert!(c.vignetting < b.vignetting && b.vignetting < h.vignetting);
         assert!(c.defocus_px < b.defocus_px && b.defocus_px < h.defocus_px);
+        // reference-device.md §3: sensor noise up to σ ≈ 8/255, at any brightness
+        for a in [c, b, h] {
+            assert!(a.noise_sigma_at(a.brightest()) <= 8.0 / 255.0, "{a:?}");
+        }
+        assert!(h.noise_sigma_at(h.brightest()) > 6.5 / 255.0);
         let [rc, rb, rh] = Preset::ALL.map(Preset::radio);
         assert!(rc.loss_probability(rc.rssi_dbm) <= 0.0);
         let (pb, ph) = (

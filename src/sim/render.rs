@@ -631,7 +631,6 @@ impl Renderer {
         pixels[..FORCE_ROWS * w * 2].fill(0);
         let ap = self.appearance;
         let noisy = ap.noise_sigma > 0.0 || ap.shot_noise > 0.0;
-        let read_var = ap.noise_sigma * ap.noise_sigma;
         for i in FORCE_ROWS * w..w * h {
             let out = &mut pixels[2 * i..2 * i + 2];
             if self.gain[i] <= 0.0 {
@@ -641,7 +640,7 @@ impl Renderer {
             let mut x = self.intensity[i];
             if noisy {
                 let n: f32 = rng.sample(StandardNormal);
-                x += n * (read_var + ap.shot_noise * x.max(0.0)).sqrt();
+                x += n * ap.noise_sigma_at(x);
             }
             // `as u8` saturates (and takes NaN to 0), so no clamp is needed
             let to8 = |t: f32| (x * t * 255.0 + 0.5) as u8;
