@@ -339,3 +339,46 @@ fn damage_is_what_was_asked_for() {
     );
     assert!(f1 < f0 && f1 * 2 > f0, "{f1} of {f0} frames survive");
 }
+
+#[test]
+fn the_truth_of_each_frame_is_known() {
+    let profile = Profile::reference();
+    let config = SimConfig {
+        plan: short_plan(),
+        frames_per_setting: 2,
+        ..SimConfig::default()
+    };
+    let mut sim = Simulator::new(&profile, &config).unwrap();
+    let mut out = Vec::new();
+    let mut settings = 0;
+    while !sim.finished() {
+        out.clear();
+        sim.step(&mut out);
+        for e in &out {
+            let Emitted::Receiver(b) = e else { continue };
+            kneebench::protocol::parser::parse_all(b, |p| {
+                if p.packet_type != PacketType::Frame {
+                    return;
+                }
+                let f = FrameView::parse(p.payload).unwrap();
+                let truth = sim.last_frame().unwrap();
+                assert!(truth.forwarded);
+                assert_eq!(
+                    (truth.frame_seq, truth.device_time_us),
+                    (f.header.frame_seq, f.header.device_time_us)
+                );
+                if let Annotation::Setting(s) = &truth.annotation {
+                    let pose = kneebench::geometry::Pose::from_setting(
+                        s.pitch_deg.unwrap(),
+                        s.yaw_deg.unwrap(),
+                        s.tx_mm.unwrap(),
+                        37.0,
+                    );
+                    assert_eq!(truth.pose, pose);
+                    settings += 1;
+                }
+            });
+        }
+    }
+    assert_eq!(settings, 6);
+}

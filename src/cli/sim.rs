@@ -211,18 +211,11 @@ pub fn run(args: &SimArgs) -> Result<std::process::ExitCode> {
     }
     let sim = Simulator::new(&profile, &config(args, &profile, true)?)?;
     if args.pty {
-        let (master, slave) =
-            serialport::TTYPort::pair().context("cannot open a pseudo-terminal")?;
-        let name = serialport::SerialPort::name(&slave).unwrap_or_else(|| "<unnamed pty>".into());
-        println!("{name}");
-        std::io::stdout().flush().ok();
-        // the slave stays open here so the master never reads EIO while no host is
-        // connected
-        serve(sim, master, args, Some(slave))
+        serve_pty(sim, args)
     } else if let Some(port) = &args.port {
         let link = serialport::new(port, 115_200)
             .timeout(Duration::from_millis(10))
-            .open_native()
+            .open()
             .with_context(|| format!("cannot open serial port {port:?}"))?;
         serve(sim, link, args, None)
     } else {
@@ -230,14 +223,31 @@ pub fn run(args: &SimArgs) -> Result<std::process::ExitCode> {
     }
 }
 
+#[cfg(unix)]
+fn serve_pty(sim: Simulator, args: &SimArgs) -> Result<std::process::ExitCode> {
+    let (master, slave) = serialport::TTYPort::pair().context("cannot open a pseudo-terminal")?;
+    let name = serialport::SerialPort::name(&slave).unwrap_or_else(|| "<unnamed pty>".into());
+    println!("{name}");
+    std::io::stdout().flush().ok();
+    // the slave stays open here so the master never reads EIO while no host is
+    // connected
+    serve(sim, Box::new(master), args, Some(Box::new(slave)))
+}
+
+#[cfg(not(unix))]
+fn serve_pty(_sim: Simulator, _args: &SimArgs) -> Result<std::process::ExitCode> {
+    bail!(
+        "--pty needs a Unix pseudo-terminal; on this system use --port with a virtual COM port pair"
+    )
+}
+
 /// The live loop: paced by the wall clock, reading host commands between events.
 fn serve(
     mut sim: Simulator,
-    mut link: serialport::TTYPort,
+    mut link: Box<dyn serialport::SerialPort>,
     args: &SimArgs,
-    _keep_open: Option<serialport::TTYPort>,
+    _keep_open: Option<Box<dyn serialport::SerialPort>>,
 ) -> Result<std::process::ExitCode> {
-    use serialport::SerialPort;
     let start = Instant::now();
     let mut out = Vec::new();
     let mut buf = [0u8; 4096];

@@ -28,7 +28,8 @@
 //! - [`receiver::Receiver`] — the receiver firmware: radio loss tied to RSSI, STATUS
 //!   once a second, INFO, the host commands, the spec's byte stream.
 //! - [`Simulator`] — all of the above on one clock, producing the receiver's bytes and
-//!   the annotations a capturing host would insert ([`Emitted`]).
+//!   the annotations a capturing host would insert ([`Emitted`]); after each step,
+//!   [`Simulator::last_frame`] tells the true pose and loads of the latest frame.
 //!
 //! ```
 //! use kneebench::profile::Profile;
@@ -53,7 +54,7 @@ pub mod simulator;
 pub mod truth;
 
 pub use appearance::{Appearance, Preset};
-pub use simulator::{Emitted, SimConfig, Simulator};
+pub use simulator::{Emitted, FrameTruth, SimConfig, Simulator};
 
 #[allow(unused_imports)] // doc links
 use crate::{camera::Camera, geometry::Pose};

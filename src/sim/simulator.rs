@@ -101,6 +101,24 @@ pub enum Emitted {
     HostTime(u64),
 }
 
+/// The truth about the latest device frame, for accuracy tests that follow a run
+/// step by step ([`Simulator::last_frame`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameTruth {
+    /// its `frame_seq`
+    pub frame_seq: u32,
+    /// its `device_time_us`
+    pub device_time_us: u64,
+    /// the true pose
+    pub pose: crate::geometry::Pose,
+    /// the loads on the compartments
+    pub loads: Loads,
+    /// the annotation it falls under
+    pub annotation: Annotation,
+    /// whether a FRAME packet went out for it
+    pub forwarded: bool,
+}
+
 /// Counts of a run so far.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SimStats {
@@ -140,6 +158,7 @@ pub struct Simulator {
     stats: SimStats,
     /// packets of the start-up (INFO answering the host's START_STREAM)
     startup: Vec<Vec<u8>>,
+    last_frame: Option<FrameTruth>,
 }
 
 impl Simulator {
@@ -240,6 +259,7 @@ impl Simulator {
             finished: false,
             stats: SimStats::default(),
             startup: pending,
+            last_frame: None,
         };
         Ok(sim)
     }
@@ -260,6 +280,12 @@ impl Simulator {
     #[must_use]
     pub fn platform(&self) -> &Platform {
         &self.platform
+    }
+
+    /// The truth about the latest device frame (after a [`Self::step`] that made one).
+    #[must_use]
+    pub fn last_frame(&self) -> Option<&FrameTruth> {
+        self.last_frame.as_ref()
     }
 
     /// Whether the plan has ended (never, with `repeat`).
@@ -368,6 +394,14 @@ impl Simulator {
         let (fate, packet) =
             self.receiver
                 .receive_frame(seq, device_time, self.width, &mut self.pixels);
+        self.last_frame = Some(FrameTruth {
+            frame_seq: seq,
+            device_time_us: device_time,
+            pose: state.pose,
+            loads: state.loads,
+            annotation: self.platform.annotation(state.segment).clone(),
+            forwarded: packet.is_some(),
+        });
         if let (Some(p), super::receiver::FrameFate::Forwarded { lost_rows }) = (packet, fate) {
             self.stats.frames_sent += 1;
             self.stats.lost_rows += u64::from(lost_rows);
