@@ -232,3 +232,32 @@ fn kcap_check_reads_the_example_captures() {
         }
     }
 }
+
+#[test]
+fn bad_options_are_refused_with_the_value_quoted() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.kcap");
+    for (args, needle) in [
+        (vec!["--vignetting", "3"], "'3'"),
+        (vec!["--resolution", "320"], "320"),
+        (vec!["--fps", "9"], "9 fps"),
+        (vec!["--plan", "list", "--settings", "10,x,0"], "\"x\""),
+        (vec!["--loads", "40"], "\"40\""),
+        (vec!["--preset", "dim"], "\"dim\""),
+        (vec!["--rssi", "-200"], "'-200'"),
+    ] {
+        let o = kneebench()
+            .arg("sim")
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(needle),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

@@ -75,6 +75,24 @@ pub struct SimArgs {
     /// Force noise σ, N (default: the preset's).
     #[arg(long, env = "KNEEBENCH_SIM_FORCE_NOISE")]
     pub force_noise: Option<f64>,
+    /// Image: sensor read noise σ, in 8-bit levels (default: the preset's).
+    #[arg(long, env = "KNEEBENCH_SIM_NOISE")]
+    pub noise: Option<f32>,
+    /// Image: defocus blur σ, px at 240² (default: the preset's).
+    #[arg(long, env = "KNEEBENCH_SIM_DEFOCUS")]
+    pub defocus: Option<f32>,
+    /// Image: vignetting, the brightness lost at the image circle's edge, 0–1.
+    #[arg(long, env = "KNEEBENCH_SIM_VIGNETTING")]
+    pub vignetting: Option<f32>,
+    /// Image: strength of the specular highlight on the metal, 0–2.
+    #[arg(long, env = "KNEEBENCH_SIM_HIGHLIGHT")]
+    pub highlight: Option<f32>,
+    /// Image: LED exposure, 0.05–2.
+    #[arg(long, env = "KNEEBENCH_SIM_EXPOSURE")]
+    pub exposure: Option<f32>,
+    /// Radio: mean RSSI, dBm (lower loses more rows; default: the preset's).
+    #[arg(long, env = "KNEEBENCH_SIM_RSSI", allow_negative_numbers = true)]
+    pub rssi: Option<f64>,
     /// Older receiver firmware: frames from power-up without START_STREAM.
     #[arg(long, env = "KNEEBENCH_SIM_OLD_FIRMWARE")]
     pub old_firmware: bool,
@@ -138,6 +156,38 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
         }
         (p, _) => p,
     };
+    let mut appearance = preset.appearance();
+    let ranged = |what: &str, v: Option<f32>, lo: f32, hi: f32| -> Result<Option<f32>> {
+        match v {
+            Some(x) if !(x.is_finite() && (lo..=hi).contains(&x)) => {
+                bail!("--{what} '{x}': needs {lo} to {hi}")
+            }
+            v => Ok(v),
+        }
+    };
+    if let Some(n) = ranged("noise", args.noise, 0.0, 64.0)? {
+        appearance.noise_sigma = n / 255.0;
+    }
+    if let Some(d) = ranged("defocus", args.defocus, 0.0, 10.0)? {
+        appearance.defocus_px = d;
+    }
+    if let Some(v) = ranged("vignetting", args.vignetting, 0.0, 1.0)? {
+        appearance.vignetting = v;
+    }
+    if let Some(h) = ranged("highlight", args.highlight, 0.0, 2.0)? {
+        appearance.highlight = h;
+    }
+    if let Some(e) = ranged("exposure", args.exposure, 0.05, 2.0)? {
+        appearance.exposure = e;
+    }
+    let mut radio = preset.radio();
+    if let Some(r) = args.rssi {
+        if !(r.is_finite() && (-120.0..=0.0).contains(&r)) {
+            bail!("--rssi '{r}': needs -120 to 0 dBm");
+        }
+        radio.rssi_dbm = r;
+        radio.lossy = true;
+    }
     let fps = args
         .fps
         .unwrap_or(if args.resolution == 480 { 3.0 } else { 8.0 });
@@ -150,6 +200,8 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
         frames_per_setting: args.frames_per_setting,
         loads: parse_loads(&args.loads)?,
         force_noise_n: args.force_noise,
+        appearance: Some(appearance),
+        radio: Some(radio),
         old_firmware: args.old_firmware,
         auto_start: !live,
         repeat: live,
@@ -158,7 +210,6 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
             bad_crc_rate: args.bad_crc,
             truncate: args.truncate,
         },
-        ..SimConfig::default()
     })
 }
 

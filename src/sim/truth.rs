@@ -12,6 +12,18 @@
 //! inside the lens's image circle and inside the image proper (rows 4 and up, with
 //! a margin of one pixel from the image edge).
 
+//!
+//! Where a marker's image lies: the projected control point ([`PointTruth::pixel`])
+//! is the image of the marker's centre, but the image's *area centroid* drifts from
+//! it when the marker is seen obliquely or far off the axis (perspective
+//! foreshortening across the marker, the cylinder's curvature, the fisheye's
+//! compression), mostly towards the image centre: measured over the whole reference
+//! grid, up to 1.6 px at 240² (3.1 px at 480²), as `reference-device.md` §3 says
+//! ("up to about 1.5 px"). So a detector is judged against the rendered coverage's
+//! centroid ([`crate::sim::render::Renderer::marker_coverage`]), which matches the
+//! forward projection of the marker's outline to better than 0.1 px, and a pose
+//! against the setting.
+
 use nalgebra::{Vector2, Vector3};
 
 use super::appearance::DEFAULT_IMAGE_CIRCLE_DEG;
