@@ -11,7 +11,14 @@
 //! Supersampling is adaptive: a pixel is sampled on an `n × n` grid only where an
 //! edge may cross it (its label differs from a neighbour's, or a marker's or a
 //! condyle's boundary is within the pixel's footprint on the surface); elsewhere the
-//! centre sample stands for the pixel. Sub-pixel rays are bilinear blends of the
+//! centre sample stands for the pixel. Near a marker the grid is the appearance's
+//! `supersampling` (8 on `clean`), at the other edges (silhouette, notch, condyle
+//! ends) at most 3 × 3: those only shape the image, the markers' must be unbiased.
+//!
+//! Cost (release, one core, CPU time on this shared machine, `tests/benches/sim.rs`):
+//! render + force block + FRAME encode about 5.6 ms at 240² `bench`, 8.6 ms `clean`,
+//! 5.9 ms `harsh`, 21 ms at 480² `bench`. Two measured hot spots were replaced: libm's
+//! `atan2` (a third of the time, now a polynomial) and `powf` for the highlight. Sub-pixel rays are bilinear blends of the
 //! rays through the pixel's corners, which over one pixel differ from the exact
 //! rays by far less than 0.001 px. A regular grid over the pixel makes the coverage
 //! an unbiased estimate of the area, so the marker centroids are unbiased (tested
