@@ -1,0 +1,317 @@
+//! The paper's analytic coplanar P4P (Sections 4.2–4.3, equations 10–26, Appendix A).
+//!
+//! Four control points `C1 C2 C3 C4` forming a rectangle (`C1C2 = D1`, `C1C4 = D2`,
+//! `C1C3` the diagonal) are seen along unit rays `r1..r4` from the centre of projection
+//! `O`. With `x = |OC1|`, `γ1, γ2, γ3` the angles between `r1` and `r2, r3, r4`, and the
+//! feet `H_i` of the perpendiculars from `C1` onto the rays `OC2, OC3, OC4`, the paper
+//! writes `|H_i C_{i+1}| = k_i x` (its text calls these `C1H_i`; `C1H_i` is `x sin γ_i`).
+//! Then `OC2 = x (cos γ1 + k1) r2` and so on (equation 24).
+//!
+//! Corrections made here to the printed text (each checked on exact synthetic
+//! projections by `tests/pose_p4p.rs`):
+//! - (A1) `b1 = cos γ2 − cos γ1 (r2·r3)`: the text prints `cos² γ2`; (A4) likewise
+//!   `b2 = cos γ2 − cos γ3 (r4·r3)`.
+//! - (A4) `a2 = D2² / (D1² + D2²)`: the text repeats `D1²`; the angle at `C1` in the
+//!   triangle `C1C4C3` has cosine `D2 / √(D1² + D2²)`.
+//! - (A7) re-derived from (21): `m k1 k3 + n3 k1 + p k3 + q = 0` with `m = r2·r4`,
+//!   `n3 = cos γ3 m − cos γ1`, `p = cos γ1 m − cos γ3`,
+//!   `q = cos γ1 cos γ3 m − cos² γ1 + sin² γ3`: as printed.
+//! - (A8) re-derived by substituting `k1 = (a1 k² + b1 k + c1)/(d1 k + e1)` and
+//!   `k3 = (a2 k² + b2 k + c2)/(d2 k + e2)` into (A7) and multiplying by both
+//!   denominators: `g3 = m (a1 b2 + a2 b1) + n3 a1 d2 + p a2 d1`; the text prints
+//!   `n3 (a1 d2 + a2 d1)`. `f3, h3, i3, j3` are as printed.
+//! - (23) has a null space of dimension two (three equations, five unknowns), so "the
+//!   unique solution" needs a choice: among the combinations of the two null vectors
+//!   we take the one of the form `(k⁴, k³, k², k, 1)`. Writing the null space with
+//!   components 3 and 4 as free coordinates `(k, 1)` makes component 2 linear in `k`,
+//!   and `v2 = k²` is a quadratic; of its (at most two) roots we keep the one that also
+//!   best satisfies `v1 = k³`, `v0 = k⁴` and the three quartics, with positive depths.
+//!   With noise the discriminant may dip below zero: we then take the double root.
+//! - (26) gives the axes of A in C as columns; in the convention of (8)
+//!   (`C_A = R_CA (C_C − t_CA)`) that matrix is `R_CAᵀ`. With noise `C1C2` and `C1C4`
+//!   are not exactly orthogonal, so the second column is made orthogonal to the first
+//!   (Gram-Schmidt) to keep `R_CF` a rotation.
+
+use nalgebra::{Matrix3, Matrix3x5, Matrix5, Vector3};
+
+use super::{Error, Result};
+
+/// The paper's coefficients of one frame (Appendix A), kept for inspection in tests.
+#[derive(Debug, Clone, Copy)]
+pub struct Coefficients {
+    /// rows `(f_i, g_i, h_i, i_i, j_i)` of equation (23)
+    pub rows: [[f64; 5]; 3],
+    /// `(a1, b1, c1, d1, e1)` of (A1)
+    pub t1: [f64; 5],
+    /// `(a2, b2, c2, d2, e2)` of (A4)
+    pub t2: [f64; 5],
+}
+
+/// Appendix A: the coefficients of (17)–(22) from the rays and the rectangle's sides.
+#[must_use]
+pub fn coefficients(r: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Coefficients {
+    let (cg1, cg2, cg3) = (r[0].dot(&r[1]), r[0].dot(&r[2]), r[0].dot(&r[3]));
+    let (s1, s2, s3) = (1.0 - cg1 * cg1, 1.0 - cg2 * cg2, 1.0 - cg3 * cg3); // sin²
+    let diag2 = d1_mm * d1_mm + d2_mm * d2_mm;
+    // (A1): triangle C1C2C3, from (16)
+    let a1 = d1_mm * d1_mm / diag2;
+    let dd1 = r[1].dot(&r[2]);
+    let b1 = cg2 - cg1 * dd1; // corrected: the text prints cos² γ2
+    let c1 = a1 * s2 - cg1 * cg2 * dd1 + cg2 * cg2 + cg1 * cg1 - 1.0;
+    let e1 = cg2 * dd1 - cg1;
+    // (A2): k1² = a1 k2² + n1, from (11)/(12)
+    let n1 = a1 * s2 - s1;
+    // (A3): square (17) and use (A2)
+    let row1 = [
+        a1 * a1 - a1 * dd1 * dd1,
+        2.0 * (a1 * b1 - a1 * dd1 * e1),
+        b1 * b1 + 2.0 * a1 * c1 - a1 * e1 * e1 - n1 * dd1 * dd1,
+        2.0 * (b1 * c1 - n1 * dd1 * e1),
+        c1 * c1 - n1 * e1 * e1,
+    ];
+    // (A4): triangle C1C4C3
+    let a2 = d2_mm * d2_mm / diag2; // corrected: the text prints D1²
+    let dd2 = r[3].dot(&r[2]);
+    let b2 = cg2 - cg3 * dd2; // corrected as b1
+    let c2 = a2 * s2 - cg3 * cg2 * dd2 + cg2 * cg2 + cg3 * cg3 - 1.0;
+    let e2 = cg2 * dd2 - cg3;
+    // (A5)
+    let n2 = a2 * s2 - s3;
+    // (A6)
+    let row2 = [
+        a2 * a2 - a2 * dd2 * dd2,
+        2.0 * (a2 * b2 - a2 * dd2 * e2),
+        b2 * b2 + 2.0 * a2 * c2 - a2 * e2 * e2 - n2 * dd2 * dd2,
+        2.0 * (b2 * c2 - n2 * dd2 * e2),
+        c2 * c2 - n2 * e2 * e2,
+    ];
+    // (A7), re-derived from (21)
+    let m = r[1].dot(&r[3]);
+    let n3 = cg3 * m - cg1;
+    let p = cg1 * m - cg3;
+    let q = cg1 * cg3 * m - cg1 * cg1 + s3;
+    // (A8), re-derived; g3 corrected
+    let row3 = [
+        a1 * a2 * m,
+        m * (a1 * b2 + a2 * b1) + n3 * a1 * dd2 + p * a2 * dd1,
+        m * (a1 * c2 + a2 * c1 + b1 * b2)
+            + n3 * (a1 * e2 + b1 * dd2)
+            + p * (a2 * e1 + b2 * dd1)
+            + q * dd1 * dd2,
+        m * (b1 * c2 + b2 * c1)
+            + n3 * (c1 * dd2 + b1 * e2)
+            + p * (c2 * dd1 + b2 * e1)
+            + q * (e1 * dd2 + dd1 * e2),
+        m * c1 * c2 + n3 * c1 * e2 + p * e1 * c2 + q * e1 * e2,
+    ];
+    Coefficients {
+        rows: [row1, row2, row3],
+        t1: [a1, b1, c1, dd1, e1],
+        t2: [a2, b2, c2, dd2, e2],
+    }
+}
+
+/// Solves the coplanar P4P: the positions `OC1..OC4` in the camera frame (equation 24).
+///
+/// `rays` are unit vectors towards `C1..C4` in the order `C1C2 = D1`, `C1C4 = D2`.
+pub fn solve_rectangle(
+    rays: &[Vector3<f64>; 4],
+    d1_mm: f64,
+    d2_mm: f64,
+) -> Result<[Vector3<f64>; 4]> {
+    let co = coefficients(rays, d1_mm, d2_mm);
+    // (23): the null space of the 3×5 matrix by SVD. The thin SVD gives the row space
+    // (right singular vectors of the non-zero singular values); the null space is its
+    // orthogonal complement, spanned by the columns of the projector P = I − VᵀV. Its
+    // columns 3 and 4 are the two null vectors used below. (Rows are scaled to unit
+    // norm first, which leaves the null space unchanged.)
+    let mut a = Matrix3x5::zeros();
+    for (i, row) in co.rows.iter().enumerate() {
+        let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(Error::Degenerate {
+                reason: format!("equation (23) row {} is {row:?}", i + 1),
+            });
+        }
+        for (j, v) in row.iter().enumerate() {
+            a[(i, j)] = v / norm;
+        }
+    }
+    let svd = a.svd_unordered(false, true);
+    let vt = svd.v_t.ok_or_else(|| Error::Degenerate {
+        reason: "svd of equation (23) failed".into(),
+    })?;
+    let largest = svd.singular_values.max();
+    let mut projector = Matrix5::identity();
+    for (i, sv) in svd.singular_values.iter().enumerate() {
+        if *sv > 1e-12 * largest {
+            let v = vt.row(i).transpose();
+            projector -= v * v.transpose();
+        }
+    }
+    let (na, nb) = (
+        projector.column(3).into_owned(),
+        projector.column(4).into_owned(),
+    );
+    // Re-express the null space with (v3, v4) as coordinates: p = N B⁻¹, so that
+    // v(k) = k p_a + p_b has v3 = k, v4 = 1.
+    let det = na[3] * nb[4] - nb[3] * na[4];
+    if det.is_nan() || det.abs() <= 1e-12 {
+        return Err(Error::Degenerate {
+            reason: format!("null space of (23) has no (k, 1) tail (det {det:.3e})"),
+        });
+    }
+    let pa = (na * nb[4] - nb * na[4]) / det;
+    let pb = (nb * na[3] - na * nb[3]) / det;
+    // v2 = k²: k² − pa2 k − pb2 = 0
+    let disc = pa[2] * pa[2] + 4.0 * pb[2];
+    let (roots, n_roots) = if disc > 0.0 {
+        let s = disc.sqrt();
+        ([0.5 * (pa[2] + s), 0.5 * (pa[2] - s)], 2)
+    } else {
+        ([0.5 * pa[2], 0.0], 1)
+    };
+    // With noise the three quartics have no common root: each root is also polished
+    // to the least-squares common root of the (row-normalised) quartics by Newton steps,
+    // and among all candidates the one whose four points best form the profile's
+    // rectangle (the sides not used by (11)–(21): C2C3, C3C4, and the right angle at C1)
+    // is kept.
+    let rows: [[f64; 5]; 3] = [0, 1, 2].map(|i| [0, 1, 2, 3, 4].map(|j| a[(i, j)]));
+    let misfit = |k2: f64| {
+        points_from_k2(rays, &co, k2, d1_mm).map(|p| (rectangle_misfit(&p, d1_mm, d2_mm), p))
+    };
+    let mut best: Option<(f64, f64, [Vector3<f64>; 4])> = None;
+    for &root in &roots[..n_roots] {
+        for k2 in [root, polish_common_root(&rows, root)] {
+            let Some((score, points)) = misfit(k2) else {
+                continue;
+            };
+            if best.as_ref().is_none_or(|(s, ..)| score < *s) {
+                best = Some((score, k2, points));
+            }
+        }
+    }
+    // The quartics' common root is sensitive to pixel noise (the three are nearly
+    // tangent there): a 0.1 px error can move the corners by millimetres while the true
+    // k2 would leave them within 0.1 mm. So k2 is finally polished on the rectangle
+    // misfit itself, by safeguarded Newton steps with numerical derivatives.
+    if let Some((mut score, mut k2, mut points)) = best {
+        for _ in 0..6 {
+            let h = 1e-6 * (1.0 + k2.abs());
+            let (Some((fp, _)), Some((fm, _))) = (misfit(k2 + h), misfit(k2 - h)) else {
+                break;
+            };
+            let d1 = (fp - fm) / (2.0 * h);
+            let d2 = (fp - 2.0 * score + fm) / (h * h);
+            if !(d2 > 0.0) {
+                break;
+            }
+            let mut step = d1 / d2;
+            let mut improved = false;
+            for _ in 0..4 {
+                if let Some((f, p)) = misfit(k2 - step).filter(|(f, _)| *f < score) {
+                    (score, k2, points) = (f, k2 - step, p);
+                    improved = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !improved || step.abs() < 1e-12 * (1.0 + k2.abs()) {
+                break;
+            }
+        }
+        best = Some((score, k2, points));
+    }
+    best.map(|(.., p)| p).ok_or_else(|| Error::Degenerate {
+        reason: "no root of equation (23) gives positive depths for all four points".into(),
+    })
+}
+
+/// Minimises `Σ q_i(k)²` over the three quartics of (23) by Newton steps from `k`.
+fn polish_common_root(rows: &[[f64; 5]; 3], mut k: f64) -> f64 {
+    for _ in 0..8 {
+        let (mut d1, mut d2) = (0.0, 0.0);
+        for r in rows {
+            let q = (((r[0] * k + r[1]) * k + r[2]) * k + r[3]) * k + r[4];
+            let dq = ((4.0 * r[0] * k + 3.0 * r[1]) * k + 2.0 * r[2]) * k + r[3];
+            let ddq = (12.0 * r[0] * k + 6.0 * r[1]) * k + 2.0 * r[2];
+            d1 += q * dq;
+            d2 += dq * dq + q * ddq;
+        }
+        if !(d2 > 0.0) {
+            break;
+        }
+        let step = d1 / d2;
+        k -= step;
+        if step.abs() < 1e-15 * (1.0 + k.abs()) {
+            break;
+        }
+    }
+    k
+}
+
+/// How far four points are from the profile's rectangle, mm².
+fn rectangle_misfit(c: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> f64 {
+    let side = |i: usize, j: usize| (c[j] - c[i]).norm();
+    let right_angle = (c[1] - c[0]).dot(&(c[3] - c[0])) / d1_mm;
+    (side(1, 2) - d2_mm).powi(2)
+        + (side(2, 3) - d1_mm).powi(2)
+        + (side(0, 3) - d2_mm).powi(2)
+        + right_angle * right_angle
+}
+
+/// `k1`, `k3` from (17) and (19), `x` from (11), the points from (24) for one `k2`; `None` when a
+/// depth is not positive or a denominator vanishes.
+#[must_use]
+pub fn points_from_k2(
+    rays: &[Vector3<f64>; 4],
+    co: &Coefficients,
+    k2: f64,
+    d1_mm: f64,
+) -> Option<[Vector3<f64>; 4]> {
+    let [a1, b1, c1, d1, e1] = co.t1;
+    let [a2, b2, c2, d2, e2] = co.t2;
+    let den1 = d1 * k2 + e1;
+    let den3 = d2 * k2 + e2;
+    if den1.abs() < 1e-15 || den3.abs() < 1e-15 {
+        return None;
+    }
+    let k1 = (a1 * k2 * k2 + b1 * k2 + c1) / den1; // (17)
+    let k3 = (a2 * k2 * k2 + b2 * k2 + c2) / den3; // (19)
+    let (cg1, cg2, cg3) = (
+        rays[0].dot(&rays[1]),
+        rays[0].dot(&rays[2]),
+        rays[0].dot(&rays[3]),
+    );
+    let x = d1_mm / ((1.0 - cg1 * cg1) + k1 * k1).sqrt(); // (11)
+    let depths = [x, x * (cg1 + k1), x * (cg2 + k2), x * (cg3 + k3)]; // (24)
+    if !depths.iter().all(|d| d.is_finite() && *d > 0.0) {
+        return None;
+    }
+    Some([
+        rays[0] * depths[0],
+        rays[1] * depths[1],
+        rays[2] * depths[2],
+        rays[3] * depths[3],
+    ])
+}
+
+/// The frame A of a rectangle from its four corners (any frame): origin at the centroid
+/// (equation 25) and axes as columns (equation 26, `C1C2`, `C1C4` orthogonalised, and
+/// their cross product).
+pub fn rectangle_frame(c: &[Vector3<f64>; 4]) -> Result<(Matrix3<f64>, Vector3<f64>)> {
+    let origin = (c[0] + c[1] + c[2] + c[3]) / 4.0; // (25)
+    let x = c[1] - c[0];
+    let y0 = c[3] - c[0];
+    let xn = x.try_normalize(1e-12).ok_or_else(|| Error::Degenerate {
+        reason: "rectangle side C1C2 has zero length".into(),
+    })?;
+    let y = y0 - xn * xn.dot(&y0);
+    let yn = y
+        .try_normalize(1e-9 * y0.norm().max(1e-300))
+        .ok_or_else(|| Error::Degenerate {
+            reason: "rectangle sides C1C2 and C1C4 are parallel".into(),
+        })?;
+    let z = xn.cross(&yn);
+    Ok((Matrix3::from_columns(&[xn, yn, z]), origin))
+}
