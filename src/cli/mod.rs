@@ -3,6 +3,7 @@
 //! This is the binary layer: the only place that uses `anyhow`, and where errors
 //! become one line on stderr and a non-zero exit status.
 
+mod bench;
 mod devices;
 mod info;
 mod link_args;
@@ -46,6 +47,8 @@ pub enum Command {
     Sim(Box<sim::SimArgs>),
     /// Run a bench sweep (against the simulator with --simulate); resumes in --out.
     Sweep(Box<sweep::SweepArgs>),
+    /// Per-stage times of the per-frame chain on simulated frames.
+    Bench(bench::BenchArgs),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -62,6 +65,7 @@ pub fn main() -> ExitCode {
         Command::Report(a) => report::run(&a),
         Command::Sim(a) => sim::run(&a),
         Command::Sweep(a) => sweep::run(&a),
+        Command::Bench(a) => bench::run(&a),
     };
     match result {
         Ok(code) => code,
