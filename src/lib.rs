@@ -19,3 +19,4 @@ pub mod profile;
 pub mod protocol;
 pub mod report;
 pub mod stats;
+pub mod ui;

@@ -105,6 +105,25 @@ pub struct Snapshot {
     pub frames: u64,
     /// when the latest frame's last byte was read (for latency measurements)
     pub last_frame_read_at: Option<Instant>,
+    /// the latest supported frame's G channel, for the screen
+    pub image: Option<Arc<FrameImage>>,
+    /// the capture being written, if any
+    pub recording: Option<PathBuf>,
+    /// why the last start of a recording failed
+    pub record_error: Option<String>,
+}
+
+/// The G channel of one frame (rows 0–3 are the force block, not image).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FrameImage {
+    /// the frame it came from
+    pub frame_seq: u32,
+    /// px
+    pub width: usize,
+    /// px
+    pub height: usize,
+    /// row-major, 8 bits a pixel
+    pub green: Vec<u8>,
 }
 
 enum LinkEvent {
@@ -115,6 +134,7 @@ enum LinkEvent {
     },
     State(LinkState),
     Annotate(Annotation),
+    Record(Option<(PathBuf, Compression)>),
 }
 
 /// A running live path.
@@ -163,6 +183,9 @@ impl Live {
             losses: 0,
             frames: 0,
             last_frame_read_at: None,
+            image: None,
+            recording: options.record.as_ref().map(|(p, _)| p.clone()),
+            record_error: None,
         };
         let (snap_tx, snap_rx) = watch::channel(Arc::new(initial.clone()));
         let processor = Processor::new(&options, initial)?;
@@ -198,6 +221,12 @@ impl Live {
     pub fn annotate(&self, annotation: Annotation) {
         // blocking_send is fine: called from the UI thread, never from the runtime
         let _ = self.commands.blocking_send(LinkEvent::Annotate(annotation));
+    }
+
+    /// Starts recording to a new capture (finishing the one being written, if any), or
+    /// with `None` stops recording. A failure shows in [`Snapshot::record_error`].
+    pub fn record(&self, to: Option<(PathBuf, Compression)>) {
+        let _ = self.commands.blocking_send(LinkEvent::Record(to));
     }
 
     /// Stops: STOP_STREAM to the receiver, then everything received is processed,
@@ -376,10 +405,30 @@ impl Processor {
                     }
                     self.pending_annotations.push(a);
                 }
+                LinkEvent::Record(to) => self.record(to)?,
             }
             out.send_replace(Arc::new(self.snap.clone()));
         }
         self.finish()
+    }
+
+    fn record(&mut self, to: Option<(PathBuf, Compression)>) -> Result<()> {
+        if let Some(w) = self.writer.take() {
+            w.finish()?;
+        }
+        self.snap.recording = None;
+        self.snap.record_error = None;
+        if let Some((path, compression)) = to {
+            match CaptureWriter::create(&path, compression, false) {
+                Ok(w) => {
+                    self.writer = Some(w);
+                    self.snap.recorded_bytes = 0;
+                    self.snap.recording = Some(path);
+                }
+                Err(e) => self.snap.record_error = Some(e.to_string()),
+            }
+        }
+        Ok(())
     }
 
     fn bytes(&mut self, data: &[u8], host_time_us: u64, read_at: Instant) -> Result<()> {
@@ -404,6 +453,20 @@ impl Processor {
                     crate::protocol::parser::parse_all(&bytes, |p| {
                         analyzer.packet(&p, None);
                     });
+                }
+            }
+            if raw.packet_type == PacketType::Frame {
+                if let Ok(view) = crate::protocol::FrameView::parse(raw.payload) {
+                    if view.header.is_supported() {
+                        let mut green = Vec::new();
+                        crate::protocol::rgb565::green_into(view.pixels, &mut green);
+                        snap.image = Some(Arc::new(FrameImage {
+                            frame_seq: view.header.frame_seq,
+                            width: view.width(),
+                            height: view.height(),
+                            green,
+                        }));
+                    }
                 }
             }
             if let Event::Frame(record) = analyzer.packet(&raw, Some(host_time_us)) {

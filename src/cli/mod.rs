@@ -3,6 +3,7 @@
 //! This is the binary layer: the only place that uses `anyhow`, and where errors
 //! become one line on stderr and a non-zero exit status.
 
+mod console;
 mod devices;
 mod info;
 mod link_args;
@@ -18,14 +19,16 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "kneebench", version, about, long_about = None)]
 pub struct Cli {
-    /// What to do.
+    /// What to do; without a command, the console opens.
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
 }
 
 /// Every command of the binary.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The live dashboard (also what `kneebench` alone opens).
+    Console(console::ConsoleArgs),
     /// Device profiles: print a commented template, or check one.
     #[command(subcommand)]
     Profile(profile::ProfileCommand),
@@ -45,11 +48,13 @@ pub enum Command {
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Profile(c) => profile::run(c),
-        Command::Replay(a) => replay::run(&a),
-        Command::Info(a) => info::run(&a),
-        Command::Record(a) => record::run(&a),
-        Command::Devices(a) => devices::run(&a),
+        None => console::run(&console::ConsoleArgs::from_env()),
+        Some(Command::Console(a)) => console::run(&a),
+        Some(Command::Profile(c)) => profile::run(c),
+        Some(Command::Replay(a)) => replay::run(&a),
+        Some(Command::Info(a)) => info::run(&a),
+        Some(Command::Record(a)) => record::run(&a),
+        Some(Command::Devices(a)) => devices::run(&a),
     };
     match result {
         Ok(code) => code,

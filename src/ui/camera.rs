@@ -1,0 +1,98 @@
+//! The camera frame in the terminal: the G channel (what the vision chain works on)
+//! in half-blocks, two pixels a cell, with the detected control points and their ids
+//! drawn over it when the detection stage reports them.
+//!
+//! The records carry no detected points yet (the detection stage comes later); the
+//! overlay takes them as `(id, u, v)` in image pixels so it needs no change then.
+
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+use ratatui::style::{Color, Style, Stylize};
+use ratatui::text::Line;
+use ratatui::widgets::Widget;
+
+use crate::live::FrameImage;
+use crate::protocol::frame::FORCE_ROWS;
+
+use super::App;
+
+/// Where the image lands in `area`: its cell rectangle and pixels per cell column.
+fn fit(img: &FrameImage, area: Rect) -> (Rect, f64) {
+    let rows = img.height - FORCE_ROWS;
+    // a half-block cell is one pixel wide and two tall: square pixels
+    let scale = (img.width as f64 / f64::from(area.width.max(1)))
+        .max(rows as f64 / (f64::from(area.height.max(1)) * 2.0));
+    let w = ((img.width as f64 / scale).floor() as u16).min(area.width);
+    let h = ((rows as f64 / scale / 2.0).floor() as u16).min(area.height);
+    let x = area.x + (area.width - w) / 2;
+    (Rect::new(x, area.y, w, h), scale)
+}
+
+/// The mean of the pixels under one output pixel.
+fn sample(img: &FrameImage, x0: f64, y0: f64, scale: f64) -> u8 {
+    let (x1, y1) = (
+        ((x0 + scale) as usize).min(img.width),
+        ((y0 + scale) as usize).min(img.height),
+    );
+    let (xa, ya) = (x0 as usize, y0 as usize);
+    let (mut sum, mut n) = (0u32, 0u32);
+    for y in ya..y1.max(ya + 1).min(img.height) {
+        for x in xa..x1.max(xa + 1).min(img.width) {
+            sum += u32::from(img.green[y * img.width + x]);
+            n += 1;
+        }
+    }
+    (sum / n.max(1)) as u8
+}
+
+/// Draws `img` into `area` in half-blocks, and `points` `(id, u, v)` over it.
+pub fn draw_image(img: &FrameImage, points: &[(String, f64, f64)], area: Rect, buf: &mut Buffer) {
+    if img.height <= FORCE_ROWS || img.green.len() < img.width * img.height {
+        return;
+    }
+    let (r, scale) = fit(img, area);
+    for cy in 0..r.height {
+        for cx in 0..r.width {
+            let x0 = f64::from(cx) * scale;
+            let top = FORCE_ROWS as f64 + f64::from(cy) * 2.0 * scale;
+            let t = sample(img, x0, top, scale);
+            let b = sample(img, x0, top + scale, scale);
+            if let Some(cell) = buf.cell_mut((r.x + cx, r.y + cy)) {
+                cell.set_char('▀')
+                    .set_fg(Color::Rgb(t, t, t))
+                    .set_bg(Color::Rgb(b, b, b));
+            }
+        }
+    }
+    for (id, u, v) in points {
+        let cx = (u / scale) as u16;
+        let cy = ((v - FORCE_ROWS as f64) / scale / 2.0) as u16;
+        if cx < r.width && cy < r.height {
+            let at = (r.x + cx, r.y + cy);
+            buf.set_string(
+                at.0,
+                at.1,
+                format!("+{id}"),
+                Style::new().yellow().bold().on_black(),
+            );
+        }
+    }
+}
+
+/// Draws the panel.
+pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
+    let title = match &app.snap.image {
+        Some(i) => format!(
+            "camera G {}×{} · frame {:>7}",
+            i.width, i.height, i.frame_seq
+        ),
+        None => "camera".to_owned(),
+    };
+    let block = super::panel(&title);
+    let inner = block.inner(area);
+    block.render(area, buf);
+    match &app.snap.image {
+        Some(img) => draw_image(img, &[], inner, buf),
+        None => Line::from("no frame yet").dark_gray().render(inner, buf),
+    }
+}

@@ -1,0 +1,101 @@
+//! Who is talking (receiver and device identity, the source), the link's condition,
+//! the recording, and the last message.
+
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+use ratatui::style::{Style, Stylize};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Paragraph, Widget};
+
+use crate::link::LinkState;
+
+use super::App;
+use super::format::{bytes, count};
+
+/// The link state as one coloured word (and why, when it is not streaming).
+fn link_span(state: &LinkState) -> Span<'static> {
+    let text = format!("● {state}");
+    match state {
+        LinkState::Streaming => Span::styled(text, Style::new().green().bold()),
+        LinkState::Connecting | LinkState::Reconnecting { .. } => {
+            Span::styled(text, Style::new().yellow().bold())
+        }
+        LinkState::Lost(_) => Span::styled(text, Style::new().red().bold()),
+        LinkState::Stopped => Span::styled(text, Style::new().dark_gray()),
+    }
+}
+
+/// The two header lines.
+#[must_use]
+pub fn lines(app: &App) -> [Line<'static>; 2] {
+    let s = &app.snap;
+    let identity = match &s.info {
+        Some(i) => format!(
+            "rx {} fw {}.{}.{} · device {}",
+            i.serial, i.firmware[0], i.firmware[1], i.firmware[2], i.device_id
+        ),
+        None => "rx — · device —".to_owned(),
+    };
+    let rec = match (&s.recording, &s.record_error) {
+        (Some(p), _) => Span::styled(
+            format!(
+                "● REC {} {}",
+                p.file_name().map_or_else(
+                    || p.display().to_string(),
+                    |f| f.to_string_lossy().into_owned()
+                ),
+                bytes(s.recorded_bytes)
+            ),
+            Style::new().red().bold(),
+        ),
+        (None, Some(e)) => Span::styled(format!("recording failed: {e}"), Style::new().red()),
+        (None, None) => Span::styled("○ not recording", Style::new().dark_gray()),
+    };
+    let frame = s.last_frame.as_ref().map_or_else(
+        || "frame —".to_owned(),
+        |f| format!("frame {}", count(u64::from(f.header.frame_seq), 7)),
+    );
+    let first = Line::from(vec![
+        Span::raw(identity).bold(),
+        Span::raw("  "),
+        link_span(&s.link_state),
+        Span::raw("  "),
+        rec,
+        Span::raw("  "),
+        Span::raw(frame),
+    ]);
+    let mut second = vec![Span::raw(s.source.clone()).cyan()];
+    if let Some(r) = &app.replay {
+        let (at, total) = r.progress();
+        let state = if r.finished() {
+            "ended"
+        } else if r.paused() {
+            "paused"
+        } else {
+            "playing"
+        };
+        second.push(Span::raw(format!(
+            " [{state} {}/{} ×{:<5}]",
+            count(at, 5).trim_start(),
+            total,
+            r.speed()
+        )));
+    }
+    if let Some(n) = &app.source_note {
+        second.push(Span::raw(format!("  {n}")).yellow());
+    }
+    if let Some(m) = &app.message {
+        second.push(Span::raw(format!("  » {m}")));
+    }
+    [first, Line::from(second)]
+}
+
+/// Draws the header: bordered in the wide layout, two bare lines in the compact one.
+pub fn render(app: &App, area: Rect, buf: &mut Buffer, bordered: bool) {
+    let p = Paragraph::new(lines(app).to_vec());
+    if bordered {
+        p.block(super::panel("kneebench")).render(area, buf);
+    } else {
+        p.render(area, buf);
+    }
+}

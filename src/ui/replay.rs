@@ -1,0 +1,296 @@
+//! A capture played back as if a receiver sent it: a [`Connector`] whose source hands
+//! out the capture's packets paced by each FRAME's `device_time_us`, with pause, step
+//! and speed under the console's control.
+//!
+//! It stands in for a receiver wherever the console needs one without hardware (and,
+//! until the simulator is merged, for the simulator). HOST_TIME packets are left out
+//! (the live path stamps arrival itself); ANNOTATION packets are kept, so a replayed
+//! sweep keeps its ground truth. Damage in the capture is not reproduced: only whole
+//! packets are replayed, so the parser counters start clean.
+
+use std::io;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crate::capture::CaptureReader;
+use crate::link::{Connector, LinkSource};
+use crate::protocol::{FrameHeader, PacketType};
+
+/// The console's handle on a replay: shared with the source.
+#[derive(Debug)]
+pub struct ReplayControl {
+    paused: AtomicBool,
+    steps: AtomicU32,
+    /// playback speed × 1000
+    speed_milli: AtomicU32,
+    /// frames handed out so far (this pass)
+    position: AtomicU64,
+    /// frames in the capture
+    total: AtomicU64,
+    finished: AtomicBool,
+    looping: bool,
+}
+
+impl ReplayControl {
+    fn new(looping: bool) -> Self {
+        Self {
+            paused: AtomicBool::new(false),
+            steps: AtomicU32::new(0),
+            speed_milli: AtomicU32::new(1000),
+            position: AtomicU64::new(0),
+            total: AtomicU64::new(0),
+            finished: AtomicBool::new(false),
+            looping,
+        }
+    }
+
+    /// Whether playback is paused.
+    #[must_use]
+    pub fn paused(&self) -> bool {
+        self.paused.load(Ordering::SeqCst)
+    }
+
+    /// Pauses or resumes.
+    pub fn set_paused(&self, paused: bool) {
+        self.paused.store(paused, Ordering::SeqCst);
+    }
+
+    /// While paused, lets one more frame through.
+    pub fn step(&self) {
+        self.steps.fetch_add(1, Ordering::SeqCst);
+    }
+
+    /// Playback speed (1 = real time).
+    #[must_use]
+    pub fn speed(&self) -> f64 {
+        f64::from(self.speed_milli.load(Ordering::SeqCst)) / 1000.0
+    }
+
+    /// Sets the speed, clamped to 1/8 … 64.
+    pub fn set_speed(&self, speed: f64) {
+        let s = (speed.clamp(0.125, 64.0) * 1000.0).round() as u32;
+        self.speed_milli.store(s, Ordering::SeqCst);
+    }
+
+    /// Frames handed out and frames in the capture.
+    #[must_use]
+    pub fn progress(&self) -> (u64, u64) {
+        (
+            self.position.load(Ordering::SeqCst),
+            self.total.load(Ordering::SeqCst),
+        )
+    }
+
+    /// Whether the capture has been played to its end (never, when looping).
+    #[must_use]
+    pub fn finished(&self) -> bool {
+        self.finished.load(Ordering::SeqCst)
+    }
+
+    /// Whether it starts over at the end.
+    #[must_use]
+    pub fn looping(&self) -> bool {
+        self.looping
+    }
+}
+
+/// One FRAME with the packets that came before it.
+#[derive(Debug)]
+struct Chunk {
+    device_time_us: Option<u64>,
+    bytes: Vec<u8>,
+}
+
+/// Replays a capture file; see the module documentation.
+#[derive(Debug, Clone)]
+pub struct ReplayConnector {
+    path: PathBuf,
+    control: Arc<ReplayControl>,
+    chunks: Arc<Mutex<Option<Arc<Vec<Chunk>>>>>,
+}
+
+impl ReplayConnector {
+    /// A replay of `path`, starting over at its end when `looping`.
+    #[must_use]
+    pub fn new(path: &Path, looping: bool) -> Self {
+        Self {
+            path: path.to_owned(),
+            control: Arc::new(ReplayControl::new(looping)),
+            chunks: Arc::new(Mutex::new(None)),
+        }
+    }
+
+    /// The handle to pause, step and change speed.
+    #[must_use]
+    pub fn control(&self) -> Arc<ReplayControl> {
+        self.control.clone()
+    }
+
+    fn load(&self) -> io::Result<Arc<Vec<Chunk>>> {
+        let mut slot = self
+            .chunks
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(c) = slot.as_ref() {
+            return Ok(c.clone());
+        }
+        let mut chunks = Vec::new();
+        let mut pending = Vec::new();
+        CaptureReader::open(&self.path)
+            .map_err(io::Error::other)?
+            .for_each(|p| match p.packet_type {
+                PacketType::HostTime => {}
+                PacketType::Frame => {
+                    pending.extend_from_slice(p.bytes);
+                    let t = FrameHeader::decode(p.payload)
+                        .ok()
+                        .map(|h| h.device_time_us);
+                    chunks.push(Chunk {
+                        device_time_us: t,
+                        bytes: std::mem::take(&mut pending),
+                    });
+                }
+                _ => pending.extend_from_slice(p.bytes),
+            })
+            .map_err(io::Error::other)?;
+        if !pending.is_empty() {
+            chunks.push(Chunk {
+                device_time_us: None,
+                bytes: pending,
+            });
+        }
+        let frames = chunks.iter().filter(|c| c.device_time_us.is_some()).count();
+        if frames == 0 {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!("capture {:?} holds no frame", self.path),
+            ));
+        }
+        self.control.total.store(frames as u64, Ordering::SeqCst);
+        let chunks = Arc::new(chunks);
+        *slot = Some(chunks.clone());
+        Ok(chunks)
+    }
+}
+
+impl Connector for ReplayConnector {
+    fn describe(&self) -> String {
+        format!("replay {}", self.path.display())
+    }
+
+    fn connect(&mut self) -> io::Result<Box<dyn LinkSource>> {
+        let chunks = self.load()?;
+        Ok(Box::new(ReplaySource {
+            name: self.describe(),
+            chunks,
+            control: self.control.clone(),
+            next: 0,
+            out: Vec::new(),
+            out_pos: 0,
+            anchor: None,
+            prev_t: None,
+        }))
+    }
+}
+
+struct ReplaySource {
+    name: String,
+    chunks: Arc<Vec<Chunk>>,
+    control: Arc<ReplayControl>,
+    next: usize,
+    out: Vec<u8>,
+    out_pos: usize,
+    /// wall clock, device clock and speed that pace the next frame
+    anchor: Option<(Instant, u64, u32)>,
+    /// device time of the last frame handed out
+    prev_t: Option<u64>,
+}
+
+/// Longest gap in device time played as it is; a longer one (a device restart, a
+/// pause in the recording) is played as no gap.
+const MAX_GAP_US: u64 = 2_000_000;
+
+impl ReplaySource {
+    /// Whether the next chunk may go now; otherwise how long to wait.
+    fn due(&mut self, c: &Chunk) -> Result<(), Duration> {
+        let ctl = &self.control;
+        if ctl.paused() {
+            // stepping releases one frame at a time, at once
+            if c.device_time_us.is_none() {
+                return Ok(());
+            }
+            return match ctl
+                .steps
+                .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |s| s.checked_sub(1))
+            {
+                Ok(_) => {
+                    self.anchor = None;
+                    Ok(())
+                }
+                Err(_) => Err(Duration::from_millis(20)),
+            };
+        }
+        let Some(t) = c.device_time_us else {
+            return Ok(());
+        };
+        let speed = ctl.speed_milli.load(Ordering::SeqCst);
+        let now = Instant::now();
+        let (wall, dev, s) = *self.anchor.get_or_insert((now, t, speed));
+        let jumped = self.prev_t.is_some_and(|p| t < p || t - p > MAX_GAP_US);
+        if s != speed || t < dev || jumped {
+            self.anchor = Some((now, t, speed));
+            return Ok(());
+        }
+        let wait = Duration::from_micros((t - dev) * 1000 / u64::from(speed.max(1)));
+        let at = wall + wait;
+        if at <= now { Ok(()) } else { Err(at - now) }
+    }
+}
+
+impl LinkSource for ReplaySource {
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        if self.out_pos >= self.out.len() {
+            if self.next >= self.chunks.len() {
+                if self.control.looping {
+                    self.next = 0;
+                    self.anchor = None;
+                    self.prev_t = None;
+                    self.control.position.store(0, Ordering::SeqCst);
+                } else {
+                    self.control.finished.store(true, Ordering::SeqCst);
+                    std::thread::sleep(Duration::from_millis(50));
+                    return Ok(0);
+                }
+            }
+            let chunks = self.chunks.clone();
+            let c = &chunks[self.next];
+            if let Err(wait) = self.due(c) {
+                std::thread::sleep(wait.min(Duration::from_millis(50)));
+                return Ok(0);
+            }
+            self.out.clear();
+            self.out.extend_from_slice(&c.bytes);
+            self.out_pos = 0;
+            self.next += 1;
+            if c.device_time_us.is_some() {
+                self.prev_t = c.device_time_us;
+                self.control.position.fetch_add(1, Ordering::SeqCst);
+            }
+        }
+        let n = buf.len().min(self.out.len() - self.out_pos);
+        buf[..n].copy_from_slice(&self.out[self.out_pos..self.out_pos + n]);
+        self.out_pos += n;
+        Ok(n)
+    }
+
+    fn send(&mut self, _bytes: &[u8]) -> io::Result<()> {
+        // START_STREAM, STOP_STREAM and GET_INFO mean nothing to a file
+        Ok(())
+    }
+}
