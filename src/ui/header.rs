@@ -51,18 +51,12 @@ pub fn lines(app: &App) -> [Line<'static>; 2] {
         (None, Some(e)) => Span::styled(format!("recording failed: {e}"), Style::new().red()),
         (None, None) => Span::styled("○ not recording", Style::new().dark_gray()),
     };
-    let frame = s.last_frame.as_ref().map_or_else(
-        || "frame —".to_owned(),
-        |f| format!("frame {}", count(u64::from(f.header.frame_seq), 7)),
-    );
     let first = Line::from(vec![
         Span::raw(identity).bold(),
         Span::raw("  "),
         link_span(&s.link_state),
         Span::raw("  "),
         rec,
-        Span::raw("  "),
-        Span::raw(frame),
     ]);
     let mut second = vec![Span::raw(s.source.clone()).cyan()];
     if let Some(r) = &app.replay {

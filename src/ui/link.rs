@@ -49,7 +49,7 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
             count(app.frames_skipped, 5)
         )),
         Line::from(format!(
-            "missing samples {}  lost rows {}",
+            "missing smp {}  lost rows {}",
             count(l.missing_samples, 6),
             count(l.lost_rows, 6)
         )),

@@ -35,6 +35,9 @@ pub fn keys(app: &App, area: Rect, buf: &mut Buffer) {
         Mode::Form => " Tab field · Enter annotate · Esc cancel",
         Mode::ConfirmQuit => " y quit · any other key stays",
         Mode::Help => " any key closes the help",
+        Mode::Normal if area.width < 120 => {
+            " ? help · q quit · r rec · space pause · s start · k skip · u redo · Tab view"
+        }
         Mode::Normal => {
             " ? help · q quit · r rec · space pause · . step · +/- speed · s start · k skip · u redo · a annotate · m moving · Tab view"
         }

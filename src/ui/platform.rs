@@ -100,15 +100,24 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     let next = match sw.next {
         Some(i) => {
             let (p, y, t) = sw.plan[i];
-            Line::from(vec![
-                Span::raw(format!("next #{:<4}", i + 1)),
-                Span::raw(format!(
+            let dial = if inner.width >= 50 {
+                format!(
                     "pitch {} deg yaw {} deg tx {} mm",
                     signed(Some(p), 4, 0),
                     signed(Some(y), 4, 0),
                     signed(Some(t), 4, 0)
-                ))
-                .bold(),
+                )
+            } else {
+                format!(
+                    "p {} y {} deg tx {} mm",
+                    signed(Some(p), 3, 0),
+                    signed(Some(y), 3, 0),
+                    signed(Some(t), 3, 0)
+                )
+            };
+            Line::from(vec![
+                Span::raw(format!("next #{:<4}", i + 1)),
+                Span::raw(dial).bold(),
             ])
         }
         None => Line::from("next —  every setting of the plan is taken".to_owned()),
@@ -137,7 +146,7 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
                 )),
             ])
         }
-        None => Line::from("capture idle: s to start the next setting".dark_gray()),
+        None => Line::from("capture idle (s starts the next)".dark_gray()),
     };
     let [top, form, rest] = Layout::vertical([
         Constraint::Length(if inner.height >= 16 { 3 } else { 2 }),

@@ -46,11 +46,11 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     block.render(area, buf);
     let frame = app.snap.last_frame.as_ref();
     let pose = frame.and_then(|f| f.pose());
-    let status = match frame.map(|f| &f.outcome) {
-        None => Span::raw("waiting for a frame").dark_gray(),
-        Some(PoseOutcome::Pose(_)) => Span::raw("ok").green().bold(),
-        Some(PoseOutcome::NoPose(why)) => Span::raw(format!("no_pose: {why}")).yellow(),
-        Some(PoseOutcome::BadFrame(why)) => Span::raw(format!("bad_frame: {why}")).red(),
+    let (status, why) = match frame.map(|f| &f.outcome) {
+        None => (Span::raw("waiting ").dark_gray(), None),
+        Some(PoseOutcome::Pose(_)) => (Span::raw("ok      ").green().bold(), None),
+        Some(PoseOutcome::NoPose(why)) => (Span::raw("no_pose ").yellow(), Some(why.clone())),
+        Some(PoseOutcome::BadFrame(why)) => (Span::raw("bad_frame").red(), Some(why.clone())),
     };
     let pairs = pose.map_or_else(
         || "—".to_owned(),
@@ -62,13 +62,13 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
                 .join("-")
         },
     );
-    let mut lines = vec![
-        Line::from(vec![Span::raw("status "), status]),
-        Line::from(format!(
-            "pairs {pairs:<9} rms {} px",
+    let mut lines = vec![Line::from(vec![
+        status,
+        Span::raw(format!(
+            " pairs {pairs:<9} rms {} px",
             fixed(pose.and_then(|p| p.rms_px), 5, 2)
         )),
-    ];
+    ])];
     let values: [Option<f64>; 6] = match pose {
         Some(p) => [
             Some(p.pitch_deg),
@@ -88,6 +88,9 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
             Span::raw(format!(" ±{} {unit}", fixed(sigma, 4, 2))),
         ]));
     }
+    if let Some(w) = why {
+        lines.push(Line::from(w).yellow());
+    }
     if let Some(f) = frame {
         lines.push(Line::from(
             format!(
@@ -102,7 +105,7 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     if inner.width > HISTORY_AT + 4 {
         let w = inner.width - HISTORY_AT - 1;
         for (i, h) in app.pose_history.iter().enumerate() {
-            let y = inner.y + 2 + i as u16;
+            let y = inner.y + 1 + i as u16;
             if y >= inner.bottom() || h.is_empty() {
                 continue;
             }

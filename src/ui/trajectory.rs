@@ -15,7 +15,6 @@ use ratatui::widgets::canvas::{Canvas, Points};
 use ratatui::widgets::{Block, Borders, Widget};
 
 use super::App;
-use super::format::signed;
 
 /// Bounds of one coordinate with a margin, at least `min_span` mm wide.
 fn bounds(v: impl Iterator<Item = f64>, min_span: f64) -> [f64; 2] {
@@ -31,6 +30,7 @@ fn bounds(v: impl Iterator<Item = f64>, min_span: f64) -> [f64; 2] {
 }
 
 fn view(points: &VecDeque<[f64; 3]>, a: usize, b: usize, name: &str, area: Rect, buf: &mut Buffer) {
+    let [area, scale] = Layout::vertical([Constraint::Min(2), Constraint::Length(1)]).areas(area);
     let xs = bounds(points.iter().map(|p| p[a]), 10.0);
     let ys = bounds(points.iter().map(|p| p[b]), 10.0);
     let coords: Vec<(f64, f64)> = points.iter().map(|p| (p[a], p[b])).collect();
@@ -40,15 +40,7 @@ fn view(points: &VecDeque<[f64; 3]>, a: usize, b: usize, name: &str, area: Rect,
         .block(
             Block::new()
                 .borders(Borders::TOP)
-                .title(format!(
-                    "{name} {}∈[{},{}] {}∈[{},{}] mm",
-                    axes[a],
-                    signed(Some(xs[0]), 4, 0).trim(),
-                    signed(Some(xs[1]), 4, 0).trim(),
-                    axes[b],
-                    signed(Some(ys[0]), 4, 0).trim(),
-                    signed(Some(ys[1]), 4, 0).trim()
-                ))
+                .title(format!("{name} {}→ {}↑", axes[a], axes[b]))
                 .dark_gray(),
         )
         .marker(Marker::Braille)
@@ -67,6 +59,18 @@ fn view(points: &VecDeque<[f64; 3]>, a: usize, b: usize, name: &str, area: Rect,
             }
         })
         .render(area, buf);
+    let r = |v: f64| format!("{v:.0}");
+    Line::from(format!(
+        "{} {}…{} {} {}…{} mm",
+        axes[a],
+        r(xs[0]),
+        r(xs[1]),
+        axes[b],
+        r(ys[0]),
+        r(ys[1])
+    ))
+    .dark_gray()
+    .render(scale, buf);
 }
 
 /// Draws the panel.
@@ -83,7 +87,7 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
         Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(views);
     view(&app.trajectory, 1, 2, "YOZ", yoz, buf);
     view(&app.trajectory, 0, 1, "XOY", xoy, buf);
-    Line::from("verdict — (symmetry / smoothness: no trajectory stage in this build)")
+    Line::from("verdict —  (no trajectory stage yet)")
         .dark_gray()
         .render(verdict, buf);
 }
