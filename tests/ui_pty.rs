@@ -1,0 +1,176 @@
+//! The real binary under a pseudo-terminal: `kneebench` with no command, no receiver
+//! and a capture in `captures/` starts the dashboard on that capture (the simulator's
+//! stand-in until it is merged), shows frames, and leaves cleanly — terminal restored —
+//! on `q` and on SIGTERM.
+
+mod ui_support;
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::num::NonZero;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serialport::{SerialPort, TTYPort};
+
+/// Leaves the alternate screen: the terminal was restored.
+const LEAVE_ALT_SCREEN: &str = "\x1b[?1049l";
+
+struct Session {
+    child: Child,
+    master: TTYPort,
+    output: Arc<Mutex<(Vec<u8>, vt100::Parser)>>,
+    _dir: tempfile::TempDir,
+}
+
+impl Session {
+    fn start(cols: u16, rows: u16) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("captures")).unwrap();
+        ui_support::write_capture(&dir.path().join("captures/demo.kcap"), 200);
+        let (master, slave) = TTYPort::pair().expect("pseudo-terminal");
+        let slave_path = slave.name().unwrap();
+        let st = Command::new("stty")
+            .args([
+                "-F",
+                &slave_path,
+                "cols",
+                &cols.to_string(),
+                "rows",
+                &rows.to_string(),
+            ])
+            .status()
+            .unwrap();
+        assert!(st.success(), "stty sets the window size");
+        let open = || {
+            File::options()
+                .read(true)
+                .write(true)
+                .open(&slave_path)
+                .unwrap()
+        };
+        let child = Command::new(env!("CARGO_BIN_EXE_kneebench"))
+            .current_dir(dir.path())
+            .env_remove("KNEEBENCH_PORT")
+            .env_remove("KNEEBENCH_USB")
+            .env("KNEEBENCH_TRACE", dir.path().join("console.log"))
+            .env("TERM", "xterm-256color")
+            .stdin(Stdio::from(open()))
+            .stdout(Stdio::from(open()))
+            .stderr(Stdio::from(open()))
+            .spawn()
+            .unwrap();
+        drop(slave);
+        let output = Arc::new(Mutex::new((
+            Vec::new(),
+            vt100::Parser::new(NonZero::new(rows).unwrap(), NonZero::new(cols).unwrap(), 0),
+        )));
+        let mut reader = master.try_clone_native().unwrap();
+        reader.set_timeout(Duration::from_millis(50)).unwrap();
+        let out = output.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 8192];
+            loop {
+                match reader.read(&mut buf) {
+                    Ok(0) => return,
+                    Ok(n) => {
+                        let mut o = out.lock().unwrap();
+                        o.0.extend_from_slice(&buf[..n]);
+                        o.1.process(&buf[..n]);
+                    }
+                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                    Err(_) => return,
+                }
+            }
+        });
+        Self {
+            child,
+            master,
+            output,
+            _dir: dir,
+        }
+    }
+
+    /// Everything the console wrote, escapes included.
+    fn text(&self) -> String {
+        String::from_utf8_lossy(&self.output.lock().unwrap().0).into_owned()
+    }
+
+    /// What the screen shows now.
+    fn screen(&self) -> String {
+        self.output.lock().unwrap().1.screen().contents()
+    }
+
+    /// The number after `frame` in the pose panel.
+    fn frame_shown(&self) -> Option<u64> {
+        let s = self.screen();
+        let at = s.find("frame ")?;
+        s[at + 6..].split_whitespace().next()?.parse().ok()
+    }
+
+    fn wait_for(&self, needle: &str) {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while !self.screen().contains(needle) {
+            assert!(
+                Instant::now() < deadline,
+                "{needle:?} never appeared; screen:\n{}",
+                self.screen()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn wait_exit(&mut self) -> std::process::ExitStatus {
+        let deadline = Instant::now() + Duration::from_secs(15);
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("the console did not exit; screen:\n{}", self.screen());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+#[test]
+fn starts_shows_frames_and_quits_on_q() {
+    let mut s = Session::start(160, 48);
+    s.wait_for("replaying captures/demo.kcap");
+    s.wait_for("KBRX-TEST");
+    s.wait_for("camera G 240×240");
+    s.wait_for("no_pose");
+    // frames keep coming: the pose panel's frame number moves on
+    let first = s.frame_shown().expect("a frame number on screen");
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while s.frame_shown() == Some(first) {
+        assert!(Instant::now() < deadline, "frame {first} stays on screen");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    s.master.write_all(b"q").unwrap();
+    let status = s.wait_exit();
+    assert!(status.success(), "{status:?}");
+    std::thread::sleep(Duration::from_millis(100));
+    let text = s.text();
+    assert!(text.contains(LEAVE_ALT_SCREEN), "terminal restored");
+}
+
+#[test]
+fn compact_and_sigterm() {
+    let mut s = Session::start(80, 24);
+    s.wait_for("KBRX-TEST");
+    s.wait_for("forces 0–45 N");
+    let pid = s.child.id().to_string();
+    let st = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(st.success());
+    let status = s.wait_exit();
+    assert!(
+        status.success(),
+        "SIGTERM ends the console cleanly: {status:?}"
+    );
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(s.text().contains(LEAVE_ALT_SCREEN), "terminal restored");
+}

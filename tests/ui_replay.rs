@@ -1,0 +1,201 @@
+//! The console driven by a replay through the real live path: step by step, the
+//! numbers on screen are those of the `frames.csv` row of the frame shown.
+
+mod ui_support;
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use kneebench::live::{Live, LiveOptions, Snapshot};
+use kneebench::profile::Profile;
+use kneebench::ui::{self, App, ReplayConnector};
+use ratatui::Terminal;
+use ratatui::backend::TestBackend;
+use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyModifiers};
+
+const FRAMES: u32 = 24;
+
+fn rows(csv_path: &Path) -> Vec<HashMap<String, String>> {
+    let mut r = csv::Reader::from_path(csv_path).unwrap();
+    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            head.iter()
+                .cloned()
+                .zip(rec.iter().map(str::to_owned))
+                .collect()
+        })
+        .collect()
+}
+
+fn wait_for(live: &Live, frames: u64) -> Arc<Snapshot> {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let s = live.snapshot();
+        if s.frames >= frames {
+            return s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "frame {frames} never came ({} so far)",
+            s.frames
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn screen_lines(app: &App) -> Vec<String> {
+    let mut t = Terminal::new(TestBackend::new(160, 48)).unwrap();
+    t.draw(|f| ui::draw(f, app)).unwrap();
+    let buf = t.backend().buffer().clone();
+    (0..buf.area.height)
+        .map(|y| {
+            (0..buf.area.width)
+                .map(|x| buf[(x, y)].symbol().to_owned())
+                .collect()
+        })
+        .collect()
+}
+
+fn num(row: &HashMap<String, String>, col: &str) -> f64 {
+    row[col]
+        .parse()
+        .unwrap_or_else(|_| panic!("{col} = {:?}", row[col]))
+}
+
+/// Every number of the force and pose panels against the row.
+fn check_screen(app: &App, row: &HashMap<String, String>) {
+    let lines = screen_lines(app);
+    let text = lines.join("\n");
+    let find = |needle: &str| {
+        assert!(text.contains(needle), "{needle:?} not on screen:\n{text}");
+    };
+    let profile = &app.profile;
+    for ch in 0..6 {
+        let label = ui::forces::channel_label(profile, ch);
+        let line = lines
+            .iter()
+            .find(|l| l.contains(&label))
+            .unwrap_or_else(|| panic!("no bar {label}"));
+        let v = num(row, &format!("f{ch}_n"));
+        assert!(
+            line.contains(&format!("{v:>5.1} N")),
+            "{label}: {v} not in {line:?}"
+        );
+    }
+    find(&format!(
+        "medial {:>6.1} N  lateral {:>6.1} N",
+        num(row, "medial_n"),
+        num(row, "lateral_n")
+    ));
+    find(&format!("imbalance {:>+6.1} N", num(row, "imbalance_n")));
+    find(&format!("frame {:>7}", row["frame_seq"]));
+    let t = num(row, "device_time_us") * 1e-6;
+    find(&format!("t {t:>9.3} s"));
+    find(&row["status"]);
+}
+
+fn key(c: char) -> Event {
+    Event::Key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE))
+}
+
+#[test]
+fn the_screen_shows_the_rows_of_frames_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("bench.kcap");
+    ui_support::write_capture(&cap, FRAMES);
+    let log = dir.path().join("log");
+    let replay = ReplayConnector::new(&cap, false);
+    let control = replay.control();
+    control.set_paused(true);
+    let mut options = LiveOptions::new(Profile::reference());
+    options.log_dir = Some(log.clone());
+    options.silence_timeout = Duration::from_secs(3600);
+    let live = Live::start(Box::new(replay), options).unwrap();
+    let mut app = App::new(Profile::reference(), live.snapshot(), 100);
+    app.replay = Some(control.clone());
+
+    // step through the first frames one at a time
+    for k in 0..6u64 {
+        app.on_event(&key('.'));
+        let snap = wait_for(&live, k + 1);
+        std::thread::sleep(Duration::from_millis(150));
+        assert_eq!(
+            live.snapshot().frames,
+            k + 1,
+            "a step lets one frame through"
+        );
+        app.on_snapshot(snap);
+        let all = rows(&log.join("frames.csv"));
+        assert_eq!(all.len() as u64, k + 1);
+        check_screen(&app, &all[k as usize]);
+    }
+    assert_eq!(
+        app.pose_history[0].len(),
+        0,
+        "no pose stage: no pose history"
+    );
+    assert_eq!(app.rssi_history.len(), 6);
+
+    // then the rest at speed
+    app.on_event(&key(' '));
+    assert!(!control.paused());
+    for _ in 0..6 {
+        app.on_event(&key('+'));
+    }
+    assert!((control.speed() - 64.0).abs() < 1e-9);
+    let snap = wait_for(&live, u64::from(FRAMES));
+    app.on_snapshot(snap);
+    let all = rows(&log.join("frames.csv"));
+    assert_eq!(all.len(), FRAMES as usize);
+    check_screen(&app, all.last().unwrap());
+    let text = screen_lines(&app).join("\n");
+    // the annotation before frame 2 holds for the rest: all under the setting, no pose
+    let under = all.iter().filter(|r| !r["gt_label"].is_empty()).count();
+    assert_eq!(under, FRAMES as usize - 2);
+    assert!(
+        text.contains(&format!(
+            "no pose {under:>6} of {under} frames under settings"
+        )),
+        "{text}"
+    );
+    assert!(text.contains("rx KBRX-TEST fw 1.2.3 · device 42"), "{text}");
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while !control.finished() {
+        assert!(Instant::now() < deadline, "the replay ends");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(control.progress(), (u64::from(FRAMES), u64::from(FRAMES)));
+    let last = live.stop().unwrap();
+    assert_eq!(last.frames, u64::from(FRAMES));
+}
+
+#[test]
+fn replay_paces_by_device_time() {
+    // 24 frames 125 ms apart at 4× take about 24 × 31 ms: well over 0.4 s, well under 3 s
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("paced.kcap");
+    ui_support::write_capture(&cap, FRAMES);
+    let replay = ReplayConnector::new(&cap, false);
+    let control = replay.control();
+    control.set_speed(4.0);
+    let mut options = LiveOptions::new(Profile::reference());
+    options.silence_timeout = Duration::from_secs(3600);
+    let start = Instant::now();
+    let live = Live::start(Box::new(replay), options).unwrap();
+    wait_for(&live, u64::from(FRAMES));
+    let took = start.elapsed().as_secs_f64();
+    let expected = f64::from(FRAMES - 1) * 0.125 / 4.0;
+    assert!(
+        took >= expected * 0.9,
+        "{took} s for {expected} s of device time at 4×"
+    );
+    assert!(
+        took < expected + 3.0,
+        "{took} s for {expected} s of device time at 4×"
+    );
+    live.stop().unwrap();
+}
