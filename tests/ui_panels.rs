@@ -148,10 +148,10 @@ fn whole_screen() {
 
 #[test]
 fn nothing_to_show() {
-    let snap = Arc::new(ui::run::idle_snapshot("no receiver and no simulator"));
+    let snap = Arc::new(ui::run::idle_snapshot("no source"));
     let mut app = App::new(Profile::reference(), snap, 100);
     app.source_note =
-        Some("no receiver found, no simulator in this build, no capture in captures".into());
+        Some("no receiver, no simulator in this build, no capture in captures".into());
     insta::assert_snapshot!("screen_80x24_idle", screen(&app, 80, 24));
     insta::assert_snapshot!("screen_160x48_idle", screen(&app, 160, 48));
 }

@@ -21,7 +21,7 @@ struct Session {
     child: Child,
     master: TTYPort,
     output: Arc<Mutex<(Vec<u8>, vt100::Parser)>>,
-    _dir: tempfile::TempDir,
+    dir: tempfile::TempDir,
 }
 
 impl Session {
@@ -88,7 +88,7 @@ impl Session {
             child,
             master,
             output,
-            _dir: dir,
+            dir,
         }
     }
 
@@ -139,7 +139,8 @@ impl Session {
 #[test]
 fn starts_shows_frames_and_quits_on_q() {
     let mut s = Session::start(160, 48);
-    s.wait_for("replaying captures/demo.kcap");
+    s.wait_for("replay captures/demo.kcap");
+    s.wait_for("no receiver found, no simulator in this build");
     s.wait_for("KBRX-TEST");
     s.wait_for("camera G 240×240");
     s.wait_for("no_pose");
@@ -150,12 +151,54 @@ fn starts_shows_frames_and_quits_on_q() {
         assert!(Instant::now() < deadline, "frame {first} stays on screen");
         std::thread::sleep(Duration::from_millis(20));
     }
+    // record, and annotate the first setting of the plan into the recording
+    s.master.write_all(b"r").unwrap();
+    s.wait_for("● REC kneebench-");
+    s.master.write_all(b"s").unwrap();
+    s.wait_for("Enter annotate");
+    s.master.write_all(b"\r").unwrap();
+    s.wait_for("capturing p0 y-15 t-15");
+    // frames are counted under the setting once the annotation is in the stream
+    s.wait_for("/100 frames p0 y-15 t-15");
     s.master.write_all(b"q").unwrap();
+    s.wait_for("quit? y = yes");
+    s.master.write_all(b"y").unwrap();
     let status = s.wait_exit();
     assert!(status.success(), "{status:?}");
     std::thread::sleep(Duration::from_millis(100));
     let text = s.text();
     assert!(text.contains(LEAVE_ALT_SCREEN), "terminal restored");
+    // the recording holds frames and the setting
+    let rec = std::fs::read_dir(s.dir.path().join("captures"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("kneebench-")
+        })
+        .expect("a new capture");
+    let (mut frames, mut settings) = (0, 0);
+    kneebench::capture::CaptureReader::open(&rec)
+        .unwrap()
+        .for_each(|p| match p.packet_type {
+            kneebench::protocol::PacketType::Frame => frames += 1,
+            kneebench::protocol::PacketType::Annotation => {
+                if let Ok(kneebench::protocol::Annotation::Setting(st)) =
+                    kneebench::protocol::Annotation::decode(p.payload)
+                {
+                    // the replayed capture's own annotation may be in there too
+                    if st.label.as_deref() == Some("p0 y-15 t-15") {
+                        settings += 1;
+                    }
+                }
+            }
+            _ => {}
+        })
+        .unwrap();
+    assert!(frames > 0, "frames recorded");
+    assert_eq!(settings, 1, "the setting is in the recording");
 }
 
 #[test]

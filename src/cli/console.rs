@@ -111,16 +111,14 @@ pub fn run(args: &ConsoleArgs) -> anyhow::Result<ExitCode> {
                     note = Some("no receiver found: running the built-in simulator".to_owned());
                     Some(sim)
                 } else if let Some(cap) = first_capture(&args.captures) {
-                    note = Some(format!(
-                        "no receiver found, no simulator in this build: replaying {}",
-                        cap.display()
-                    ));
+                    // the source line names the capture
+                    note = Some("no receiver found, no simulator in this build".to_owned());
                     let c = ReplayConnector::new(&cap, true);
                     replay = Some(c.control());
                     Some(Box::new(c))
                 } else {
                     note = Some(format!(
-                        "no receiver found, no simulator in this build, no capture in {}",
+                        "no receiver, no simulator in this build, no capture in {}",
                         args.captures.display()
                     ));
                     None

@@ -17,10 +17,7 @@ pub const KEYS: [(&str, &str); 14] = [
     ("space", "pause / resume a replay"),
     (".", "step a replay by one frame"),
     ("+ / -", "replay faster / slower"),
-    (
-        "s",
-        "start the next setting: type the scales' readings, Enter",
-    ),
+    ("s", "start the next setting: enter the scale readings"),
     ("k", "skip the setting"),
     ("u", "redo the last setting taken or skipped"),
     ("a", "annotate a setting off the plan"),

@@ -137,10 +137,9 @@ pub fn run(options: ConsoleOptions) -> Result<()> {
         }
         None => None,
     };
-    let snap = live.as_ref().map_or_else(
-        || Arc::new(idle_snapshot("no receiver and no simulator")),
-        Live::snapshot,
-    );
+    let snap = live
+        .as_ref()
+        .map_or_else(|| Arc::new(idle_snapshot("no source")), Live::snapshot);
     let mut app = App::new(profile, snap, frames_per_setting);
     app.source_note = source_note;
     app.replay = replay;
