@@ -58,6 +58,9 @@ fn forces_panel() {
             panel(w, h, |a, b| ui::forces::render(&app, a, b))
         );
     }
+    // with the styles: the band colours and the medial / lateral bar colours are reviewed
+    let styled = panel(40, 13, |a, b| ui::forces::render(&app, a, b));
+    insta::assert_snapshot!("forces_compact_styles", format!("{:?}", styled.buffer()));
 }
 
 #[test]

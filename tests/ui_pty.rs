@@ -198,6 +198,11 @@ fn starts_shows_frames_and_quits_on_q() {
         })
         .unwrap();
     assert!(frames > 0, "frames recorded");
+    // tracing went to the file, never to the screen
+    let trace = std::fs::read_to_string(s.dir.path().join("console.log")).unwrap();
+    assert!(trace.contains("console starting"), "{trace}");
+    assert!(trace.contains("annotate"), "{trace}");
+    assert!(!s.screen().contains("console starting"));
     assert_eq!(settings, 1, "the setting is in the recording");
 }
 
@@ -207,7 +212,11 @@ fn compact_and_sigterm() {
     s.wait_for("KBRX-TEST");
     s.wait_for("forces 0–45 N");
     let pid = s.child.id().to_string();
-    let st = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    // the shell's own kill: no procps needed
+    let st = Command::new("sh")
+        .args(["-c", &format!("kill -TERM {pid}")])
+        .status()
+        .unwrap();
     assert!(st.success());
     let status = s.wait_exit();
     assert!(

@@ -28,8 +28,9 @@ pub struct ConsoleArgs {
     /// Where `r` writes new captures.
     #[arg(long, env = "KNEEBENCH_CAPTURES", default_value = "captures")]
     pub captures: PathBuf,
-    /// Replay a capture at its own pace instead of a receiver (space pauses, . steps).
-    #[arg(long, conflicts_with_all = ["port", "usb"])]
+    /// Replay a capture at its own pace instead of a receiver (space pauses, . steps);
+    /// wins over --port and --usb (which may come from the environment).
+    #[arg(long)]
     pub replay: Option<PathBuf>,
     /// Start the replay over at its end.
     #[arg(long = "loop", requires = "replay")]

@@ -53,6 +53,32 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
             count(l.missing_samples, 6),
             count(l.lost_rows, 6)
         )),
+        // the rest only where the panel has the rows (the wide layout)
+        Line::from(format!(
+            "frames {}  link lost {}×",
+            count(l.frames, 9),
+            count(u64::from(app.snap.losses), 4)
+        )),
+        Line::from(format!(
+            "force blocks rejected {}  garbage {} B",
+            count(l.force_blocks_rejected, 5),
+            count(l.parse.garbage_bytes, 8)
+        )),
+        Line::from(format!(
+            "receiver battery {} %  carrier {} kHz",
+            status.map_or_else(
+                || format!("{:>3}", "—"),
+                |s| count(u64::from(s.battery_pct), 3)
+            ),
+            status.map_or_else(
+                || format!("{:>7}", "—"),
+                |s| count(u64::from(s.carrier_khz), 7)
+            ),
+        )),
+        Line::from(format!(
+            "mean device rate {} fps over the run",
+            fixed(l.mean_device_fps(), 6, 2)
+        )),
     ];
     Paragraph::new(lines).render(inner, buf);
     // the RSSI sparkline after its number, on the second line

@@ -116,7 +116,12 @@ impl Widget for &App {
             link::render(self, l, buf);
             forces::render(self, f, buf);
             let [p, rest] =
-                Layout::vertical([Constraint::Length(9), Constraint::Min(4)]).areas(right);
+                // taller than 24 rows: the pose panel gets its reason and frame lines
+                Layout::vertical([
+                    Constraint::Length(9 + middle.height.saturating_sub(21).min(2)),
+                    Constraint::Min(4),
+                ])
+                .areas(right);
             pose::render(self, p, buf);
             match self.compact_view {
                 CompactView::Platform => platform::render(self, rest, buf),
