@@ -96,3 +96,35 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
         None => Line::from("no frame yet").dark_gray().render(inner, buf),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn half_blocks_keep_the_image_and_points_land_on_their_pixels() {
+        // 240², black with the right half white below the force rows
+        let (w, h) = (240usize, 240usize);
+        let green = (0..w * h)
+            .map(|i| if i % w >= 120 { 255 } else { 0 })
+            .collect();
+        let img = FrameImage {
+            frame_seq: 1,
+            width: w,
+            height: h,
+            green,
+        };
+        let area = Rect::new(0, 0, 60, 30);
+        let mut buf = Buffer::empty(area);
+        // 4 px a cell column, 8 image rows a cell row: (200, 4 + 8·10) is cell (50, 10)
+        draw_image(&img, &[("3L".into(), 200.0, 84.0)], area, &mut buf);
+        assert_eq!(buf[(0, 0)].fg, Color::Rgb(0, 0, 0));
+        assert_eq!(buf[(59, 0)].bg, Color::Rgb(255, 255, 255));
+        assert_eq!(buf[(0, 0)].symbol(), "▀");
+        assert_eq!(buf[(50, 10)].symbol(), "+");
+        assert_eq!(buf[(51, 10)].symbol(), "3");
+        assert_eq!(buf[(52, 10)].symbol(), "L");
+        // 236 image rows at 4 px a half cell: 29 rows, the last row of the area unused
+        assert_eq!(buf[(10, 29)].symbol(), " ");
+    }
+}

@@ -69,9 +69,9 @@ pub fn lines(app: &App) -> [Line<'static>; 2] {
             "playing"
         };
         second.push(Span::raw(format!(
-            " [{state} {}/{} ×{:<5}]",
-            count(at, 5).trim_start(),
-            total,
+            " [{state:<7} {}/{total} ×{:<5}]",
+            // as wide as the total, so the position never shifts what follows
+            count(at, total.to_string().len()),
             r.speed()
         )));
     }

@@ -294,3 +294,117 @@ impl LinkSource for ReplaySource {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::capture::{CaptureWriter, Compression};
+    use crate::protocol::frame::{self, bitmap_with_lost};
+    use crate::protocol::{Info, StreamParser};
+
+    fn frame_bytes(seq: u32, t: u64) -> Vec<u8> {
+        let h = FrameHeader {
+            frame_seq: seq,
+            device_time_us: t,
+            width: 240,
+            height: 240,
+            pixel_format: 1,
+            rssi_dbm: -50,
+            radio_expected: 1,
+            radio_received: 1,
+        };
+        let mut out = Vec::new();
+        frame::encode(
+            &h,
+            &bitmap_with_lost(240, []),
+            &vec![0u8; 240 * 240 * 2],
+            &mut out,
+        )
+        .unwrap();
+        out
+    }
+
+    fn capture(dir: &Path, frames: u32) -> PathBuf {
+        let p = dir.join("c.kcap");
+        let mut w = CaptureWriter::create(&p, Compression::Raw, false).unwrap();
+        let mut info = Vec::new();
+        Info::default().encode(&mut info);
+        w.received(&info).unwrap();
+        for i in 0..frames {
+            w.received_at(&frame_bytes(i, u64::from(i) * 1_000_000), Some(7))
+                .unwrap();
+        }
+        w.finish().unwrap();
+        p
+    }
+
+    /// Reads until `n` whole packets came out (or 3 s passed), returning their types.
+    fn packets(src: &mut dyn LinkSource, n: usize) -> Vec<PacketType> {
+        let mut parser = StreamParser::new();
+        let mut out = Vec::new();
+        let mut buf = vec![0u8; 64 * 1024];
+        let end = Instant::now() + Duration::from_secs(3);
+        while out.len() < n && Instant::now() < end {
+            let k = src.read(&mut buf).unwrap();
+            parser.feed(&buf[..k], |p| out.push(p.packet_type));
+        }
+        out
+    }
+
+    #[test]
+    fn steps_one_frame_at_a_time_without_host_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = ReplayConnector::new(&capture(dir.path(), 3), false);
+        let ctl = c.control();
+        ctl.set_paused(true);
+        let mut src = c.connect().unwrap();
+        assert_eq!(ctl.progress(), (0, 3));
+        // paused: nothing comes
+        let mut buf = vec![0u8; 1024];
+        let end = Instant::now() + Duration::from_millis(100);
+        while Instant::now() < end {
+            assert_eq!(src.read(&mut buf).unwrap(), 0, "paused: nothing comes");
+        }
+        ctl.step();
+        let got = packets(src.as_mut(), 2);
+        assert_eq!(
+            got,
+            vec![PacketType::Info, PacketType::Frame],
+            "no HOST_TIME"
+        );
+        assert_eq!(ctl.progress(), (1, 3));
+        std::thread::sleep(Duration::from_millis(60));
+        assert_eq!(src.read(&mut buf).unwrap(), 0, "one step, one frame");
+        // 1 s of device time between frames; at 64× that is about 16 ms each
+        ctl.set_speed(64.0);
+        ctl.set_paused(false);
+        assert_eq!(packets(src.as_mut(), 2), vec![PacketType::Frame; 2]);
+        assert_eq!(src.read(&mut buf).unwrap(), 0);
+        assert!(ctl.finished());
+    }
+
+    #[test]
+    fn loops_when_asked() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = ReplayConnector::new(&capture(dir.path(), 2), true);
+        c.control().set_speed(64.0);
+        let mut src = c.connect().unwrap();
+        let got = packets(src.as_mut(), 6);
+        assert_eq!(got.iter().filter(|t| **t == PacketType::Frame).count(), 4);
+        assert!(!c.control().finished());
+    }
+
+    #[test]
+    fn a_capture_without_frames_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = capture(dir.path(), 0);
+        let err = ReplayConnector::new(&p, false).connect().err().unwrap();
+        assert!(err.to_string().contains("holds no frame"), "{err}");
+        let missing = dir.path().join("missing.kcap");
+        let err = ReplayConnector::new(&missing, false)
+            .connect()
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("missing.kcap"), "{err}");
+    }
+}
