@@ -23,22 +23,19 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::analysis::{Analyzer, Event, FrameRecord, LinkStats, SweepSummary};
+use crate::analysis::{FrameRecord, LinkStats, SweepSummary};
 use crate::capture::{CaptureWriter, Compression};
 use crate::link::{Connector, LinkState};
 use crate::profile::Profile;
 use crate::protocol::{Annotation, Info, PacketType, StreamParser, packet};
-use crate::report::{FramesLog, write_summary};
+use crate::session::Session;
 
 /// Why the live path could not start or went wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// The capture could not be written.
+    /// The capture or a log could not be written.
     #[error(transparent)]
-    Capture(#[from] crate::capture::Error),
-    /// A log could not be written.
-    #[error(transparent)]
-    Report(#[from] crate::report::Error),
+    Session(#[from] crate::session::Error),
     /// The async runtime could not start.
     #[error("async runtime: {0}")]
     Runtime(std::io::Error),
@@ -107,9 +104,9 @@ pub struct Snapshot {
     pub last_frame_read_at: Option<Instant>,
     /// the latest supported frame's G channel, for the screen
     pub image: Option<Arc<FrameImage>>,
-    /// the capture being written, if any
+    /// the capture [`Live::record`] is writing, if any
     pub recording: Option<PathBuf>,
-    /// why the last start of a recording failed
+    /// why the last [`Live::record`] failed
     pub record_error: Option<String>,
 }
 
@@ -139,10 +136,12 @@ enum LinkEvent {
 
 /// A running live path.
 pub struct Live {
-    runtime: tokio::runtime::Runtime,
+    /// `None` once stopped
+    runtime: Option<tokio::runtime::Runtime>,
     stop: Arc<AtomicBool>,
     snapshot: watch::Receiver<Arc<Snapshot>>,
-    commands: mpsc::Sender<LinkEvent>,
+    /// `None` once stopped
+    commands: Option<mpsc::Sender<LinkEvent>>,
     processor: Option<std::thread::JoinHandle<Result<Snapshot>>>,
 }
 
@@ -184,7 +183,7 @@ impl Live {
             frames: 0,
             last_frame_read_at: None,
             image: None,
-            recording: options.record.as_ref().map(|(p, _)| p.clone()),
+            recording: None,
             record_error: None,
         };
         let (snap_tx, snap_rx) = watch::channel(Arc::new(initial.clone()));
@@ -197,10 +196,10 @@ impl Live {
         let reader_stop = stop.clone();
         runtime.spawn_blocking(move || read_loop(connector, &options, &reader_tx, &reader_stop));
         Ok(Self {
-            runtime,
+            runtime: Some(runtime),
             stop,
             snapshot: snap_rx,
-            commands: tx,
+            commands: Some(tx),
             processor: Some(handle),
         })
     }
@@ -220,24 +219,44 @@ impl Live {
     /// Sets the ground truth from the next packet on, and records it in the capture.
     pub fn annotate(&self, annotation: Annotation) {
         // blocking_send is fine: called from the UI thread, never from the runtime
-        let _ = self.commands.blocking_send(LinkEvent::Annotate(annotation));
+        if let Some(c) = &self.commands {
+            let _ = c.blocking_send(LinkEvent::Annotate(annotation));
+        }
     }
 
-    /// Starts recording to a new capture (finishing the one being written, if any), or
-    /// with `None` stops recording. A failure shows in [`Snapshot::record_error`].
+    /// Starts recording to a new capture (finishing the one [`Live::record`] was
+    /// writing, if any), or with `None` stops. Separate from [`LiveOptions::record`],
+    /// which runs from start to stop; a failure shows in [`Snapshot::record_error`].
     pub fn record(&self, to: Option<(PathBuf, Compression)>) {
-        let _ = self.commands.blocking_send(LinkEvent::Record(to));
+        if let Some(c) = &self.commands {
+            let _ = c.blocking_send(LinkEvent::Record(to));
+        }
     }
 
     /// Stops: STOP_STREAM to the receiver, then everything received is processed,
     /// written and flushed. Returns the final snapshot.
     pub fn stop(mut self) -> Result<Snapshot> {
         self.stop.store(true, Ordering::SeqCst);
-        drop(self.commands);
+        self.commands = None;
         let handle = self.processor.take().expect("joined once");
-        let out = handle.join().map_err(|_| Error::ProcessorPanicked)?;
-        self.runtime.shutdown_timeout(Duration::from_secs(2));
-        out
+        let out = handle.join().map_err(|_| Error::ProcessorPanicked);
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(Duration::from_secs(2));
+        }
+        out?
+    }
+}
+
+/// Dropped without [`Live::stop`] (an error or a panic on the way out): the reader is
+/// told to stop, so dropping never waits forever on it; the processor ends on its own
+/// when the reader has gone.
+impl Drop for Live {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.commands = None;
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(Duration::from_secs(2));
+        }
     }
 }
 
@@ -343,41 +362,30 @@ fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
 }
 
 struct Processor {
-    parser: StreamParser,
-    analyzer: Analyzer,
-    writer: Option<CaptureWriter>,
-    frames_log: Option<FramesLog>,
-    log_dir: Option<PathBuf>,
-    pending_annotations: Vec<Annotation>,
+    session: Session,
     snap: Snapshot,
+    /// the capture started and stopped by [`Live::record`] (the console's `r`)
+    recording: Option<CaptureWriter>,
+    /// finds the latest frame's pixels for the screen. A second parser over the same
+    /// bytes, so the session stays the one path for records; its CRC pass costs far
+    /// less than the rest of the processing.
+    images: StreamParser,
 }
 
 impl Processor {
     fn new(options: &LiveOptions, snap: Snapshot) -> Result<Self> {
-        let writer = match &options.record {
-            Some((path, compression)) => {
-                Some(CaptureWriter::create(path, *compression, options.append)?)
-            }
-            None => None,
-        };
-        let frames_log = match &options.log_dir {
-            Some(dir) => {
-                std::fs::create_dir_all(dir).map_err(|source| crate::report::Error::Io {
-                    path: dir.clone(),
-                    source,
-                })?;
-                Some(FramesLog::create(&dir.join("frames.csv"), options.append)?)
-            }
-            None => None,
-        };
+        let record = options.record.as_ref().map(|(p, c)| (p.as_path(), *c));
+        let session = Session::new(
+            options.profile.clone(),
+            record,
+            options.log_dir.as_deref(),
+            options.append,
+        )?;
         Ok(Self {
-            parser: StreamParser::new(),
-            analyzer: crate::pipeline::analyzer(options.profile.clone()),
-            writer,
-            frames_log,
-            log_dir: options.log_dir.clone(),
-            pending_annotations: Vec::new(),
+            session,
             snap,
+            recording: None,
+            images: StreamParser::new(),
         })
     }
 
@@ -400,10 +408,10 @@ impl Processor {
                     self.snap.link_state = s;
                 }
                 LinkEvent::Annotate(a) => {
-                    if let Some(w) = self.writer.as_mut() {
+                    if let Some(w) = self.recording.as_mut() {
                         w.annotate(&a);
                     }
-                    self.pending_annotations.push(a);
+                    self.session.annotate(a);
                 }
                 LinkEvent::Record(to) => self.record(to)?,
             }
@@ -413,16 +421,15 @@ impl Processor {
     }
 
     fn record(&mut self, to: Option<(PathBuf, Compression)>) -> Result<()> {
-        if let Some(w) = self.writer.take() {
-            w.finish()?;
+        if let Some(w) = self.recording.take() {
+            w.finish().map_err(crate::session::Error::from)?;
         }
         self.snap.recording = None;
         self.snap.record_error = None;
         if let Some((path, compression)) = to {
             match CaptureWriter::create(&path, compression, false) {
                 Ok(w) => {
-                    self.writer = Some(w);
-                    self.snap.recorded_bytes = 0;
+                    self.recording = Some(w);
                     self.snap.recording = Some(path);
                 }
                 Err(e) => self.snap.record_error = Some(e.to_string()),
@@ -432,71 +439,53 @@ impl Processor {
     }
 
     fn bytes(&mut self, data: &[u8], host_time_us: u64, read_at: Instant) -> Result<()> {
-        if let Some(w) = self.writer.as_mut() {
-            w.received_at(data, Some(host_time_us))?;
-            self.snap.recorded_bytes = w.written();
+        if let Some(w) = self.recording.as_mut() {
+            w.received_at(data, Some(host_time_us))
+                .map_err(crate::session::Error::from)?;
         }
-        let mut error = None;
-        let Self {
-            parser,
-            analyzer,
-            frames_log,
-            pending_annotations,
-            snap,
-            ..
-        } = self;
-        parser.feed(data, |raw| {
-            // annotations land before the next packet, exactly where the capture has them
-            for a in pending_annotations.drain(..) {
-                let mut bytes = Vec::new();
-                if a.encode(&mut bytes).is_ok() {
-                    crate::protocol::parser::parse_all(&bytes, |p| {
-                        analyzer.packet(&p, None);
-                    });
-                }
-            }
+        let mut latest = None;
+        self.images.feed(data, |raw| {
             if raw.packet_type == PacketType::Frame {
                 if let Ok(view) = crate::protocol::FrameView::parse(raw.payload) {
                     if view.header.is_supported() {
                         let mut green = Vec::new();
                         crate::protocol::rgb565::green_into(view.pixels, &mut green);
-                        snap.image = Some(Arc::new(FrameImage {
+                        latest = Some(FrameImage {
                             frame_seq: view.header.frame_seq,
                             width: view.width(),
                             height: view.height(),
                             green,
-                        }));
+                        });
                     }
                 }
-            }
-            if let Event::Frame(record) = analyzer.packet(&raw, Some(host_time_us)) {
-                if let Some(log) = frames_log.as_mut() {
-                    if let Err(e) = log.write(&record) {
-                        error.get_or_insert(e);
-                    }
-                }
-                snap.frames += 1;
-                snap.last_frame = Some(Arc::new(*record));
-                snap.last_frame_read_at = Some(read_at);
             }
         });
-        self.snap.link = self.analyzer.link.clone();
-        self.snap.link.parse = *self.parser.stats();
-        self.snap.summary = self.analyzer.summary.clone();
-        self.snap.info.clone_from(&self.analyzer.info);
-        match error {
-            Some(e) => Err(e.into()),
-            None => Ok(()),
+        if let Some(img) = latest {
+            self.snap.image = Some(Arc::new(img));
         }
+        let snap = &mut self.snap;
+        self.session.bytes(data, Some(host_time_us), |record| {
+            snap.frames += 1;
+            snap.last_frame = Some(Arc::new(record.clone()));
+            snap.last_frame_read_at = Some(read_at);
+        })?;
+        let a = self.session.analyzer();
+        self.snap.link = a.link.clone();
+        self.snap.summary = a.summary.clone();
+        self.snap.info.clone_from(&a.info);
+        self.snap.recorded_bytes = self.session.recorded_bytes()
+            + self.recording.as_ref().map_or(0, CaptureWriter::written);
+        Ok(())
     }
 
     fn finish(mut self) -> Result<Snapshot> {
-        if let Some(w) = self.writer.take() {
-            self.snap.recorded_bytes = w.finish()?;
+        if let Some(w) = self.recording.take() {
+            w.finish().map_err(crate::session::Error::from)?;
         }
-        if let Some(dir) = &self.log_dir {
-            write_summary(&dir.join("summary.csv"), &self.analyzer.summary)?;
-        }
+        let (analyzer, recorded) = self.session.finish()?;
+        self.snap.recorded_bytes = recorded;
+        self.snap.link = analyzer.link.clone();
+        self.snap.summary = analyzer.summary.clone();
         Ok(self.snap)
     }
 }

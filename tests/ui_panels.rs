@@ -198,3 +198,18 @@ fn numbers_keep_their_columns() {
     };
     assert_eq!(unit_columns(&a), unit_columns(&b));
 }
+
+#[test]
+fn any_size_draws_without_panicking() {
+    // resizing goes through every size on the way: none may panic
+    let mut app = fixed_app();
+    for mode in ['x', '?', 's'] {
+        app.mode = Mode::Normal;
+        app.on_event(&key(KeyCode::Char(mode)));
+        for w in [1, 2, 5, 13, 20, 39, 40, 41, 79, 80, 119, 120, 121, 160, 250] {
+            for h in [1, 2, 3, 8, 12, 23, 24, 25, 39, 40, 48, 70] {
+                let _ = screen(&app, w, h);
+            }
+        }
+    }
+}

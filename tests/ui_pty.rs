@@ -1,7 +1,7 @@
-//! The real binary under a pseudo-terminal: `kneebench` with no command, no receiver
-//! and a capture in `captures/` starts the dashboard on that capture (the simulator's
-//! stand-in until it is merged), shows frames, and leaves cleanly — terminal restored —
-//! on `q` and on SIGTERM.
+//! The real binary under a pseudo-terminal: `kneebench` with no command and no receiver
+//! starts the dashboard on the built-in simulator, shows frames, and leaves cleanly —
+//! terminal restored — on `q` and on SIGTERM; `kneebench console --replay` records and
+//! annotates through the real binary.
 
 mod ui_support;
 
@@ -25,7 +25,7 @@ struct Session {
 }
 
 impl Session {
-    fn start(cols: u16, rows: u16) -> Self {
+    fn start(cols: u16, rows: u16, args: &[&str]) -> Self {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir(dir.path().join("captures")).unwrap();
         ui_support::write_capture(&dir.path().join("captures/demo.kcap"), 200);
@@ -51,6 +51,7 @@ impl Session {
                 .unwrap()
         };
         let child = Command::new(env!("CARGO_BIN_EXE_kneebench"))
+            .args(args)
             .current_dir(dir.path())
             .env_remove("KNEEBENCH_PORT")
             .env_remove("KNEEBENCH_USB")
@@ -136,21 +137,56 @@ impl Session {
     }
 }
 
+impl Session {
+    /// Waits until the pose panel's frame number moves on.
+    fn frames_move(&self) {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let first = loop {
+            if let Some(f) = self.frame_shown() {
+                break f;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no frame number:\n{}",
+                self.screen()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        while self.frame_shown() == Some(first) {
+            assert!(Instant::now() < deadline, "frame {first} stays on screen");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
 #[test]
-fn starts_shows_frames_and_quits_on_q() {
-    let mut s = Session::start(160, 48);
+fn starts_on_the_simulator_shows_frames_and_quits_on_q() {
+    let mut s = Session::start(160, 48, &[]);
+    s.wait_for("no receiver found: running the built-in simulator");
+    s.wait_for("● streaming");
+    s.wait_for("camera G 240×240");
+    s.frames_move();
+    s.master.write_all(b"q").unwrap();
+    let status = s.wait_exit();
+    assert!(status.success(), "{status:?}");
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(s.text().contains(LEAVE_ALT_SCREEN), "terminal restored");
+    let trace = std::fs::read_to_string(s.dir.path().join("console.log")).unwrap();
+    assert!(trace.contains("console starting"), "{trace}");
+}
+
+#[test]
+fn a_replay_records_and_annotates_then_quit_asks() {
+    let mut s = Session::start(
+        160,
+        48,
+        &["console", "--replay", "captures/demo.kcap", "--loop"],
+    );
     s.wait_for("replay captures/demo.kcap");
-    s.wait_for("no receiver found, no simulator in this build");
     s.wait_for("KBRX-TEST");
     s.wait_for("camera G 240×240");
     s.wait_for("no_pose");
-    // frames keep coming: the pose panel's frame number moves on
-    let first = s.frame_shown().expect("a frame number on screen");
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while s.frame_shown() == Some(first) {
-        assert!(Instant::now() < deadline, "frame {first} stays on screen");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    s.frames_move();
     // record, and annotate the first setting of the plan into the recording
     s.master.write_all(b"r").unwrap();
     s.wait_for("● REC kneebench-");
@@ -208,8 +244,8 @@ fn starts_shows_frames_and_quits_on_q() {
 
 #[test]
 fn compact_and_sigterm() {
-    let mut s = Session::start(80, 24);
-    s.wait_for("KBRX-TEST");
+    let mut s = Session::start(80, 24, &[]);
+    s.wait_for("● streaming");
     s.wait_for("forces 0–45 N");
     let pid = s.child.id().to_string();
     // the shell's own kill: no procps needed

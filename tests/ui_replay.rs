@@ -60,10 +60,13 @@ fn screen_lines(app: &App) -> Vec<String> {
         .collect()
 }
 
+/// The column's value as the screen rounds it to one decimal: a value that rounds to
+/// zero is shown as 0, never −0.
 fn num(row: &HashMap<String, String>, col: &str) -> f64 {
-    row[col]
+    let v: f64 = row[col]
         .parse()
-        .unwrap_or_else(|_| panic!("{col} = {:?}", row[col]))
+        .unwrap_or_else(|_| panic!("{col} = {:?}", row[col]));
+    if (v * 10.0).round() == 0.0 { 0.0 } else { v }
 }
 
 /// Every number of the force and pose panels against the row.
@@ -93,7 +96,7 @@ fn check_screen(app: &App, row: &HashMap<String, String>) {
     ));
     find(&format!("imbalance {:>+6.1} N", num(row, "imbalance_n")));
     find(&format!("frame {:>7}", row["frame_seq"]));
-    let t = num(row, "device_time_us") * 1e-6;
+    let t = row["device_time_us"].parse::<f64>().unwrap() * 1e-6;
     find(&format!("t {t:>9.3} s"));
     find(&row["status"]);
 }
@@ -198,4 +201,19 @@ fn replay_paces_by_device_time() {
         "{took} s for {expected} s of device time at 4×"
     );
     live.stop().unwrap();
+}
+
+#[test]
+#[should_panic(expected = "on the way out")]
+fn a_panic_with_the_link_running_does_not_hang() {
+    // dropping a running Live (as a panic in the console does) stops its reader: the
+    // unwinding finishes instead of waiting forever
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("c.kcap");
+    ui_support::write_capture(&cap, 4);
+    let mut options = LiveOptions::new(Profile::reference());
+    options.silence_timeout = Duration::from_secs(3600);
+    let live = Live::start(Box::new(ReplayConnector::new(&cap, true)), options).unwrap();
+    wait_for(&live, 1);
+    panic!("on the way out");
 }

@@ -10,6 +10,7 @@ use clap::{Args, Parser};
 
 use super::link_args::{Choice, LinkArgs};
 use crate::link::Connector;
+use crate::link::sim_source::SimConnector;
 use crate::profile::Profile;
 use crate::ui::{self, ConsoleOptions, ReplayConnector};
 
@@ -61,11 +62,12 @@ impl ConsoleArgs {
     }
 }
 
-/// THE SEAM FOR THE SIMULATOR (src/sim, on another branch): return its connector here
-/// once merged. Until then there is none, and the console falls back to replaying a
-/// capture from `captures/`.
-fn simulator_connector(_profile: &Profile) -> Option<Box<dyn Connector>> {
-    None
+/// The seam for the simulator: what the console opens when no receiver is found (the
+/// reference sweep on a live-like simulated receiver, looping, in real time). Were it
+/// `None` (a build without one), the console would replay a capture from `captures/`.
+#[allow(clippy::unnecessary_wraps)] // the seam keeps the fallback's shape
+fn simulator_connector(profile: &Profile) -> Option<Box<dyn Connector>> {
+    Some(Box::new(SimConnector::live(profile.clone())))
 }
 
 /// The first capture file under `dir`, by name.

@@ -10,6 +10,8 @@ mod link_args;
 mod profile;
 mod record;
 mod replay;
+mod report;
+mod sim;
 
 use std::process::ExitCode;
 
@@ -40,6 +42,10 @@ pub enum Command {
     Record(record::RecordArgs),
     /// List receivers (serial and vendor bulk) and other serial ports.
     Devices(devices::DevicesArgs),
+    /// Plots (PNG) from the logs in DIR: errors per setting, imbalance, trajectory, heat maps.
+    Report(report::ReportArgs),
+    /// Simulate the spacer, receiver and test platform: write a capture or serve live.
+    Sim(Box<sim::SimArgs>),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -55,6 +61,8 @@ pub fn main() -> ExitCode {
         Some(Command::Info(a)) => info::run(&a),
         Some(Command::Record(a)) => record::run(&a),
         Some(Command::Devices(a)) => devices::run(&a),
+        Some(Command::Report(a)) => report::run(&a),
+        Some(Command::Sim(a)) => sim::run(&a),
     };
     match result {
         Ok(code) => code,

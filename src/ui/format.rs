@@ -7,9 +7,15 @@
 pub fn fixed(v: Option<f64>, width: usize, prec: usize) -> String {
     fit(
         v.filter(|x| x.is_finite())
-            .map(|x| format!("{x:>width$.prec$}")),
+            .map(|x| format!("{:>width$.prec$}", no_negative_zero(x, prec))),
         width,
     )
+}
+
+/// A value that rounds to zero is shown as 0, not as −0.
+fn no_negative_zero(x: f64, prec: usize) -> f64 {
+    let scale = 10f64.powi(prec.min(15) as i32);
+    if (x * scale).round() == 0.0 { 0.0 } else { x }
 }
 
 /// As [`fixed`], with a sign always shown.
@@ -17,7 +23,7 @@ pub fn fixed(v: Option<f64>, width: usize, prec: usize) -> String {
 pub fn signed(v: Option<f64>, width: usize, prec: usize) -> String {
     fit(
         v.filter(|x| x.is_finite())
-            .map(|x| format!("{x:>+width$.prec$}")),
+            .map(|x| format!("{:>+width$.prec$}", no_negative_zero(x, prec))),
         width,
     )
 }
@@ -73,6 +79,9 @@ mod tests {
         assert_eq!(signed(Some(12.5), 6, 1), " +12.5");
         assert_eq!(fixed(Some(123_456.0), 4, 0), "####");
         assert_eq!(fixed(None, 3, 0), "  —");
+        assert_eq!(fixed(Some(-0.04), 5, 1), "  0.0");
+        assert_eq!(signed(Some(-0.04), 5, 1), " +0.0");
+        assert_eq!(fixed(Some(-0.06), 5, 1), " -0.1");
         for n in [0, 999, 1000, 12_345_678, 9_999_999_999] {
             assert_eq!(bytes(n).chars().count(), 8, "{n}");
         }

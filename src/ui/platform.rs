@@ -37,7 +37,7 @@ fn summary_lines(app: &App, width: u16, rows: usize) -> Vec<Line<'static>> {
         )
     } else {
         format!(
-            "{:<6}{:>6} {:>6} {:>6} {:>6}",
+            "{:<7}{:>5} {:>6} {:>6} {:>6}",
             "error", "n", "max|e|", "mean", "rms"
         )
     };
@@ -66,10 +66,14 @@ fn summary_lines(app: &App, width: u16, rows: usize) -> Vec<Line<'static>> {
                 q.unit()
             )
         } else {
+            let name = if q == Quantity::Imbalance {
+                "imbal."
+            } else {
+                q.name()
+            };
             format!(
-                "{:<6}{} {} {} {} {}",
-                q.name(),
-                count(st.map_or(0, |x| x.n), 6),
+                "{name:<7}{} {} {} {} {}",
+                count(st.map_or(0, |x| x.n), 5),
                 fixed(st.map(|x| x.max_abs), 6, 2),
                 signed(st.map(|x| x.mean), 6, 2),
                 fixed(st.map(|x| x.rms), 6, 2),

@@ -127,13 +127,15 @@ pub fn run(options: ConsoleOptions) -> Result<()> {
     let live = match connector {
         Some(c) => {
             let mut lo = LiveOptions::new(profile.clone());
-            lo.record = record.map(|p| {
-                let c = Compression::for_path(&p);
-                (p, c)
-            });
             lo.log_dir = log_dir;
             lo.silence_timeout = silence_timeout;
-            Some(Live::start(c, lo)?)
+            let live = Live::start(c, lo)?;
+            // through Live::record, not LiveOptions::record, so `r` can stop it
+            if let Some(p) = record {
+                let c = Compression::for_path(&p);
+                live.record(Some((p, c)));
+            }
+            Some(live)
         }
         None => None,
     };
