@@ -171,7 +171,7 @@ impl Form {
         let msg = match &self.error {
             Some(e) => Line::from(Span::raw(e.clone()).red()),
             None if active => Line::from("Tab next field · Enter annotate · Esc cancel".dim()),
-            None => Line::from("s: next setting · a: a setting off the plan".dim()),
+            None => Line::from("s next setting · a off-plan setting".dim()),
         };
         lines.push(msg);
         Paragraph::new(lines).render(area, buf);
