@@ -24,4 +24,5 @@ pub mod session;
 pub mod sim;
 pub mod stats;
 pub mod sweep;
+pub mod ui;
 pub mod vision;

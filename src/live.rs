@@ -24,10 +24,10 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::{mpsc, watch};
 
 use crate::analysis::{FrameRecord, LinkStats, SweepSummary};
-use crate::capture::Compression;
+use crate::capture::{CaptureWriter, Compression};
 use crate::link::{Connector, LinkState};
 use crate::profile::Profile;
-use crate::protocol::{Annotation, Info, PacketType, packet};
+use crate::protocol::{Annotation, Info, PacketType, StreamParser, packet};
 use crate::session::Session;
 
 /// Why the live path could not start or went wrong.
@@ -102,6 +102,25 @@ pub struct Snapshot {
     pub frames: u64,
     /// when the latest frame's last byte was read (for latency measurements)
     pub last_frame_read_at: Option<Instant>,
+    /// the latest supported frame's G channel, for the screen
+    pub image: Option<Arc<FrameImage>>,
+    /// the capture [`Live::record`] is writing, if any
+    pub recording: Option<PathBuf>,
+    /// why the last [`Live::record`] failed
+    pub record_error: Option<String>,
+}
+
+/// The G channel of one frame (rows 0–3 are the force block, not image).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FrameImage {
+    /// the frame it came from
+    pub frame_seq: u32,
+    /// px
+    pub width: usize,
+    /// px
+    pub height: usize,
+    /// row-major, 8 bits a pixel
+    pub green: Vec<u8>,
 }
 
 enum LinkEvent {
@@ -112,14 +131,17 @@ enum LinkEvent {
     },
     State(LinkState),
     Annotate(Annotation),
+    Record(Option<(PathBuf, Compression)>),
 }
 
 /// A running live path.
 pub struct Live {
-    runtime: tokio::runtime::Runtime,
+    /// `None` once stopped
+    runtime: Option<tokio::runtime::Runtime>,
     stop: Arc<AtomicBool>,
     snapshot: watch::Receiver<Arc<Snapshot>>,
-    commands: mpsc::Sender<LinkEvent>,
+    /// `None` once stopped
+    commands: Option<mpsc::Sender<LinkEvent>>,
     processor: Option<std::thread::JoinHandle<Result<Snapshot>>>,
 }
 
@@ -160,6 +182,9 @@ impl Live {
             losses: 0,
             frames: 0,
             last_frame_read_at: None,
+            image: None,
+            recording: None,
+            record_error: None,
         };
         let (snap_tx, snap_rx) = watch::channel(Arc::new(initial.clone()));
         let processor = Processor::new(&options, initial)?;
@@ -171,10 +196,10 @@ impl Live {
         let reader_stop = stop.clone();
         runtime.spawn_blocking(move || read_loop(connector, &options, &reader_tx, &reader_stop));
         Ok(Self {
-            runtime,
+            runtime: Some(runtime),
             stop,
             snapshot: snap_rx,
-            commands: tx,
+            commands: Some(tx),
             processor: Some(handle),
         })
     }
@@ -194,18 +219,44 @@ impl Live {
     /// Sets the ground truth from the next packet on, and records it in the capture.
     pub fn annotate(&self, annotation: Annotation) {
         // blocking_send is fine: called from the UI thread, never from the runtime
-        let _ = self.commands.blocking_send(LinkEvent::Annotate(annotation));
+        if let Some(c) = &self.commands {
+            let _ = c.blocking_send(LinkEvent::Annotate(annotation));
+        }
+    }
+
+    /// Starts recording to a new capture (finishing the one [`Live::record`] was
+    /// writing, if any), or with `None` stops. Separate from [`LiveOptions::record`],
+    /// which runs from start to stop; a failure shows in [`Snapshot::record_error`].
+    pub fn record(&self, to: Option<(PathBuf, Compression)>) {
+        if let Some(c) = &self.commands {
+            let _ = c.blocking_send(LinkEvent::Record(to));
+        }
     }
 
     /// Stops: STOP_STREAM to the receiver, then everything received is processed,
     /// written and flushed. Returns the final snapshot.
     pub fn stop(mut self) -> Result<Snapshot> {
         self.stop.store(true, Ordering::SeqCst);
-        drop(self.commands);
+        self.commands = None;
         let handle = self.processor.take().expect("joined once");
-        let out = handle.join().map_err(|_| Error::ProcessorPanicked)?;
-        self.runtime.shutdown_timeout(Duration::from_secs(2));
-        out
+        let out = handle.join().map_err(|_| Error::ProcessorPanicked);
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(Duration::from_secs(2));
+        }
+        out?
+    }
+}
+
+/// Dropped without [`Live::stop`] (an error or a panic on the way out): the reader is
+/// told to stop, so dropping never waits forever on it; the processor ends on its own
+/// when the reader has gone.
+impl Drop for Live {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.commands = None;
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(Duration::from_secs(2));
+        }
     }
 }
 
@@ -313,6 +364,12 @@ fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
 struct Processor {
     session: Session,
     snap: Snapshot,
+    /// the capture started and stopped by [`Live::record`] (the console's `r`)
+    recording: Option<CaptureWriter>,
+    /// finds the latest frame's pixels for the screen. A second parser over the same
+    /// bytes, so the session stays the one path for records; its CRC pass costs far
+    /// less than the rest of the processing.
+    images: StreamParser,
 }
 
 impl Processor {
@@ -324,7 +381,12 @@ impl Processor {
             options.log_dir.as_deref(),
             options.append,
         )?;
-        Ok(Self { session, snap })
+        Ok(Self {
+            session,
+            snap,
+            recording: None,
+            images: StreamParser::new(),
+        })
     }
 
     fn run(
@@ -345,14 +407,62 @@ impl Processor {
                     }
                     self.snap.link_state = s;
                 }
-                LinkEvent::Annotate(a) => self.session.annotate(a),
+                LinkEvent::Annotate(a) => {
+                    if let Some(w) = self.recording.as_mut() {
+                        w.annotate(&a);
+                    }
+                    self.session.annotate(a);
+                }
+                LinkEvent::Record(to) => self.record(to)?,
             }
             out.send_replace(Arc::new(self.snap.clone()));
         }
         self.finish()
     }
 
+    fn record(&mut self, to: Option<(PathBuf, Compression)>) -> Result<()> {
+        if let Some(w) = self.recording.take() {
+            w.finish().map_err(crate::session::Error::from)?;
+        }
+        self.snap.recording = None;
+        self.snap.record_error = None;
+        if let Some((path, compression)) = to {
+            match CaptureWriter::create(&path, compression, false) {
+                Ok(w) => {
+                    self.recording = Some(w);
+                    self.snap.recording = Some(path);
+                }
+                Err(e) => self.snap.record_error = Some(e.to_string()),
+            }
+        }
+        Ok(())
+    }
+
     fn bytes(&mut self, data: &[u8], host_time_us: u64, read_at: Instant) -> Result<()> {
+        if let Some(w) = self.recording.as_mut() {
+            w.received_at(data, Some(host_time_us))
+                .map_err(crate::session::Error::from)?;
+        }
+        let mut latest = None;
+        self.images.feed(data, |raw| {
+            if raw.packet_type == PacketType::Frame {
+                if let Ok(view) = crate::protocol::FrameView::parse(raw.payload) {
+                    if view.header.is_supported() {
+                        let mut green = Vec::new();
+                        crate::protocol::rgb565::green_into(view.pixels, &mut green);
+                        latest = Some(FrameImage {
+                            frame_seq: view.header.frame_seq,
+                            width: view.width(),
+                            height: view.height(),
+                            green,
+                        });
+                    }
+                }
+            }
+        });
+        if let Some(img) = latest {
+            self.snap.image = Some(Arc::new(img));
+        }
         let snap = &mut self.snap;
         self.session.bytes(data, Some(host_time_us), |record| {
             snap.frames += 1;
@@ -363,11 +473,15 @@ impl Processor {
         self.snap.link = a.link.clone();
         self.snap.summary = a.summary.clone();
         self.snap.info.clone_from(&a.info);
-        self.snap.recorded_bytes = self.session.recorded_bytes();
+        self.snap.recorded_bytes = self.session.recorded_bytes()
+            + self.recording.as_ref().map_or(0, CaptureWriter::written);
         Ok(())
     }
 
     fn finish(mut self) -> Result<Snapshot> {
+        if let Some(w) = self.recording.take() {
+            w.finish().map_err(crate::session::Error::from)?;
+        }
         let (analyzer, recorded) = self.session.finish()?;
         self.snap.recorded_bytes = recorded;
         self.snap.link = analyzer.link.clone();
