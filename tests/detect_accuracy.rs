@@ -256,10 +256,19 @@ fn diagnose_one() {
     let camera = profile.camera(res, res).unwrap();
     let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
     let pose = Pose::from_setting(s[0], s[1], s[2], 37.0);
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let img = renderer.render(&pose, &mut rng);
+    // DETECT_K: the frame's index in the full sweep, to replay its noise and losses
+    let k: u64 = std::env::var("DETECT_K").map_or(0, |k| k.parse().unwrap());
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed ^ k << 8 ^ u64::from(res));
+    let mut img = renderer.render(&pose, &mut rng);
     let w = res as usize;
-    let gray = GrayImage::from_rgb565(w, w, &img.pixels, &[]).unwrap();
+    let radio = preset.radio();
+    let p_loss = radio.loss_probability(radio.rssi_dbm);
+    let lost: Vec<usize> = (4..w).filter(|_| rng.random::<f64>() < p_loss).collect();
+    for &r in &lost {
+        img.pixels[r * w * 2..(r + 1) * w * 2].fill(0);
+    }
+    println!("lost rows {lost:?}");
+    let gray = GrayImage::from_rgb565(w, w, &img.pixels, &lost).unwrap();
     let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
     let det = detector.detect(&gray).unwrap();
     if let Ok(path) = std::env::var("DETECT_PNG") {

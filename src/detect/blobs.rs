@@ -747,10 +747,10 @@ fn measure(
     }
     // The marker's own level M: printed matt black, it is lit mostly by the light
     // scattered in the shell, so it is nearly uniform while the metal round it is
-    // not. M is the median of the darkest third of the region's pixels; B_c the
+    // not. M is the first quartile of the region's pixels (robust to noise); B_c the
     // median background over the region.
     own.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let marker_level = own[own.len() / 6].0;
+    let marker_level = own[own.len() / 4].0;
     let mut bs: Vec<f64> = own.iter().map(|o| o.1).collect();
     let mid = bs.len() / 2;
     let b_core = *bs.select_nth_unstable_by(mid, f64::total_cmp).1;

@@ -489,6 +489,13 @@ impl Identifier {
                 // pixels misclassified per pixel of outline: a fraction of a pixel
                 // when the shape is right, the area difference when it is not
                 let e = xor / fp.perimeter().max(1.0);
+                if std::env::var_os("DETECT_DEBUG").is_some() {
+                    eprintln!(
+                        "    pos {cost:.1} e {e:.2} pred {pred} meas {} hit {hit} unm {hit_unmeasurable} perim {:.0}",
+                        b.half_level.len(),
+                        fp.perimeter()
+                    );
+                }
                 cost += e * e / (cfg.shape_sigma * cfg.shape_sigma);
             }
             if !vis.faces(self.models[m].alpha, 0.0) {
