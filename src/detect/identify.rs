@@ -489,23 +489,10 @@ impl Identifier {
                 // pixels misclassified per pixel of outline: a fraction of a pixel
                 // when the shape is right, the area difference when it is not
                 let e = xor / fp.perimeter().max(1.0);
-                if std::env::var_os("DETECT_DEBUG").is_some() {
-                    eprintln!(
-                        "    pos {cost:.1} e {e:.2} pred {pred} meas {} hit {hit} unm {hit_unmeasurable} perim {:.0}",
-                        b.half_level.len(),
-                        fp.perimeter()
-                    );
-                }
                 cost += e * e / (cfg.shape_sigma * cfg.shape_sigma);
             }
             if !vis.faces(self.models[m].alpha, 0.0) {
                 cost += cfg.missing_cost;
-            }
-            if std::env::var_os("DETECT_DEBUG").is_some() {
-                eprintln!(
-                    "  {} blob {c}: cost {cost:.1} unreliable {unreliable}",
-                    self.models[m].id
-                );
             }
             s += cost.min(cap);
         }
@@ -534,12 +521,6 @@ impl Identifier {
             }
         }
         let extra = cands.len() - assign.len();
-        if std::env::var_os("DETECT_DEBUG").is_some() {
-            eprintln!(
-                "score {:.1} (extra {extra})",
-                s + extra as f64 * cfg.extra_cost
-            );
-        }
         s + extra as f64 * cfg.extra_cost
     }
 
