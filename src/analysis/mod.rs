@@ -5,9 +5,11 @@
 //! the row of `frames.csv`, and what the screen shows for that frame — while
 //! keeping [`LinkStats`] and the [`SweepSummary`] up to date.
 
+mod by_setting;
 mod link;
 mod summary;
 
+pub use by_setting::{BySetting, SettingRow};
 pub use link::{LinkStats, WindowStats};
 pub use summary::{Quantity, SweepSummary};
 
@@ -73,11 +75,24 @@ pub enum PoseOutcome {
     BadFrame(String),
 }
 
-/// The vision + pose stage, plugged into the analyzer. The foundation has none: every
-/// usable frame is `no_pose` until a solver is given.
+/// What the stage may know about a frame besides its pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SolveContext {
+    /// a platform `setting` is in force (the bench rig holds φ, t_y, t_z), as opposed
+    /// to kinetic motion or a moving platform
+    pub under_setting: bool,
+}
+
+/// The vision + pose stage, plugged into the analyzer. Without one every usable frame
+/// is `no_pose`.
 pub trait FrameSolver: Send {
     /// Solves one supported frame (240² or 480² RGB565).
-    fn solve(&mut self, frame: &FrameView<'_>, profile: &Profile) -> PoseOutcome;
+    fn solve(
+        &mut self,
+        frame: &FrameView<'_>,
+        profile: &Profile,
+        context: &SolveContext,
+    ) -> PoseOutcome;
 }
 
 /// The ground truth in force, from the last ANNOTATION.
@@ -220,6 +235,8 @@ pub struct Analyzer {
     pub info: Option<Info>,
     /// ANNOTATION packets that could not be understood
     pub bad_annotations: u64,
+    by_setting: BySetting,
+    finished_settings: Vec<SettingRow>,
 }
 
 impl std::fmt::Debug for Analyzer {
@@ -245,6 +262,8 @@ impl Analyzer {
             summary: SweepSummary::default(),
             info: None,
             bad_annotations: 0,
+            by_setting: BySetting::default(),
+            finished_settings: Vec::new(),
         }
     }
 
@@ -313,6 +332,8 @@ impl Analyzer {
                         Annotation::Setting(s) => GroundTruth::Setting(s),
                         Annotation::Moving { label } => GroundTruth::Moving(label),
                     };
+                    self.finished_settings
+                        .extend(self.by_setting.on_truth(&self.truth));
                     Event::Annotation(self.truth.clone())
                 }
                 Err(e) => {
@@ -320,11 +341,29 @@ impl Analyzer {
                     // the frames after it are logged but counted under no setting.
                     self.bad_annotations += 1;
                     self.truth = GroundTruth::None;
+                    self.finished_settings
+                        .extend(self.by_setting.on_truth(&self.truth));
                     Event::Notice(Notice::BadAnnotation(e.to_string()))
                 }
             },
             PacketType::StartStream | PacketType::StopStream | PacketType::GetInfo => Event::Quiet,
         }
+    }
+
+    /// Numbers the settings from `index` on (a resumed sweep continues its numbering).
+    pub fn continue_settings_from(&mut self, index: u64) {
+        self.by_setting.continue_from(index);
+    }
+
+    /// Settings finished since the last call (a new annotation ended them), in order.
+    pub fn drain_finished_settings(&mut self) -> Vec<SettingRow> {
+        std::mem::take(&mut self.finished_settings)
+    }
+
+    /// The end of the stream: the setting in force is finished too.
+    pub fn finish(&mut self) -> Vec<SettingRow> {
+        self.finished_settings.extend(self.by_setting.finish());
+        self.drain_finished_settings()
     }
 
     fn frame(
@@ -346,7 +385,13 @@ impl Analyzer {
             };
         let outcome = if header.is_supported() {
             match self.solver.as_mut() {
-                Some(s) => s.solve(view, &self.profile),
+                Some(s) => s.solve(
+                    view,
+                    &self.profile,
+                    &SolveContext {
+                        under_setting: matches!(self.truth, GroundTruth::Setting(_)),
+                    },
+                ),
                 None => PoseOutcome::NoPose("no pose stage in this build".into()),
             }
         } else {
@@ -368,6 +413,8 @@ impl Analyzer {
         };
         self.link.on_frame(&record);
         self.summary
+            .on_frame(&record, self.profile.platform.seated_height_mm);
+        self.by_setting
             .on_frame(&record, self.profile.platform.seated_height_mm);
         record
     }

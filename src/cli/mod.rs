@@ -3,10 +3,15 @@
 //! This is the binary layer: the only place that uses `anyhow`, and where errors
 //! become one line on stderr and a non-zero exit status.
 
+mod devices;
 mod info;
+mod link_args;
 mod profile;
+mod record;
 mod replay;
+mod report;
 mod sim;
+mod sweep;
 
 use std::process::ExitCode;
 
@@ -31,8 +36,16 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Summarise a capture: packets, frames, time span, settings, damage.
     Info(info::InfoArgs),
+    /// Record a receiver's stream headless to a capture (and frames.csv with --log).
+    Record(record::RecordArgs),
+    /// List receivers (serial and vendor bulk) and other serial ports.
+    Devices(devices::DevicesArgs),
+    /// Plots (PNG) from the logs in DIR: errors per setting, imbalance, trajectory, heat maps.
+    Report(report::ReportArgs),
     /// Simulate the spacer, receiver and test platform: write a capture or serve live.
     Sim(Box<sim::SimArgs>),
+    /// Run a bench sweep (against the simulator with --simulate); resumes in --out.
+    Sweep(Box<sweep::SweepArgs>),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -44,7 +57,11 @@ pub fn main() -> ExitCode {
         Command::Profile(c) => profile::run(c),
         Command::Replay(a) => replay::run(&a),
         Command::Info(a) => info::run(&a),
+        Command::Record(a) => record::run(&a),
+        Command::Devices(a) => devices::run(&a),
+        Command::Report(a) => report::run(&a),
         Command::Sim(a) => sim::run(&a),
+        Command::Sweep(a) => sweep::run(&a),
     };
     match result {
         Ok(code) => code,

@@ -34,6 +34,8 @@ pub enum PlanKind {
 }
 
 /// Options of `kneebench sim`.
+// command-line switches are bools by nature
+#[allow(clippy::struct_excessive_bools)]
 #[derive(Debug, Args)]
 pub struct SimArgs {
     /// Device profile, by name or path.
@@ -73,6 +75,24 @@ pub struct SimArgs {
     /// Force noise σ, N (default: the preset's).
     #[arg(long, env = "KNEEBENCH_SIM_FORCE_NOISE")]
     pub force_noise: Option<f64>,
+    /// Image: sensor read noise σ, in 8-bit levels (default: the preset's).
+    #[arg(long, env = "KNEEBENCH_SIM_NOISE")]
+    pub noise: Option<f32>,
+    /// Image: defocus blur σ, px at 240² (default: the preset's).
+    #[arg(long, env = "KNEEBENCH_SIM_DEFOCUS")]
+    pub defocus: Option<f32>,
+    /// Image: vignetting, the brightness lost at the image circle's edge, 0–1.
+    #[arg(long, env = "KNEEBENCH_SIM_VIGNETTING")]
+    pub vignetting: Option<f32>,
+    /// Image: strength of the specular highlight on the metal, 0–2.
+    #[arg(long, env = "KNEEBENCH_SIM_HIGHLIGHT")]
+    pub highlight: Option<f32>,
+    /// Image: LED exposure, 0.05–2.
+    #[arg(long, env = "KNEEBENCH_SIM_EXPOSURE")]
+    pub exposure: Option<f32>,
+    /// Radio: mean RSSI, dBm (lower loses more rows; default: the preset's).
+    #[arg(long, env = "KNEEBENCH_SIM_RSSI", allow_negative_numbers = true)]
+    pub rssi: Option<f64>,
     /// Older receiver firmware: frames from power-up without START_STREAM.
     #[arg(long, env = "KNEEBENCH_SIM_OLD_FIRMWARE")]
     pub old_firmware: bool,
@@ -136,6 +156,38 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
         }
         (p, _) => p,
     };
+    let mut appearance = preset.appearance();
+    let ranged = |what: &str, v: Option<f32>, lo: f32, hi: f32| -> Result<Option<f32>> {
+        match v {
+            Some(x) if !(x.is_finite() && (lo..=hi).contains(&x)) => {
+                bail!("--{what} '{x}': needs {lo} to {hi}")
+            }
+            v => Ok(v),
+        }
+    };
+    if let Some(n) = ranged("noise", args.noise, 0.0, 64.0)? {
+        appearance.noise_sigma = n / 255.0;
+    }
+    if let Some(d) = ranged("defocus", args.defocus, 0.0, 10.0)? {
+        appearance.defocus_px = d;
+    }
+    if let Some(v) = ranged("vignetting", args.vignetting, 0.0, 1.0)? {
+        appearance.vignetting = v;
+    }
+    if let Some(h) = ranged("highlight", args.highlight, 0.0, 2.0)? {
+        appearance.highlight = h;
+    }
+    if let Some(e) = ranged("exposure", args.exposure, 0.05, 2.0)? {
+        appearance.exposure = e;
+    }
+    let mut radio = preset.radio();
+    if let Some(r) = args.rssi {
+        if !(r.is_finite() && (-120.0..=0.0).contains(&r)) {
+            bail!("--rssi '{r}': needs -120 to 0 dBm");
+        }
+        radio.rssi_dbm = r;
+        radio.lossy = true;
+    }
     let fps = args
         .fps
         .unwrap_or(if args.resolution == 480 { 3.0 } else { 8.0 });
@@ -148,6 +200,8 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
         frames_per_setting: args.frames_per_setting,
         loads: parse_loads(&args.loads)?,
         force_noise_n: args.force_noise,
+        appearance: Some(appearance),
+        radio: Some(radio),
         old_firmware: args.old_firmware,
         auto_start: !live,
         repeat: live,
@@ -156,7 +210,6 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
             bad_crc_rate: args.bad_crc,
             truncate: args.truncate,
         },
-        ..SimConfig::default()
     })
 }
 
@@ -209,18 +262,11 @@ pub fn run(args: &SimArgs) -> Result<std::process::ExitCode> {
     }
     let sim = Simulator::new(&profile, &config(args, &profile, true)?)?;
     if args.pty {
-        let (master, slave) =
-            serialport::TTYPort::pair().context("cannot open a pseudo-terminal")?;
-        let name = serialport::SerialPort::name(&slave).unwrap_or_else(|| "<unnamed pty>".into());
-        println!("{name}");
-        std::io::stdout().flush().ok();
-        // the slave stays open here so the master never reads EIO while no host is
-        // connected
-        serve(sim, master, args, Some(slave))
+        serve_pty(sim, args)
     } else if let Some(port) = &args.port {
         let link = serialport::new(port, 115_200)
             .timeout(Duration::from_millis(10))
-            .open_native()
+            .open()
             .with_context(|| format!("cannot open serial port {port:?}"))?;
         serve(sim, link, args, None)
     } else {
@@ -228,27 +274,51 @@ pub fn run(args: &SimArgs) -> Result<std::process::ExitCode> {
     }
 }
 
+#[cfg(unix)]
+fn serve_pty(sim: Simulator, args: &SimArgs) -> Result<std::process::ExitCode> {
+    let (master, slave) = serialport::TTYPort::pair().context("cannot open a pseudo-terminal")?;
+    let name = serialport::SerialPort::name(&slave).unwrap_or_else(|| "<unnamed pty>".into());
+    println!("{name}");
+    std::io::stdout().flush().ok();
+    // the slave stays open here so the master never reads EIO while no host is
+    // connected
+    serve(sim, Box::new(master), args, Some(Box::new(slave)))
+}
+
+#[cfg(not(unix))]
+fn serve_pty(_sim: Simulator, _args: &SimArgs) -> Result<std::process::ExitCode> {
+    bail!(
+        "--pty needs a Unix pseudo-terminal; on this system use --port with a virtual COM port pair"
+    )
+}
+
 /// The live loop: paced by the wall clock, reading host commands between events.
 fn serve(
     mut sim: Simulator,
-    mut link: serialport::TTYPort,
+    mut link: Box<dyn serialport::SerialPort>,
     args: &SimArgs,
-    _keep_open: Option<serialport::TTYPort>,
+    _keep_open: Option<Box<dyn serialport::SerialPort>>,
 ) -> Result<std::process::ExitCode> {
-    use serialport::SerialPort;
     let start = Instant::now();
     let mut out = Vec::new();
     let mut buf = [0u8; 4096];
+    let mut stalled = false;
     loop {
         let elapsed = start.elapsed();
         if args.duration_s.is_some_and(|d| elapsed.as_secs_f64() >= d) {
             return Ok(std::process::ExitCode::SUCCESS);
         }
         let sim_now_us = (elapsed.as_secs_f64() * args.speed * 1e6) as u64;
-        if sim.next_event_us() <= sim_now_us {
-            sim.step(&mut out);
-        } else {
-            let wait_us = ((sim.next_event_us() - sim_now_us) as f64 / args.speed) as u64;
+        // Host commands are read before anything else, so they act at once even
+        // while the simulation is catching up with the wall clock.
+        let due = sim.next_event_us() <= sim_now_us;
+        let waiting = link.bytes_to_read().unwrap_or(0) > 0;
+        if waiting || !due {
+            let wait_us = if due || waiting {
+                1_000
+            } else {
+                ((sim.next_event_us() - sim_now_us) as f64 / args.speed) as u64
+            };
             link.set_timeout(Duration::from_micros(wait_us.clamp(1_000, 20_000)))?;
             match link.read(&mut buf) {
                 Ok(n) if n > 0 => sim.host_bytes(&buf[..n], &mut out),
@@ -261,6 +331,9 @@ fn serve(
                 Err(e) => return Err(e).context("reading host commands"),
             }
         }
+        if due {
+            sim.step(&mut out);
+        }
         for e in out.drain(..) {
             let bytes = match e {
                 Emitted::Receiver(b) => b,
@@ -268,14 +341,25 @@ fn serve(
                 Emitted::HostTime(t) if args.live_annotations => host_time_packet(t),
                 _ => continue,
             };
+            // A host that reads gets every packet whole (a frame is 115 kB, far more
+            // than a pty's buffer, so a write waits for the reader). A host that stops
+            // reading stalls the link: then, as a receiver's USB buffer overflows,
+            // packets are dropped (or cut) after a short wait, until one goes through.
+            link.set_timeout(if stalled {
+                Duration::from_millis(10)
+            } else {
+                Duration::from_secs(1)
+            })?;
             match link.write_all(&bytes) {
-                Ok(()) => {}
-                // no host reading: the receiver's USB buffer overflows, bytes are lost
+                Ok(()) => stalled = false,
                 Err(e)
                     if matches!(
                         e.kind(),
                         std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
-                    ) => {}
+                    ) =>
+                {
+                    stalled = true;
+                }
                 Err(e) => return Err(e).context("writing to the host"),
             }
         }

@@ -184,10 +184,10 @@ impl Default for PlatformConfig {
                 medial_n: 40.0,
                 lateral_n: 35.0,
             }],
-            pitch_speed_dps: 30.0,
-            yaw_speed_dps: 15.0,
-            tx_speed_mm_s: 15.0,
-            settle_s: 0.2,
+            pitch_speed_dps: 60.0,
+            yaw_speed_dps: 30.0,
+            tx_speed_mm_s: 30.0,
+            settle_s: 0.15,
             flexion_speed_dps: 30.0,
             seed: 1,
         }
@@ -212,7 +212,9 @@ pub struct Platform {
     annotations: Vec<Annotation>,
 }
 
-fn setting_label(s: &SettingSpec) -> String {
+/// The label the platform writes for a setting, e.g. `p30 y-5 t10`.
+#[must_use]
+pub fn setting_label(s: &SettingSpec) -> String {
     format!("p{} y{} t{}", s.pitch_deg, s.yaw_deg, s.tx_mm)
 }
 
