@@ -229,6 +229,16 @@ fn full_sweep_table() {
             }
             let t = run(&profile, &settings, preset, res);
             println!("{}", table_row(preset, res, &t));
+            let worst_wrong = t.margins_wrong.iter().copied().fold(0.0f64, f64::max);
+            let right_over = |m: f64| t.margins_right.iter().filter(|&&x| x >= m).count();
+            println!(
+                "  best assignment wrong in {} frames (largest margin {worst_wrong:.1}); right in {} (margin ≥ 6: {}, ≥ 9: {}, ≥ 12: {})",
+                t.margins_wrong.len(),
+                t.margins_right.len(),
+                right_over(6.0),
+                right_over(9.0),
+                right_over(12.0)
+            );
             for f in t.failures.iter().filter(|f| f.contains("false")).take(30) {
                 println!("  {f}");
             }

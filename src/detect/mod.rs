@@ -226,7 +226,7 @@ impl Default for DetectConfig {
         Self {
             blobs: BlobConfig::default(),
             image_circle_deg: 87.5,
-            min_margin: 12.0,
+            min_margin: 16.0,
             position_sigma: 0.7,
             shape_sigma: 0.35,
             skew_sigma: 0.03,
