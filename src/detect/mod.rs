@@ -28,32 +28,51 @@
 //!
 //! # Stages
 //!
-//! 1. **Blobs** (`blobs.rs`). A local background from two box means over the valid
-//!    pixels (summed-area tables, O(1) per pixel; the second pass leaves out pixels
-//!    already dark so a large marker does not pull its own background down); a pixel
-//!    is dark below `threshold ×` background (markers are darker than the surface
-//!    around them, the notch and shell darker still). 8-connected components; a
-//!    region touching a lost row, the force rows, the image edge or the lens's image
-//!    circle is *cut*; too small is noise; too large or too wide is the notch or the
-//!    shell interior; too little contrast is a highlight's edge. The centre of each
-//!    kept region is the centroid of its relative darkness `(B − I)/B` over a window
-//!    round it, `B` a plane fitted robustly to the window's border: this is the
-//!    marker's coverage centroid, unbiased by blur.
-//! 2. **Identification** (`identify.rs`). The ten markers' footprints are modelled
-//!    on the cylinder. Candidate poses from a coarse grid (projections precomputed)
-//!    seed an ICP of nearest-blob assignment and a six-parameter Gauss-Newton pose
-//!    fit; every converged assignment, and its ±30°/±60° shifts along the arc (the
-//!    layout repeats every 30°, so shapes are the only thing that tells them apart),
-//!    is scored by how well each predicted footprint (area, centroid) matches its
-//!    blob, markers predicted whole but not found, and blobs left over. The best
-//!    assignment wins only by a margin over every assignment that gives a blob a
-//!    different identity; where the margin is too small the points concerned are
-//!    left out, never given a doubtful identity.
+//! 1. **Blobs** (`blobs.rs`). A light box smoothing (for the threshold only), then
+//!    the local background as a grey-level *closing* (max then min over a square
+//!    wider than any marker; van Herk / Gil-Werman, O(1) per pixel, on a grid
+//!    max-pooled by 2 at 240² and read back bilinearly): it fills the dark markers
+//!    and keeps what is larger (shell, notch) and any monotone shading (vignetting,
+//!    the metal darkening towards the silhouette), so a pixel is dark only against
+//!    its own surround. Dark = below `threshold ×` background by 3 noise σ (the
+//!    closing is a maximum filter, biased up by the noise in dim regions; σ is
+//!    estimated per frame). 8-connected components (union-find) stand in for
+//!    Suzuki-Abe contours: only the regions are needed. A region touching a lost
+//!    row, the force rows, the image edge or the image circle is *cut*; too small is
+//!    noise; too large or wide is the notch or the shell; too faint is a highlight's
+//!    edge; a non-positive spread is a strip along the notch. Each kept region is
+//!    measured over itself dilated by a margin: a quadratic background `B` fitted
+//!    robustly to the margin's outer ring, the marker's own level `M` (first
+//!    quartile of its pixels: matt black, lit mostly by scattered light), the
+//!    coverage `f = (B − I)/(B − M)` per pixel, whose centroid is the marker's area
+//!    centroid whatever the blur; the half-level region `f ≥ ½`; and the pixels
+//!    where the metal is as dark as the marker (`B − M` small), which say nothing.
+//! 2. **Identification** (`identify.rs`). Ten marker models on the cylinder.
+//!    Coarse poses of the seated component (pitch −40°…130°, yaw ±20°, tx ±20 mm,
+//!    projections precomputed) are ranked by a chamfer distance to the blobs; the
+//!    best four seed a trimmed ICP (nearest-blob assignment ⇄ six-parameter
+//!    Gauss-Newton, the worst match dropped while it is more than 3 px off). The
+//!    layout repeats every 30° of arc, so every assignment is also *relabelled* by
+//!    ±1 and ±2 pairs (an exact symmetry: the pose turned by 30° per pair about
+//!    `X_F`), and tried without its worst blob. Each is refitted to bias-corrected
+//!    centres and scored: centre against predicted footprint centroid, half-level
+//!    region against the predicted footprint (pixels not in both, per pixel of
+//!    outline, over the measurable pixels) — this is what tells a square from a
+//!    round or a triangle —, markers predicted broad and whole in valid image but
+//!    not found, blobs left over; one blob costs at most "stray blob + missed
+//!    marker". A point is reported only if every assignment that gives its blob
+//!    another identity (or its identity another blob) scores worse by
+//!    [`DetectConfig::min_margin`]; otherwise it is left out.
 //! 3. **Centroid bias** — the area centroid of a foreshortened blob lies up to
 //!    ~1.5 px (240²) from the projected control point. With the fitted pose each
 //!    marker's predicted footprint centroid minus its predicted control-point
-//!    projection is subtracted from the measured centroid, the pose refitted and the
-//!    correction taken again (one iteration).
+//!    projection is subtracted from the measured centroid, the pose refitted
+//!    (weighted by the centres' σ) and the correction taken again. Points whose
+//!    marker lies partly where the metal is as dark as the marker, or whose
+//!    corrected centre is off the final pose by more than
+//!    [`DetectConfig::max_residual`], are left out.
+//!
+//! No tracker state is kept between frames yet (each frame stands alone).
 
 mod blobs;
 mod identify;
