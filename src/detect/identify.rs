@@ -494,12 +494,6 @@ impl Identifier {
             if !vis.faces(self.models[m].alpha, 0.0) {
                 cost += cfg.missing_cost;
             }
-            if std::env::var_os("DETECT_DEBUG").is_some() {
-                eprintln!(
-                    "  {} blob {c}: cost {cost:.1} unreliable {unreliable}",
-                    self.models[m].id
-                );
-            }
             s += cost.min(cap);
         }
         let min_area = cfg.blobs.min_pixels * self.scale * self.scale * 2.0;
@@ -527,12 +521,6 @@ impl Identifier {
             }
         }
         let extra = cands.len() - assign.len();
-        if std::env::var_os("DETECT_DEBUG").is_some() {
-            eprintln!(
-                "score {:.1} (extra {extra})",
-                s + extra as f64 * cfg.extra_cost
-            );
-        }
         s + extra as f64 * cfg.extra_cost
     }
 
