@@ -37,7 +37,8 @@ pub fn analyzer(profile: Profile) -> Analyzer {
 pub struct VisionPose {
     method: Method,
     detectors: HashMap<(u32, u32), Detector>,
-    previous: Option<Pose>,
+    /// the last pose, and the annotation segment it was solved in
+    previous: Option<(Pose, u64)>,
 }
 
 impl VisionPose {
@@ -95,6 +96,9 @@ impl FrameSolver for VisionPose {
                 sigma_px: p.sigma_px,
             })
             .collect();
+        if self.previous.is_some_and(|(_, seg)| seg != context.segment) {
+            self.previous = None;
+        }
         let constraint = context
             .under_setting
             .then(|| PosePrior::bench_platform(profile.platform.seated_height_mm, 0.05, 0.05));
@@ -103,12 +107,12 @@ impl FrameSolver for VisionPose {
             camera: &camera,
             profile,
             method: self.method,
-            prior: self.previous.as_ref(),
+            prior: self.previous.as_ref().map(|(p, _)| p),
             constraint: constraint.as_ref(),
         };
         match pose::solve(&input) {
             Ok(s) => {
-                self.previous = Some(s.pose);
+                self.previous = Some((s.pose, context.segment));
                 let t = s.pose.translation;
                 let p = s.trajectory_point_c;
                 PoseOutcome::Pose(PoseRecord {

@@ -81,6 +81,10 @@ pub struct SolveContext {
     /// a platform `setting` is in force (the bench rig holds φ, t_y, t_z), as opposed
     /// to kinetic motion or a moving platform
     pub under_setting: bool,
+    /// how many annotations came before: a stage that carries state from frame to
+    /// frame restarts it when this changes, so a stretch under one annotation is
+    /// processed the same whether the stream starts there (a resumed sweep) or not
+    pub segment: u64,
 }
 
 /// The vision + pose stage, plugged into the analyzer. Without one every usable frame
@@ -235,6 +239,7 @@ pub struct Analyzer {
     pub info: Option<Info>,
     /// ANNOTATION packets that could not be understood
     pub bad_annotations: u64,
+    annotations: u64,
     by_setting: BySetting,
     finished_settings: Vec<SettingRow>,
 }
@@ -262,6 +267,7 @@ impl Analyzer {
             summary: SweepSummary::default(),
             info: None,
             bad_annotations: 0,
+            annotations: 0,
             by_setting: BySetting::default(),
             finished_settings: Vec::new(),
         }
@@ -326,7 +332,10 @@ impl Analyzer {
                 }
                 Err(e) => Event::Notice(Notice::BadPayload(e.to_string())),
             },
-            PacketType::Annotation => match Annotation::decode(raw.payload) {
+            PacketType::Annotation => match {
+                self.annotations += 1;
+                Annotation::decode(raw.payload)
+            } {
                 Ok(a) => {
                     self.truth = match a {
                         Annotation::Setting(s) => GroundTruth::Setting(s),
@@ -390,6 +399,7 @@ impl Analyzer {
                     &self.profile,
                     &SolveContext {
                         under_setting: matches!(self.truth, GroundTruth::Setting(_)),
+                        segment: self.annotations,
                     },
                 ),
                 None => PoseOutcome::NoPose("no pose stage in this build".into()),
