@@ -332,10 +332,7 @@ impl Analyzer {
                 }
                 Err(e) => Event::Notice(Notice::BadPayload(e.to_string())),
             },
-            PacketType::Annotation => match {
-                self.annotations += 1;
-                Annotation::decode(raw.payload)
-            } {
+            PacketType::Annotation => match self.count_annotation(raw.payload) {
                 Ok(a) => {
                     self.truth = match a {
                         Annotation::Setting(s) => GroundTruth::Setting(s),
@@ -357,6 +354,14 @@ impl Analyzer {
             },
             PacketType::StartStream | PacketType::StopStream | PacketType::GetInfo => Event::Quiet,
         }
+    }
+
+    fn count_annotation(
+        &mut self,
+        payload: &[u8],
+    ) -> Result<Annotation, crate::protocol::annotation::AnnotationError> {
+        self.annotations += 1;
+        Annotation::decode(payload)
     }
 
     /// Numbers the settings from `index` on (a resumed sweep continues its numbering).
