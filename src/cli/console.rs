@@ -105,10 +105,13 @@ pub fn run(args: &ConsoleArgs) -> anyhow::Result<ExitCode> {
     } else {
         match args.link.choose()? {
             Choice::Connector(c) => Some(c),
-            Choice::Several(list) => bail!(
-                "several receivers ({}): choose one with --port or --usb",
-                list.join(", ")
-            ),
+            Choice::Several(list) => match super::link_args::ask(&list) {
+                Some(c) => Some(c),
+                None => bail!(
+                    "several receivers ({}): choose one with --port or --usb",
+                    list.join(", ")
+                ),
+            },
             Choice::None => {
                 if let Some(sim) = simulator_connector(&profile) {
                     note = Some("no receiver found: running the built-in simulator".to_owned());

@@ -28,6 +28,31 @@ pub enum Choice {
     Several(Vec<String>),
 }
 
+/// Asks on the terminal which of several receivers to use (before the dashboard
+/// starts); `None` when stdin is not a terminal or the answer is not one of them.
+pub fn ask(list: &[String]) -> Option<Box<dyn Connector>> {
+    use std::io::{BufRead, IsTerminal, Write};
+    if !std::io::stdin().is_terminal() {
+        return None;
+    }
+    eprintln!("several receivers found:");
+    for (i, p) in list.iter().enumerate() {
+        eprintln!("  {}  {p}", i + 1);
+    }
+    eprint!("use which (1-{})? ", list.len());
+    let _ = std::io::stderr().flush();
+    let mut line = String::new();
+    std::io::stdin().lock().read_line(&mut line).ok()?;
+    let i: usize = line.trim().parse().ok()?;
+    let path = list.get(i.checked_sub(1)?)?;
+    Some(match path.strip_prefix("usb ") {
+        Some(sel) => Box::new(UsbConnector {
+            selector: sel.parse().ok()?,
+        }),
+        None => Box::new(SerialConnector { path: path.clone() }),
+    })
+}
+
 impl LinkArgs {
     /// The connector the arguments name, or the only receiver present.
     pub fn choose(&self) -> anyhow::Result<Choice> {
