@@ -123,6 +123,28 @@ pub struct FrameImage {
     pub green: Vec<u8>,
 }
 
+impl Snapshot {
+    /// The picture before anything arrived.
+    #[must_use]
+    pub fn new(source: String, link_state: LinkState) -> Self {
+        Self {
+            link_state,
+            source,
+            link: LinkStats::default(),
+            last_frame: None,
+            summary: SweepSummary::default(),
+            info: None,
+            recorded_bytes: 0,
+            losses: 0,
+            frames: 0,
+            last_frame_read_at: None,
+            image: None,
+            recording: None,
+            record_error: None,
+        }
+    }
+}
+
 enum LinkEvent {
     Bytes {
         data: Vec<u8>,
@@ -171,21 +193,7 @@ impl Live {
         let stop = Arc::new(AtomicBool::new(false));
         let (tx, rx) = mpsc::channel::<LinkEvent>(256);
         let source = connector.describe();
-        let initial = Snapshot {
-            link_state: LinkState::Connecting,
-            source,
-            link: LinkStats::default(),
-            last_frame: None,
-            summary: SweepSummary::default(),
-            info: None,
-            recorded_bytes: 0,
-            losses: 0,
-            frames: 0,
-            last_frame_read_at: None,
-            image: None,
-            recording: None,
-            record_error: None,
-        };
+        let initial = Snapshot::new(source, LinkState::Connecting);
         let (snap_tx, snap_rx) = watch::channel(Arc::new(initial.clone()));
         let processor = Processor::new(&options, initial)?;
         let handle = std::thread::Builder::new()

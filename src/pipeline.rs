@@ -20,7 +20,7 @@
 use std::collections::HashMap;
 
 use crate::analysis::{Analyzer, FrameSolver, PoseOutcome, PoseRecord, SolveContext};
-use crate::detect::{DetectConfig, Detector, GrayImage};
+use crate::detect::{DetectConfig, Detection, Detector, GrayImage};
 use crate::geometry::Pose;
 use crate::pose::{self, ImagePoint, Method, PoseInput, PosePrior};
 use crate::profile::Profile;
@@ -30,6 +30,27 @@ use crate::protocol::FrameView;
 #[must_use]
 pub fn analyzer(profile: Profile) -> Analyzer {
     Analyzer::new(profile).with_solver(Box::new(VisionPose::new(Method::Refined)))
+}
+
+/// The identified control points as the pose solver takes them.
+#[must_use]
+pub fn image_points(detection: &Detection) -> Vec<ImagePoint> {
+    detection
+        .points
+        .iter()
+        .map(|p| ImagePoint {
+            id: p.id,
+            uv: p.uv,
+            sigma_px: p.sigma_px,
+        })
+        .collect()
+}
+
+/// The bench platform's prior under a setting: `φ = 0`, `t_y = 0`, `t_z` seated, each
+/// to ±0.05 (° or mm), the rig's machining tolerance.
+#[must_use]
+pub fn bench_prior(profile: &Profile) -> PosePrior {
+    PosePrior::bench_platform(profile.platform.seated_height_mm, 0.05, 0.05)
 }
 
 /// Detection and pose, with one detector per resolution and the previous pose as an

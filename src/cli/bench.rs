@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 
 use crate::detect::{DetectConfig, Detector, GrayImage};
-use crate::pose::{self, ImagePoint, Method, PoseInput, PosePrior};
+use crate::pose::{self, Method, PoseInput};
 use crate::profile::Profile;
 use crate::protocol::{FrameView, StreamParser};
 use crate::sim::{Emitted, SimConfig, Simulator};
@@ -100,7 +100,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             ..PreprocessConfig::default()
         })?;
         let mut scratch = Preprocessed::default();
-        let prior = PosePrior::bench_platform(profile.platform.seated_height_mm, 0.05, 0.05);
+        let prior = crate::pipeline::bench_prior(&profile);
         for (k, bytes) in packets.iter().enumerate() {
             let mut payload = Vec::new();
             Stage::time(&mut parse, || {
@@ -116,15 +116,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 Stage::time(&mut bm3d, || bm3d_pre.run_frame(&view, None, &mut scratch))?;
             }
             let detection = Stage::time(&mut detect, || detector.detect(&image))?;
-            let points: Vec<ImagePoint> = detection
-                .points
-                .iter()
-                .map(|p| ImagePoint {
-                    id: p.id,
-                    uv: p.uv,
-                    sigma_px: p.sigma_px,
-                })
-                .collect();
+            let points = crate::pipeline::image_points(&detection);
             let input = |method| PoseInput {
                 points: &points,
                 camera: &camera,

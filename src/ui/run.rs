@@ -17,7 +17,6 @@ use std::time::{Duration, Instant};
 
 use ratatui::crossterm::event::{self, Event};
 
-use crate::analysis::{LinkStats, SweepSummary};
 use crate::capture::Compression;
 use crate::link::{Connector, LinkState};
 use crate::live::{Live, LiveOptions, Snapshot};
@@ -85,21 +84,7 @@ enum UiEvent {
 /// The snapshot shown when there is nothing to connect to.
 #[must_use]
 pub fn idle_snapshot(source: &str) -> Snapshot {
-    Snapshot {
-        link_state: LinkState::Stopped,
-        source: source.to_owned(),
-        link: LinkStats::default(),
-        last_frame: None,
-        summary: SweepSummary::default(),
-        info: None,
-        recorded_bytes: 0,
-        losses: 0,
-        frames: 0,
-        last_frame_read_at: None,
-        image: None,
-        recording: None,
-        record_error: None,
-    }
+    Snapshot::new(source.to_owned(), LinkState::Stopped)
 }
 
 /// A new capture's path under `dir`, named by the UNIX time.
