@@ -25,7 +25,8 @@ use crate::profile::Profile;
 use crate::protocol::Annotation;
 use crate::report::{resume, write_summary};
 use crate::session::Session;
-use crate::sim::{Emitted, Preset, SimConfig, Simulator};
+use crate::sim::{Emitted, Preset, SimConfig};
+use crate::sweep::sim_platform::SimPlatform;
 use crate::sweep::stage::{ManualPlatform, PlatformDriver, Reading, StagePlatform};
 use crate::sweep::{SweepPlan, finished_labels};
 
@@ -142,7 +143,7 @@ fn simulate(
         frames_per_setting: args.frames_per_setting,
         ..SimConfig::default()
     };
-    let mut sim = Simulator::new(profile, &config)?;
+    let mut platform = SimPlatform::new(profile, &config)?;
     let record = args
         .capture
         .as_ref()
@@ -152,39 +153,20 @@ fn simulate(
         .analyzer_mut()
         .continue_settings_from(done.len() as u64);
     let bar = progress_bar(plan.settings.len(), done.len());
-    // index of the first unfinished setting: processing starts at the moving stretch
-    // before it (or at the very start)
-    let first = plan
-        .settings
-        .iter()
-        .position(|s| !done.contains(&sim_label(s)))
-        .unwrap_or(plan.settings.len());
-    let mut settings_seen = 0usize;
-    let mut processing = first == 0;
+    // The simulation always runs from the start of the plan, so every setting's frames
+    // are the same whether the sweep ran straight through or was resumed; a finished
+    // setting's stretch (its move and its frames) is run but not processed.
     let mut frames = 0u64;
     let mut host_time = None;
-    let mut out = Vec::new();
-    while !sim.finished() {
-        sim.step(&mut out);
-        for e in out.drain(..) {
+    let mut feed = |events: &mut dyn Iterator<Item = Emitted>,
+                    processing: bool,
+                    session: &mut Session|
+     -> anyhow::Result<()> {
+        for e in events {
             match e {
                 Emitted::HostTime(t) => host_time = Some(t),
-                Emitted::Annotation(a) => {
-                    // the stretch of the first unfinished setting begins with the move
-                    // to it, or with the setting itself when nothing moves before it
-                    if !processing && settings_seen == first {
-                        processing = true;
-                    }
-                    if let Annotation::Setting(_) = a {
-                        settings_seen += 1;
-                        if let Some(bar) = &bar {
-                            bar.set_position(settings_seen.max(done.len()) as u64);
-                        }
-                    }
-                    if processing {
-                        session.annotate(a);
-                    }
-                }
+                Emitted::Annotation(a) if processing => session.annotate(a),
+                Emitted::Annotation(_) => {}
                 Emitted::Receiver(bytes) => {
                     let t = host_time.take();
                     if processing {
@@ -193,7 +175,21 @@ fn simulate(
                 }
             }
         }
+        Ok(())
+    };
+    for (i, planned) in plan.settings.iter().enumerate() {
+        let processing = !done.contains(&sim_label(planned));
+        if let Reading::Abort = platform.set(planned)? {
+            break;
+        }
+        platform.hold();
+        feed(&mut platform.drain(), processing, &mut session)?;
+        if let Some(bar) = &bar {
+            bar.set_position((i + 1) as u64);
+        }
     }
+    platform.finish();
+    feed(&mut platform.drain(), true, &mut session)?;
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }

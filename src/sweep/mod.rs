@@ -8,6 +8,7 @@
 //! between settings. A sweep resumes by skipping the settings `by_setting.csv`
 //! already holds.
 
+pub mod sim_platform;
 pub mod stage;
 
 use std::path::{Path, PathBuf};
