@@ -108,21 +108,11 @@ impl FrameSolver for VisionPose {
             Ok(d) => d,
             Err(e) => return PoseOutcome::NoPose(e.to_string()),
         };
-        let points: Vec<ImagePoint> = detection
-            .points
-            .iter()
-            .map(|p| ImagePoint {
-                id: p.id,
-                uv: p.uv,
-                sigma_px: p.sigma_px,
-            })
-            .collect();
+        let points = image_points(&detection);
         if self.previous.is_some_and(|(_, seg)| seg != context.segment) {
             self.previous = None;
         }
-        let constraint = context
-            .under_setting
-            .then(|| PosePrior::bench_platform(profile.platform.seated_height_mm, 0.05, 0.05));
+        let constraint = context.under_setting.then(|| bench_prior(profile));
         let input = PoseInput {
             points: &points,
             camera: &camera,

@@ -118,9 +118,7 @@ fn progress_bar(len: usize, done: usize) -> Option<indicatif::ProgressBar> {
     })
 }
 
-/// The simulated sweep. The simulator always runs the whole plan from its start, so
-/// the frames of every setting are the same whether a sweep ran straight through or
-/// was resumed; only the part from the first unfinished setting on is processed.
+/// The simulated sweep, driving the simulator's platform through [`PlatformDriver`].
 fn simulate(
     args: &SweepArgs,
     profile: &Profile,
