@@ -135,6 +135,7 @@ impl FrameSolver for VisionPose {
                     p_mm: [p.x, p.y, p.z],
                     sigma: Some(s.sigma),
                     rms_px: Some(s.rms_px),
+                    points: points.iter().map(|p| (p.id, p.uv.x, p.uv.y)).collect(),
                 })
             }
             Err(e) => {

@@ -213,3 +213,41 @@ fn any_size_draws_without_panicking() {
         }
     }
 }
+
+#[test]
+fn camera_draws_the_control_points_of_the_frame_shown() {
+    use kneebench::analysis::PoseOutcome;
+    use kneebench::profile::ControlPointId;
+    let with_points = |seq: u32| {
+        let mut frame = fixed_frame(seq, 30.0);
+        if let PoseOutcome::Pose(p) = &mut frame.outcome {
+            p.points = vec![(
+                ControlPointId {
+                    pair: 3,
+                    right: false,
+                },
+                100.0,
+                90.0,
+            )];
+        }
+        App::new(
+            Profile::reference(),
+            Arc::new(fixed_snapshot(frame, 120)),
+            120,
+        )
+    };
+    let text = |app: &App| {
+        let b = panel(80, 30, |a, b| ui::camera::render(app, a, b));
+        format!("{b}")
+    };
+    // the image in the fixed snapshot is of frame 120
+    assert!(
+        text(&with_points(120)).contains("3L"),
+        "{}",
+        text(&with_points(120))
+    );
+    assert!(
+        !text(&with_points(119)).contains("3L"),
+        "points of another frame are not drawn"
+    );
+}

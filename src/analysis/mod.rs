@@ -62,6 +62,9 @@ pub struct PoseRecord {
     pub sigma: Option<[f64; 6]>,
     /// RMS reprojection error, px
     pub rms_px: Option<f64>,
+    /// the identified control points the pose used: id and raw (distorted) pixel centre
+    #[serde(skip)]
+    pub points: Vec<(crate::profile::ControlPointId, f64, f64)>,
 }
 
 /// The outcome of the vision and pose stages for one frame.

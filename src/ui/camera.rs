@@ -2,8 +2,8 @@
 //! in half-blocks, two pixels a cell, with the detected control points and their ids
 //! drawn over it when the detection stage reports them.
 //!
-//! The records carry no detected points yet (the detection stage comes later); the
-//! overlay takes them as `(id, u, v)` in image pixels so it needs no change then.
+//! The points are those the frame's pose used (`PoseRecord::points`), drawn only
+//! when the record is of the frame shown.
 
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
@@ -92,7 +92,22 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     let inner = block.inner(area);
     block.render(area, buf);
     match &app.snap.image {
-        Some(img) => draw_image(img, &[], inner, buf),
+        Some(img) => {
+            let points: Vec<(String, f64, f64)> = app
+                .snap
+                .last_frame
+                .as_ref()
+                .filter(|r| r.header.frame_seq == img.frame_seq)
+                .and_then(|r| r.pose())
+                .map(|p| {
+                    p.points
+                        .iter()
+                        .map(|(id, u, v)| (id.to_string(), *u, *v))
+                        .collect()
+                })
+                .unwrap_or_default();
+            draw_image(img, &points, inner, buf);
+        }
         None => Line::from("no frame yet").dark_gray().render(inner, buf),
     }
 }

@@ -141,6 +141,7 @@ pub fn fixed_frame(seq: u32, pitch: f64) -> FrameRecord {
             p_mm: [1.0 + pitch * 0.1, 20.0 - pitch * 0.3, 35.0 + pitch * 0.05],
             sigma: Some([0.05, 0.07, 0.04, 0.11, 0.09, 0.2]),
             rms_px: Some(0.42),
+            points: Vec::new(),
         }),
         forces: Some(Forces {
             channel_n,
