@@ -39,33 +39,21 @@ pub struct QuantityStats {
 }
 
 impl QuantityStats {
-    /// Statistics of a list of errors.
+    /// Statistics of a list of errors (the one implementation is
+    /// [`crate::stats::ErrorStats`]; this is its fixed-size form for the tables).
     #[must_use]
     pub fn of(errors: &[f64]) -> Self {
-        let n = errors.len();
-        if n == 0 {
-            return Self::default();
-        }
-        let nf = n as f64;
-        let mean = errors.iter().sum::<f64>() / nf;
-        let worst = errors
-            .iter()
-            .copied()
-            .fold(0.0, |w: f64, e| if e.abs() > w.abs() { e } else { w });
-        let var = if n > 1 {
-            errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (nf - 1.0)
-        } else {
-            0.0
-        };
-        Self {
-            n,
-            max_abs: worst.abs(),
-            mean_abs: errors.iter().map(|e| e.abs()).sum::<f64>() / nf,
-            mean,
-            std: var.sqrt(),
-            rms: (errors.iter().map(|e| e * e).sum::<f64>() / nf).sqrt(),
-            worst,
-        }
+        let mut acc = crate::stats::ErrorStats::default();
+        errors.iter().for_each(|&e| acc.push(e));
+        acc.summary().map_or_else(Self::default, |s| Self {
+            n: s.n as usize,
+            max_abs: s.max_abs,
+            mean_abs: s.mean_abs,
+            mean: s.mean,
+            std: s.std.unwrap_or(0.0),
+            rms: s.rms,
+            worst: s.worst,
+        })
     }
 }
 
