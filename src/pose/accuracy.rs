@@ -44,7 +44,9 @@ impl QuantityStats {
     #[must_use]
     pub fn of(errors: &[f64]) -> Self {
         let mut acc = crate::stats::ErrorStats::default();
-        errors.iter().for_each(|&e| acc.push(e));
+        for &e in errors {
+            acc.push(e);
+        }
         acc.summary().map_or_else(Self::default, |s| Self {
             n: s.n as usize,
             max_abs: s.max_abs,
