@@ -205,6 +205,11 @@ fn unusable_input_fails_with_one_line() {
     let err = String::from_utf8(o.stderr).unwrap();
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("/no/such/capture.kcap"), "{err}");
+    assert_eq!(
+        err.matches("os error 2").count(),
+        1,
+        "the cause once: {err}"
+    );
     let cap = dir.path().join("empty.kcap");
     std::fs::write(&cap, b"").unwrap();
     let o = kneebench(&[

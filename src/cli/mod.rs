@@ -75,10 +75,24 @@ pub fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            // one line: the chain of causes joined
-            let msg: Vec<String> = e.chain().map(ToString::to_string).collect();
-            eprintln!("kneebench: {}", msg.join(": "));
+            eprintln!("kneebench: {}", one_line(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// The chain of causes joined on one line; a cause the message already quotes (the
+/// core errors name their source in their own text) is not repeated.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string().replace('\n', " ");
+        if !line.contains(&text) {
+            if !line.is_empty() {
+                line.push_str(": ");
+            }
+            line.push_str(&text);
+        }
+    }
+    line
 }

@@ -12,17 +12,14 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
+use crate::analysis::FrameRecord;
+
 /// Why a plot could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
-    /// The log could not be read.
-    #[error("log {path:?}: {message}")]
-    Log {
-        /// the file
-        path: PathBuf,
-        /// what was wrong
-        message: String,
-    },
+    /// The log could not be read (the message names it).
+    #[error(transparent)]
+    Read(#[from] super::Error),
     /// Drawing or saving failed.
     #[error("plot {path:?}: {message}")]
     Draw {
@@ -58,59 +55,34 @@ pub struct PlotRow {
     pub gt_imbalance: Option<f64>,
 }
 
-/// Reads `frames.csv`.
+impl From<&FrameRecord> for PlotRow {
+    fn from(r: &FrameRecord) -> Self {
+        let pose = r.pose();
+        let setting = r.truth.setting();
+        let finite = |v: f64| v.is_finite().then_some(v);
+        Self {
+            under_setting: setting.is_some(),
+            pitch: pose.and_then(|p| finite(p.pitch_deg)),
+            yaw: pose.and_then(|p| finite(p.yaw_deg)),
+            tx: pose.and_then(|p| finite(p.t_mm[0])),
+            gt_pitch: setting.and_then(|s| s.pitch_deg),
+            gt_yaw: setting.and_then(|s| s.yaw_deg),
+            gt_tx: setting.and_then(|s| s.tx_mm),
+            p: pose
+                .map(|p| p.p_mm)
+                .filter(|p| p.iter().all(|v| v.is_finite())),
+            imbalance: r.forces.as_ref().map(crate::analysis::Forces::imbalance_n),
+            gt_imbalance: setting
+                .and_then(|s| s.medial_n.zip(s.lateral_n))
+                .map(|(m, l)| m - l),
+        }
+    }
+}
+
+/// Reads `frames.csv` (through [`super::resume::records`], the one reader of the log).
 pub fn read_frames(path: &Path) -> Result<Vec<PlotRow>, PlotError> {
-    let err = |m: String| PlotError::Log {
-        path: path.to_owned(),
-        message: m,
-    };
-    let mut rdr = csv::Reader::from_path(path).map_err(|e| err(e.to_string()))?;
-    let headers = rdr.headers().map_err(|e| err(e.to_string()))?.clone();
-    let idx = |n: &str| headers.iter().position(|h| h == n);
-    let cols: Vec<Option<usize>> = [
-        "gt_kind",
-        "pitch_deg",
-        "yaw_deg",
-        "tx_mm",
-        "gt_pitch_deg",
-        "gt_yaw_deg",
-        "gt_tx_mm",
-        "p_x_mm",
-        "p_y_mm",
-        "p_z_mm",
-        "imbalance_n",
-        "gt_medial_n",
-        "gt_lateral_n",
-    ]
-    .iter()
-    .map(|n| idx(n))
-    .collect();
-    if cols[1].is_none() {
-        return Err(err("no pitch_deg column: not a frames.csv".into()));
-    }
-    let mut out = Vec::new();
-    for rec in rdr.records() {
-        let Ok(rec) = rec else { break }; // a torn last line after a crash
-        let get = |i: usize| {
-            cols[i]
-                .and_then(|c| rec.get(c))
-                .and_then(|s| s.parse::<f64>().ok())
-        };
-        let p = get(7).zip(get(8)).zip(get(9)).map(|((x, y), z)| [x, y, z]);
-        out.push(PlotRow {
-            under_setting: cols[0].and_then(|c| rec.get(c)) == Some("setting"),
-            pitch: get(1),
-            yaw: get(2),
-            tx: get(3),
-            gt_pitch: get(4),
-            gt_yaw: get(5),
-            gt_tx: get(6),
-            p,
-            imbalance: get(10),
-            gt_imbalance: get(11).zip(get(12)).map(|(m, l)| m - l),
-        });
-    }
-    Ok(out)
+    let records = super::resume::records(path)?;
+    Ok(records.iter().map(PlotRow::from).collect())
 }
 
 fn register_font() {

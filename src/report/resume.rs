@@ -81,7 +81,8 @@ pub fn drop_torn_tail(path: &Path) -> Result<()> {
     f.set_len(end as u64).map_err(io(path))
 }
 
-/// The records `frames.csv` holds, as far as the statistics need them.
+/// The records `frames.csv` holds, as far as the statistics and the plots need them:
+/// the one reader of the log (a torn last line, from a crash, ends it).
 pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
     let mut rdr = csv::Reader::from_path(frames_csv).map_err(csv_err(frames_csv))?;
     let headers = rdr.headers().map_err(csv_err(frames_csv))?.clone();
@@ -104,10 +105,18 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
         "gt_tx_mm",
         "gt_medial_n",
         "gt_lateral_n",
+        "p_x_mm",
+        "p_y_mm",
+        "p_z_mm",
     ]
     .iter()
     .map(|n| col(n))
     .collect();
+    if cols[1].is_none() || cols[2].is_none() {
+        return Err(io(frames_csv)(std::io::Error::other(
+            "not a frames.csv: no status or pitch_deg column",
+        )));
+    }
     let mut out = Vec::new();
     for rec in rdr.records() {
         let Ok(rec) = rec else { break };
@@ -122,6 +131,11 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
                     f(5).unwrap_or(f64::NAN),
                     f(6).unwrap_or(f64::NAN),
                     f(7).unwrap_or(f64::NAN),
+                ],
+                p_mm: [
+                    f(17).unwrap_or(f64::NAN),
+                    f(18).unwrap_or(f64::NAN),
+                    f(19).unwrap_or(f64::NAN),
                 ],
                 ..PoseRecord::default()
             })
