@@ -27,7 +27,7 @@ use crate::analysis::{FrameRecord, LinkStats, SweepSummary};
 use crate::capture::{CaptureWriter, Compression};
 use crate::link::{Connector, LinkState};
 use crate::profile::Profile;
-use crate::protocol::{Annotation, Info, PacketType, StreamParser, packet};
+use crate::protocol::{Annotation, Info, PacketType, packet};
 use crate::session::Session;
 
 /// Why the live path could not start or went wrong.
@@ -374,10 +374,6 @@ struct Processor {
     snap: Snapshot,
     /// the capture started and stopped by [`Live::record`] (the console's `r`)
     recording: Option<CaptureWriter>,
-    /// finds the latest frame's pixels for the screen. A second parser over the same
-    /// bytes, so the session stays the one path for records; its CRC pass costs far
-    /// less than the rest of the processing.
-    images: StreamParser,
 }
 
 impl Processor {
@@ -393,7 +389,6 @@ impl Processor {
             session,
             snap,
             recording: None,
-            images: StreamParser::new(),
         })
     }
 
@@ -451,32 +446,23 @@ impl Processor {
             w.received_at(data, Some(host_time_us))
                 .map_err(crate::session::Error::from)?;
         }
-        let mut latest = None;
-        self.images.feed(data, |raw| {
-            if raw.packet_type == PacketType::Frame {
-                if let Ok(view) = crate::protocol::FrameView::parse(raw.payload) {
-                    if view.header.is_supported() {
-                        let mut green = Vec::new();
-                        crate::protocol::rgb565::green_into(view.pixels, &mut green);
-                        latest = Some(FrameImage {
-                            frame_seq: view.header.frame_seq,
-                            width: view.width(),
-                            height: view.height(),
-                            green,
-                        });
-                    }
-                }
-            }
-        });
-        if let Some(img) = latest {
-            self.snap.image = Some(Arc::new(img));
-        }
         let snap = &mut self.snap;
-        self.session.bytes(data, Some(host_time_us), |record| {
-            snap.frames += 1;
-            snap.last_frame = Some(Arc::new(record.clone()));
-            snap.last_frame_read_at = Some(read_at);
-        })?;
+        self.session
+            .bytes(data, Some(host_time_us), |record, view| {
+                if view.header.is_supported() {
+                    let mut green = Vec::new();
+                    crate::protocol::rgb565::green_into(view.pixels, &mut green);
+                    snap.image = Some(Arc::new(FrameImage {
+                        frame_seq: view.header.frame_seq,
+                        width: view.width(),
+                        height: view.height(),
+                        green,
+                    }));
+                }
+                snap.frames += 1;
+                snap.last_frame = Some(Arc::new(record.clone()));
+                snap.last_frame_read_at = Some(read_at);
+            })?;
         let a = self.session.analyzer();
         self.snap.link = a.link.clone();
         self.snap.summary = a.summary.clone();

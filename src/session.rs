@@ -8,7 +8,7 @@ use std::path::Path;
 use crate::analysis::{Analyzer, Event, FrameRecord};
 use crate::capture::{CaptureWriter, Compression};
 use crate::profile::Profile;
-use crate::protocol::{Annotation, ParseStats, RawPacket, StreamParser};
+use crate::protocol::{Annotation, FrameView, ParseStats, RawPacket, StreamParser};
 use crate::report::Logs;
 
 /// Why a session failed.
@@ -70,12 +70,13 @@ impl Session {
         self.pending_annotations.push(a);
     }
 
-    /// Processes received bytes; `on_frame` sees every accepted frame's record.
+    /// Processes received bytes; `on_frame` sees every accepted frame's record and its
+    /// view (the pixels, for the screen).
     pub fn bytes(
         &mut self,
         data: &[u8],
         host_time_us: Option<u64>,
-        mut on_frame: impl FnMut(&FrameRecord),
+        mut on_frame: impl FnMut(&FrameRecord, &FrameView<'_>),
     ) -> Result<()> {
         if let Some(w) = self.writer.as_mut() {
             w.received_at(data, host_time_us)?;
@@ -109,7 +110,7 @@ impl Session {
     pub fn packet(
         &mut self,
         raw: &RawPacket<'_>,
-        on_frame: impl FnMut(&FrameRecord),
+        on_frame: impl FnMut(&FrameRecord, &FrameView<'_>),
     ) -> Result<()> {
         on_packet(
             &mut self.analyzer,
@@ -166,7 +167,7 @@ impl Session {
                 pending_annotations,
                 &raw,
                 None,
-                |_| {},
+                |_, _| {},
             ) {
                 error.get_or_insert(e);
             }
@@ -191,7 +192,7 @@ fn on_packet(
     pending_annotations: &mut Vec<Annotation>,
     raw: &RawPacket<'_>,
     host_time_us: Option<u64>,
-    mut on_frame: impl FnMut(&FrameRecord),
+    mut on_frame: impl FnMut(&FrameRecord, &FrameView<'_>),
 ) -> Result<()> {
     for a in pending_annotations.drain(..) {
         let mut bytes = Vec::new();
@@ -210,7 +211,9 @@ fn on_packet(
         if let Some(logs) = logs {
             logs.frame(&record)?;
         }
-        on_frame(&record);
+        if let Ok(view) = FrameView::parse(raw.payload) {
+            on_frame(&record, &view);
+        }
     }
     Ok(())
 }

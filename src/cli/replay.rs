@@ -44,7 +44,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         if write_error.is_some() {
             return;
         }
-        let result = session.packet(&raw, |record| {
+        let result = session.packet(&raw, |record, _| {
             frames += 1;
             counts[match record.status() {
                 FrameStatus::Ok => 0,

@@ -168,7 +168,7 @@ fn simulate(
                 Emitted::Receiver(bytes) => {
                     let t = host_time.take();
                     if processing {
-                        session.bytes(&bytes, t, |_| frames += 1)?;
+                        session.bytes(&bytes, t, |_, _| frames += 1)?;
                     }
                 }
             }
