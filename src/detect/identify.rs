@@ -12,9 +12,8 @@
 use nalgebra::{Rotation3, Vector2, Vector3};
 
 use super::DetectConfig;
-use super::IdentifiedPoint;
 use super::blobs::{Blob, BlobStage};
-use super::model::{Footprint, MarkerModel, Visibility, fit_pose, footprint};
+use super::model::{Footprint, MarkerModel, Visibility, fit_pose, footprint, footprint_of_outline};
 use crate::camera::Camera;
 use crate::geometry::Pose;
 use crate::profile::Profile;
@@ -22,6 +21,23 @@ use crate::profile::Profile;
 /// A blob more than this fraction of whose predicted footprint lies where the
 /// metal is as dark as the marker has a centre and shape that cannot be trusted.
 const MAX_UNMEASURABLE: f64 = 0.12;
+
+/// Pixels of the blob's half-level region and of the footprint that are not in
+/// both (over the pixels where the marker can be told from the metal), per pixel of
+/// the footprint's outline: a fraction of a pixel when the shape is right, the area
+/// difference when it is not.
+fn shape_error(fp: &Footprint, b: &Blob) -> f64 {
+    let (hit, pred_all) = fp.overlap(&b.half_level);
+    let (hit_unmeasurable, _) = fp.overlap(&b.unmeasurable);
+    let pred = pred_all.saturating_sub(hit_unmeasurable);
+    let xor = (pred + b.half_level.len()).saturating_sub(2 * hit) as f64;
+    xor / fp.perimeter().max(1.0)
+}
+
+/// σ of a footprint's own shape error, absolute: loose, because blur and shading
+/// make even the right kind miss by a pixel or so at grazing views; the relative
+/// term (against the other kinds) carries the identity.
+const ABSOLUTE_SHAPE_SIGMA: f64 = 1.5;
 
 /// The fraction of a footprint's pixels that are unmeasurable round a blob.
 fn unmeasurable_fraction(fp: &Footprint, b: &Blob) -> f64 {
@@ -42,12 +58,14 @@ struct GridPose {
 /// The identification stage for one camera.
 #[derive(Debug, Clone)]
 pub(crate) struct Identifier {
-    camera: Camera,
-    models: Vec<MarkerModel>,
-    radius: f64,
+    pub(super) camera: Camera,
+    pub(super) models: Vec<MarkerModel>,
+    pub(super) radius: f64,
     grid: Vec<GridPose>,
-    cfg: DetectConfig,
-    scale: f64,
+    pub(super) cfg: DetectConfig,
+    pub(super) scale: f64,
+    /// the condyles span `inner ≤ |x| ≤ outer`, mm
+    pub(super) condyle_x: (f64, f64),
 }
 
 /// A candidate assignment, `(blob index, model index)`, with its pose.
@@ -61,12 +79,10 @@ struct Hypothesis {
 /// The chosen assignment.
 #[derive(Debug, Clone)]
 pub(crate) struct Outcome {
-    pose: Pose,
-    /// `(blob, model, margin over the best conflicting assignment)`
-    assign: Vec<(usize, usize, f64)>,
-    pub(crate) margin: f64,
     /// every assignment tried, best first
     pub(crate) alternatives: Vec<super::Alternative>,
+    /// coarse poses for the template verification to start from, best first
+    pub(crate) coarse: Vec<Pose>,
 }
 
 impl Identifier {
@@ -107,6 +123,10 @@ impl Identifier {
             grid,
             cfg: *cfg,
             scale: f64::from(camera.width) / 240.0,
+            condyle_x: (
+                profile.femoral.condyle_inner_x_mm,
+                profile.femoral.condyle_outer_x_mm,
+            ),
         }
     }
 
@@ -119,7 +139,7 @@ impl Identifier {
         let cands: Vec<usize> = (0..stage.blobs.len())
             .filter(|&i| stage.blobs[i].rejected.is_none())
             .collect();
-        if cands.len() < 3 {
+        if cands.is_empty() {
             return None;
         }
         let blobs = &stage.blobs;
@@ -244,7 +264,15 @@ impl Identifier {
             }
         }
         if hyps.is_empty() {
-            return None;
+            // too few blobs for the six-parameter ICP (a condyle too dim, markers
+            // merged with the notch): the seated pose (three parameters) fitted to
+            // the blobs nearest each of the best coarse poses, for the template
+            // fits to verify
+            let coarse = self.seated_fallback(&scored, blobs, &cands);
+            return (!coarse.is_empty()).then(|| Outcome {
+                alternatives: Vec::new(),
+                coarse,
+            });
         }
         // 3. refit each with bias-corrected centres, then score on footprints
         for h in &mut hyps {
@@ -291,19 +319,6 @@ impl Identifier {
         if !best.score.is_finite() {
             return None;
         }
-        let mut assign = Vec::new();
-        let mut margin_all = f64::INFINITY;
-        for &(b, m) in &best.assign {
-            let conflict = hyps[1..]
-                .iter()
-                .filter(|h| h.assign.iter().any(|&(b2, m2)| (b2 == b) != (m2 == m)))
-                .map(|h| h.score - best.score)
-                .fold(f64::INFINITY, f64::min);
-            margin_all = margin_all.min(conflict);
-            if conflict >= self.cfg.min_margin {
-                assign.push((b, m, conflict));
-            }
-        }
         let alternatives = hyps
             .iter()
             .map(|h| super::Alternative {
@@ -315,12 +330,134 @@ impl Identifier {
                     .collect(),
             })
             .collect();
+        // the verification decides the pair shift itself: the best pose, and the
+        // next that differs by more than a shift of pairs, to fall back on
+        let mut coarse = vec![best.pose];
+        if let Some(h) = hyps[1..].iter().find(|h| {
+            (h.pose.translation - best.pose.translation).norm() > 2.0 && h.score.is_finite()
+        }) {
+            coarse.push(h.pose);
+        }
         Some(Outcome {
-            pose: best.pose,
-            assign,
-            margin: margin_all,
             alternatives,
+            coarse,
         })
+    }
+
+    /// Seated poses `(pitch, yaw, tx)` fitted to the blobs nearest the projections
+    /// of the best coarse grid poses (at least two matched), best residual first.
+    fn seated_fallback(
+        &self,
+        scored: &[(f64, usize)],
+        blobs: &[Blob],
+        cands: &[usize],
+    ) -> Vec<Pose> {
+        let gate = 12.0 * self.scale;
+        let seated = self.grid.first().map_or(37.0, |g| g.pose.translation.z);
+        let mut out: Vec<(f64, Pose)> = Vec::new();
+        for &(_, k) in scored.iter().take(12) {
+            let g = &self.grid[k];
+            let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+            for (m, p) in g.points.iter().enumerate() {
+                let Some(p) = p else { continue };
+                for &c in cands {
+                    let d = (blobs[c].centroid - p).norm();
+                    if d < gate {
+                        pairs.push((d, c, m));
+                    }
+                }
+            }
+            pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut assign: Vec<(usize, usize)> = Vec::new();
+            for &(_, c, m) in &pairs {
+                if !assign.iter().any(|&(c2, m2)| c2 == c || m2 == m) {
+                    assign.push((c, m));
+                }
+            }
+            if assign.len() < 2 {
+                continue;
+            }
+            let e = g.pose.euler();
+            let mut x = [e.pitch, e.yaw, g.pose.translation.x];
+            let resid = |x: &[f64; 3]| -> Option<Vec<f64>> {
+                let pose = Pose::from_setting(x[0], x[1], x[2], seated);
+                let mut r = Vec::with_capacity(2 * assign.len());
+                for &(c, m) in &assign {
+                    let p = self
+                        .camera
+                        .project(&pose.femoral_to_spacer(&self.models[m].position_f))?;
+                    let d = p - blobs[c].centroid;
+                    r.push(d.x);
+                    r.push(d.y);
+                }
+                Some(r)
+            };
+            // Gauss-Newton with a numeric Jacobian: three parameters, a few blobs
+            let mut ok = true;
+            for _ in 0..10 {
+                let Some(r0) = resid(&x) else {
+                    ok = false;
+                    break;
+                };
+                let mut jtj = nalgebra::Matrix3::<f64>::zeros();
+                let mut jtr = Vector3::zeros();
+                let steps = [0.05, 0.05, 0.02];
+                let mut cols = Vec::with_capacity(3);
+                for (i, h) in steps.iter().enumerate() {
+                    let mut xh = x;
+                    xh[i] += h;
+                    let Some(rh) = resid(&xh) else {
+                        ok = false;
+                        break;
+                    };
+                    cols.push(
+                        rh.iter()
+                            .zip(&r0)
+                            .map(|(a, b)| (a - b) / h)
+                            .collect::<Vec<_>>(),
+                    );
+                }
+                if !ok {
+                    break;
+                }
+                for i in 0..3 {
+                    for j in 0..3 {
+                        jtj[(i, j)] = cols[i].iter().zip(&cols[j]).map(|(a, b)| a * b).sum();
+                    }
+                    jtr[i] = cols[i].iter().zip(&r0).map(|(a, b)| a * b).sum();
+                }
+                for d in 0..3 {
+                    jtj[(d, d)] *= 1.0 + 1e-3;
+                    jtj[(d, d)] += 1e-9;
+                }
+                let Some(step) = jtj.lu().solve(&jtr) else {
+                    break;
+                };
+                for i in 0..3 {
+                    x[i] -= step[i];
+                }
+                if step.norm() < 1e-4 {
+                    break;
+                }
+            }
+            if !ok {
+                continue;
+            }
+            let Some(r) = resid(&x) else { continue };
+            let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();
+            if rms < 3.0 * self.scale {
+                let pose = Pose::from_setting(x[0], x[1], x[2], seated);
+                let duplicate = out.iter().any(|(_, p)| {
+                    (p.translation - pose.translation).norm() < 0.5
+                        && (p.rotation - pose.rotation).norm() < 0.01
+                });
+                if !duplicate {
+                    out.push((rms, pose));
+                }
+            }
+        }
+        out.sort_by(|a, b| a.0.total_cmp(&b.0));
+        out.into_iter().take(3).map(|(_, p)| p).collect()
     }
 
     /// Nearest-blob assignment and pose fit, alternated until the assignment settles.
@@ -482,14 +619,20 @@ impl Identifier {
             if big(fp) && !unreliable {
                 // shape: the half-level region against the predicted footprint, over
                 // the pixels where the marker can be told from the metal
-                let (hit, pred_all) = fp.overlap(&b.half_level);
-                let (hit_unmeasurable, _) = fp.overlap(&b.unmeasurable);
-                let pred = pred_all.saturating_sub(hit_unmeasurable);
-                let xor = (pred + b.half_level.len()).saturating_sub(2 * hit) as f64;
-                // pixels misclassified per pixel of outline: a fraction of a pixel
-                // when the shape is right, the area difference when it is not
-                let e = xor / fp.perimeter().max(1.0);
-                cost += e * e / (cfg.shape_sigma * cfg.shape_sigma);
+                let e = shape_error(fp, b);
+                // relative to the best-fitting other marker kind at the same
+                // place: what blur and shading do to every kind alike cancels
+                let e_other = self.models[m]
+                    .other_outlines_f
+                    .iter()
+                    .filter_map(|o| {
+                        footprint_of_outline(&self.camera, pose, &vis, &self.models[m], o)
+                    })
+                    .map(|f| shape_error(&f, b))
+                    .fold(f64::INFINITY, f64::min);
+                let rel = (e * e - (e_other * e_other).min(e * e)).max(0.0);
+                cost += rel / (cfg.shape_sigma * cfg.shape_sigma)
+                    + e * e / (ABSOLUTE_SHAPE_SIGMA * ABSOLUTE_SHAPE_SIGMA);
             }
             if !vis.faces(self.models[m].alpha, 0.0) {
                 cost += cfg.missing_cost;
@@ -522,80 +665,5 @@ impl Identifier {
         }
         let extra = cands.len() - assign.len();
         s + extra as f64 * cfg.extra_cost
-    }
-
-    /// Bias correction and the final pose fit: the predicted footprint centroid minus
-    /// the predicted control-point projection is subtracted from each measured
-    /// centroid, the pose refitted, and the correction taken again.
-    pub(crate) fn refine(&self, stage: &BlobStage, o: &Outcome) -> (Vec<IdentifiedPoint>, Pose) {
-        let blobs = &stage.blobs;
-        let pts: Vec<_> = o
-            .assign
-            .iter()
-            .map(|&(_, m, _)| self.models[m].position_f)
-            .collect();
-        let sigma: Vec<f64> = o
-            .assign
-            .iter()
-            .map(|&(b, _, _)| blobs[b].sigma_px.max(0.02 * self.scale))
-            .collect();
-        let fps0 = self.footprints(&o.pose);
-        // unreliable centres barely steer the final pose
-        let w: Vec<f64> = o
-            .assign
-            .iter()
-            .zip(&sigma)
-            .map(|(&(b, m, _), s)| {
-                let bad = fps0[m]
-                    .as_ref()
-                    .is_none_or(|fp| unmeasurable_fraction(fp, &blobs[b]) > MAX_UNMEASURABLE);
-                (if bad { 1e-4 } else { 1.0 }) / (s * s)
-            })
-            .collect();
-        let mut pose = o.pose;
-        let corrected = |pose: &Pose| -> Vec<Vector2<f64>> {
-            let fps = self.footprints(pose);
-            o.assign
-                .iter()
-                .map(|&(b, m, _)| match &fps[m] {
-                    Some(fp) => blobs[b].centroid - (fp.centroid - fp.point),
-                    None => blobs[b].centroid,
-                })
-                .collect()
-        };
-        for _ in 0..2 {
-            let obs = corrected(&pose);
-            if let Some((p, _)) = fit_pose(&self.camera, &pose, &pts, &obs, &w, 10) {
-                pose = p;
-            }
-        }
-        let obs = corrected(&pose);
-        let fps = self.footprints(&pose);
-        let max_r = self.cfg.max_residual * self.scale;
-        let mut out: Vec<IdentifiedPoint> = o
-            .assign
-            .iter()
-            .zip(&obs)
-            .zip(&sigma)
-            .filter_map(|((&(b, m, margin), uv), &s)| {
-                // a centre whose marker partly sits where the metal is as dark as
-                // the marker is biased: left out
-                let fp = fps[m].as_ref()?;
-                if unmeasurable_fraction(fp, &blobs[b]) > MAX_UNMEASURABLE {
-                    return None;
-                }
-                let p = self
-                    .camera
-                    .project(&pose.femoral_to_spacer(&self.models[m].position_f))?;
-                ((uv - p).norm() <= max_r).then(|| IdentifiedPoint {
-                    id: self.models[m].id,
-                    uv: *uv,
-                    sigma_px: s,
-                    confidence: 1.0 - (-margin / 2.0).exp(),
-                })
-            })
-            .collect();
-        out.sort_by_key(|p| p.id);
-        (out, pose)
     }
 }

@@ -77,6 +77,8 @@
 mod blobs;
 mod identify;
 mod model;
+mod template;
+mod verify;
 
 use std::time::{Duration, Instant};
 
@@ -317,6 +319,7 @@ pub struct Detector {
     circle: Vec<bool>,
     identifier: identify::Identifier,
     scratch: blobs::Scratch,
+    fit_scratch: template::FitScratch,
 }
 
 impl Detector {
@@ -393,6 +396,7 @@ impl Detector {
             identifier: identify::Identifier::new(profile, camera, &config),
             circle,
             scratch: blobs::Scratch::default(),
+            fit_scratch: template::FitScratch::default(),
         })
     }
 
@@ -435,8 +439,39 @@ impl Detector {
         let t2 = Instant::now();
         let (points, pose, margin, alternatives) = match outcome {
             Some(o) => {
-                let pts = self.identifier.refine(&stage, &o);
-                (pts.0, Some(pts.1), o.margin, o.alternatives)
+                // the first coarse pose whose verification is clear wins; else
+                // the best-verified one, with no points
+                let mut chosen: Option<verify::Verified> = None;
+                for coarse in &o.coarse {
+                    let Some(v) = self.identifier.verify(
+                        image,
+                        &self.circle,
+                        &valid,
+                        stage.noise,
+                        coarse,
+                        &mut self.fit_scratch,
+                    ) else {
+                        continue;
+                    };
+                    let clear = v.margin >= self.config.min_margin;
+                    if chosen.as_ref().is_none_or(|c| v.margin > c.margin) {
+                        chosen = Some(v);
+                    }
+                    if clear {
+                        break;
+                    }
+                }
+                match chosen {
+                    Some(v) => {
+                        let points = if v.margin >= self.config.min_margin {
+                            v.points
+                        } else {
+                            Vec::new()
+                        };
+                        (points, Some(v.pose), v.margin, o.alternatives)
+                    }
+                    None => (Vec::new(), None, 0.0, o.alternatives),
+                }
             }
             None => (Vec::new(), None, 0.0, Vec::new()),
         };

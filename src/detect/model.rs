@@ -24,6 +24,14 @@ pub(crate) struct MarkerModel {
     pub(crate) outline_f: Vec<Vector3<f64>>,
     /// arc half-extent of the marker, rad (for the facing test)
     pub(crate) half_arc: f64,
+    /// the outlines in F of the layout's *other* marker kinds (shape and size),
+    /// centred on this control point: what this marker would look like were it
+    /// another. Scoring a blob's shape against these as well as against its own
+    /// cancels what every kind shares at that place (blur, shading, the view's
+    /// foreshortening), so the shape evidence is relative, as identity is.
+    pub(crate) other_outlines_f: Vec<Vec<Vector3<f64>>>,
+    /// index of this marker's kind (shape and size) among the layout's kinds
+    pub(crate) kind: usize,
 }
 
 /// The projected footprint of one marker for one pose: the moments of the image
@@ -56,26 +64,44 @@ impl Footprint {
 impl MarkerModel {
     pub(crate) fn from_profile(profile: &Profile) -> Vec<Self> {
         let r = profile.femoral.condyle_radius_mm;
-        profile
-            .control_points()
-            .into_iter()
+        let points = profile.control_points();
+        let mut kinds: Vec<(MarkerShape, f64)> = Vec::new();
+        for cp in &points {
+            if !kinds.contains(&(cp.marker, cp.size_mm)) {
+                kinds.push((cp.marker, cp.size_mm));
+            }
+        }
+        points
+            .iter()
             .map(|cp| {
                 let (x0, s0) = (cp.position_f.x, r * cp.alpha);
+                let wrap = |outline_s: &[(f64, f64)]| -> Vec<Vector3<f64>> {
+                    outline_s
+                        .iter()
+                        .map(|&(dx, ds)| {
+                            let a = (s0 + ds) / r;
+                            Vector3::new(x0 + dx, r * a.sin(), -r * a.cos())
+                        })
+                        .collect()
+                };
                 let outline_s = outline(cp.marker, cp.size_mm, 12);
                 let half_arc = outline_s.iter().map(|p| p.1.abs()).fold(0.0f64, f64::max) / r;
-                let outline_f = outline_s
+                let other_outlines_f = kinds
                     .iter()
-                    .map(|&(dx, ds)| {
-                        let a = (s0 + ds) / r;
-                        Vector3::new(x0 + dx, r * a.sin(), -r * a.cos())
-                    })
+                    .filter(|&&k| k != (cp.marker, cp.size_mm))
+                    .map(|&(shape, size)| wrap(&outline(shape, size, 12)))
                     .collect();
                 Self {
                     id: cp.id,
                     position_f: cp.position_f,
                     alpha: cp.alpha,
-                    outline_f,
+                    outline_f: wrap(&outline_s),
                     half_arc,
+                    other_outlines_f,
+                    kind: kinds
+                        .iter()
+                        .position(|&k| k == (cp.marker, cp.size_mm))
+                        .unwrap_or(0),
                 }
             })
             .collect()
@@ -199,10 +225,22 @@ pub(crate) fn footprint(
     vis: &Visibility,
     m: &MarkerModel,
 ) -> Option<Footprint> {
+    footprint_of_outline(camera, pose, vis, m, &m.outline_f)
+}
+
+/// The footprint `outline_f` (an outline in F centred on `m`'s control point)
+/// projects to for a pose.
+pub(crate) fn footprint_of_outline(
+    camera: &Camera,
+    pose: &Pose,
+    vis: &Visibility,
+    m: &MarkerModel,
+    outline_f: &[Vector3<f64>],
+) -> Option<Footprint> {
     let point = camera.project(&pose.femoral_to_spacer(&m.position_f))?;
     let rt = pose.rotation.transpose();
-    let mut pts = Vec::with_capacity(m.outline_f.len());
-    for pf in &m.outline_f {
+    let mut pts = Vec::with_capacity(outline_f.len());
+    for pf in outline_f {
         pts.push(camera.project(&(rt * pf + pose.translation))?);
     }
     let (area, centroid, cov, _) = polygon_moments(&pts)?;

@@ -1,0 +1,530 @@
+//! Footprint template fits: each marker's predicted footprint, blurred, fitted to the
+//! image by a shift (issue 4: "fit the projected footprint"; `reference-device.md`
+//! §3's centroid bias).
+//!
+//! For a candidate pose every marker's outline projects to a polygon (its
+//! *footprint*). The image near it is modelled as a locally linear bright surface
+//! `B₀ + B_u·x + B_v·y` with the marker, a uniform darkening `A`, cut out by the
+//! footprint shifted by `t` and blurred by a Gaussian of σ = `s`:
+//!
+//! `I(p) = B₀ + B_u x + B_v y − A · Φ(−d(p − t) / s)`,
+//!
+//! where `d` is the signed distance to the footprint's outline (negative inside)
+//! and `Φ` the normal CDF (a blurred straight edge; the pixel's own box adds
+//! 1/12 px² to `s²`). The seven parameters are fitted by damped Gauss-Newton with
+//! analytic derivatives; pixels much darker than the model (the notch, the shell
+//! beyond the silhouette, which the spec says are darker than a marker) are
+//! dropped and the fit repeated.
+//!
+//! Why this and not the area centroid: the footprint already carries the
+//! foreshortening, so the fitted shift moves the *control point's* projection, and
+//! the bias of an oblique marker's centroid (up to ~1.5 px at 240²) never enters.
+//! Shading, blur and the dark metal near the silhouette go into `B`, `s` and the
+//! dropped pixels instead of into the centre. The residual of the same fit with the
+//! layout's other marker kinds at the same place says which kind is there.
+
+use nalgebra::{SMatrix, SVector, Vector2};
+
+use super::GrayImage;
+
+/// What one footprint fit found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct TemplateFit {
+    /// shift of the footprint, px
+    pub(crate) shift: Vector2<f64>,
+    /// standard error of the shift (RMS of the two axes), px
+    pub(crate) sigma_px: f64,
+    /// the marker's darkening `A`, intensity units
+    pub(crate) darkening: f64,
+    /// `A` over its standard error
+    pub(crate) snr: f64,
+    /// `A / B₀`: how much darker than the surface
+    pub(crate) relative: f64,
+    /// the blur σ fitted, px
+    pub(crate) blur: f64,
+    /// sum of squared residuals over the pixels kept
+    pub(crate) ssr: f64,
+    /// pixels kept
+    pub(crate) pixels: usize,
+}
+
+/// One pixel of a fit window.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    u: f64,
+    v: f64,
+    value: f64,
+}
+
+/// Reused buffers.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct FitScratch {
+    samples: Vec<Sample>,
+    keep: Vec<bool>,
+}
+
+/// Signed distance from `p` to the closed polygon `poly` (negative inside) and its
+/// gradient (unit, pointing outward).
+fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>) {
+    let n = poly.len();
+    let mut best = f64::INFINITY;
+    let mut best_q = poly[0];
+    let mut inside = false;
+    for i in 0..n {
+        let a = poly[i];
+        let b = poly[(i + 1) % n];
+        let ab = b - a;
+        let len2 = ab.norm_squared();
+        let t = if len2 > 0.0 {
+            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + ab * t;
+        let d2 = (p - q).norm_squared();
+        if d2 < best {
+            best = d2;
+            best_q = q;
+        }
+        if (a.y <= p.y && p.y < b.y) || (b.y <= p.y && p.y < a.y) {
+            let x = a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y);
+            if p.x < x {
+                inside = !inside;
+            }
+        }
+    }
+    let dist = best.sqrt();
+    let g = if dist > 1e-12 {
+        (p - best_q) / dist
+    } else {
+        Vector2::zeros()
+    };
+    if inside { (-dist, -g) } else { (dist, g) }
+}
+
+/// Normal CDF and density (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7:
+/// ample for a model whose noise is percent-level).
+fn phi(x: f64) -> (f64, f64) {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    let cdf = if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    };
+    let pdf = (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    (cdf, pdf)
+}
+
+type P7 = SVector<f64, NP>;
+
+/// Parameters: `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`.
+const NP: usize = 9;
+
+/// Model value and Jacobian at one pixel, parameters
+/// `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`; `(x, y)` relative to the window
+/// centre. The darkening is linear across the window too: a marker reflects part
+/// of the light the metal would, so where the shading is brighter the marker's
+/// contrast is larger, and a uniform `A` would pull the fit towards the bright side.
+fn model(poly: &[Vector2<f64>], p: &P7, u: f64, v: f64, centre: Vector2<f64>) -> (f64, P7) {
+    let (x, y) = (u - centre.x, v - centre.y);
+    let t = Vector2::new(p[4], p[5]);
+    let s = (p[6] * p[6] + 1.0 / 12.0).sqrt();
+    let (d, g) = signed_distance(poly, Vector2::new(u, v) - t);
+    let (cdf, pdf) = phi(-d / s);
+    let a = p[3] + p[7] * x + p[8] * y;
+    let value = p[0] + p[1] * x + p[2] * y - a * cdf;
+    // ∂Φ(−d/s)/∂t = φ · g / s ; ∂Φ(−d/s)/∂s_eff = φ · d / s² ; ∂s_eff/∂s = s / s_eff
+    let dt = -a * pdf / s;
+    let ds = -a * pdf * d / (s * s) * (p[6] / s);
+    let j = P7::from_column_slice(&[1.0, x, y, -cdf, dt * g.x, dt * g.y, ds, -x * cdf, -y * cdf]);
+    (value, j)
+}
+
+/// Bounding box `[u0, v0, u1, v1]` of points, px.
+pub(crate) fn bbox(points: &[Vector2<f64>]) -> [f64; 4] {
+    let mut b = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
+    for q in points {
+        b[0] = b[0].min(q.x);
+        b[1] = b[1].min(q.y);
+        b[2] = b[2].max(q.x);
+        b[3] = b[3].max(q.y);
+    }
+    b
+}
+
+/// The fit window: valid pixels within `pad` of the box.
+fn gather(image: &GrayImage, circle: &[bool], b: [f64; 4], pad: f64, out: &mut Vec<Sample>) {
+    out.clear();
+    let (w, h) = (image.width as i64, image.height as i64);
+    let lo_u = ((b[0] - pad).floor() as i64).max(0);
+    let lo_v = ((b[1] - pad).floor() as i64).max(0);
+    let hi_u = ((b[2] + pad).ceil() as i64).min(w - 1);
+    let hi_v = ((b[3] + pad).ceil() as i64).min(h - 1);
+    for v in lo_v..=hi_v {
+        if !image.row_valid[v as usize] {
+            continue;
+        }
+        for u in lo_u..=hi_u {
+            let i = v as usize * image.width + u as usize;
+            if circle[i] {
+                out.push(Sample {
+                    u: u as f64,
+                    v: v as f64,
+                    value: f64::from(image.data[i]),
+                });
+            }
+        }
+    }
+}
+
+/// At most `n` vertices of an outline, evenly picked: the distance to a
+/// projected outline needs no more, and each vertex costs every pixel a segment.
+pub(crate) fn decimate(poly: &[Vector2<f64>], n: usize) -> Vec<Vector2<f64>> {
+    if poly.len() <= n {
+        return poly.to_vec();
+    }
+    let step = poly.len().div_ceil(n);
+    poly.iter().step_by(step).copied().collect()
+}
+
+/// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
+/// shift and blur held: the starting point of the Gauss-Newton iterations.
+fn linear_start(
+    poly: &[Vector2<f64>],
+    samples: &[Sample],
+    keep: &[bool],
+    p: &mut P7,
+    centre: Vector2<f64>,
+) -> bool {
+    const LIN: [usize; 6] = [0, 1, 2, 3, 7, 8];
+    let mut ata = SMatrix::<f64, 6, 6>::zeros();
+    let mut atb = SVector::<f64, 6>::zeros();
+    for (smp, &k) in samples.iter().zip(keep) {
+        if !k {
+            continue;
+        }
+        let (_, j) = model(poly, p, smp.u, smp.v, centre);
+        let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
+        ata += a * a.transpose();
+        atb += a * smp.value;
+    }
+    match ata.try_inverse() {
+        Some(inv) => {
+            let x = inv * atb;
+            for (i, &k) in LIN.iter().enumerate() {
+                p[k] = x[i];
+            }
+            true
+        }
+        None => false,
+    }
+}
+
+/// Fits the footprint `poly` (projected outline, px) to the image over the
+/// window `window` (a box, px, grown by a margin; fits compared with each other
+/// must share it). `scale` is the image width over 240; `noise` the frame's noise
+/// σ (a floor for the residual's). `None` when too few pixels are valid or the
+/// fit diverges.
+#[allow(clippy::too_many_arguments)] // the arguments are the fit's inputs
+pub(crate) fn fit(
+    image: &GrayImage,
+    circle: &[bool],
+    poly: &[Vector2<f64>],
+    window: [f64; 4],
+    reach: f64,
+    scale: f64,
+    noise: f64,
+    iterations: usize,
+    start: Option<&TemplateFit>,
+    scratch: &mut FitScratch,
+) -> Option<TemplateFit> {
+    if poly.len() < 3 {
+        return None;
+    }
+    // `reach`: how far off the footprint may be, px at 240²
+    let pad = (reach + 0.5) * scale;
+    gather(image, circle, window, pad, &mut scratch.samples);
+    let samples = &scratch.samples;
+    let n_all = samples.len();
+    if n_all < 12 {
+        return None;
+    }
+    // the window must hold the whole footprint: a marker cut by a lost row or the
+    // image circle has no measurable shape
+    let area_px = {
+        let mut a = 0.0;
+        for i in 0..poly.len() {
+            let (p, q) = (poly[i], poly[(i + 1) % poly.len()]);
+            a += p.x * q.y - q.x * p.y;
+        }
+        a.abs() / 2.0
+    };
+    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
+    scratch.keep.clear();
+    scratch.keep.resize(n_all, true);
+    let inside = samples
+        .iter()
+        .filter(|s| signed_distance(poly, Vector2::new(s.u, s.v)).0 < 0.0)
+        .count();
+    if (inside as f64) < 0.8 * area_px.max(1.0) - 2.0 {
+        return None;
+    }
+    // from another kind's fit at the same place when given: its shift and blur
+    let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
+    let mut p = P7::from_column_slice(&[0.0, 0.0, 0.0, 0.0, t0.x, t0.y, s0, 0.0, 0.0]);
+    if !linear_start(poly, samples, &scratch.keep, &mut p, centre) {
+        return None;
+    }
+    let max_shift = reach * scale;
+    let (s_lo, s_hi) = (0.2 * scale, 3.0 * scale);
+    let ssr_of = |p: &P7, keep: &[bool]| -> f64 {
+        samples
+            .iter()
+            .zip(keep)
+            .filter(|(_, k)| **k)
+            .map(|(s, _)| {
+                let (m, _) = model(poly, p, s.u, s.v, centre);
+                (s.value - m).powi(2)
+            })
+            .sum()
+    };
+    let mut jtj = SMatrix::<f64, NP, NP>::zeros();
+    let mut ssr = ssr_of(&p, &scratch.keep);
+    for pass in 0..2 {
+        let mut lambda = 1e-3;
+        // the refit after dropping pixels starts close: fewer steps
+        let steps = if pass == 0 {
+            iterations
+        } else {
+            iterations.div_ceil(2)
+        };
+        for _ in 0..steps {
+            jtj.fill(0.0);
+            let mut jtr = P7::zeros();
+            for (s, &k) in samples.iter().zip(&scratch.keep) {
+                if !k {
+                    continue;
+                }
+                let (m, j) = model(poly, &p, s.u, s.v, centre);
+                jtj += j * j.transpose();
+                jtr += j * (s.value - m);
+            }
+            let mut improved = false;
+            for _ in 0..6 {
+                let mut a = jtj;
+                for d in 0..NP {
+                    a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
+                }
+                let Some(step) = a.lu().solve(&jtr) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let mut q = p + step;
+                q[6] = q[6].clamp(s_lo, s_hi);
+                let sh = Vector2::new(q[4], q[5]);
+                if sh.norm() > max_shift {
+                    let c = sh * (max_shift / sh.norm());
+                    q[4] = c.x;
+                    q[5] = c.y;
+                }
+                let e = ssr_of(&q, &scratch.keep);
+                if e < ssr {
+                    // converged: the shift and blur have stopped moving
+                    let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
+                        && (q[6] - p[6]).abs() < 0.01 * scale;
+                    p = q;
+                    ssr = e;
+                    lambda = (lambda * 0.3).max(1e-7);
+                    improved = !done;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        if pass == 1 {
+            break;
+        }
+        // drop pixels far darker than the model (notch, shell, silhouette) and refit
+        let kept = scratch.keep.iter().filter(|k| **k).count();
+        let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
+        let mut changed = false;
+        for (s, k) in samples.iter().zip(scratch.keep.iter_mut()) {
+            let (m, _) = model(poly, &p, s.u, s.v, centre);
+            let dark = s.value - m < -3.5 * sigma;
+            if dark == *k {
+                *k = !dark;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+        ssr = ssr_of(&p, &scratch.keep);
+    }
+    let kept = scratch.keep.iter().filter(|k| **k).count();
+    if kept < 12 || !ssr.is_finite() {
+        return None;
+    }
+    // covariance from the last Jacobian with the residual's variance
+    jtj.fill(0.0);
+    for (s, &k) in samples.iter().zip(&scratch.keep) {
+        if k {
+            let (_, j) = model(poly, &p, s.u, s.v, centre);
+            jtj += j * j.transpose();
+        }
+    }
+    let var = (ssr / (kept as f64 - NP as f64).max(1.0)).max(noise * noise);
+    let cov = jtj.try_inverse()? * var;
+    let sigma_a = cov[(3, 3)].max(0.0).sqrt();
+    Some(TemplateFit {
+        shift: Vector2::new(p[4], p[5]),
+        sigma_px: (0.5 * (cov[(4, 4)] + cov[(5, 5)])).max(0.0).sqrt(),
+        darkening: p[3],
+        snr: if sigma_a > 0.0 { p[3] / sigma_a } else { 0.0 },
+        relative: if p[0] > 0.0 { p[3] / p[0] } else { 0.0 },
+        blur: p[6],
+        ssr,
+        pixels: kept,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(c: Vector2<f64>, h: f64) -> Vec<Vector2<f64>> {
+        let mut v = Vec::new();
+        for k in 0..40 {
+            let t = f64::from(k) / 10.0;
+            let (x, y) = match k / 10 {
+                0 => (-h + 2.0 * h * (t - 0.0), -h),
+                1 => (h, -h + 2.0 * h * (t - 1.0)),
+                2 => (h - 2.0 * h * (t - 2.0), h),
+                _ => (-h, h - 2.0 * h * (t - 3.0)),
+            };
+            v.push(c + Vector2::new(x, y));
+        }
+        v
+    }
+
+    /// A blurred square rendered by supersampling, on a sloped background.
+    fn render(c: Vector2<f64>, h: f64) -> GrayImage {
+        let (w, hh) = (48usize, 48usize);
+        let mut data = vec![0f32; w * hh];
+        for v in 0..hh {
+            for u in 0..w {
+                let mut cover = 0.0;
+                for a in 0..8 {
+                    for b in 0..8 {
+                        let x = u as f64 - 0.5 + (f64::from(a) + 0.5) / 8.0;
+                        let y = v as f64 - 0.5 + (f64::from(b) + 0.5) / 8.0;
+                        if (x - c.x).abs() < h && (y - c.y).abs() < h {
+                            cover += 1.0 / 64.0;
+                        }
+                    }
+                }
+                let bg = 0.5 + 0.004 * u as f64;
+                data[v * w + u] = (bg - 0.3 * cover) as f32;
+            }
+        }
+        GrayImage::new(w, hh, data, vec![true; hh]).unwrap()
+    }
+
+    #[test]
+    fn signed_distance_of_a_square() {
+        let sq = square(Vector2::new(0.0, 0.0), 1.0);
+        let (d, g) = signed_distance(&sq, Vector2::new(0.0, 0.0));
+        assert!((d + 1.0).abs() < 1e-9, "{d}");
+        assert!((g.norm() - 1.0).abs() < 1e-9);
+        let (d, g) = signed_distance(&sq, Vector2::new(3.0, 0.0));
+        assert!(
+            (d - 2.0).abs() < 1e-9 && (g.x - 1.0).abs() < 1e-9,
+            "{d} {g:?}"
+        );
+    }
+
+    #[test]
+    fn normal_cdf_matches_known_values() {
+        assert!((phi(0.0).0 - 0.5).abs() < 1e-7);
+        assert!((phi(1.0).0 - 0.841_344_746).abs() < 2e-7);
+        assert!((phi(-2.0).0 - 0.022_750_132).abs() < 2e-7);
+    }
+
+    #[test]
+    fn fit_finds_the_shift_of_a_displaced_square() {
+        let truth = Vector2::new(23.7, 24.35);
+        let image = render(truth, 6.0);
+        let circle = vec![true; 48 * 48];
+        // the footprint predicted 1.2 px off
+        let predicted = square(Vector2::new(22.9, 25.1), 6.0);
+        let mut scratch = FitScratch::default();
+        let f = fit(
+            &image,
+            &circle,
+            &predicted,
+            bbox(&predicted),
+            2.5,
+            1.0,
+            0.002,
+            20,
+            None,
+            &mut scratch,
+        )
+        .unwrap();
+        let found = Vector2::new(22.9, 25.1) + f.shift;
+        assert!((found - truth).norm() < 0.02, "{found:?} vs {truth:?}");
+        assert!((f.darkening - 0.3).abs() < 0.01, "{f:?}");
+        assert!(f.snr > 50.0);
+    }
+
+    #[test]
+    fn the_wrong_shape_fits_worse() {
+        let image = render(Vector2::new(24.0, 24.0), 6.0);
+        let circle = vec![true; 48 * 48];
+        let sq = square(Vector2::new(24.0, 24.0), 6.0);
+        let disc: Vec<_> = (0..48)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 48.0;
+                Vector2::new(24.0 + 6.77 * a.cos(), 24.0 + 6.77 * a.sin())
+            })
+            .collect();
+        let mut scratch = FitScratch::default();
+        let win = bbox(&disc);
+        let own = fit(
+            &image,
+            &circle,
+            &sq,
+            win,
+            2.5,
+            1.0,
+            0.002,
+            20,
+            None,
+            &mut scratch,
+        )
+        .unwrap();
+        let other = fit(
+            &image,
+            &circle,
+            &disc,
+            win,
+            2.5,
+            1.0,
+            0.002,
+            20,
+            None,
+            &mut scratch,
+        )
+        .unwrap();
+        assert!(other.ssr > 5.0 * own.ssr, "{own:?} {other:?}");
+    }
+}

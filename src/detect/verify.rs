@@ -1,0 +1,462 @@
+//! Verification of an identification by footprint template fits (`template.rs`).
+//!
+//! The blob stage and the coarse identification give a pose. Here that pose is
+//! refined on the template-fit centres, and then the one ambiguity the layout
+//! leaves — the *pair shift*, the same image relabelled by whole pairs, an exact
+//! symmetry of five pairs 30° apart at equal `x` — is decided on the image itself.
+//! At the refined pose every *place* on the arc where a pair of the layout could
+//! sit (the five pairs and two more beyond each end) is fitted with every marker
+//! kind of the layout (triangle, round, square). A shift `k` says place `j` holds
+//! pair `j + k`; its cost sums, over the places seen whole:
+//! - the kind that pair must have fitting worse than the best kind there (in units
+//!   of that place's residual variance): a triangle where a round marker is;
+//! - a marker the shift puts there that is not found (seen broad enough to be sure);
+//! - a marker found where the shift puts none (beyond the layout's ends).
+//!
+//! The shift with the least cost wins when every other costs more by
+//! [`DetectConfig::min_margin`](super::DetectConfig); otherwise nothing is reported
+//! (an ambiguous marker is left out, never given a wrong identity).
+
+use nalgebra::{Rotation3, Vector2, Vector3};
+
+use super::identify::Identifier;
+use super::model::{Footprint, Visibility, fit_pose, footprint};
+use super::template::{self, FitScratch, TemplateFit};
+use super::{GrayImage, IdentifiedPoint};
+use crate::geometry::Pose;
+use crate::profile::ControlPointId;
+
+/// Pairs beyond each end of the layout probed for markers that must not be there.
+const BEYOND: i32 = 2;
+
+/// Cost cap of one place's shape evidence (a χ²-like difference).
+const SHAPE_CAP: f64 = 30.0;
+
+/// Largest standard error of a reported centre, px at 240².
+const MAX_SIGMA_PX: f64 = 0.25;
+
+/// What verification decided.
+#[derive(Debug, Clone)]
+pub(crate) struct Verified {
+    pub(crate) pose: Pose,
+    pub(crate) points: Vec<IdentifiedPoint>,
+    /// cost of the next-best pair shift minus the chosen one's
+    pub(crate) margin: f64,
+}
+
+/// The fits of one place for each marker kind.
+struct Place {
+    pair: i32,
+    right: bool,
+    fits: Vec<Option<TemplateFit>>,
+    /// narrowest width of the footprint, px
+    width: f64,
+}
+
+impl Identifier {
+    /// Σ over the identified markers of (outer condyle − notch) intensity at the
+    /// marker's arc angle (3 × 3 means); negative when the labelling has the
+    /// sides swapped.
+    fn notch_evidence(
+        &self,
+        image: &GrayImage,
+        circle: &[bool],
+        pose: &Pose,
+        points: &[IdentifiedPoint],
+    ) -> f64 {
+        let (inner, outer) = self.condyle_x;
+        let sample = |pf: Vector3<f64>| -> Option<f64> {
+            let p = self.camera.project(&pose.femoral_to_spacer(&pf))?;
+            let (u, v) = (p.x.round() as i64, p.y.round() as i64);
+            let (w, h) = (image.width as i64, image.height as i64);
+            let mut sum = 0.0;
+            let mut n = 0;
+            for dv in -1..=1 {
+                for du in -1..=1 {
+                    let (x, y) = (u + du, v + dv);
+                    if x < 0 || y < 0 || x >= w || y >= h || !image.row_valid[y as usize] {
+                        continue;
+                    }
+                    let i = y as usize * image.width + x as usize;
+                    if circle[i] {
+                        sum += f64::from(image.data[i]);
+                        n += 1;
+                    }
+                }
+            }
+            (n >= 5).then(|| sum / f64::from(n))
+        };
+        let mut evidence = 0.0;
+        for q in points {
+            let Some(m) = self.models.iter().find(|m| m.id == q.id) else {
+                continue;
+            };
+            let side = if q.id.right { 1.0 } else { -1.0 };
+            let (y, z) = (m.position_f.y, m.position_f.z);
+            let notch = sample(Vector3::new(0.0, y, z));
+            let condyle = sample(Vector3::new(
+                side * 0.5 * (outer + inner + 12.0).min(outer - 2.0),
+                y,
+                z,
+            ));
+            if let (Some(n), Some(c)) = (notch, condyle) {
+                evidence += c - n;
+            }
+        }
+        evidence
+    }
+
+    fn position_f(&self, id: ControlPointId) -> Option<Vector3<f64>> {
+        self.models
+            .iter()
+            .find(|m| m.id == id)
+            .map(|m| m.position_f)
+    }
+
+    /// Whether a footprint can be measured: facing, whole in valid image, not a hair.
+    fn usable(&self, fp: &Footprint, valid: &dyn Fn(f64, f64) -> bool) -> bool {
+        let pad = 2.0 * self.scale;
+        fp.facing
+            && fp.minor_width() >= 1.0 * self.scale
+            && fp.outline.iter().all(|q| {
+                let d = q - fp.centroid;
+                let n = d.norm().max(1e-9);
+                let o = q + d / n * pad;
+                valid(q.x, q.y) && valid(o.x, o.y)
+            })
+    }
+
+    fn accepted(&self, f: &TemplateFit) -> bool {
+        self.accepted_within(f, 2.0)
+    }
+
+    /// A fit that found a marker within `reach` px (at 240²) of its prediction.
+    fn accepted_within(&self, f: &TemplateFit, reach: f64) -> bool {
+        f.snr >= 8.0
+            && f.relative >= 0.08
+            && f.shift.norm() <= reach * self.scale
+            && f.darkening > 0.0
+    }
+
+    #[allow(clippy::too_many_arguments)] // the frame's inputs, the pose and the rounds
+    /// Refines `start` on the template-fit centres of its own labelling: returns
+    /// the pose and the accepted `(model, centre, σ)`.
+    fn template_rounds(
+        &self,
+        image: &GrayImage,
+        circle: &[bool],
+        valid: &dyn Fn(f64, f64) -> bool,
+        noise: f64,
+        start: &Pose,
+        rounds: usize,
+        scratch: &mut FitScratch,
+    ) -> (Pose, Vec<(usize, Vector2<f64>, f64)>) {
+        let mut pose = *start;
+        let mut found = Vec::new();
+        for round in 0..rounds {
+            let vis = Visibility::new(&pose, self.radius);
+            found.clear();
+            for (m, model) in self.models.iter().enumerate() {
+                let Some(fp) = footprint(&self.camera, &pose, &vis, model) else {
+                    continue;
+                };
+                if !self.usable(&fp, valid) {
+                    continue;
+                }
+                let poly = template::decimate(&fp.outline, 16);
+                let Some(f) = template::fit(
+                    image,
+                    circle,
+                    &poly,
+                    template::bbox(&poly),
+                    if round == 0 { 5.0 } else { 2.5 },
+                    self.scale,
+                    noise,
+                    6,
+                    None,
+                    scratch,
+                ) else {
+                    continue;
+                };
+                if self.accepted_within(&f, if round == 0 { 5.0 } else { 2.0 }) {
+                    found.push((m, fp.point + f.shift, f.sigma_px.max(0.01 * self.scale)));
+                }
+            }
+            // six parameters need four points (three leave the fit too loose to
+            // predict the other markers' places)
+            if round + 1 == rounds || found.len() < 4 {
+                break;
+            }
+            let pts: Vec<_> = found
+                .iter()
+                .map(|&(m, _, _)| self.models[m].position_f)
+                .collect();
+            let obs: Vec<_> = found.iter().map(|&(_, c, _)| c).collect();
+            let w: Vec<_> = found.iter().map(|&(_, _, s)| 1.0 / (s * s)).collect();
+            match fit_pose(&self.camera, &pose, &pts, &obs, &w, 10) {
+                Some((p, _)) => pose = p,
+                None => break,
+            }
+        }
+        (pose, found)
+    }
+
+    /// Decides the pair shift of the coarse pose on the image and gives the
+    /// identified points with their template-fit centres.
+    pub(crate) fn verify(
+        &self,
+        image: &GrayImage,
+        circle: &[bool],
+        valid: &dyn Fn(f64, f64) -> bool,
+        noise: f64,
+        coarse: &Pose,
+        scratch: &mut FitScratch,
+    ) -> Option<Verified> {
+        let (pose, found) = self.template_rounds(image, circle, valid, noise, coarse, 2, scratch);
+        if found.len() < 2 {
+            return None;
+        }
+        // the layout's spacing and the pair → kind table (per side)
+        let alpha = |pair: u8| {
+            self.models
+                .iter()
+                .find(|m| m.id.pair == pair)
+                .map(|m| m.alpha)
+        };
+        let pairs: Vec<u8> = {
+            let mut p: Vec<u8> = self.models.iter().map(|m| m.id.pair).collect();
+            p.sort_unstable();
+            p.dedup();
+            p
+        };
+        let (first, last) = (*pairs.first()?, *pairs.last()?);
+        let spacing = if pairs.len() >= 2 {
+            (alpha(pairs[1])? - alpha(pairs[0])?) / f64::from(pairs[1] - pairs[0])
+        } else {
+            return None;
+        };
+        // the shift symmetry needs equal spacing
+        let uniform = pairs.iter().all(|&p| {
+            alpha(p).is_some_and(|a| {
+                (a - alpha(first).unwrap_or(0.0) - spacing * f64::from(p - first)).abs() < 1e-9
+            })
+        });
+        let n_kinds = self.models.iter().map(|m| m.kind).max()? + 1;
+        let kind_of = |pair: i32, right: bool| -> Option<usize> {
+            self.models
+                .iter()
+                .find(|m| i32::from(m.id.pair) == pair && m.id.right == right)
+                .map(|m| m.kind)
+        };
+        // a model of each kind on each side, to carry its outline to any place
+        let exemplar = |kind: usize, right: bool| {
+            self.models
+                .iter()
+                .find(|m| m.kind == kind && m.id.right == right)
+        };
+        let vis = Visibility::new(&pose, self.radius);
+        let beyond = if uniform { BEYOND } else { 0 };
+        let mut places: Vec<Place> = Vec::new();
+        for pair in (i32::from(first) - beyond)..=(i32::from(last) + beyond) {
+            let a = alpha(first)? + spacing * f64::from(pair - i32::from(first));
+            for right in [false, true] {
+                let mut fits = vec![None; n_kinds];
+                let mut width = f64::INFINITY;
+                let mut point = None;
+                let mut usable = true;
+                let mut polys: Vec<Option<Vec<Vector2<f64>>>> = vec![None; n_kinds];
+                for (kind, slot) in polys.iter_mut().enumerate() {
+                    let Some(ex) = exemplar(kind, right) else {
+                        continue;
+                    };
+                    let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), a - ex.alpha);
+                    let mut model = ex.clone();
+                    model.alpha = a;
+                    model.position_f = turn * ex.position_f;
+                    model.outline_f = ex.outline_f.iter().map(|p| turn * p).collect();
+                    let Some(fp) = footprint(&self.camera, &pose, &vis, &model) else {
+                        usable = false;
+                        break;
+                    };
+                    if !self.usable(&fp, valid) {
+                        usable = false;
+                        break;
+                    }
+                    width = width.min(fp.minor_width());
+                    point = Some(fp.point);
+                    *slot = Some(template::decimate(&fp.outline, 16));
+                }
+                if usable {
+                    // one window for every kind, so their residuals compare
+                    let all: Vec<Vector2<f64>> =
+                        polys.iter().flatten().flatten().copied().collect();
+                    let window = template::bbox(&all);
+                    // the place's own kind (under the coarse labelling) fitted in
+                    // full; the others from its shift and blur, a few steps each
+                    let own = kind_of(pair, right);
+                    let order: Vec<usize> = own
+                        .into_iter()
+                        .chain((0..n_kinds).filter(|&k| Some(k) != own))
+                        .collect();
+                    let mut first: Option<TemplateFit> = None;
+                    for kind in order {
+                        let Some(poly) = &polys[kind] else { continue };
+                        let (iterations, start) = match &first {
+                            Some(f) => (3, Some(f)),
+                            None => (6, None),
+                        };
+                        fits[kind] = template::fit(
+                            image, circle, poly, window, 2.5, self.scale, noise, iterations, start,
+                            scratch,
+                        );
+                        if first.is_none() {
+                            first = fits[kind];
+                        }
+                    }
+                }
+                if usable && point.is_some() {
+                    places.push(Place {
+                        pair,
+                        right,
+                        fits,
+                        width,
+                    });
+                }
+            }
+        }
+        let cfg = &self.cfg;
+        let shifts: Vec<i32> = if uniform {
+            (-(i32::from(last) - i32::from(first))..=(i32::from(last) - i32::from(first))).collect()
+        } else {
+            vec![0]
+        };
+        let mut costs: Vec<(i32, f64, usize)> = Vec::new();
+        for &k in &shifts {
+            let mut cost = 0.0;
+            let mut labelled = 0;
+            for pl in &places {
+                // something dark of a marker's size is there, wherever the fit
+                // settled; the kinds are compared on their residuals
+                let found =
+                    |f: &TemplateFit| f.darkening > 0.0 && f.snr >= 8.0 && f.relative >= 0.08;
+                let best_mse = pl
+                    .fits
+                    .iter()
+                    .flatten()
+                    .filter(|f| found(f))
+                    .map(|f| f.ssr / f.pixels as f64)
+                    .fold(f64::INFINITY, f64::min);
+                let any_found = best_mse.is_finite();
+                let w = ((pl.width / self.scale - 2.0) / 4.0).clamp(0.0, 1.0);
+                match kind_of(pl.pair + k, pl.right) {
+                    Some(kind) => match pl.fits[kind].filter(|f| found(f)) {
+                        Some(f) => {
+                            if self.accepted(&f) {
+                                labelled += 1;
+                            }
+                            // per-pixel residuals (a kind may drop a few more
+                            // dark pixels than another), over the best's variance
+                            let var = best_mse.max(noise * noise);
+                            let n = f.pixels as f64;
+                            cost += ((f.ssr / n - best_mse) * n / var).clamp(0.0, SHAPE_CAP) * w;
+                        }
+                        None if any_found => cost += SHAPE_CAP * w,
+                        None => {
+                            // a marker that must be here is not: sure only when
+                            // it would be seen broad
+                            let wm = pl.width / self.scale;
+                            cost += cfg.missing_cost * ((wm - 3.0) / 5.0).clamp(0.0, 1.0);
+                        }
+                    },
+                    None => {
+                        if any_found {
+                            cost += cfg.missing_cost;
+                        }
+                    }
+                }
+            }
+            costs.push((k, cost, labelled));
+        }
+        costs.sort_by(|a, b| a.1.total_cmp(&b.1));
+        // the best shift must label enough to be checked; every other shift is a
+        // competitor, even one that labels little (it pays for what it leaves out)
+        let &(k, best, labelled) = costs.first()?;
+        if labelled < 4 {
+            return None;
+        }
+        let margin = costs.get(1).map_or(f64::INFINITY, |c| c.1 - best);
+        // the pose of the shifted labelling: the same image, the femoral frame
+        // turned by k pairs about X_F (a point at α maps to α + kΔα)
+        let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), spacing * f64::from(k));
+        let pose = Pose {
+            rotation: turn.matrix() * pose.rotation,
+            translation: pose.translation,
+        };
+        let confidence = 1.0 - (-margin / 2.0).exp();
+        // the centres, fitted again with the kinds the shift gives, from its pose
+        let (pose, found) = self.template_rounds(image, circle, valid, noise, &pose, 1, scratch);
+        // a centre the fit cannot pin (a sliver, a faint far marker) is left out
+        let max_sigma = MAX_SIGMA_PX * self.scale;
+        let mut points: Vec<IdentifiedPoint> = found
+            .iter()
+            .filter(|&&(_, _, s)| s <= max_sigma)
+            .map(|&(m, uv, sigma_px)| IdentifiedPoint {
+                id: self.models[m].id,
+                uv,
+                sigma_px,
+                confidence,
+            })
+            .collect();
+        // the identified centres must agree with one pose: refit, and leave out
+        // any far off it (a fit that latched onto the wrong dark patch)
+        let mut pose = pose;
+        for _ in 0..2 {
+            if points.len() < 4 {
+                break;
+            }
+            let pts: Vec<_> = points
+                .iter()
+                .filter_map(|p| self.position_f(p.id))
+                .collect();
+            let obs: Vec<_> = points.iter().map(|p| p.uv).collect();
+            let w: Vec<_> = points
+                .iter()
+                .map(|p| 1.0 / (p.sigma_px * p.sigma_px))
+                .collect();
+            if pts.len() != obs.len() {
+                break;
+            }
+            let Some((p, _)) = fit_pose(&self.camera, &pose, &pts, &obs, &w, 10) else {
+                break;
+            };
+            pose = p;
+            let before = points.len();
+            let max_r = self.cfg.max_residual * self.scale;
+            points.retain(|q| {
+                self.position_f(q.id)
+                    .and_then(|pf| self.camera.project(&pose.femoral_to_spacer(&pf)))
+                    .is_some_and(|pr| (pr - q.uv).norm() <= max_r)
+            });
+            if points.len() == before {
+                break;
+            }
+        }
+        // fewer than four cannot be checked against a rigid pose
+        if points.len() < 4 {
+            return None;
+        }
+        // Left and right: a marker of one condyle, moved 24 mm along X_F, is the
+        // other's, seen exactly alike; what tells them apart is the notch, dark,
+        // on the inner side of each condyle. At each identified marker's arc
+        // angle the notch (x = 0) must be darker than the condyle's outer part.
+        if self.notch_evidence(image, circle, &pose, &points) < 0.0 {
+            return None;
+        }
+        points.sort_by_key(|p| p.id);
+        Some(Verified {
+            pose,
+            points,
+            margin,
+        })
+    }
+}
