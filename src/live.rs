@@ -23,12 +23,19 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::analysis::{FrameRecord, LinkStats, SweepSummary};
+use crate::analysis::{FrameRecord, KineticVerdict, KineticWindow, LinkStats, SweepSummary};
 use crate::capture::{CaptureWriter, Compression};
 use crate::link::{Connector, LinkState};
-use crate::profile::Profile;
-use crate::protocol::{Annotation, Info, PacketType, packet};
+use crate::profile::{ControlPointId, Profile};
+use crate::protocol::{Annotation, FrameView, Info, PacketType, packet};
 use crate::session::Session;
+use crate::vision::{GrayImage, PreprocessConfig, Preprocessed, Preprocessor};
+
+/// How much of the recent trajectory the screen's verdict judges, s.
+pub const KINETIC_SPAN_S: f64 = 30.0;
+/// Focal-length factor of the screen's undistorted view: a little wider than the
+/// camera's own, so the fisheye's edge stays in view.
+pub const VIEW_ZOOM: f64 = 0.6;
 
 /// Why the live path could not start or went wrong.
 #[derive(Debug, thiserror::Error)]
@@ -102,25 +109,50 @@ pub struct Snapshot {
     pub frames: u64,
     /// when the latest frame's last byte was read (for latency measurements)
     pub last_frame_read_at: Option<Instant>,
-    /// the latest supported frame's G channel, for the screen
+    /// the latest supported frame as the screen shows it (raw and pre-processed),
+    /// rendered when the screen asks ([`Live::snapshot`]), so it may lag
+    /// [`Snapshot::last_frame`] by the frames the screen would skip anyway
     pub image: Option<Arc<FrameImage>>,
+    /// the trajectory checks over the current kinetic segment, judged with the image
+    pub kinetic: Option<Arc<KineticVerdict>>,
+    /// the stream carries ANNOTATIONs of its own (a simulator driving its platform, a
+    /// replayed capture): they own the ground truth, and [`Live::annotate`] is refused
+    pub source_annotates: bool,
+    /// operator annotations refused because the source annotates
+    pub annotations_refused: u64,
     /// the capture [`Live::record`] is writing, if any
     pub recording: Option<PathBuf>,
     /// why the last [`Live::record`] failed
     pub record_error: Option<String>,
 }
 
-/// The G channel of one frame (rows 0–3 are the force block, not image).
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// One frame's image rows for the screen: the G channel as received (lost rows filled
+/// from their neighbours) and after the pre-processing of [`crate::vision`]: denoising
+/// and the Multi-Scale Retinex (equations (1)–(4)), and that remapped to an undistorted
+/// perspective view.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct FrameImage {
     /// the frame it came from
     pub frame_seq: u32,
     /// px
     pub width: usize,
-    /// px
+    /// image rows, px (the frame's height less the force block)
     pub height: usize,
-    /// row-major, 8 bits a pixel
+    /// full-frame row of image row 0
+    pub origin_row: usize,
+    /// the G channel, row-major, 8 bits a pixel
     pub green: Vec<u8>,
+    /// after denoising and the Multi-Scale Retinex, same layout; `None` if it failed
+    pub enhanced: Option<Vec<u8>>,
+    /// the enhanced image as an undistorted perspective view ([`VIEW_ZOOM`]), same
+    /// layout; `None` without a camera model for the resolution
+    pub undistorted: Option<Vec<u8>>,
+    /// the control points the frame's pose used, full-frame px
+    pub points: Vec<(ControlPointId, f64, f64)>,
+    /// the same points in the undistorted view's pixels
+    pub undistorted_points: Vec<(ControlPointId, f64, f64)>,
+    /// why the pre-processing failed, if it did
+    pub preprocess_error: Option<String>,
 }
 
 impl Snapshot {
@@ -139,6 +171,9 @@ impl Snapshot {
             frames: 0,
             last_frame_read_at: None,
             image: None,
+            kinetic: None,
+            source_annotates: false,
+            annotations_refused: 0,
             recording: None,
             record_error: None,
         }
@@ -154,6 +189,8 @@ enum LinkEvent {
     State(LinkState),
     Annotate(Annotation),
     Record(Option<(PathBuf, Compression)>),
+    /// the screen is about to read: render the latest frame's image and verdict
+    Render,
 }
 
 /// A running live path.
@@ -212,9 +249,15 @@ impl Live {
         })
     }
 
-    /// The latest snapshot.
+    /// The latest snapshot. Reading it asks the processor to render the newest
+    /// frame's image and trajectory verdict (at once, or with the next frame): they
+    /// cost a millisecond or two, so they are made at the screen's rate, not the link's.
     #[must_use]
     pub fn snapshot(&self) -> Arc<Snapshot> {
+        if let Some(c) = &self.commands {
+            // full: frames are queued, and the next one renders anyway
+            let _ = c.try_send(LinkEvent::Render);
+        }
         self.snapshot.borrow().clone()
     }
 
@@ -224,7 +267,9 @@ impl Live {
         self.snapshot.clone()
     }
 
-    /// Sets the ground truth from the next packet on, and records it in the capture.
+    /// Sets the ground truth from the next packet on, and records it in the capture;
+    /// refused (and counted in [`Snapshot::annotations_refused`]) while the source
+    /// annotates the stream itself ([`Snapshot::source_annotates`]).
     pub fn annotate(&self, annotation: Annotation) {
         // blocking_send is fine: called from the UI thread, never from the runtime
         if let Some(c) = &self.commands {
@@ -369,11 +414,116 @@ fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
     }
 }
 
+/// The newest supported frame, decoded but not yet rendered for the screen.
+struct PendingFrame {
+    frame_seq: u32,
+    size: (u32, u32),
+    gray: GrayImage,
+    points: Vec<(ControlPointId, f64, f64)>,
+}
+
+/// What the screen shows of the frames: made only when asked ([`LinkEvent::Render`]).
+struct Display {
+    pre: Preprocessor,
+    out: Preprocessed,
+    pending: Option<PendingFrame>,
+    /// asked while nothing was pending: render the next frame at once
+    wanted: bool,
+    kinetic: KineticWindow,
+    kinetic_dirty: bool,
+}
+
+impl Display {
+    fn new(profile: &Profile) -> Self {
+        let config = PreprocessConfig {
+            undistorted_view: true,
+            view_zoom: VIEW_ZOOM,
+            ..PreprocessConfig::default()
+        };
+        Self {
+            pre: Preprocessor::new(config).expect("the default pre-processing is valid"),
+            out: Preprocessed::default(),
+            pending: None,
+            wanted: true,
+            kinetic: KineticWindow::new(profile.trajectory, KINETIC_SPAN_S),
+            kinetic_dirty: false,
+        }
+    }
+
+    /// Every frame: the trajectory window moves on, and a supported frame's image rows
+    /// are decoded (the cheap part) to be rendered if the screen asks.
+    fn on_frame(&mut self, record: &FrameRecord, view: &FrameView<'_>) {
+        self.kinetic.push(record);
+        self.kinetic_dirty = true;
+        if !view.header.is_supported() {
+            return;
+        }
+        if let Ok(gray) = GrayImage::from_frame(view) {
+            self.pending = Some(PendingFrame {
+                frame_seq: view.header.frame_seq,
+                size: (u32::from(view.header.width), u32::from(view.header.height)),
+                gray,
+                points: record.pose().map(|p| p.points.clone()).unwrap_or_default(),
+            });
+        }
+    }
+
+    /// Renders what is pending into `snap`; false when there was nothing new.
+    fn render(&mut self, profile: &Profile, snap: &mut Snapshot) -> bool {
+        let mut changed = false;
+        if self.kinetic_dirty {
+            snap.kinetic = Some(Arc::new(self.kinetic.verdict()));
+            self.kinetic_dirty = false;
+            changed = true;
+        }
+        if let Some(f) = self.pending.take() {
+            snap.image = Some(Arc::new(self.image(profile, f)));
+            changed = true;
+        }
+        changed
+    }
+
+    fn image(&mut self, profile: &Profile, f: PendingFrame) -> FrameImage {
+        let camera = profile.camera(f.size.0, f.size.1);
+        let mut img = FrameImage {
+            frame_seq: f.frame_seq,
+            width: f.gray.width,
+            height: f.gray.height,
+            origin_row: f.gray.origin_row,
+            green: f.gray.to_u8(),
+            ..FrameImage::default()
+        };
+        match self.pre.run(&f.gray, camera.as_ref(), &mut self.out) {
+            Ok(()) => {
+                img.enhanced = Some(self.out.enhanced.to_u8());
+                img.undistorted = self.out.undistorted.as_ref().map(GrayImage::to_u8);
+            }
+            Err(e) => img.preprocess_error = Some(e.to_string()),
+        }
+        if let Some(cam) = &camera {
+            let view = crate::vision::Perspective::for_camera(cam, VIEW_ZOOM);
+            let uv: Vec<(f64, f64)> = f.points.iter().map(|(_, u, v)| (*u, *v)).collect();
+            img.undistorted_points =
+                crate::vision::undistort::undistort_points_to_view(cam, &view, &uv)
+                    .into_iter()
+                    .zip(&f.points)
+                    .filter_map(|(p, (id, _, _))| p.map(|(u, v)| (*id, u, v)))
+                    .collect();
+        }
+        img.points = f.points;
+        img
+    }
+}
+
 struct Processor {
     session: Session,
     snap: Snapshot,
     /// the capture started and stopped by [`Live::record`] (the console's `r`)
     recording: Option<CaptureWriter>,
+    display: Display,
+    profile: Profile,
+    /// annotations sent by [`Live::annotate`] and passed on
+    operator_annotations: u64,
 }
 
 impl Processor {
@@ -389,6 +539,9 @@ impl Processor {
             session,
             snap,
             recording: None,
+            display: Display::new(&options.profile),
+            profile: options.profile.clone(),
+            operator_annotations: 0,
         })
     }
 
@@ -403,26 +556,47 @@ impl Processor {
                     data,
                     host_time_us,
                     read_at,
-                } => self.bytes(&data, host_time_us, read_at)?,
+                } => {
+                    self.bytes(&data, host_time_us, read_at)?;
+                    if std::mem::take(&mut self.display.wanted) {
+                        self.display.render(&self.profile, &mut self.snap);
+                    }
+                }
                 LinkEvent::State(s) => {
                     if matches!(s, LinkState::Lost(_)) {
                         self.snap.losses += 1;
                     }
                     self.snap.link_state = s;
                 }
-                LinkEvent::Annotate(a) => {
-                    if let Some(w) = self.recording.as_mut() {
-                        w.annotate(&a);
-                    }
-                    self.session.annotate(a);
-                }
+                LinkEvent::Annotate(a) => self.annotate(a),
                 LinkEvent::Record(to) => self.record(to)?,
+                LinkEvent::Render => {
+                    if !self.display.render(&self.profile, &mut self.snap) {
+                        // nothing new: the next frame is rendered as it comes
+                        self.display.wanted = true;
+                        continue;
+                    }
+                }
             }
             out.send_replace(Arc::new(self.snap.clone()));
         }
         self.finish()
     }
 
+    /// The ground truth has one owner: a source that annotates its own stream (the
+    /// simulator's platform, a replayed capture) keeps it, and the operator's
+    /// annotations are refused rather than mixed into its ground truth.
+    fn annotate(&mut self, a: Annotation) {
+        if self.snap.source_annotates {
+            self.snap.annotations_refused += 1;
+            return;
+        }
+        self.operator_annotations += 1;
+        if let Some(w) = self.recording.as_mut() {
+            w.annotate(&a);
+        }
+        self.session.annotate(a);
+    }
     fn record(&mut self, to: Option<(PathBuf, Compression)>) -> Result<()> {
         if let Some(w) = self.recording.take() {
             w.finish().map_err(crate::session::Error::from)?;
@@ -446,24 +620,18 @@ impl Processor {
             w.received_at(data, Some(host_time_us))
                 .map_err(crate::session::Error::from)?;
         }
-        let snap = &mut self.snap;
+        let (snap, display) = (&mut self.snap, &mut self.display);
         self.session
             .bytes(data, Some(host_time_us), |record, view| {
-                if view.header.is_supported() {
-                    let mut green = Vec::new();
-                    crate::protocol::rgb565::green_into(view.pixels, &mut green);
-                    snap.image = Some(Arc::new(FrameImage {
-                        frame_seq: view.header.frame_seq,
-                        width: view.width(),
-                        height: view.height(),
-                        green,
-                    }));
-                }
+                display.on_frame(record, view);
                 snap.frames += 1;
                 snap.last_frame = Some(Arc::new(record.clone()));
                 snap.last_frame_read_at = Some(read_at);
             })?;
         let a = self.session.analyzer();
+        // every annotation the analyzer saw beyond the operator's came in the stream
+        // (the operator's are applied before the next packet, so never overcounted)
+        self.snap.source_annotates |= a.annotations() > self.operator_annotations;
         self.snap.link = a.link.clone();
         self.snap.summary = a.summary.clone();
         self.snap.info.clone_from(&a.info);
@@ -476,6 +644,7 @@ impl Processor {
         if let Some(w) = self.recording.take() {
             w.finish().map_err(crate::session::Error::from)?;
         }
+        self.display.render(&self.profile, &mut self.snap);
         let (analyzer, recorded) = self.session.finish()?;
         self.snap.recorded_bytes = recorded;
         self.snap.link = analyzer.link.clone();

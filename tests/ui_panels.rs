@@ -178,6 +178,16 @@ fn numbers_keep_their_columns() {
         Arc::new(fixed_snapshot(f, 1_234_567)),
         100,
     );
+    // and with nothing: no pose (a reason line), no forces, NaN where a number was
+    let mut none = fixed_frame(12, f64::NAN);
+    none.outcome = kneebench::analysis::PoseOutcome::NoPose("too few control points".into());
+    none.forces = None;
+    let mut snap_c = fixed_snapshot(none, 12);
+    snap_c.link.window.device_fps = Some(f64::NAN);
+    snap_c.link.window.host_fps = None;
+    snap_c.link.last_rssi_dbm = None;
+    snap_c.link.window.rssi_dbm = None;
+    let app_c = App::new(Profile::reference(), Arc::new(snap_c), 100);
     let a = screen(&app_a, 160, 48);
     let b = screen(&app_b, 160, 48);
     let unit_columns = |t: &TestBackend| -> Vec<(u16, u16)> {
@@ -197,6 +207,11 @@ fn numbers_keep_their_columns() {
         out
     };
     assert_eq!(unit_columns(&a), unit_columns(&b));
+    for (w, h) in [(160, 48), (80, 24)] {
+        let a = screen(&app_a, w, h);
+        let c = screen(&app_c, w, h);
+        assert_eq!(unit_columns(&a), unit_columns(&c), "{w}×{h}:\n{a}\n{c}");
+    }
 }
 
 #[test]
@@ -215,39 +230,114 @@ fn any_size_draws_without_panicking() {
 }
 
 #[test]
-fn camera_draws_the_control_points_of_the_frame_shown() {
-    use kneebench::analysis::PoseOutcome;
-    use kneebench::profile::ControlPointId;
-    let with_points = |seq: u32| {
-        let mut frame = fixed_frame(seq, 30.0);
-        if let PoseOutcome::Pose(p) = &mut frame.outcome {
-            p.points = vec![(
-                ControlPointId {
-                    pair: 3,
-                    right: false,
-                },
-                100.0,
-                90.0,
-            )];
-        }
-        App::new(
-            Profile::reference(),
-            Arc::new(fixed_snapshot(frame, 120)),
-            120,
-        )
-    };
-    let text = |app: &App| {
+fn camera_views_draw_their_layer_and_the_points_of_that_frame() {
+    use ratatui::style::Color;
+    let mut app = fixed_app();
+    let grey_at = |app: &App, x: u16, y: u16| {
         let b = panel(80, 30, |a, b| ui::camera::render(app, a, b));
-        format!("{b}")
+        let c = &b.buffer()[(x, y)];
+        (c.fg, format!("{b}"))
     };
-    // the image in the fixed snapshot is of frame 120
+    // image pixel (0, 0) is full-frame row 4: raw G 2, the "pre-processed" layer 253
+    let (fg, text) = grey_at(&app, 1 + 12, 1);
+    assert_eq!(app.camera_view, ui::camera::CameraView::Retinex);
+    assert!(text.contains("camera MSR"), "{text}");
+    assert!(text.contains("+2L") && text.contains("+3R"), "{text}");
+    assert!(matches!(fg, Color::Rgb(g, _, _) if g > 200), "{fg:?}");
+    app.on_event(&key(KeyCode::Char('v')));
+    let (_, text) = grey_at(&app, 13, 1);
+    assert!(text.contains("camera undst"), "{text}");
     assert!(
-        text(&with_points(120)).contains("3L"),
-        "{}",
-        text(&with_points(120))
+        text.contains("no camera model: raw G"),
+        "no undistorted layer: {text}"
     );
+    app.on_event(&key(KeyCode::Char('v')));
+    let (fg, text) = grey_at(&app, 13, 1);
+    assert!(text.contains("camera raw G"), "{text}");
+    assert!(matches!(fg, Color::Rgb(g, _, _) if g < 50), "{fg:?}");
     assert!(
-        !text(&with_points(119)).contains("3L"),
-        "points of another frame are not drawn"
+        text.contains("+2L"),
+        "the points stay over every view: {text}"
+    );
+}
+
+#[test]
+fn trajectory_verdicts() {
+    use kneebench::analysis::{KineticOutcome, KineticVerdict};
+    use ui_support::fixed_verdict;
+    let limits = Profile::reference().trajectory;
+    let text = |v: Option<&KineticVerdict>, n: usize| -> Vec<String> {
+        ui::trajectory::verdict_lines(v, &limits, n)
+            .iter()
+            .map(ToString::to_string)
+            .collect()
+    };
+    let pass = fixed_verdict(true);
+    let fail = fixed_verdict(false);
+    let mut undecided = fixed_verdict(true);
+    undecided.outcome =
+        KineticOutcome::Undecided("3 poses in the segment, the checks need 5".into());
+    undecided.poses = 3;
+    let mut waiting = fixed_verdict(true);
+    waiting.outcome = KineticOutcome::Waiting;
+    let mut ended = fixed_verdict(true);
+    ended.ended = true;
+    let all = [
+        ("none", text(None, 5)),
+        ("pass", text(Some(&pass), 5)),
+        ("fail", text(Some(&fail), 5)),
+        ("undecided", text(Some(&undecided), 5)),
+        ("waiting", text(Some(&waiting), 5)),
+        ("ended", text(Some(&ended), 5)),
+        ("fail, compact", text(Some(&fail), 2)),
+    ];
+    let shown = all
+        .iter()
+        .map(|(n, l)| format!("{n}:\n{}", l.join("\n")))
+        .collect::<Vec<_>>()
+        .join("\n");
+    insta::assert_snapshot!("trajectory_verdicts", shown);
+    // the compact panel's 38 columns hold every line but a reason's and the label's
+    for (name, lines) in &all {
+        for l in lines
+            .iter()
+            .filter(|l| !l.contains("the checks need") && !l.contains("flexion"))
+        {
+            assert!(l.chars().count() <= 38, "{name}: {l:?}");
+        }
+    }
+    assert!(text(Some(&pass), 1)[0].contains("PASS"));
+    assert!(text(Some(&fail), 1)[0].contains("FAIL") && text(Some(&fail), 1)[0].contains("asym"));
+}
+
+#[test]
+fn a_source_that_annotates_keeps_the_sweep_keys() {
+    use kneebench::analysis::GroundTruth;
+    use kneebench::protocol::Setting;
+    let mut frame = fixed_frame(130, 30.0);
+    frame.truth = GroundTruth::Setting(Setting {
+        pitch_deg: Some(30.0),
+        yaw_deg: Some(-5.0),
+        tx_mm: Some(10.0),
+        label: Some("p30 y-5 t10".into()),
+        ..Setting::default()
+    });
+    let mut snap = fixed_snapshot(frame, 130);
+    snap.source_annotates = true;
+    let mut app = App::new(Profile::reference(), Arc::new(snap), 100);
+    for c in ['s', 'a', 'k', 'u', 'm'] {
+        let effects = app.on_event(&key(KeyCode::Char(c)));
+        assert!(effects.is_empty(), "{c}: {effects:?}");
+        assert_eq!(app.mode, Mode::Normal, "{c}");
+        assert_eq!(
+            app.message.as_deref(),
+            Some(ui::app::SOURCE_OWNS_TRUTH),
+            "{c}"
+        );
+    }
+    assert_eq!(app.sweep.counts(), (0, 0), "nothing skipped");
+    insta::assert_snapshot!(
+        "platform_source_annotates",
+        panel(40, 12, |a, b| ui::platform::render(&app, a, b))
     );
 }

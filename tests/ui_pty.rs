@@ -28,7 +28,8 @@ impl Session {
     fn start(cols: u16, rows: u16, args: &[&str]) -> Self {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir(dir.path().join("captures")).unwrap();
-        ui_support::write_capture(&dir.path().join("captures/demo.kcap"), 200);
+        // a plain receiver dump: the operator gives its ground truth (the README's rule)
+        ui_support::write_capture_with(&dir.path().join("captures/demo.kcap"), 200, false);
         let (master, slave) = TTYPort::pair().expect("pseudo-terminal");
         let slave_path = slave.name().unwrap();
         let st = Command::new("stty")
@@ -164,8 +165,12 @@ fn starts_on_the_simulator_shows_frames_and_quits_on_q() {
     let mut s = Session::start(160, 48, &[]);
     s.wait_for("no receiver found: running the built-in simulator");
     s.wait_for("● streaming");
-    s.wait_for("camera G 240×240");
+    s.wait_for("camera MSR   240×240");
+    s.wait_for("verdict ");
     s.frames_move();
+    // the simulator's platform annotates its own stream: the sweep keys are refused
+    s.master.write_all(b"s").unwrap();
+    s.wait_for("the source annotates its own stream");
     s.master.write_all(b"q").unwrap();
     let status = s.wait_exit();
     assert!(status.success(), "{status:?}");
@@ -184,7 +189,7 @@ fn a_replay_records_and_annotates_then_quit_asks() {
     );
     s.wait_for("replay captures/demo.kcap");
     s.wait_for("KBRX-TEST");
-    s.wait_for("camera G 240×240");
+    s.wait_for("camera MSR   240×240");
     s.wait_for("no_pose");
     s.frames_move();
     // record, and annotate the first setting of the plan into the recording
@@ -224,7 +229,6 @@ fn a_replay_records_and_annotates_then_quit_asks() {
                 if let Ok(kneebench::protocol::Annotation::Setting(st)) =
                     kneebench::protocol::Annotation::decode(p.payload)
                 {
-                    // the replayed capture's own annotation may be in there too
                     if st.label.as_deref() == Some("p0 y-15 t-15") {
                         settings += 1;
                     }

@@ -135,6 +135,10 @@ fn the_screen_shows_the_rows_of_frames_csv() {
         let all = rows(&log.join("frames.csv"));
         assert_eq!(all.len() as u64, k + 1);
         check_screen(&app, &all[k as usize]);
+        // the camera shows the frame stepped to, pre-processed, once the screen asked
+        let img = live.snapshot().image.clone().expect("an image");
+        assert_eq!(img.frame_seq.to_string(), all[k as usize]["frame_seq"]);
+        assert!(img.enhanced.is_some() && img.undistorted.is_some());
     }
     assert_eq!(
         app.pose_history[0].len(),
@@ -216,4 +220,63 @@ fn a_panic_with_the_link_running_does_not_hang() {
     let live = Live::start(Box::new(ReplayConnector::new(&cap, true)), options).unwrap();
     wait_for(&live, 1);
     panic!("on the way out");
+}
+
+/// Replays `annotated` or not, pausing after 4 frames to annotate a setting from the
+/// console, then to the end; returns the final snapshot and frames.csv.
+fn annotate_during_replay(annotated: bool) -> (Snapshot, Vec<HashMap<String, String>>) {
+    use kneebench::protocol::{Annotation, Setting};
+    let dir = tempfile::tempdir().unwrap();
+    let cap = dir.path().join("a.kcap");
+    ui_support::write_capture_with(&cap, 12, annotated);
+    let log = dir.path().join("log");
+    let replay = ReplayConnector::new(&cap, false);
+    let control = replay.control();
+    control.set_paused(true);
+    let mut options = LiveOptions::new(Profile::reference());
+    options.log_dir = Some(log.clone());
+    options.silence_timeout = Duration::from_secs(3600);
+    let live = Live::start(Box::new(replay), options).unwrap();
+    for k in 0..4 {
+        control.step();
+        wait_for(&live, k + 1);
+    }
+    live.annotate(Annotation::Setting(Setting {
+        pitch_deg: Some(10.0),
+        yaw_deg: Some(0.0),
+        tx_mm: Some(0.0),
+        label: Some("operator p10".into()),
+        ..Setting::default()
+    }));
+    control.set_speed(64.0);
+    control.set_paused(false);
+    wait_for(&live, 12);
+    let last = live.stop().unwrap();
+    (last, rows(&log.join("frames.csv")))
+}
+
+#[test]
+fn the_ground_truth_has_one_owner() {
+    // a plain receiver dump: the operator's setting holds from the next frame on
+    let (last, rows) = annotate_during_replay(false);
+    assert!(!last.source_annotates);
+    assert_eq!(last.annotations_refused, 0);
+    let labels: Vec<&str> = rows.iter().map(|r| r["gt_label"].as_str()).collect();
+    assert_eq!(&labels[..4], &["", "", "", ""]);
+    assert!(
+        labels[4..].iter().all(|l| *l == "operator p10"),
+        "{labels:?}"
+    );
+
+    // a capture with its own setting (before frame 2): it keeps the ground truth, the
+    // operator's is refused, counted, and in no row
+    let (last, rows) = annotate_during_replay(true);
+    assert!(last.source_annotates);
+    assert_eq!(last.annotations_refused, 1);
+    let labels: Vec<&str> = rows.iter().map(|r| r["gt_label"].as_str()).collect();
+    assert_eq!(&labels[..2], &["", ""]);
+    assert!(
+        labels[2..].iter().all(|l| *l == "p30 y-5 t10"),
+        "{labels:?}"
+    );
 }

@@ -6,10 +6,12 @@
 //! keeping [`LinkStats`] and the [`SweepSummary`] up to date.
 
 mod by_setting;
+pub mod kinetic;
 mod link;
 mod summary;
 
 pub use by_setting::{BySetting, SettingRow};
+pub use kinetic::{KineticOutcome, KineticVerdict, KineticWindow};
 pub use link::{LinkStats, WindowStats};
 pub use summary::{Quantity, SweepSummary};
 
@@ -293,6 +295,12 @@ impl Analyzer {
     #[must_use]
     pub fn truth(&self) -> &GroundTruth {
         &self.truth
+    }
+
+    /// ANNOTATIONs seen so far (the stream's and those inserted by the host), read or not.
+    #[must_use]
+    pub fn annotations(&self) -> u64 {
+        self.annotations
     }
 
     /// Missing and received force samples so far.

@@ -11,6 +11,7 @@ use crate::live::Snapshot;
 use crate::profile::Profile;
 use crate::protocol::{Annotation, Setting};
 
+use super::camera::CameraView;
 use super::form::Form;
 use super::replay::ReplayControl;
 
@@ -20,6 +21,10 @@ pub const POSE_HISTORY: usize = 64;
 pub const TRAJECTORY_POINTS: usize = 600;
 /// RSSI values kept for the sparkline.
 pub const RSSI_HISTORY: usize = 64;
+
+/// Why the sweep keys do nothing while the source annotates its own stream.
+pub const SOURCE_OWNS_TRUTH: &str =
+    "the source annotates its own stream: its settings are the ground truth";
 
 /// What the event loop must do for the state.
 #[derive(Debug, Clone, PartialEq)]
@@ -176,6 +181,8 @@ pub struct App {
     pub mode: Mode,
     /// the compact layout's switchable panel
     pub compact_view: CompactView,
+    /// which picture the camera panel shows
+    pub camera_view: CameraView,
     /// the sweep
     pub sweep: Sweep,
     /// the scale readings form
@@ -209,6 +216,7 @@ impl App {
             frames_skipped: 0,
             mode: Mode::Normal,
             compact_view: CompactView::Platform,
+            camera_view: CameraView::default(),
             sweep: Sweep::new(plan, frames_per_setting),
             form: Form::default(),
             message: None,
@@ -332,6 +340,11 @@ impl App {
                 };
                 Vec::new()
             }
+            KeyCode::Char('v') => {
+                self.camera_view = self.camera_view.next();
+                self.message = Some(format!("camera view: {}", self.camera_view.name().trim()));
+                Vec::new()
+            }
             KeyCode::Char(' ' | 'p') => {
                 self.with_replay(|r| {
                     r.set_paused(!r.paused());
@@ -359,6 +372,10 @@ impl App {
                     r.set_speed(r.speed() / 2.0);
                     format!("speed ×{}", r.speed())
                 });
+                Vec::new()
+            }
+            KeyCode::Char('s' | 'a' | 'k' | 'u' | 'm') if self.snap.source_annotates => {
+                self.message = Some(SOURCE_OWNS_TRUTH.into());
                 Vec::new()
             }
             KeyCode::Char('s') => {
@@ -419,6 +436,11 @@ impl App {
             KeyCode::Esc => {
                 self.mode = Mode::Normal;
                 self.message = Some("entry cancelled".into());
+                Vec::new()
+            }
+            KeyCode::Enter if self.snap.source_annotates => {
+                self.mode = Mode::Normal;
+                self.message = Some(SOURCE_OWNS_TRUTH.into());
                 Vec::new()
             }
             KeyCode::Enter => match self.form.validate(&self.profile) {

@@ -1,9 +1,10 @@
-//! The camera frame in the terminal: the G channel (what the vision chain works on)
-//! in half-blocks, two pixels a cell, with the detected control points and their ids
-//! drawn over it when the detection stage reports them.
+//! The camera frame in the terminal, in half-blocks (two pixels a cell), with the
+//! control points the frame's pose used and their ids drawn over it.
 //!
-//! The points are those the frame's pose used (`PoseRecord::points`), drawn only
-//! when the record is of the frame shown.
+//! Three views (`v` cycles): the frame after pre-processing — denoised and the
+//! Multi-Scale Retinex of equations (1)–(4), what the paper's chain looks at — the
+//! same remapped to an undistorted perspective view, and the raw G channel. The live
+//! path renders them for the frame shown ([`FrameImage`]); this file only draws.
 
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
@@ -12,51 +13,132 @@ use ratatui::text::Line;
 use ratatui::widgets::Widget;
 
 use crate::live::FrameImage;
-use crate::protocol::frame::FORCE_ROWS;
+use crate::profile::ControlPointId;
 
 use super::App;
 
-/// Where the image lands in `area`: its cell rectangle and pixels per cell column.
-fn fit(img: &FrameImage, area: Rect) -> (Rect, f64) {
-    let rows = img.height - FORCE_ROWS;
+/// Which picture of the frame the panel shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CameraView {
+    /// after denoising and the Multi-Scale Retinex
+    #[default]
+    Retinex,
+    /// the same, undistorted
+    Undistorted,
+    /// the G channel as received
+    Raw,
+}
+
+impl CameraView {
+    /// The next view (`v`).
+    #[must_use]
+    pub fn next(self) -> Self {
+        match self {
+            Self::Retinex => Self::Undistorted,
+            Self::Undistorted => Self::Raw,
+            Self::Raw => Self::Retinex,
+        }
+    }
+
+    /// Its name in the panel's title, always 5 columns.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Retinex => "MSR  ",
+            Self::Undistorted => "undst",
+            Self::Raw => "raw G",
+        }
+    }
+}
+
+/// A picture of the image rows: `width × height` pixels, 8 bits, row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct Picture<'a> {
+    /// px
+    pub width: usize,
+    /// px
+    pub height: usize,
+    /// full-frame row of its row 0 (the points are in full-frame pixels)
+    pub origin_row: usize,
+    /// the pixels
+    pub pixels: &'a [u8],
+}
+
+/// Control points `(id, u, v)` in full-frame pixels.
+pub type Points = [(ControlPointId, f64, f64)];
+
+/// The picture and points of `view`; the raw G channel (and a note why) when the
+/// view asked for is not available.
+#[must_use]
+pub fn picture(img: &FrameImage, view: CameraView) -> (Picture<'_>, &Points, Option<&'static str>) {
+    fn pic<'a>(img: &FrameImage, pixels: &'a [u8]) -> Picture<'a> {
+        Picture {
+            width: img.width,
+            height: img.height,
+            origin_row: img.origin_row,
+            pixels,
+        }
+    }
+    let raw = (pic(img, &img.green), img.points.as_slice());
+    match view {
+        CameraView::Raw => (raw.0, raw.1, None),
+        CameraView::Retinex => match &img.enhanced {
+            Some(e) => (pic(img, e), &img.points, None),
+            None => (raw.0, raw.1, Some("pre-processing failed: raw G")),
+        },
+        CameraView::Undistorted => match &img.undistorted {
+            Some(u) => (pic(img, u), &img.undistorted_points, None),
+            None => (raw.0, raw.1, Some("no camera model: raw G")),
+        },
+    }
+}
+
+/// Where the picture lands in `area`: its cell rectangle and pixels per cell column.
+fn fit(pic: &Picture<'_>, area: Rect) -> (Rect, f64) {
     // a half-block cell is one pixel wide and two tall: square pixels
-    let scale = (img.width as f64 / f64::from(area.width.max(1)))
-        .max(rows as f64 / (f64::from(area.height.max(1)) * 2.0));
-    let w = ((img.width as f64 / scale).floor() as u16).min(area.width);
-    let h = ((rows as f64 / scale / 2.0).floor() as u16).min(area.height);
+    let scale = (pic.width as f64 / f64::from(area.width.max(1)))
+        .max(pic.height as f64 / (f64::from(area.height.max(1)) * 2.0));
+    let w = ((pic.width as f64 / scale).floor() as u16).min(area.width);
+    let h = ((pic.height as f64 / scale / 2.0).floor() as u16).min(area.height);
     let x = area.x + (area.width - w) / 2;
     (Rect::new(x, area.y, w, h), scale)
 }
 
 /// The mean of the pixels under one output pixel.
-fn sample(img: &FrameImage, x0: f64, y0: f64, scale: f64) -> u8 {
+fn sample(pic: &Picture<'_>, x0: f64, y0: f64, scale: f64) -> u8 {
     let (x1, y1) = (
-        ((x0 + scale) as usize).min(img.width),
-        ((y0 + scale) as usize).min(img.height),
+        ((x0 + scale) as usize).min(pic.width),
+        ((y0 + scale) as usize).min(pic.height),
     );
     let (xa, ya) = (x0 as usize, y0 as usize);
     let (mut sum, mut n) = (0u32, 0u32);
-    for y in ya..y1.max(ya + 1).min(img.height) {
-        for x in xa..x1.max(xa + 1).min(img.width) {
-            sum += u32::from(img.green[y * img.width + x]);
+    for y in ya..y1.max(ya + 1).min(pic.height) {
+        for x in xa..x1.max(xa + 1).min(pic.width) {
+            sum += u32::from(pic.pixels[y * pic.width + x]);
             n += 1;
         }
     }
     (sum / n.max(1)) as u8
 }
 
-/// Draws `img` into `area` in half-blocks, and `points` `(id, u, v)` over it.
-pub fn draw_image(img: &FrameImage, points: &[(String, f64, f64)], area: Rect, buf: &mut Buffer) {
-    if img.height <= FORCE_ROWS || img.green.len() < img.width * img.height {
+/// Draws `pic` into `area` in half-blocks, and `points` `(id, u, v)` (full-frame
+/// pixels) over it.
+pub fn draw_picture(
+    pic: &Picture<'_>,
+    points: &[(ControlPointId, f64, f64)],
+    area: Rect,
+    buf: &mut Buffer,
+) {
+    if pic.height == 0 || pic.width == 0 || pic.pixels.len() < pic.width * pic.height {
         return;
     }
-    let (r, scale) = fit(img, area);
+    let (r, scale) = fit(pic, area);
     for cy in 0..r.height {
         for cx in 0..r.width {
             let x0 = f64::from(cx) * scale;
-            let top = FORCE_ROWS as f64 + f64::from(cy) * 2.0 * scale;
-            let t = sample(img, x0, top, scale);
-            let b = sample(img, x0, top + scale, scale);
+            let top = f64::from(cy) * 2.0 * scale;
+            let t = sample(pic, x0, top, scale);
+            let b = sample(pic, x0, top + scale, scale);
             if let Some(cell) = buf.cell_mut((r.x + cx, r.y + cy)) {
                 cell.set_char('▀')
                     .set_fg(Color::Rgb(t, t, t))
@@ -65,13 +147,16 @@ pub fn draw_image(img: &FrameImage, points: &[(String, f64, f64)], area: Rect, b
         }
     }
     for (id, u, v) in points {
+        let row = v - pic.origin_row as f64;
+        if *u < 0.0 || row < 0.0 {
+            continue;
+        }
         let cx = (u / scale) as u16;
-        let cy = ((v - FORCE_ROWS as f64) / scale / 2.0) as u16;
+        let cy = (row / scale / 2.0) as u16;
         if cx < r.width && cy < r.height {
-            let at = (r.x + cx, r.y + cy);
             buf.set_string(
-                at.0,
-                at.1,
+                r.x + cx,
+                r.y + cy,
                 format!("+{id}"),
                 Style::new().yellow().bold().on_black(),
             );
@@ -83,8 +168,11 @@ pub fn draw_image(img: &FrameImage, points: &[(String, f64, f64)], area: Rect, b
 pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     let title = match &app.snap.image {
         Some(i) => format!(
-            "camera G {}×{} · frame {:>7}",
-            i.width, i.height, i.frame_seq
+            "camera {} {}×{} frame {:>7}",
+            app.camera_view.name(),
+            i.width,
+            i.height + i.origin_row,
+            i.frame_seq
         ),
         None => "camera".to_owned(),
     };
@@ -93,20 +181,12 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     block.render(area, buf);
     match &app.snap.image {
         Some(img) => {
-            let points: Vec<(String, f64, f64)> = app
-                .snap
-                .last_frame
-                .as_ref()
-                .filter(|r| r.header.frame_seq == img.frame_seq)
-                .and_then(|r| r.pose())
-                .map(|p| {
-                    p.points
-                        .iter()
-                        .map(|(id, u, v)| (id.to_string(), *u, *v))
-                        .collect()
-                })
-                .unwrap_or_default();
-            draw_image(img, &points, inner, buf);
+            let (pic, points, note) = picture(img, app.camera_view);
+            draw_picture(&pic, points, inner, buf);
+            if let Some(n) = note {
+                let last = Rect::new(inner.x, inner.bottom().saturating_sub(1), inner.width, 1);
+                Line::from(n).yellow().render(last, buf);
+            }
         }
         None => Line::from("no frame yet").dark_gray().render(inner, buf),
     }
@@ -118,21 +198,25 @@ mod tests {
 
     #[test]
     fn half_blocks_keep_the_image_and_points_land_on_their_pixels() {
-        // 240², black with the right half white below the force rows
-        let (w, h) = (240usize, 240usize);
-        let green = (0..w * h)
+        // 240 × 236 image rows (full-frame rows 4…239), black with the right half white
+        let (w, h) = (240usize, 236usize);
+        let pixels: Vec<u8> = (0..w * h)
             .map(|i| if i % w >= 120 { 255 } else { 0 })
             .collect();
-        let img = FrameImage {
-            frame_seq: 1,
+        let pic = Picture {
             width: w,
             height: h,
-            green,
+            origin_row: 4,
+            pixels: &pixels,
         };
         let area = Rect::new(0, 0, 60, 30);
         let mut buf = Buffer::empty(area);
         // 4 px a cell column, 8 image rows a cell row: (200, 4 + 8·10) is cell (50, 10)
-        draw_image(&img, &[("3L".into(), 200.0, 84.0)], area, &mut buf);
+        let id = ControlPointId {
+            pair: 3,
+            right: false,
+        };
+        draw_picture(&pic, &[(id, 200.0, 84.0)], area, &mut buf);
         assert_eq!(buf[(0, 0)].fg, Color::Rgb(0, 0, 0));
         assert_eq!(buf[(59, 0)].bg, Color::Rgb(255, 255, 255));
         assert_eq!(buf[(0, 0)].symbol(), "▀");
@@ -141,5 +225,38 @@ mod tests {
         assert_eq!(buf[(52, 10)].symbol(), "L");
         // 236 image rows at 4 px a half cell: 29 rows, the last row of the area unused
         assert_eq!(buf[(10, 29)].symbol(), " ");
+    }
+
+    #[test]
+    fn each_view_picks_its_layer_and_falls_back_to_raw_with_a_note() {
+        let id = ControlPointId {
+            pair: 2,
+            right: true,
+        };
+        let img = FrameImage {
+            frame_seq: 9,
+            width: 2,
+            height: 1,
+            origin_row: 4,
+            green: vec![1, 2],
+            enhanced: Some(vec![3, 4]),
+            undistorted: None,
+            points: vec![(id, 1.0, 4.0)],
+            undistorted_points: Vec::new(),
+            preprocess_error: None,
+        };
+        let (p, pts, note) = picture(&img, CameraView::Retinex);
+        assert_eq!((p.pixels, pts.len(), note), (&[3u8, 4][..], 1, None));
+        let (p, _, note) = picture(&img, CameraView::Raw);
+        assert_eq!((p.pixels, note), (&[1u8, 2][..], None));
+        let (p, _, note) = picture(&img, CameraView::Undistorted);
+        assert_eq!(p.pixels, &[1u8, 2][..]);
+        assert!(note.is_some());
+        let mut v = CameraView::default();
+        for _ in 0..3 {
+            assert_eq!(v.name().chars().count(), 5);
+            v = v.next();
+        }
+        assert_eq!(v, CameraView::default());
     }
 }

@@ -51,12 +51,13 @@ pub fn lines(app: &App) -> [Line<'static>; 2] {
         (None, Some(e)) => Span::styled(format!("recording failed: {e}"), Style::new().red()),
         (None, None) => Span::styled("○ not recording", Style::new().dark_gray()),
     };
+    // the link state last: its reason varies in length, and nothing follows it
     let first = Line::from(vec![
         Span::raw(identity).bold(),
         Span::raw("  "),
-        link_span(&s.link_state),
-        Span::raw("  "),
         rec,
+        Span::raw("  "),
+        link_span(&s.link_state),
     ]);
     let mut second = vec![Span::raw(s.source.clone()).cyan()];
     if let Some(r) = &app.replay {
@@ -69,6 +70,7 @@ pub fn lines(app: &App) -> [Line<'static>; 2] {
             "playing"
         };
         second.push(Span::raw(format!(
+            // the speed is 1/8 … 64: five columns at most ("0.125")
             " [{state:<7} {}/{total} ×{:<5}]",
             // as wide as the total, so the position never shifts what follows
             count(at, total.to_string().len()),

@@ -9,7 +9,7 @@ use ratatui::widgets::{Clear, Paragraph, Widget, Wrap};
 use super::{App, Mode};
 
 /// Every key, with what it does.
-pub const KEYS: [(&str, &str); 14] = [
+pub const KEYS: [(&str, &str); 15] = [
     ("?", "this help (any key closes it)"),
     ("q", "quit (asks first while recording or sweeping)"),
     ("Ctrl-C", "quit now (the recording is finished cleanly)"),
@@ -22,6 +22,7 @@ pub const KEYS: [(&str, &str); 14] = [
     ("u", "redo the last setting taken or skipped"),
     ("a", "annotate a setting off the plan"),
     ("m", "annotate: the platform is moving"),
+    ("v", "camera: pre-processed (MSR) / undistorted / raw G"),
     ("Tab", "compact layout: platform / camera / trajectory"),
     ("Esc", "close the form or this help"),
 ];
@@ -36,7 +37,7 @@ pub fn keys(app: &App, area: Rect, buf: &mut Buffer) {
             " ? help · q quit · r rec · space pause · s start · k skip · u redo · Tab view"
         }
         Mode::Normal => {
-            " ? help · q quit · r rec · space pause · . step · +/- speed · s start · k skip · u redo · a annotate · m moving · Tab view"
+            " ? help · q quit · r rec · space pause · . step · +/- speed · s start · k skip · u redo · a annotate · m moving · v camera · Tab view"
         }
     };
     Line::from(text).dark_gray().render(area, buf);

@@ -8,7 +8,7 @@ use ratatui::style::{Style, Stylize};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Paragraph, Widget};
 
-use crate::analysis::Quantity;
+use crate::analysis::{GroundTruth, Quantity};
 
 use super::format::{count, fixed, signed};
 use super::{App, Mode};
@@ -93,6 +93,44 @@ fn summary_lines(app: &App, width: u16, rows: usize) -> Vec<Line<'static>> {
     out
 }
 
+/// The head lines while the source drives its own platform (a simulator's plan, a
+/// replayed capture): what is in force, from the stream's own annotations.
+fn source_lines(app: &App, width: u16) -> (Line<'static>, Line<'static>, Line<'static>) {
+    let truth = app.snap.last_frame.as_ref().map(|f| &f.truth);
+    let now = match truth {
+        Some(GroundTruth::Setting(s)) if width >= 50 => Line::from(vec![
+            Span::raw("in force "),
+            Span::raw(format!(
+                "pitch {} deg yaw {} deg tx {} mm",
+                signed(s.pitch_deg, 6, 1),
+                signed(s.yaw_deg, 5, 1),
+                signed(s.tx_mm, 5, 1)
+            ))
+            .bold(),
+        ]),
+        Some(GroundTruth::Setting(s)) => Line::from(vec![
+            Span::raw("set "),
+            Span::raw(format!(
+                "p {} y {} deg tx {} mm",
+                signed(s.pitch_deg, 6, 1),
+                signed(s.yaw_deg, 5, 1),
+                signed(s.tx_mm, 5, 1)
+            ))
+            .bold(),
+        ]),
+        Some(GroundTruth::Moving(label)) => Line::from(format!(
+            "moving   {}",
+            label.as_deref().unwrap_or("(no label)")
+        )),
+        Some(GroundTruth::None) | None => Line::from("no ground truth in force".to_owned()),
+    };
+    (
+        Line::from("plan — the source runs its own".to_owned()),
+        now,
+        Line::from("the source drives the platform".yellow()),
+    )
+}
+
 /// Draws the panel.
 pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     let block = super::panel("test platform");
@@ -114,7 +152,7 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
             } else {
                 format!(
                     "p {} y {} deg tx {} mm",
-                    signed(Some(p), 3, 0),
+                    signed(Some(p), 4, 0),
                     signed(Some(y), 3, 0),
                     signed(Some(t), 3, 0)
                 )
@@ -152,6 +190,11 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
         }
         None => Line::from("capture idle (s starts the next)".dark_gray()),
     };
+    let (plan, next, progress) = if app.snap.source_annotates {
+        source_lines(app, inner.width)
+    } else {
+        (plan, next, progress)
+    };
     let [top, form, rest] = Layout::vertical([
         Constraint::Length(if inner.height >= 16 { 3 } else { 2 }),
         Constraint::Length(4),
@@ -165,5 +208,10 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     };
     Paragraph::new(head).render(top, buf);
     app.form.render(form, buf, app.mode == Mode::Form);
+    if app.snap.source_annotates && app.mode != Mode::Form && form.height > 0 {
+        let hint = Rect::new(form.x, form.bottom() - 1, form.width, 1);
+        ratatui::widgets::Clear.render(hint, buf);
+        Line::from("s a k u m: for a platform you drive".dim()).render(hint, buf);
+    }
     Paragraph::new(summary_lines(app, rest.width, rest.height as usize)).render(rest, buf);
 }

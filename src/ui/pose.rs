@@ -47,9 +47,10 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     let frame = app.snap.last_frame.as_ref();
     let pose = frame.and_then(|f| f.pose());
     let (status, why) = match frame.map(|f| &f.outcome) {
-        None => (Span::raw("waiting ").dark_gray(), None),
-        Some(PoseOutcome::Pose(_)) => (Span::raw("ok      ").green().bold(), None),
-        Some(PoseOutcome::NoPose(why)) => (Span::raw("no_pose ").yellow(), Some(why.clone())),
+        // all as wide as "bad_frame", so what follows never moves
+        None => (Span::raw("waiting  ").dark_gray(), None),
+        Some(PoseOutcome::Pose(_)) => (Span::raw("ok       ").green().bold(), None),
+        Some(PoseOutcome::NoPose(why)) => (Span::raw("no_pose  ").yellow(), Some(why.clone())),
         Some(PoseOutcome::BadFrame(why)) => (Span::raw("bad_frame").red(), Some(why.clone())),
     };
     let pairs = pose.map_or_else(

@@ -1,8 +1,12 @@
 //! The kinetic trajectory of P (the femoral point the profile names) in the spacer
 //! frame C: side view YOZ and top view XOY, scaled to the points, with the verdict.
 //!
-//! The symmetry / smoothness verdict needs the trajectory analysis stage, which this
-//! build does not have: the panel says so rather than guessing.
+//! Under the views, the paper's verdict (Section 4.4) over the current kinetic segment
+//! as the live path judged it ([`crate::analysis::KineticVerdict`]): `PASS` / `FAIL`,
+//! which checks failed, and their numbers as `value/limit` — P's largest distance
+//! from the `YOZ` plane, its RMS about the smoothing fit (and the RMS jerk, with its
+//! limit when the profile sets one) — then the poses, the time and the smoothing
+//! window they were judged over.
 
 use std::collections::VecDeque;
 
@@ -10,11 +14,15 @@ use ratatui::buffer::Buffer;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Stylize};
 use ratatui::symbols::Marker;
-use ratatui::text::Line;
+use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Points};
 use ratatui::widgets::{Block, Borders, Widget};
 
+use crate::analysis::{KineticOutcome, KineticVerdict};
+use crate::profile::TrajectorySection;
+
 use super::App;
+use super::format::{count, fixed};
 
 /// Bounds of one coordinate with a margin, at least `min_span` mm wide.
 fn bounds(v: impl Iterator<Item = f64>, min_span: f64) -> [f64; 2] {
@@ -59,35 +67,124 @@ fn view(points: &VecDeque<[f64; 3]>, a: usize, b: usize, name: &str, area: Rect,
             }
         })
         .render(area, buf);
-    let r = |v: f64| format!("{v:.0}");
+    // three columns a bound (P stays within a few cm of C's origin), so the line
+    // fits the compact panel's half and never changes width
+    let lo = |v: f64| fixed(Some(v), 3, 0);
+    let hi = |v: f64| format!("{:<3}", fixed(Some(v), 3, 0).trim_start());
     Line::from(format!(
-        "{} {}…{} {} {}…{} mm",
+        "{}{}…{}{}{}…{}mm",
         axes[a],
-        r(xs[0]),
-        r(xs[1]),
+        lo(xs[0]),
+        hi(xs[1]),
         axes[b],
-        r(ys[0]),
-        r(ys[1])
+        lo(ys[0]),
+        hi(ys[1])
     ))
     .dark_gray()
     .render(scale, buf);
+}
+
+/// The verdict's lines, at most `rows`, each fitting 38 columns (the compact panel)
+/// but a reason's or the segment's label (the last line).
+#[must_use]
+pub fn verdict_lines(
+    verdict: Option<&KineticVerdict>,
+    limits: &TrajectorySection,
+    rows: usize,
+) -> Vec<Line<'static>> {
+    let Some(v) = verdict else {
+        return vec![Line::from("verdict  —   no frame yet").dark_gray()];
+    };
+    let ended = if v.ended { " (ended)" } else { "" };
+    let mut out = match &v.outcome {
+        KineticOutcome::Waiting => {
+            vec![Line::from("verdict  —   no kinetic motion yet").dark_gray()]
+        }
+        KineticOutcome::Undecided(why) => vec![
+            Line::from(format!("verdict  —  undecided{ended}")).dark_gray(),
+            Line::from(why.clone()).dark_gray(),
+        ],
+        KineticOutcome::Report(r) => {
+            let word = if r.ok() {
+                Span::raw("PASS").green().bold()
+            } else {
+                Span::raw("FAIL").red().bold()
+            };
+            let sym = if r.symmetric { " sym " } else { " asym" };
+            let smooth = if r.smooth { " smooth" } else { " rough " };
+            let jerk = match limits.jerk_max_mm_s3 {
+                Some(j) => format!(
+                    "jerk {}/{} mm/s³",
+                    fixed(Some(r.jerk_rms_mm_s3), 7, 0),
+                    fixed(Some(j), 7, 0)
+                ),
+                None => format!(
+                    "jerk {} mm/s³ (no limit)",
+                    fixed(Some(r.jerk_rms_mm_s3), 7, 0)
+                ),
+            };
+            vec![
+                Line::from(vec![
+                    Span::raw("verdict "),
+                    word,
+                    Span::raw(sym),
+                    Span::raw(smooth),
+                    Span::raw(ended),
+                ]),
+                Line::from(format!(
+                    "|x| {}/{} rms {}/{} mm",
+                    fixed(Some(r.symmetry_max_abs_x_mm), 5, 2),
+                    fixed(Some(limits.symmetry_max_mm), 4, 2),
+                    fixed(Some(r.smoothness_rms_mm), 5, 3),
+                    fixed(Some(limits.smoothness_max_rms_mm), 5, 3),
+                )),
+                Line::from(jerk),
+            ]
+        }
+    };
+    if !matches!(v.outcome, KineticOutcome::Waiting) {
+        out.push(
+            Line::from(format!(
+                "{} poses {} s · window {} s",
+                count(v.poses as u64, 4),
+                fixed(Some(v.span_s), 5, 1),
+                fixed(Some(v.window_s), 4, 2)
+            ))
+            .dark_gray(),
+        );
+    }
+    out.push(
+        Line::from(
+            v.label
+                .clone()
+                .unwrap_or_else(|| "unannotated motion".into()),
+        )
+        .dark_gray(),
+    );
+    out.truncate(rows.max(1));
+    out
 }
 
 /// Draws the panel.
 pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     let block = super::panel(&format!(
         "trajectory of P · {} points",
-        app.trajectory.len()
+        count(app.trajectory.len() as u64, 3)
     ));
     let inner = block.inner(area);
     block.render(area, buf);
+    // the verdict gets two lines in the compact panel, five where there is room
+    let rows = if inner.height >= 16 { 5 } else { 2 };
     let [views, verdict] =
-        Layout::vertical([Constraint::Min(3), Constraint::Length(1)]).areas(inner);
+        Layout::vertical([Constraint::Min(3), Constraint::Length(rows)]).areas(inner);
     let [yoz, xoy] =
         Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(views);
     view(&app.trajectory, 1, 2, "YOZ", yoz, buf);
     view(&app.trajectory, 0, 1, "XOY", xoy, buf);
-    Line::from("verdict —  (no trajectory stage yet)")
-        .dark_gray()
-        .render(verdict, buf);
+    let lines = verdict_lines(
+        app.snap.kinetic.as_deref(),
+        &app.profile.trajectory,
+        usize::from(rows),
+    );
+    ratatui::widgets::Paragraph::new(lines).render(verdict, buf);
 }

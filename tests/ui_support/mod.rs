@@ -6,12 +6,14 @@ use std::path::Path;
 use std::sync::Arc;
 
 use kneebench::analysis::{
-    Forces, FrameRecord, GroundTruth, LinkStats, PoseOutcome, PoseRecord, SweepSummary, WindowStats,
+    Forces, FrameRecord, GroundTruth, KineticOutcome, KineticVerdict, LinkStats, PoseOutcome,
+    PoseRecord, SweepSummary, WindowStats,
 };
 use kneebench::capture::{CaptureWriter, Compression};
 use kneebench::link::LinkState;
 use kneebench::live::{FrameImage, Snapshot};
-use kneebench::profile::Profile;
+use kneebench::pose::trajectory::TrajectoryReport;
+use kneebench::profile::{ControlPointId, Profile};
 use kneebench::protocol::force::{ForceBlock, ForceSample};
 use kneebench::protocol::frame::{self, FrameHeader, bitmap_with_lost};
 use kneebench::protocol::rgb565::pack_rgb8;
@@ -71,6 +73,12 @@ pub fn frame_packet(seq: u32, out: &mut Vec<u8>) {
 /// A capture of `n` frames: INFO, a STATUS every 8 frames, a setting annotation
 /// before frame 2.
 pub fn write_capture(path: &Path, n: u32) {
+    write_capture_with(path, n, true);
+}
+
+/// As [`write_capture`], with or without the annotation (without: a plain dump of a
+/// receiver, whose ground truth the operator gives).
+pub fn write_capture_with(path: &Path, n: u32, annotated: bool) {
     let mut w = CaptureWriter::create(path, Compression::Raw, false).unwrap();
     let mut bytes = Vec::new();
     Info {
@@ -91,7 +99,7 @@ pub fn write_capture(path: &Path, n: u32) {
             }
             .encode(&mut b);
         }
-        if seq == 2 {
+        if seq == 2 && annotated {
             w.annotate(&Annotation::Setting(Setting {
                 pitch_deg: Some(30.0),
                 yaw_deg: Some(-5.0),
@@ -156,6 +164,29 @@ pub fn fixed_frame(seq: u32, pitch: f64) -> FrameRecord {
     }
 }
 
+/// A trajectory verdict built by hand: passed, or failed on symmetry.
+pub fn fixed_verdict(pass: bool) -> KineticVerdict {
+    let x = if pass { 0.42 } else { 3.17 };
+    KineticVerdict {
+        label: Some("kinetic flexion 0-130 deg".into()),
+        frames: 40,
+        poses: 38,
+        span_s: 4.75,
+        window_s: 1.125,
+        ended: false,
+        outcome: KineticOutcome::Report(TrajectoryReport {
+            samples: 38,
+            symmetry_max_abs_x_mm: x,
+            symmetry_mean_x_mm: -x / 2.0,
+            smoothness_rms_mm: 0.034,
+            jerk_rms_mm_s3: 1234.5,
+            symmetric: pass,
+            smooth: true,
+            reasons: Vec::new(),
+        }),
+    }
+}
+
 /// A fixed snapshot around `frame`.
 pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
     let mut summary = SweepSummary::default();
@@ -189,11 +220,12 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
         missing_samples: 0,
     };
     link.parse.bad_crc = 2;
-    // a small gradient image with a bright block
-    let (w, h) = (240usize, 240usize);
-    let green = (0..w * h)
+    // a small gradient image with a bright block; the "pre-processed" layer is its
+    // negative, so a snapshot shows which layer is drawn
+    let (w, h) = (240usize, 236usize);
+    let green: Vec<u8> = (0..w * h)
         .map(|i| {
-            let (x, y) = (i % w, i / w);
+            let (x, y) = (i % w, i / w + 4);
             if (100..140).contains(&x) && (100..140).contains(&y) {
                 255
             } else {
@@ -201,6 +233,8 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
             }
         })
         .collect();
+    let enhanced = green.iter().map(|g| 255 - g).collect();
+    let id = |pair, right| ControlPointId { pair, right };
     Snapshot {
         link_state: LinkState::Streaming,
         source: "/dev/ttyACM0".into(),
@@ -220,8 +254,17 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
             frame_seq: 120,
             width: w,
             height: h,
+            origin_row: 4,
             green,
+            enhanced: Some(enhanced),
+            undistorted: None,
+            points: vec![(id(2, false), 60.0, 120.0), (id(3, true), 180.0, 124.0)],
+            undistorted_points: Vec::new(),
+            preprocess_error: None,
         })),
+        kinetic: Some(Arc::new(fixed_verdict(false))),
+        source_annotates: false,
+        annotations_refused: 0,
         recording: Some("captures/bench.kcap".into()),
         record_error: None,
     }
