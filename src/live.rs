@@ -559,6 +559,8 @@ impl Processor {
                 } => {
                     self.bytes(&data, host_time_us, read_at)?;
                     if std::mem::take(&mut self.display.wanted) {
+                        // the frame's numbers go out first: the picture never delays them
+                        out.send_replace(Arc::new(self.snap.clone()));
                         self.display.render(&self.profile, &mut self.snap);
                     }
                 }

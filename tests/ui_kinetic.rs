@@ -213,3 +213,106 @@ fn through_the_live_path_the_screen_shows_the_processors_verdict() {
         assert!(text.contains(&format!("{:>4} poses", v.poses)), "{text}");
     }
 }
+
+fn csv_rows(path: &std::path::Path) -> Vec<HashMap<String, String>> {
+    let mut r = csv::Reader::from_path(path).unwrap();
+    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
+    r.records()
+        .map(|rec| {
+            head.iter()
+                .cloned()
+                .zip(rec.unwrap().iter().map(str::to_owned))
+                .collect()
+        })
+        .collect()
+}
+
+/// `row[col]` as the screen rounds it: `+x.xx` in 7 columns, never −0.
+fn shown(row: &HashMap<String, String>, col: &str, width: usize, prec: usize) -> String {
+    let v: f64 = row[col]
+        .parse()
+        .unwrap_or_else(|_| panic!("{col} = {:?}", row[col]));
+    let scale = 10f64.powi(prec as i32);
+    let v = if (v * scale).round() == 0.0 { 0.0 } else { v };
+    format!("{v:>+width$.prec$}")
+}
+
+#[test]
+fn stepping_the_good_capture_the_pose_and_camera_are_those_of_frames_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("log");
+    let replay = ReplayConnector::new(&capture(Fit::Good), false);
+    let control = replay.control();
+    control.set_paused(true);
+    let mut options = LiveOptions::new(Profile::reference());
+    options.log_dir = Some(log.clone());
+    options.silence_timeout = Duration::from_secs(3600);
+    let live = Live::start(Box::new(replay), options).unwrap();
+    let mut app = App::new(Profile::reference(), live.snapshot(), 100);
+    let mut solved = 0;
+    for k in 0..21u64 {
+        control.step();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        // the screen reads until the frame, and its picture, are there
+        let snap = loop {
+            let s = live.snapshot();
+            if s.frames > k
+                && s.image
+                    .as_ref()
+                    .is_some_and(|i| u64::from(i.frame_seq) == k)
+            {
+                break s;
+            }
+            assert!(Instant::now() < deadline, "frame {k} never came");
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        app.on_snapshot(snap);
+        let rows = csv_rows(&log.join("frames.csv"));
+        let row = &rows[k as usize];
+        assert_eq!(row["frame_seq"], k.to_string());
+        let text = screen_text(&app, 160, 48);
+        assert!(text.contains(&row["status"]), "{k}:\n{text}");
+        if row["status"] != "ok" {
+            continue;
+        }
+        solved += 1;
+        for (col, sd, name) in [
+            ("pitch_deg", "pitch_sd_deg", "pitch"),
+            ("yaw_deg", "yaw_sd_deg", "yaw  "),
+            ("roll_deg", "roll_sd_deg", "roll "),
+            ("tx_mm", "tx_sd_mm", "tx   "),
+            ("ty_mm", "ty_sd_mm", "ty   "),
+            ("tz_mm", "tz_sd_mm", "tz   "),
+        ] {
+            let sd: f64 = row[sd].parse().unwrap();
+            let needle = format!("{name} {} ±{sd:>4.2}", shown(row, col, 7, 2));
+            assert!(
+                text.contains(&needle),
+                "{k}: {needle:?} not on screen:\n{text}"
+            );
+        }
+        let pairs = row["pairs"].clone();
+        assert!(
+            text.contains(&format!("pairs {pairs:<9} rms")),
+            "{k}:\n{text}"
+        );
+        let rms: f64 = row["rms_px"].parse().unwrap();
+        assert!(text.contains(&format!("rms {rms:>5.2} px")), "{k}:\n{text}");
+        // the control points the pose used, drawn over the pre-processed picture
+        let img = app.snap.image.clone().unwrap();
+        assert!(img.enhanced.is_some());
+        assert!(!img.points.is_empty());
+        for (id, _, _) in &img.points {
+            assert!(
+                pairs.split('-').any(|p| p == id.pair.to_string()),
+                "{id} of pairs {pairs}"
+            );
+            assert!(
+                text.contains(&format!("+{id}")),
+                "{k}: +{id} not drawn:\n{text}"
+            );
+        }
+    }
+    assert!(solved >= 1, "the capture has solved frames (frames.csv)");
+    let _ = live.stop();
+}
