@@ -573,7 +573,9 @@ impl Processor {
                 LinkEvent::Annotate(a) => self.annotate(a),
                 LinkEvent::Record(to) => self.record(to)?,
                 LinkEvent::Render => {
-                    if !self.display.render(&self.profile, &mut self.snap) {
+                    // with bytes queued, the frame to show is probably among them: a
+                    // picture of the older one would only delay them
+                    if !rx.is_empty() || !self.display.render(&self.profile, &mut self.snap) {
                         // nothing new: the next frame is rendered as it comes
                         self.display.wanted = true;
                         continue;

@@ -2,12 +2,16 @@
 //! paper's symmetry and smoothness checks (Section 4.4, [`crate::pose::trajectory`])
 //! on P over the current kinetic segment.
 //!
-//! A *kinetic segment* is the run of frames under one ground truth that is not a
-//! platform setting (a `moving` annotation, or none at all: a knee flexed by hand with
-//! nobody annotating). Frames under a setting are static holds and add nothing; the
-//! verdict of the segment before them stays on screen until motion starts again. The
-//! window is at most [`KineticWindow::span_s`] long (the last seconds of a long
-//! session), and a device clock that runs backwards (a restart) starts it afresh.
+//! A *kinetic segment* is the run of frames under one ground truth that is neither a
+//! platform setting nor the bench platform moving between settings (a `moving`
+//! annotation labelled [`PLATFORM_MOVING`], as the sweep, the simulator and the
+//! console write it): a `moving` annotation of another label, or none at all (a knee
+//! flexed by hand with nobody annotating). Settings and platform moves add nothing;
+//! the verdict of the segment before them stays on screen until motion starts again.
+//! The window is at most [`KineticWindow::span_s`] long (the last seconds of a long
+//! session), and a device clock that runs backwards (a restart) starts it afresh. The
+//! checks judge a flexion: until the pitch has spanned [`MIN_FLEXION_DEG`] within the
+//! window (a knee held still, or a platform at rest), the verdict is undecided.
 //!
 //! The smoothing fit needs five samples within its window: at a low frame rate
 //! (the example captures run at 4 fps) the profile's `smoothing-window-s` may hold
@@ -21,6 +25,12 @@ use nalgebra::Vector3;
 use super::{FrameRecord, GroundTruth};
 use crate::pose::trajectory::{TrajectoryReport, TrajectorySample, analyze};
 use crate::profile::TrajectorySection;
+
+/// The label of the bench platform's moves between settings.
+pub const PLATFORM_MOVING: &str = "platform moving";
+
+/// Flexion the window must span before the checks judge it, degrees.
+pub const MIN_FLEXION_DEG: f64 = 10.0;
 
 /// Median frame intervals the smoothing window spans at least (five samples and
 /// half an interval of slack).
@@ -54,6 +64,8 @@ pub struct KineticVerdict {
     pub ended: bool,
     /// the checks' result
     pub outcome: KineticOutcome,
+    /// P in C of the window's poses, mm, oldest first (what the checks judged)
+    pub points: Vec<[f64; 3]>,
 }
 
 impl KineticVerdict {
@@ -73,6 +85,8 @@ pub struct KineticWindow {
     limits: TrajectorySection,
     span_s: f64,
     samples: VecDeque<TrajectorySample>,
+    /// pitch of each sample, degrees
+    pitch: VecDeque<f64>,
     /// the ground truth of the current segment
     truth: Option<GroundTruth>,
     frames: u64,
@@ -88,6 +102,7 @@ impl KineticWindow {
             limits,
             span_s,
             samples: VecDeque::new(),
+            pitch: VecDeque::new(),
             truth: None,
             frames: 0,
             ended: false,
@@ -102,13 +117,19 @@ impl KineticWindow {
 
     /// Takes one frame's record.
     pub fn push(&mut self, record: &FrameRecord) {
-        if matches!(record.truth, GroundTruth::Setting(_)) {
-            // a static hold: the segment before it has ended
+        let platform = match &record.truth {
+            GroundTruth::Setting(_) => true,
+            GroundTruth::Moving(label) => label.as_deref() == Some(PLATFORM_MOVING),
+            GroundTruth::None => false,
+        };
+        if platform {
+            // a static hold or the platform moving: the segment before it has ended
             self.ended = self.truth.is_some();
             return;
         }
         if self.truth.as_ref() != Some(&record.truth) || self.ended {
             self.samples.clear();
+            self.pitch.clear();
             self.frames = 0;
             self.ended = false;
             self.truth = Some(record.truth.clone());
@@ -121,18 +142,21 @@ impl KineticWindow {
         if self.samples.back().is_some_and(|s| time_s <= s.time_s) {
             // the device clock went back (a restart): a new trajectory
             self.samples.clear();
+            self.pitch.clear();
         }
         let p_c = Vector3::from(pose.p_mm);
         if !p_c.iter().all(|v| v.is_finite()) {
             return;
         }
         self.samples.push_back(TrajectorySample { time_s, p_c });
+        self.pitch.push_back(pose.pitch_deg);
         while self
             .samples
             .front()
             .is_some_and(|s| s.time_s < time_s - self.span_s)
         {
             self.samples.pop_front();
+            self.pitch.pop_front();
         }
     }
 
@@ -153,12 +177,18 @@ impl KineticWindow {
         let window_s = median.map_or(self.limits.smoothing_window_s, |m| {
             self.limits.smoothing_window_s.max(MIN_WINDOW_INTERVALS * m)
         });
+        let flexion = self.pitch.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            - self.pitch.iter().copied().fold(f64::INFINITY, f64::min);
         let outcome = if self.truth.is_none() {
             KineticOutcome::Waiting
         } else if samples.len() < 5 {
             KineticOutcome::Undecided(format!(
                 "{} poses in the segment, the checks need 5",
                 samples.len()
+            ))
+        } else if !(flexion >= MIN_FLEXION_DEG) {
+            KineticOutcome::Undecided(format!(
+                "no flexion: pitch spans {flexion:.1} deg, the checks need {MIN_FLEXION_DEG} deg"
             ))
         } else {
             let limits = TrajectorySection {
@@ -181,6 +211,7 @@ impl KineticWindow {
             window_s,
             ended: self.ended,
             outcome,
+            points: samples.iter().map(|s| s.p_c.into()).collect(),
         }
     }
 }
@@ -191,7 +222,8 @@ mod tests {
     use crate::analysis::{PoseOutcome, PoseRecord};
     use crate::protocol::{FrameHeader, Setting};
 
-    fn record(seq: u32, t_us: u64, p: Option<[f64; 3]>, truth: GroundTruth) -> FrameRecord {
+    /// A frame with P (and the pitch, degrees) or without a pose.
+    fn record(seq: u32, t_us: u64, p: Option<([f64; 3], f64)>, truth: GroundTruth) -> FrameRecord {
         FrameRecord {
             header: FrameHeader {
                 frame_seq: seq,
@@ -206,9 +238,9 @@ mod tests {
             host_time_us: None,
             offset: 0,
             outcome: match p {
-                Some(p_mm) => PoseOutcome::Pose(PoseRecord {
+                Some((p_mm, pitch_deg)) => PoseOutcome::Pose(PoseRecord {
                     pairs: vec![2, 3],
-                    pitch_deg: 0.0,
+                    pitch_deg,
                     yaw_deg: 0.0,
                     roll_deg: 0.0,
                     t_mm: [0.0, 0.0, 37.0],
@@ -240,7 +272,7 @@ mod tests {
             w.push(&record(
                 i,
                 3_600_000_000 + u64::from(i) * 250_005,
-                Some(p),
+                Some((p, 30.0 * t)),
                 moving(label),
             ));
         }
@@ -255,6 +287,10 @@ mod tests {
         let v = w.verdict();
         assert_eq!(v.passed(), Some(true), "{v:?}");
         assert_eq!((v.poses, v.frames), (20, 20));
+        assert_eq!(v.points.len(), 20);
+        assert!(
+            (v.points[19][2] - (40.0 - 20.0 * (30.0f64 * 4.75).to_radians().cos())).abs() < 1e-9
+        );
         // the profile's 1 s holds only four samples at 4 fps: widened to 4.5 intervals
         assert!(
             (v.window_s - 4.5 * 0.250_005).abs() < 1e-9,
@@ -281,14 +317,14 @@ mod tests {
         w.push(&record(
             50,
             3_700_000_000,
-            Some([9.0, 9.0, 9.0]),
+            Some(([9.0, 9.0, 9.0], 0.0)),
             GroundTruth::Setting(Setting::default()),
         ));
         let v = w.verdict();
         assert!(v.ended && v.passed() == Some(true), "{v:?}");
         // motion again: a new segment, three poses and a frame without one
         for i in 0..4u32 {
-            let p = (i < 3).then_some([0.0, f64::from(i), 40.0]);
+            let p = (i < 3).then_some(([0.0, f64::from(i), 40.0], f64::from(i) * 5.0));
             w.push(&record(
                 60 + i,
                 3_800_000_000 + u64::from(i) * 125_000,
@@ -313,7 +349,7 @@ mod tests {
             w.push(&record(
                 i,
                 u64::from(i) * 100_000,
-                Some(p),
+                Some((p, f64::from(i))),
                 GroundTruth::None,
             ));
         }
@@ -324,9 +360,37 @@ mod tests {
         w.push(&record(
             41,
             5_000,
-            Some([0.0, 0.0, 40.0]),
+            Some(([0.0, 0.0, 40.0], 0.0)),
             GroundTruth::None,
         ));
         assert_eq!(w.verdict().poses, 1);
+    }
+
+    #[test]
+    fn platform_moves_and_a_knee_held_still_are_not_judged() {
+        let mut w = KineticWindow::new(TrajectorySection::default(), 30.0);
+        flexion(&mut w, "good", |_| 0.0);
+        // the bench platform moving between settings (tx changes: P leaves YOZ)
+        for i in 0..10u32 {
+            let p = ([f64::from(i), 0.0, 37.0], 30.0);
+            let t = 4_000_000_000 + u64::from(i) * 125_000;
+            w.push(&record(100 + i, t, Some(p), moving(PLATFORM_MOVING)));
+        }
+        let v = w.verdict();
+        assert!(v.ended && v.passed() == Some(true), "{v:?}");
+        assert_eq!(v.label.as_deref(), Some("good"));
+        // unannotated, the knee held still 5 mm off the plane: no flexion, no verdict
+        for i in 0..10u32 {
+            let p = ([5.0, 0.0, 37.0], 30.0 + f64::from(i) * 0.1);
+            let t = 5_000_000_000 + u64::from(i) * 125_000;
+            w.push(&record(200 + i, t, Some(p), GroundTruth::None));
+        }
+        let v = w.verdict();
+        assert_eq!(v.poses, 10);
+        assert!(
+            matches!(&v.outcome, KineticOutcome::Undecided(why)
+                if why.starts_with("no flexion: pitch spans 0.9 deg")),
+            "{v:?}"
+        );
     }
 }

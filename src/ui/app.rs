@@ -271,7 +271,7 @@ impl App {
                             label.as_deref().unwrap_or("(unlabelled)")
                         ));
                         effects.push(Effect::Annotate(Annotation::Moving {
-                            label: Some("platform moving".into()),
+                            label: Some(crate::analysis::kinetic::PLATFORM_MOVING.into()),
                         }));
                     }
                 }
@@ -480,7 +480,7 @@ impl App {
 
 fn moving() -> Effect {
     Effect::Annotate(Annotation::Moving {
-        label: Some("platform moving".into()),
+        label: Some(crate::analysis::kinetic::PLATFORM_MOVING.into()),
     })
 }
 

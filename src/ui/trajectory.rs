@@ -1,5 +1,7 @@
 //! The kinetic trajectory of P (the femoral point the profile names) in the spacer
 //! frame C: side view YOZ and top view XOY, scaled to the points, with the verdict.
+//! The views plot the poses the verdict judged (the current or last kinetic segment);
+//! before any kinetic motion, the recent poses.
 //!
 //! Under the views, the paper's verdict (Section 4.4) over the current kinetic segment
 //! as the live path judged it ([`crate::analysis::KineticVerdict`]): `PASS` / `FAIL`,
@@ -7,8 +9,6 @@
 //! from the `YOZ` plane, its RMS about the smoothing fit (and the RMS jerk, with its
 //! limit when the profile sets one) — then the poses, the time and the smoothing
 //! window they were judged over.
-
-use std::collections::VecDeque;
 
 use ratatui::buffer::Buffer;
 use ratatui::layout::{Constraint, Layout, Rect};
@@ -37,7 +37,7 @@ fn bounds(v: impl Iterator<Item = f64>, min_span: f64) -> [f64; 2] {
     [mid - half, mid + half]
 }
 
-fn view(points: &VecDeque<[f64; 3]>, a: usize, b: usize, name: &str, area: Rect, buf: &mut Buffer) {
+fn view(points: &[[f64; 3]], a: usize, b: usize, name: &str, area: Rect, buf: &mut Buffer) {
     let [area, scale] = Layout::vertical([Constraint::Min(2), Constraint::Length(1)]).areas(area);
     let xs = bounds(points.iter().map(|p| p[a]), 10.0);
     let ys = bounds(points.iter().map(|p| p[b]), 10.0);
@@ -165,26 +165,28 @@ pub fn verdict_lines(
     out
 }
 
-/// Draws the panel.
+/// Draws the panel: the verdict's window when there is one, else the recent poses.
 pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
+    let verdict = app.snap.kinetic.as_deref();
+    let (points, what): (Vec<[f64; 3]>, &str) = match verdict {
+        Some(v) if !v.points.is_empty() => (v.points.clone(), "segment"),
+        _ => (app.trajectory.iter().copied().collect(), "recent "),
+    };
     let block = super::panel(&format!(
-        "trajectory of P · {} points",
-        count(app.trajectory.len() as u64, 3)
+        "trajectory of P · {} {} poses",
+        what,
+        count(points.len() as u64, 3)
     ));
     let inner = block.inner(area);
     block.render(area, buf);
     // the verdict gets two lines in the compact panel, five where there is room
     let rows = if inner.height >= 16 { 5 } else { 2 };
-    let [views, verdict] =
+    let [views, verdict_area] =
         Layout::vertical([Constraint::Min(3), Constraint::Length(rows)]).areas(inner);
     let [yoz, xoy] =
         Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(views);
-    view(&app.trajectory, 1, 2, "YOZ", yoz, buf);
-    view(&app.trajectory, 0, 1, "XOY", xoy, buf);
-    let lines = verdict_lines(
-        app.snap.kinetic.as_deref(),
-        &app.profile.trajectory,
-        usize::from(rows),
-    );
-    ratatui::widgets::Paragraph::new(lines).render(verdict, buf);
+    view(&points, 1, 2, "YOZ", yoz, buf);
+    view(&points, 0, 1, "XOY", xoy, buf);
+    let lines = verdict_lines(verdict, &app.profile.trajectory, usize::from(rows));
+    ratatui::widgets::Paragraph::new(lines).render(verdict_area, buf);
 }

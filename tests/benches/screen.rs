@@ -190,7 +190,7 @@ fn kinetic_verdict_30s_at_30fps(bencher: divan::Bencher) {
     let mut w = KineticWindow::new(profile.trajectory, KINETIC_SPAN_S);
     for i in 0..900u32 {
         let t = f64::from(i) / 30.0;
-        let a = (4.0 * t).to_radians() * 30.0 / 4.0;
+        let a = (30.0 * t).to_radians();
         let record = FrameRecord {
             header: FrameHeader {
                 frame_seq: i,
@@ -206,7 +206,7 @@ fn kinetic_verdict_30s_at_30fps(bencher: divan::Bencher) {
             offset: 0,
             outcome: PoseOutcome::Pose(PoseRecord {
                 pairs: vec![2, 3],
-                pitch_deg: 0.0,
+                pitch_deg: a.to_degrees(),
                 yaw_deg: 0.0,
                 roll_deg: 0.0,
                 t_mm: [0.0, 0.0, 37.0],

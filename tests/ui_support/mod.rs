@@ -184,6 +184,17 @@ pub fn fixed_verdict(pass: bool) -> KineticVerdict {
             smooth: true,
             reasons: Vec::new(),
         }),
+        // a flexion arc in YOZ, leaning to x < 0 when it fails
+        points: (0..38)
+            .map(|i| {
+                let a = f64::from(i) * 0.06;
+                [
+                    -x * f64::from(i) / 38.0,
+                    25.0 * a.sin(),
+                    40.0 - 25.0 * a.cos(),
+                ]
+            })
+            .collect(),
     }
 }
 
