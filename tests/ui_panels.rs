@@ -322,9 +322,19 @@ fn a_source_that_annotates_keeps_the_sweep_keys() {
         label: Some("p30 y-5 t10".into()),
         ..Setting::default()
     });
-    let mut snap = fixed_snapshot(frame, 130);
-    snap.source_annotates = true;
-    let mut app = App::new(Profile::reference(), Arc::new(snap), 100);
+    let source_snapshot = |seq: u32| {
+        let mut f = fixed_frame(seq, 30.0);
+        f.truth = frame.truth.clone();
+        let mut snap = fixed_snapshot(f, u64::from(seq));
+        snap.source_annotates = true;
+        snap.annotations_refused = 1;
+        Arc::new(snap)
+    };
+    let mut app = App::new(Profile::reference(), source_snapshot(130), 100);
+    // three more frames under the source's setting, two of them seen by the screen
+    app.on_snapshot(source_snapshot(131));
+    app.on_snapshot(source_snapshot(133));
+    assert_eq!(app.frames_under_truth, 4);
     for c in ['s', 'a', 'k', 'u', 'm'] {
         let effects = app.on_event(&key(KeyCode::Char(c)));
         assert!(effects.is_empty(), "{c}: {effects:?}");

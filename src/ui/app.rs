@@ -177,6 +177,8 @@ pub struct App {
     pub rssi_history: VecDeque<i8>,
     /// snapshots' frames the screen never showed (it was slower than the link)
     pub frames_skipped: u64,
+    /// frames under the ground truth in force now (the source's or the operator's)
+    pub frames_under_truth: u64,
     /// the overlay or input in charge
     pub mode: Mode,
     /// the compact layout's switchable panel
@@ -205,6 +207,7 @@ impl App {
     #[must_use]
     pub fn new(profile: Profile, snap: Arc<Snapshot>, frames_per_setting: u64) -> Self {
         let plan = profile.sweep_grid();
+        let frames_under_truth = u64::from(snap.last_frame.is_some());
         Self {
             profile,
             snap,
@@ -214,6 +217,7 @@ impl App {
             trajectory: VecDeque::new(),
             rssi_history: VecDeque::new(),
             frames_skipped: 0,
+            frames_under_truth,
             mode: Mode::Normal,
             compact_view: CompactView::Platform,
             camera_view: CameraView::default(),
@@ -240,6 +244,16 @@ impl App {
         let mut effects = Vec::new();
         if new_frame {
             self.frames_skipped += new_frames.saturating_sub(1);
+            let same_truth = match (&snap.last_frame, &self.snap.last_frame) {
+                (Some(a), Some(b)) => a.truth == b.truth,
+                _ => false,
+            };
+            self.frames_under_truth = if same_truth {
+                self.frames_under_truth + new_frames.max(1)
+            } else {
+                // frames skipped across a change are not known to be under it: one
+                1
+            };
             if let Some(f) = &snap.last_frame {
                 push(&mut self.rssi_history, f.header.rssi_dbm, RSSI_HISTORY);
                 if let Some(p) = f.pose() {

@@ -124,10 +124,20 @@ fn source_lines(app: &App, width: u16) -> (Line<'static>, Line<'static>, Line<'s
         )),
         Some(GroundTruth::None) | None => Line::from("no ground truth in force".to_owned()),
     };
+    let refused = match app.snap.annotations_refused {
+        0 => String::new(),
+        n => format!(" · {n} refused"),
+    };
     (
         Line::from("plan — the source runs its own".to_owned()),
         now,
-        Line::from("the source drives the platform".yellow()),
+        Line::from(vec![
+            Span::raw("source-driven").yellow(),
+            Span::raw(format!(
+                " {} frames{refused}",
+                count(app.frames_under_truth, 5)
+            )),
+        ]),
     )
 }
 
