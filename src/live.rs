@@ -23,7 +23,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::analysis::{FrameRecord, KineticVerdict, KineticWindow, LinkStats, SweepSummary};
+use crate::analysis::{
+    FrameRecord, KineticVerdict, KineticWindow, LinkStats, PoseOutcome, SweepSummary,
+};
 use crate::capture::{CaptureWriter, Compression};
 use crate::link::{Connector, LinkState};
 use crate::profile::{ControlPointId, Profile};
@@ -153,6 +155,8 @@ pub struct FrameImage {
     pub undistorted_points: Vec<(ControlPointId, f64, f64)>,
     /// why the pre-processing failed, if it did
     pub preprocess_error: Option<String>,
+    /// why the frame has no pose (and so no points drawn), if it has none
+    pub no_pose: Option<String>,
 }
 
 impl Snapshot {
@@ -420,6 +424,7 @@ struct PendingFrame {
     size: (u32, u32),
     gray: GrayImage,
     points: Vec<(ControlPointId, f64, f64)>,
+    no_pose: Option<String>,
 }
 
 /// What the screen shows of the frames: made only when asked ([`LinkEvent::Render`]).
@@ -464,6 +469,10 @@ impl Display {
                 size: (u32::from(view.header.width), u32::from(view.header.height)),
                 gray,
                 points: record.pose().map(|p| p.points.clone()).unwrap_or_default(),
+                no_pose: match &record.outcome {
+                    PoseOutcome::Pose(_) => None,
+                    PoseOutcome::NoPose(why) | PoseOutcome::BadFrame(why) => Some(why.clone()),
+                },
             });
         }
     }
@@ -511,6 +520,7 @@ impl Display {
                     .collect();
         }
         img.points = f.points;
+        img.no_pose = f.no_pose;
         img
     }
 }

@@ -273,6 +273,13 @@ fn stepping_the_good_capture_the_pose_and_camera_are_those_of_frames_csv() {
         let text = screen_text(&app, 160, 48);
         assert!(text.contains(&row["status"]), "{k}:\n{text}");
         if row["status"] != "ok" {
+            // the camera panel says why no points are drawn
+            let why: String = row["reason"].chars().take(30).collect();
+            let mut t = Terminal::new(TestBackend::new(53, 31)).unwrap();
+            t.draw(|f| ui::camera::render(&app, f.area(), f.buffer_mut()))
+                .unwrap();
+            let camera = format!("{}", t.backend());
+            assert!(camera.contains(&why), "{k}: {why:?}:\n{camera}");
             continue;
         }
         solved += 1;

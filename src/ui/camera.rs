@@ -183,9 +183,14 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
         Some(img) => {
             let (pic, points, note) = picture(img, app.camera_view);
             draw_picture(&pic, points, inner, buf);
+            // under the picture: why the view is not the one asked for, or why no
+            // points are drawn (the frame has no pose)
+            let last = Rect::new(inner.x, inner.bottom().saturating_sub(1), inner.width, 1);
             if let Some(n) = note {
-                let last = Rect::new(inner.x, inner.bottom().saturating_sub(1), inner.width, 1);
                 Line::from(n).yellow().render(last, buf);
+            } else if let Some(why) = &img.no_pose {
+                // the reason names its stage ("pose: …", a detection error)
+                Line::from(why.clone()).dark_gray().render(last, buf);
             }
         }
         None => Line::from("no frame yet").dark_gray().render(inner, buf),
@@ -244,6 +249,7 @@ mod tests {
             points: vec![(id, 1.0, 4.0)],
             undistorted_points: Vec::new(),
             preprocess_error: None,
+            no_pose: None,
         };
         let (p, pts, note) = picture(&img, CameraView::Retinex);
         assert_eq!((p.pixels, pts.len(), note), (&[3u8, 4][..], 1, None));

@@ -272,6 +272,7 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
             points: vec![(id(2, false), 60.0, 120.0), (id(3, true), 180.0, 124.0)],
             undistorted_points: Vec::new(),
             preprocess_error: None,
+            no_pose: None,
         })),
         kinetic: Some(Arc::new(fixed_verdict(false))),
         source_annotates: false,
