@@ -29,7 +29,7 @@ use crate::analysis::{
 use crate::capture::{CaptureWriter, Compression};
 use crate::link::{Connector, LinkState};
 use crate::profile::{ControlPointId, Profile};
-use crate::protocol::{Annotation, FrameView, Info, PacketType, packet};
+use crate::protocol::{Annotation, FrameHeader, FrameView, Info, PacketType, packet};
 use crate::session::Session;
 use crate::vision::{GrayImage, PreprocessConfig, Preprocessed, Preprocessor};
 
@@ -418,11 +418,9 @@ fn sleep_unless_stopped(d: Duration, stop: &AtomicBool) {
     }
 }
 
-/// The newest supported frame, decoded but not yet rendered for the screen.
+/// The newest supported frame, kept (copied) but not yet rendered for the screen.
 struct PendingFrame {
-    frame_seq: u32,
-    size: (u32, u32),
-    gray: GrayImage,
+    header: FrameHeader,
     points: Vec<(ControlPointId, f64, f64)>,
     no_pose: Option<String>,
 }
@@ -432,6 +430,10 @@ struct Display {
     pre: Preprocessor,
     out: Preprocessed,
     pending: Option<PendingFrame>,
+    /// the pending frame's line-valid bitmap and pixels (reused buffers: a copy per
+    /// frame is all the frames the screen never shows cost)
+    line_valid: Vec<u8>,
+    pixels: Vec<u8>,
     /// asked while nothing was pending: render the next frame at once
     wanted: bool,
     kinetic: KineticWindow,
@@ -449,32 +451,34 @@ impl Display {
             pre: Preprocessor::new(config).expect("the default pre-processing is valid"),
             out: Preprocessed::default(),
             pending: None,
+            line_valid: Vec::new(),
+            pixels: Vec::new(),
             wanted: true,
             kinetic: KineticWindow::new(profile.trajectory, KINETIC_SPAN_S),
             kinetic_dirty: false,
         }
     }
 
-    /// Every frame: the trajectory window moves on, and a supported frame's image rows
-    /// are decoded (the cheap part) to be rendered if the screen asks.
+    /// Every frame: the trajectory window moves on, and a supported frame is kept to
+    /// be rendered if the screen asks.
     fn on_frame(&mut self, record: &FrameRecord, view: &FrameView<'_>) {
         self.kinetic.push(record);
         self.kinetic_dirty = true;
         if !view.header.is_supported() {
             return;
         }
-        if let Ok(gray) = GrayImage::from_frame(view) {
-            self.pending = Some(PendingFrame {
-                frame_seq: view.header.frame_seq,
-                size: (u32::from(view.header.width), u32::from(view.header.height)),
-                gray,
-                points: record.pose().map(|p| p.points.clone()).unwrap_or_default(),
-                no_pose: match &record.outcome {
-                    PoseOutcome::Pose(_) => None,
-                    PoseOutcome::NoPose(why) | PoseOutcome::BadFrame(why) => Some(why.clone()),
-                },
-            });
-        }
+        self.line_valid.clear();
+        self.line_valid.extend_from_slice(view.line_valid);
+        self.pixels.clear();
+        self.pixels.extend_from_slice(view.pixels);
+        self.pending = Some(PendingFrame {
+            header: view.header,
+            points: record.pose().map(|p| p.points.clone()).unwrap_or_default(),
+            no_pose: match &record.outcome {
+                PoseOutcome::Pose(_) => None,
+                PoseOutcome::NoPose(why) | PoseOutcome::BadFrame(why) => Some(why.clone()),
+            },
+        });
     }
 
     /// Renders what is pending into `snap`; false when there was nothing new.
@@ -486,23 +490,31 @@ impl Display {
             changed = true;
         }
         if let Some(f) = self.pending.take() {
-            snap.image = Some(Arc::new(self.image(profile, f)));
-            changed = true;
+            let view = FrameView {
+                header: f.header,
+                line_valid: &self.line_valid,
+                pixels: &self.pixels,
+            };
+            // a supported frame always has image rows; kept for safety
+            if let Ok(gray) = GrayImage::from_frame(&view) {
+                snap.image = Some(Arc::new(self.image(profile, &gray, f)));
+                changed = true;
+            }
         }
         changed
     }
 
-    fn image(&mut self, profile: &Profile, f: PendingFrame) -> FrameImage {
-        let camera = profile.camera(f.size.0, f.size.1);
+    fn image(&mut self, profile: &Profile, gray: &GrayImage, f: PendingFrame) -> FrameImage {
+        let camera = profile.camera(u32::from(f.header.width), u32::from(f.header.height));
         let mut img = FrameImage {
-            frame_seq: f.frame_seq,
-            width: f.gray.width,
-            height: f.gray.height,
-            origin_row: f.gray.origin_row,
-            green: f.gray.to_u8(),
+            frame_seq: f.header.frame_seq,
+            width: gray.width,
+            height: gray.height,
+            origin_row: gray.origin_row,
+            green: gray.to_u8(),
             ..FrameImage::default()
         };
-        match self.pre.run(&f.gray, camera.as_ref(), &mut self.out) {
+        match self.pre.run(gray, camera.as_ref(), &mut self.out) {
             Ok(()) => {
                 img.enhanced = Some(self.out.enhanced.to_u8());
                 img.undistorted = self.out.undistorted.as_ref().map(GrayImage::to_u8);
@@ -611,6 +623,7 @@ impl Processor {
         }
         self.session.annotate(a);
     }
+
     fn record(&mut self, to: Option<(PathBuf, Compression)>) -> Result<()> {
         if let Some(w) = self.recording.take() {
             w.finish().map_err(crate::session::Error::from)?;

@@ -15,9 +15,9 @@
 //! │ missing, lost rows     ││ centre of pressure          ││                        │
 //! └────────────────────────┘└─────────────────────────────┘└────────────────────────┘
 //! ┌ camera ────────────────┐┌ trajectory of P ────────────┐┌ test platform ─────────┐
-//! │ G channel, half-blocks ││ YOZ        │ XOY            ││ plan, next, progress   │
-//! │ control points on top  ││            │                ││ scale readings form    │
-//! │                        ││ verdict                     ││ error summary per axis │
+//! │ MSR / undistorted / G  ││ YOZ        │ XOY            ││ plan, next, progress   │
+//! │ half-blocks, points on ││            │                ││ scale readings form    │
+//! │ top                    ││ verdict, value/limit        ││ error summary per axis │
 //! └────────────────────────┘└─────────────────────────────┘└────────────────────────┘
 //!  keys
 //! ```
