@@ -33,6 +33,10 @@ pub fn keys(app: &App, area: Rect, buf: &mut Buffer) {
         Mode::Form => " Tab field · Enter annotate · Esc cancel",
         Mode::ConfirmQuit => " y quit · any other key stays",
         Mode::Help => " any key closes the help",
+        // the compact camera panel: its own key instead of redo
+        Mode::Normal if area.width < 120 && app.compact_view == super::CompactView::Camera => {
+            " ? help · q quit · r rec · space pause · s start · k skip · v picture · Tab view"
+        }
         Mode::Normal if area.width < 120 => {
             " ? help · q quit · r rec · space pause · s start · k skip · u redo · Tab view"
         }
