@@ -11,6 +11,7 @@ use crate::live::Snapshot;
 use crate::profile::Profile;
 use crate::protocol::{Annotation, Setting};
 
+use super::camera::CameraView;
 use super::form::Form;
 use super::replay::ReplayControl;
 
@@ -20,6 +21,10 @@ pub const POSE_HISTORY: usize = 64;
 pub const TRAJECTORY_POINTS: usize = 600;
 /// RSSI values kept for the sparkline.
 pub const RSSI_HISTORY: usize = 64;
+
+/// Why the sweep keys do nothing while the source annotates its own stream.
+pub const SOURCE_OWNS_TRUTH: &str =
+    "the source annotates its own stream: its settings are the ground truth";
 
 /// What the event loop must do for the state.
 #[derive(Debug, Clone, PartialEq)]
@@ -172,10 +177,14 @@ pub struct App {
     pub rssi_history: VecDeque<i8>,
     /// snapshots' frames the screen never showed (it was slower than the link)
     pub frames_skipped: u64,
+    /// frames under the ground truth in force now (the source's or the operator's)
+    pub frames_under_truth: u64,
     /// the overlay or input in charge
     pub mode: Mode,
     /// the compact layout's switchable panel
     pub compact_view: CompactView,
+    /// which picture the camera panel shows
+    pub camera_view: CameraView,
     /// the sweep
     pub sweep: Sweep,
     /// the scale readings form
@@ -198,6 +207,7 @@ impl App {
     #[must_use]
     pub fn new(profile: Profile, snap: Arc<Snapshot>, frames_per_setting: u64) -> Self {
         let plan = profile.sweep_grid();
+        let frames_under_truth = u64::from(snap.last_frame.is_some());
         Self {
             profile,
             snap,
@@ -207,8 +217,10 @@ impl App {
             trajectory: VecDeque::new(),
             rssi_history: VecDeque::new(),
             frames_skipped: 0,
+            frames_under_truth,
             mode: Mode::Normal,
             compact_view: CompactView::Platform,
+            camera_view: CameraView::default(),
             sweep: Sweep::new(plan, frames_per_setting),
             form: Form::default(),
             message: None,
@@ -232,6 +244,16 @@ impl App {
         let mut effects = Vec::new();
         if new_frame {
             self.frames_skipped += new_frames.saturating_sub(1);
+            let same_truth = match (&snap.last_frame, &self.snap.last_frame) {
+                (Some(a), Some(b)) => a.truth == b.truth,
+                _ => false,
+            };
+            self.frames_under_truth = if same_truth {
+                self.frames_under_truth + new_frames.max(1)
+            } else {
+                // frames skipped across a change are not known to be under it: one
+                1
+            };
             if let Some(f) = &snap.last_frame {
                 push(&mut self.rssi_history, f.header.rssi_dbm, RSSI_HISTORY);
                 if let Some(p) = f.pose() {
@@ -263,7 +285,7 @@ impl App {
                             label.as_deref().unwrap_or("(unlabelled)")
                         ));
                         effects.push(Effect::Annotate(Annotation::Moving {
-                            label: Some("platform moving".into()),
+                            label: Some(crate::analysis::kinetic::PLATFORM_MOVING.into()),
                         }));
                     }
                 }
@@ -332,6 +354,11 @@ impl App {
                 };
                 Vec::new()
             }
+            KeyCode::Char('v') => {
+                self.camera_view = self.camera_view.next();
+                self.message = Some(format!("camera view: {}", self.camera_view.name().trim()));
+                Vec::new()
+            }
             KeyCode::Char(' ' | 'p') => {
                 self.with_replay(|r| {
                     r.set_paused(!r.paused());
@@ -359,6 +386,10 @@ impl App {
                     r.set_speed(r.speed() / 2.0);
                     format!("speed ×{}", r.speed())
                 });
+                Vec::new()
+            }
+            KeyCode::Char('s' | 'a' | 'k' | 'u' | 'm') if self.snap.source_annotates => {
+                self.message = Some(SOURCE_OWNS_TRUTH.into());
                 Vec::new()
             }
             KeyCode::Char('s') => {
@@ -421,6 +452,11 @@ impl App {
                 self.message = Some("entry cancelled".into());
                 Vec::new()
             }
+            KeyCode::Enter if self.snap.source_annotates => {
+                self.mode = Mode::Normal;
+                self.message = Some(SOURCE_OWNS_TRUTH.into());
+                Vec::new()
+            }
             KeyCode::Enter => match self.form.validate(&self.profile) {
                 Ok(setting) => {
                     self.mode = Mode::Normal;
@@ -458,7 +494,7 @@ impl App {
 
 fn moving() -> Effect {
     Effect::Annotate(Annotation::Moving {
-        label: Some("platform moving".into()),
+        label: Some(crate::analysis::kinetic::PLATFORM_MOVING.into()),
     })
 }
 
