@@ -45,6 +45,7 @@
 //! ```
 
 pub mod appearance;
+pub mod chessboard;
 pub mod damage;
 pub mod force;
 pub mod platform;
