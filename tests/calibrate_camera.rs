@@ -18,7 +18,7 @@ fn run(
     let cam = test_camera(kb, res);
     let poses = survey_views(&cam, board, n_views, 7);
     assert_eq!(poses.len(), n_views);
-    let r = ChessboardRenderer::new(&cam, 4);
+    let r = ChessboardRenderer::new(&cam, 5);
     let mut views = Vec::new();
     let mut det_err = Vec::new();
     for (k, pose) in poses.iter().enumerate() {

@@ -175,3 +175,58 @@ pub fn calibrate_camera(
     let (camera, poses) = zhang::initialise(model, width, height, board, views)?;
     bundle::refine(&camera, &poses, board, views)
 }
+
+/// Puts a calibrated camera into the profile, replacing the entry for its resolution.
+pub fn apply_camera(profile: &mut crate::profile::Profile, camera: &crate::camera::Camera) {
+    use crate::camera::Distortion;
+    use crate::profile::{Calibration, CameraModel};
+    let entry = match camera.distortion {
+        Distortion::KannalaBrandt(k) => Calibration {
+            width: camera.width,
+            height: camera.height,
+            model: CameraModel::KannalaBrandt,
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+            k1: k[0],
+            k2: k[1],
+            k3: k[2],
+            k4: Some(k[3]),
+            p1: None,
+            p2: None,
+        },
+        Distortion::BrownConrady { k1, k2, p1, p2, k3 } => Calibration {
+            width: camera.width,
+            height: camera.height,
+            model: CameraModel::BrownConrady,
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+            k1,
+            k2,
+            k3,
+            k4: None,
+            p1: Some(p1),
+            p2: Some(p2),
+        },
+    };
+    let list = &mut profile.camera.calibration;
+    match list
+        .iter_mut()
+        .find(|c| c.width == camera.width && c.height == camera.height)
+    {
+        Some(c) => *c = entry,
+        None => list.push(entry),
+    }
+}
+
+/// Puts fitted offsets and gains into the profile's force channels (positions and the
+/// rest of `[force]` stay).
+pub fn apply_force(profile: &mut crate::profile::Profile, fit: &force::ForceFit) {
+    for (ch, f) in profile.force.channel.iter_mut().zip(&fit.channels) {
+        ch.offset = f.offset;
+        ch.gain_n_per_code = f.gain_n_per_code;
+    }
+}

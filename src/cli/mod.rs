@@ -4,6 +4,7 @@
 //! become one line on stderr and a non-zero exit status.
 
 mod bench;
+mod calibrate;
 mod console;
 mod devices;
 mod info;
@@ -52,6 +53,10 @@ pub enum Command {
     Sweep(Box<sweep::SweepArgs>),
     /// Per-stage times of the per-frame chain on simulated frames.
     Bench(bench::BenchArgs),
+    /// Commissioning: calibrate the camera (chessboard views) or the force sensors
+    /// (known weights) and write the device's profile.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
 }
 
 /// Parses the command line, runs the command, and turns an error into one line on
@@ -71,6 +76,7 @@ pub fn main() -> ExitCode {
         Some(Command::Sim(a)) => sim::run(&a),
         Some(Command::Sweep(a)) => sweep::run(&a),
         Some(Command::Bench(a)) => bench::run(&a),
+        Some(Command::Calibrate(c)) => calibrate::run(&c),
     };
     match result {
         Ok(code) => code,

@@ -24,6 +24,41 @@ pub struct Profile {
     /// thresholds of the kinetic trajectory verdict (optional section)
     #[serde(default)]
     pub trajectory: TrajectorySection,
+    /// how sections were measured, written by `kneebench calibrate` (optional)
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub provenance: Vec<Provenance>,
+}
+
+/// `[[provenance]]`: when, from what data and with what residuals a section of the
+/// profile was measured (one entry per section, replaced when it is measured again).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Provenance {
+    /// which section: `camera 240x240` (one per resolution) or `force`
+    pub section: String,
+    /// when, UTC, RFC 3339
+    pub made_utc: String,
+    /// the command line that made it
+    #[serde(default)]
+    pub command: String,
+    /// the files it was made from
+    #[serde(default)]
+    pub input: Vec<InputFile>,
+    /// its residuals and figures of merit, by name (e.g. `rms-px`, `max-error-n`)
+    #[serde(default)]
+    pub residuals: std::collections::BTreeMap<String, f64>,
+}
+
+/// `[[provenance.input]]`: one input file, identified by its size and CRC-32.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct InputFile {
+    /// as given on the command line
+    pub path: String,
+    /// its size
+    pub bytes: u64,
+    /// CRC-32 (IEEE) of its bytes, 8 hex digits
+    pub crc32: String,
 }
 
 /// `[camera]`

@@ -109,6 +109,33 @@ impl ForceModel {
         out
     }
 
+    /// A device whose true zero-load codes and gains are not the profile's (a new,
+    /// uncalibrated spacer, for the force calibration): each offset moved by 0.15–0.6 N
+    /// worth of codes and each gain by 1–4 %, either way, drawn from `seed`.
+    #[must_use]
+    pub fn miscalibrated(mut self, seed: u64) -> Self {
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+        for i in 0..CHANNELS {
+            let sign = |r: &mut rand_chacha::ChaCha8Rng| if r.random::<bool>() { 1.0 } else { -1.0 };
+            let shift_n = rng.random_range(0.15..0.6) * sign(&mut rng);
+            self.offsets[i] += (shift_n / self.gains[i]).round();
+            self.gains[i] *= 1.0 + rng.random_range(0.01..0.04) * sign(&mut rng);
+        }
+        self
+    }
+
+    /// The device's true zero-load codes.
+    #[must_use]
+    pub fn offsets(&self) -> [f64; CHANNELS] {
+        self.offsets
+    }
+
+    /// The device's true gains, N per code.
+    #[must_use]
+    pub fn gains(&self) -> [f64; CHANNELS] {
+        self.gains
+    }
+
     /// One ADC sample: forces with noise, saturated at the range, as codes.
     pub fn sample<R: Rng + ?Sized>(
         &self,
@@ -117,7 +144,16 @@ impl ForceModel {
         pose: &Pose,
         rng: &mut R,
     ) -> ForceSample {
-        let forces = self.channel_forces(loads, pose);
+        self.sample_forces(sample_seq, self.channel_forces(loads, pose), rng)
+    }
+
+    /// One ADC sample of given per-channel forces (weights placed on the sensors).
+    pub fn sample_forces<R: Rng + ?Sized>(
+        &self,
+        sample_seq: u16,
+        forces: [f64; CHANNELS],
+        rng: &mut R,
+    ) -> ForceSample {
         let codes = std::array::from_fn(|i| {
             let noise: f64 = if self.noise_n > 0.0 {
                 rng.sample::<f64, _>(StandardNormal) * self.noise_n

@@ -53,6 +53,7 @@ pub mod receiver;
 pub mod render;
 pub mod simulator;
 pub mod truth;
+pub mod weights;
 
 pub use appearance::{Appearance, Preset};
 pub use simulator::{Emitted, FrameTruth, SimConfig, Simulator};

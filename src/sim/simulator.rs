@@ -159,6 +159,9 @@ pub struct Simulator {
     /// packets of the start-up (INFO answering the host's START_STREAM)
     startup: Vec<Vec<u8>>,
     last_frame: Option<FrameTruth>,
+    /// weights placed on the sensors one by one (force calibration), instead of the
+    /// platform's compartment loads
+    weights: Option<[f64; 6]>,
 }
 
 impl Simulator {
@@ -260,8 +263,27 @@ impl Simulator {
             stats: SimStats::default(),
             startup: pending,
             last_frame: None,
+            weights: None,
         };
         Ok(sim)
+    }
+
+    /// Plays a device whose true force offsets and gains differ from the profile's
+    /// ([`ForceModel::miscalibrated`]), for the force calibration.
+    pub fn miscalibrate_force(&mut self, seed: u64) {
+        self.force = self.force.clone().miscalibrated(seed);
+    }
+
+    /// The device's force sensors as they truly are.
+    #[must_use]
+    pub fn force_model(&self) -> &ForceModel {
+        &self.force
+    }
+
+    /// Known weights on the six sensors, N, from the next force sample on; `None`
+    /// returns to the platform's loads.
+    pub fn place_weights(&mut self, weights: Option<[f64; 6]>) {
+        self.weights = weights;
     }
 
     /// Simulated receiver time, µs since power-up.
@@ -371,10 +393,12 @@ impl Simulator {
         while Self::sample_time_us(self.sample_index) <= t_frame {
             if Self::sample_time_us(self.sample_index) >= prev {
                 let seq = (self.sample_index & 0xFFFF) as u16;
-                samples.push(
-                    self.force
+                samples.push(match self.weights {
+                    Some(w) => self.force.sample_forces(seq, w, &mut self.force_rng),
+                    None => self
+                        .force
                         .sample(seq, state.loads, &state.pose, &mut self.force_rng),
-                );
+                });
             }
             self.sample_index += 1;
             self.stats.force_samples += 1;
