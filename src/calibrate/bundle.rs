@@ -46,7 +46,7 @@ fn intrinsics(cam: &Camera) -> Vec<f64> {
     match cam.distortion {
         Distortion::KannalaBrandt(k) => v.extend_from_slice(&k),
         Distortion::BrownConrady { k1, k2, p1, p2, k3 } => {
-            v.extend_from_slice(&[k1, k2, p1, p2, k3])
+            v.extend_from_slice(&[k1, k2, p1, p2, k3]);
         }
     }
     v

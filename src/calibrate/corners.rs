@@ -167,7 +167,7 @@ fn saddle_candidates(s: &[f32], w: usize, h: usize, first_row: usize) -> Vec<(us
                     }
                     let o = resp[(y as isize + dy) as usize * w + (x as isize + dx) as usize];
                     // ties broken towards the first in scan order
-                    if o > r || (o == r && (dy < 0 || (dy == 0 && dx < 0))) {
+                    if o > r || (o >= r && (dy < 0 || (dy == 0 && dx < 0))) {
                         is_max = false;
                         break 'n;
                     }

@@ -38,7 +38,11 @@ impl Stretch {
     /// Mean code of a channel.
     #[must_use]
     pub fn mean_code(&self, channel: usize) -> f64 {
-        self.codes.iter().map(|c| f64::from(c[channel])).sum::<f64>() / self.codes.len().max(1) as f64
+        self.codes
+            .iter()
+            .map(|c| f64::from(c[channel]))
+            .sum::<f64>()
+            / self.codes.len().max(1) as f64
     }
 
     /// Whether no sensor carries a load.
@@ -180,7 +184,9 @@ impl ForceFit {
     /// Hysteresis of a channel, % of range.
     #[must_use]
     pub fn hysteresis_percent(&self, channel: usize) -> Option<f64> {
-        self.channels[channel].hysteresis_n.map(|h| 100.0 * h / self.range_n)
+        self.channels[channel]
+            .hysteresis_n
+            .map(|h| 100.0 * h / self.range_n)
     }
 }
 
@@ -195,7 +201,11 @@ pub fn fit(stretches: &[Stretch], range_n: f64) -> Result<ForceFit> {
             )));
         }
     }
-    let tare: Vec<&Stretch> = stretches.iter().copied().filter(|s| s.is_unloaded()).collect();
+    let tare: Vec<&Stretch> = stretches
+        .iter()
+        .copied()
+        .filter(|s| s.is_unloaded())
+        .collect();
     if tare.is_empty() {
         return Err(Error::Force(
             "no unloaded stretch to tare from (a setting annotation with channel_n all 0)".into(),
@@ -203,11 +213,20 @@ pub fn fit(stretches: &[Stretch], range_n: f64) -> Result<ForceFit> {
     }
     let mut channels = Vec::with_capacity(CHANNELS);
     for c in 0..CHANNELS {
-        let tare_codes: Vec<f64> = tare.iter().flat_map(|s| s.codes.iter().map(move |x| f64::from(x[c]))).collect();
+        let tare_codes: Vec<f64> = tare
+            .iter()
+            .flat_map(|s| s.codes.iter().map(move |x| f64::from(x[c])))
+            .collect();
         let offset = tare_codes.iter().sum::<f64>() / tare_codes.len() as f64;
-        let loaded: Vec<&Stretch> = stretches.iter().copied().filter(|s| s.loads_n[c] > 0.0).collect();
+        let loaded: Vec<&Stretch> = stretches
+            .iter()
+            .copied()
+            .filter(|s| s.loads_n[c] > 0.0)
+            .collect();
         if loaded.is_empty() {
-            return Err(Error::Force(format!("channel {c}: no stretch loads it (channel_n[{c}] > 0)")));
+            return Err(Error::Force(format!(
+                "channel {c}: no stretch loads it (channel_n[{c}] > 0)"
+            )));
         }
         let (mut sfd, mut sdd) = (0.0, 0.0);
         for s in &loaded {
@@ -222,7 +241,10 @@ pub fn fit(stretches: &[Stretch], range_n: f64) -> Result<ForceFit> {
         }
         let gain = sfd / sdd;
         let line = |s: &Stretch| gain * (s.mean_code(c) - offset);
-        let linearity_n = stretches.iter().map(|s| (line(s) - s.loads_n[c]).abs()).fold(0.0, f64::max);
+        let linearity_n = stretches
+            .iter()
+            .map(|s| (line(s) - s.loads_n[c]).abs())
+            .fold(0.0, f64::max);
         // loading or unloading, by the channel's previous load in the sequence
         let mut up: Vec<(f64, f64)> = Vec::new();
         let mut down: Vec<(f64, f64)> = Vec::new();
@@ -245,7 +267,8 @@ pub fn fit(stretches: &[Stretch], range_n: f64) -> Result<ForceFit> {
                     .map(move |&(_, n)| (m - n).abs())
             })
             .reduce(f64::max);
-        let mean_n = tare_codes.iter().map(|x| gain * (x - offset)).sum::<f64>() / tare_codes.len() as f64;
+        let mean_n =
+            tare_codes.iter().map(|x| gain * (x - offset)).sum::<f64>() / tare_codes.len() as f64;
         let noise_n = (tare_codes
             .iter()
             .map(|x| (gain * (x - offset) - mean_n).powi(2))
@@ -290,6 +313,7 @@ pub fn standard_sequence(weights_n: &[f64]) -> Vec<[f64; CHANNELS]> {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::float_cmp)] // codes and loads by hand compare exactly
     use super::*;
 
     fn stretch(loads: [f64; 6], codes: [i32; 6], n: usize) -> Stretch {
@@ -326,7 +350,8 @@ mod tests {
         let c0 = f.channels[0];
         assert_eq!(c0.offset, 1000.0);
         // Σ F d / Σ d² over (10, 10000), (20, 20000), (10, 10200)
-        let g = (10.0 * 10_000.0 + 20.0 * 20_000.0 + 10.0 * 10_200.0) / (1e8 + 4e8 + 10_200f64.powi(2));
+        let g =
+            (10.0 * 10_000.0 + 20.0 * 20_000.0 + 10.0 * 10_200.0) / (1e8 + 4e8 + 10_200f64.powi(2));
         assert!((c0.gain_n_per_code - g).abs() < 1e-15);
         let h = c0.hysteresis_n.unwrap();
         assert!((h - 200.0 * g).abs() < 1e-9, "{h}");

@@ -40,16 +40,16 @@ pub fn homography(board: &[Vector2<f64>], image: &[Vector2<f64>]) -> Option<Matr
         a.row_mut(r + 1)
             .copy_from_slice(&[0.0, 0.0, 0.0, -x, -y, -1.0, v * x, v * y, v]);
     }
-    let h = smallest_right_singular(a)?;
+    let h = smallest_right_singular(&a)?;
     let hn = Matrix3::new(h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7], h[8]);
     let out = ti.try_inverse()? * hn * tb;
     let s = out[(2, 2)];
     (s.abs() > 1e-15).then(|| out / s)
 }
 
-fn smallest_right_singular(a: DMatrix<f64>) -> Option<Vec<f64>> {
+fn smallest_right_singular(a: &DMatrix<f64>) -> Option<Vec<f64>> {
     // the eigenvector of AᵀA with the smallest eigenvalue
-    let ata = a.transpose() * &a;
+    let ata = a.transpose() * a;
     let eig = nalgebra::SymmetricEigen::new(ata);
     let (k, _) = eig
         .eigenvalues
@@ -100,7 +100,7 @@ pub fn intrinsics_from_homographies(hs: &[Matrix3<f64>]) -> Option<(f64, f64, f6
         let d: Vec<f64> = v11.iter().zip(&v22).map(|(a, b)| a - b).collect();
         m.row_mut(2 * k + 1).copy_from_slice(&d);
     }
-    let b = smallest_right_singular(m)?;
+    let b = smallest_right_singular(&m)?;
     let (b11, b22, b13, b23, b33) = (b[0], b[1], b[2], b[3], b[4]);
     // Appendix B with B12 = 0
     let cy = -b23 / b22;
@@ -165,7 +165,7 @@ pub fn initialise(
             need: 3,
         });
     }
-    let flat: Vec<Vector2<f64>> = board.corners().iter().map(|p| p.xy()).collect();
+    let flat: Vec<Vector2<f64>> = board.corners().iter().map(nalgebra::Matrix::xy).collect();
     let (cx0, cy0) = (
         (f64::from(width) - 1.0) / 2.0,
         (f64::from(height) - 1.0) / 2.0,

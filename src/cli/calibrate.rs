@@ -60,7 +60,12 @@ impl From<ModelArg> for CameraModel {
 #[derive(Debug, Args)]
 pub struct CameraArgs {
     /// Directory of chessboard views (PNG, any bit depth; taken in name order).
-    #[arg(long, env = "KNEEBENCH_CALIBRATE_IMAGES", required_unless_present = "capture", conflicts_with = "capture")]
+    #[arg(
+        long,
+        env = "KNEEBENCH_CALIBRATE_IMAGES",
+        required_unless_present = "capture",
+        conflicts_with = "capture"
+    )]
     pub images: Option<PathBuf>,
     /// A capture whose frames are chessboard views.
     #[arg(long, env = "KNEEBENCH_CALIBRATE_CAPTURE")]
@@ -105,7 +110,11 @@ pub struct ForceArgs {
     #[command(flatten)]
     pub link: LinkArgs,
     /// Weights of the sequence, N (each sensor goes up through them and back down).
-    #[arg(long, default_value = "10,20,30,45", env = "KNEEBENCH_CALIBRATE_WEIGHTS")]
+    #[arg(
+        long,
+        default_value = "10,20,30,45",
+        env = "KNEEBENCH_CALIBRATE_WEIGHTS"
+    )]
     pub weights: String,
     /// Samples taken per step (30 Hz), guided or simulated.
     #[arg(long, default_value_t = 45, env = "KNEEBENCH_CALIBRATE_SAMPLES")]
@@ -178,7 +187,8 @@ fn write_profile(profile: &Profile, out: &Path, what: &str) -> Result<()> {
         provenance::rfc3339_utc(SystemTime::now())
     );
     std::fs::write(out, text).with_context(|| format!("profile {out:?}"))?;
-    Profile::load(out).with_context(|| format!("the profile written to {out:?} does not read back"))?;
+    Profile::load(out)
+        .with_context(|| format!("the profile written to {out:?} does not read back"))?;
     Ok(())
 }
 
@@ -190,7 +200,13 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     let mut inputs = Vec::new();
     let mut size: Option<(u32, u32)> = None;
     let mut skipped = 0usize;
-    let mut take = |name: String, w: u32, h: u32, pixels: &[u8], first_row: usize, size: &mut Option<(u32, u32)>| -> Result<bool> {
+    let mut take = |name: String,
+                    w: u32,
+                    h: u32,
+                    pixels: &[u8],
+                    first_row: usize,
+                    size: &mut Option<(u32, u32)>|
+     -> Result<bool> {
         match size {
             None => *size = Some((w, h)),
             Some(s) if *s != (w, h) => bail!(
@@ -233,9 +249,13 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
                 .with_context(|| format!("calibrate: {f:?} is not a readable PNG"))?
                 .to_luma8();
             let (w, h) = img.dimensions();
-            let name = f.file_name().map_or_else(|| f.display().to_string(), |n| n.to_string_lossy().into_owned());
+            let name = f.file_name().map_or_else(
+                || f.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
             if take(name, w, h, img.as_raw(), 0, &mut size)? {
-                inputs.push(provenance::input_file(f).with_context(|| format!("calibrate: {f:?}"))?);
+                inputs
+                    .push(provenance::input_file(f).with_context(|| format!("calibrate: {f:?}"))?);
             } else {
                 skipped += 1;
             }
@@ -250,7 +270,9 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
             if p.packet_type != PacketType::Frame || failure.is_some() {
                 return;
             }
-            let Ok(view) = FrameView::parse(p.payload) else { return };
+            let Ok(view) = FrameView::parse(p.payload) else {
+                return;
+            };
             let k = frame_no;
             frame_no += 1;
             if k % every != 0 {
@@ -262,7 +284,14 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
             }
             rgb565::green_into(view.pixels, &mut grey);
             let (w, h) = (view.width() as u32, view.height() as u32);
-            match take(format!("frame {}", view.header.frame_seq), w, h, &grey, FORCE_ROWS, &mut size) {
+            match take(
+                format!("frame {}", view.header.frame_seq),
+                w,
+                h,
+                &grey,
+                FORCE_ROWS,
+                &mut size,
+            ) {
                 Ok(true) => {}
                 Ok(false) => skipped += 1,
                 Err(e) => failure = Some(e),
@@ -297,7 +326,9 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         let mut v = vec![c.fx, c.fy, c.cx, c.cy];
         match c.distortion {
             crate::camera::Distortion::KannalaBrandt(k) => v.extend(k),
-            crate::camera::Distortion::BrownConrady { k1, k2, p1, p2, k3 } => v.extend([k1, k2, p1, p2, k3]),
+            crate::camera::Distortion::BrownConrady { k1, k2, p1, p2, k3 } => {
+                v.extend([k1, k2, p1, p2, k3]);
+            }
         }
         v
     };
@@ -305,11 +336,18 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         println!("  {name:>3} = {v:>12.6} ± {sd:.6}");
     }
     for (k, (n, e)) in names.iter().zip(&solution.view_rms_px).enumerate() {
-        let flag = if flagged.contains(&k) { "  <- more than 3x the median: retake or drop" } else { "" };
+        let flag = if flagged.contains(&k) {
+            "  <- more than 3x the median: retake or drop"
+        } else {
+            ""
+        };
         println!("  view {k:>3} {n}: {e:.4} px{flag}");
     }
     let chart_path = args.chart.clone().unwrap_or_else(|| {
-        let stem = args.out.file_stem().map_or_else(|| "profile".into(), |s| s.to_string_lossy().into_owned());
+        let stem = args
+            .out
+            .file_stem()
+            .map_or_else(|| "profile".into(), |s| s.to_string_lossy().into_owned());
         args.out.with_file_name(format!("{stem}-views.png"))
     });
     chart::view_errors_png(&names, &solution.view_rms_px, solution.rms_px, &chart_path)?;
@@ -347,7 +385,11 @@ fn parse_weights(text: &str) -> Result<Vec<f64>> {
         .collect::<std::result::Result<_, _>>()
         .ok()
         .filter(|w: &Vec<f64>| !w.is_empty() && w.iter().all(|x| x.is_finite() && *x > 0.0))
-        .with_context(|| format!("calibrate: --weights {text:?} is not a list of positive newtons, e.g. 10,20,45"))?;
+        .with_context(|| {
+            format!(
+                "calibrate: --weights {text:?} is not a list of positive newtons, e.g. 10,20,45"
+            )
+        })?;
     Ok(w)
 }
 
@@ -418,7 +460,10 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
         guided(args, &mut collector, &mut inputs)?;
     }
     if collector.bad_blocks > 0 {
-        warn(&format!("{} frames with a damaged force block skipped", collector.bad_blocks));
+        warn(&format!(
+            "{} frames with a damaged force block skipped",
+            collector.bad_blocks
+        ));
     }
     let stretches = collector.finish();
     let fit = cforce::fit(&stretches, profile.force.range_n)?;
@@ -469,12 +514,21 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
 
 /// The engineer places each weight when asked; the link's force samples are read for
 /// each step. Line-based: prompts on stderr, Enter on stdin.
-fn guided(args: &ForceArgs, collector: &mut Collector, inputs: &mut Vec<crate::profile::InputFile>) -> Result<()> {
+fn guided(
+    args: &ForceArgs,
+    collector: &mut Collector,
+    inputs: &mut Vec<crate::profile::InputFile>,
+) -> Result<()> {
     let weights = parse_weights(&args.weights)?;
     let mut connector = match args.link.choose()? {
         Choice::Connector(c) => c,
-        Choice::None => bail!("calibrate force: no receiver found (give --capture, --simulate, --port or --usb)"),
-        Choice::Several(list) => bail!("calibrate force: several receivers ({}): choose with --port or --usb", list.join(", ")),
+        Choice::None => bail!(
+            "calibrate force: no receiver found (give --capture, --simulate, --port or --usb)"
+        ),
+        Choice::Several(list) => bail!(
+            "calibrate force: several receivers ({}): choose with --port or --usb",
+            list.join(", ")
+        ),
     };
     let mut link = connector.connect()?;
     let mut start = Vec::new();
@@ -513,7 +567,9 @@ fn guided(args: &ForceArgs, collector: &mut Collector, inputs: &mut Vec<crate::p
         let mut last = None;
         while got < need {
             if Instant::now() > deadline {
-                bail!("calibrate force: step {k}: {got} of {need} force samples within the time allowed (is the spacer streaming?)");
+                bail!(
+                    "calibrate force: step {k}: {got} of {need} force samples within the time allowed (is the spacer streaming?)"
+                );
             }
             let n = link.read(&mut buf)?;
             if let Some(w) = &mut writer {
@@ -558,16 +614,29 @@ fn guided(args: &ForceArgs, collector: &mut Collector, inputs: &mut Vec<crate::p
 fn views(args: &ViewsArgs) -> Result<ExitCode> {
     let board = Board::parse(&args.board, args.square_mm)?;
     if args.resolution != 240 && args.resolution != 480 {
-        bail!("calibrate views: --resolution '{}' must be 240 or 480", args.resolution);
+        bail!(
+            "calibrate views: --resolution '{}' must be 240 or 480",
+            args.resolution
+        );
     }
     let camera = test_camera(args.model == ModelArg::KannalaBrandt, args.resolution);
     let poses = survey_views(&camera, &board, args.views, args.seed);
     if poses.len() < args.views {
-        warn(&format!("only {} of {} views fit the {} board in the image", poses.len(), args.views, args.board));
+        warn(&format!(
+            "only {} of {} views fit the {} board in the image",
+            poses.len(),
+            args.views,
+            args.board
+        ));
     }
-    std::fs::create_dir_all(&args.out).with_context(|| format!("calibrate views: {:?}", args.out))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("calibrate views: {:?}", args.out))?;
     let renderer = ChessboardRenderer::new(&camera, 5);
-    let mut look = if args.bench_look { ChessboardLook::bench() } else { ChessboardLook::clean() };
+    let mut look = if args.bench_look {
+        ChessboardLook::bench()
+    } else {
+        ChessboardLook::clean()
+    };
     for (k, pose) in poses.iter().enumerate() {
         look.seed = args.seed.wrapping_mul(1000).wrapping_add(k as u64);
         let pixels = renderer.render(&board, pose, &look);
@@ -578,7 +647,12 @@ fn views(args: &ViewsArgs) -> Result<ExitCode> {
             .with_context(|| format!("calibrate views: {path:?}"))?;
     }
     let truth = args.out.join("camera.txt");
-    std::fs::write(&truth, format!("{camera:?}\n")).with_context(|| format!("calibrate views: {truth:?}"))?;
-    println!("wrote {} views to {:?}; the true camera is in {truth:?}", poses.len(), args.out);
+    std::fs::write(&truth, format!("{camera:?}\n"))
+        .with_context(|| format!("calibrate views: {truth:?}"))?;
+    println!(
+        "wrote {} views to {:?}; the true camera is in {truth:?}",
+        poses.len(),
+        args.out
+    );
     Ok(ExitCode::SUCCESS)
 }

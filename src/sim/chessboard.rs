@@ -242,7 +242,7 @@ pub fn survey_views(camera: &Camera, board: &Board, count: usize, seed: u64) -> 
     );
     let half_diag = ((board.cols + 1) as f64 * s).hypot((board.rows + 1) as f64 * s) / 2.0;
     let max_off_axis: f64 = match camera.distortion {
-        Distortion::KannalaBrandt(_) => 55f64.to_radians(),
+        Distortion::KannalaBrandt(_) => 62f64.to_radians(),
         Distortion::BrownConrady { .. } => 30f64.to_radians(),
     };
     let max_theta = 68f64.to_radians();

@@ -116,7 +116,8 @@ impl ForceModel {
     pub fn miscalibrated(mut self, seed: u64) -> Self {
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
         for i in 0..CHANNELS {
-            let sign = |r: &mut rand_chacha::ChaCha8Rng| if r.random::<bool>() { 1.0 } else { -1.0 };
+            let sign =
+                |r: &mut rand_chacha::ChaCha8Rng| if r.random::<bool>() { 1.0 } else { -1.0 };
             let shift_n = rng.random_range(0.15..0.6) * sign(&mut rng);
             self.offsets[i] += (shift_n / self.gains[i]).round();
             self.gains[i] *= 1.0 + rng.random_range(0.01..0.04) * sign(&mut rng);

@@ -43,7 +43,11 @@ pub fn step_annotation(step: usize, loads: &[f64; 6]) -> Annotation {
 
 /// Runs the session at 2 frames/s (15 force samples a frame), handing every item to
 /// `sink`; returns the device's true sensors.
-pub fn run(profile: &Profile, session: &WeightSession, mut sink: impl FnMut(Emitted)) -> Result<ForceModel> {
+pub fn run(
+    profile: &Profile,
+    session: &WeightSession,
+    mut sink: impl FnMut(Emitted),
+) -> Result<ForceModel> {
     let fps = 2.0;
     let frames = (session.sequence.len() as f64 * session.seconds_per_step * fps).ceil() as u32 + 4;
     let config = SimConfig {
