@@ -81,7 +81,7 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// A chessboard: `cols × rows` inner corners, squares of `square_mm`.
 ///
 /// Its frame has the inner corner `(i, j)` at `(i·S, j·S, 0)`; the printed squares span
-/// `−S ≤ x ≤ cols·S`, `−S ≤ y ≤ rows·S`, the square at the origin's lower-left black.
+/// `−S ≤ x ≤ cols·S`, `−S ≤ y ≤ rows·S`; the square `0 < x, y < S` is white.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Board {
     /// inner corners along x

@@ -364,11 +364,28 @@ mod tests {
         assert_eq!(views.len(), 6);
         let r = ChessboardRenderer::new(&cam, 2);
         let img = r.render(&board, &views[0], &ChessboardLook::clean());
-        let truth = true_corners(&cam, &board, &views[0]);
-        // at a corner the four quadrants alternate: the pixel there is mid-grey
-        let p = truth[8].unwrap();
-        let g = f64::from(img[p.y.round() as usize * 240 + p.x.round() as usize]);
-        assert!((60.0..190.0).contains(&g), "{g}");
+        // around a corner the four squares alternate: the square to the (+, +) side of
+        // corner (i, j) is black when i + j is odd, its two neighbours white
+        let s = board.square_mm;
+        let at = |x: f64, y: f64| {
+            let p = cam
+                .project(&views[0].apply(&Vector3::new(x, y, 0.0)))
+                .unwrap();
+            img[p.y.round() as usize * 240 + p.x.round() as usize]
+        };
+        let (i, j) = (2.0, 1.0);
+        let (c, d) = (i * s, j * s);
+        let q = 0.4 * s;
+        let (pp, mm, pm, mp) = (
+            at(c + q, d + q),
+            at(c - q, d - q),
+            at(c + q, d - q),
+            at(c - q, d + q),
+        );
+        assert_eq!((pp, mm, pm, mp), (25, 25, 225, 225));
+        // the margin is white, what lies beyond it grey
+        assert_eq!(at(-1.5 * s, d), 225);
+        assert_eq!(at(-2.5 * s, d), 110);
         // outside the 140° image circle the sensor is dark
         assert_eq!(img[0], 0);
     }
