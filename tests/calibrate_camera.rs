@@ -457,10 +457,8 @@ fn the_command_calibrates_from_a_captures_frames() {
     assert_eq!(prov.residuals["views"], 7.0);
 }
 
-/// A larger run at 480² with a bigger board and more views, both models
-/// (`cargo test --test calibrate_camera -- --ignored --nocapture`).
+/// At 480² with a bigger board and more views, both models.
 #[test]
-#[ignore = "a larger run: about a minute in debug"]
 fn larger_run_at_480() {
     let board = Board::parse("9x6", 4.0).unwrap();
     for kb in [true, false] {

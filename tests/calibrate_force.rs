@@ -231,3 +231,103 @@ fn a_capture_without_an_unloaded_stretch_is_refused_in_one_line() {
         "{stderr}"
     );
 }
+
+/// The guided mode's plumbing over a live link: the simulated receiver on a
+/// pseudo-terminal (it applies no weights, so the gains are meaningless here), the
+/// prompts answered on stdin, the force samples of every step read and recorded.
+#[cfg(unix)]
+#[test]
+fn guided_over_a_live_link_prompts_for_each_step_and_records_them() {
+    use std::io::{BufRead, BufReader, Write};
+    use std::process::Stdio;
+    let mut sim = Command::new(env!("CARGO_BIN_EXE_kneebench"))
+        .args([
+            "sim",
+            "--pty",
+            "--speed",
+            "4",
+            "--duration-s",
+            "60",
+            "--plan",
+            "list",
+            "--settings",
+            "0,0,0",
+            "--frames-per-setting",
+            "5000",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(sim.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let port = line.trim().to_owned();
+    let dir = tempfile::tempdir().unwrap();
+    let (out, cap) = (dir.path().join("g.toml"), dir.path().join("g.kcap"));
+    let mut guided = Command::new(env!("CARGO_BIN_EXE_kneebench"))
+        .args([
+            "calibrate",
+            "force",
+            "--port",
+            &port,
+            "--weights",
+            "10",
+            "--samples",
+            "4",
+            "--settle-samples",
+            "1",
+        ])
+        .args([
+            "--record",
+            cap.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // one Enter per step: unloaded, then 10 N on each sensor and off again
+    guided
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(&[b'\n'; 13])
+        .unwrap();
+    let o = guided.wait_with_output().unwrap();
+    let _ = sim.kill();
+    let _ = sim.wait();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("step 0: take every weight off")
+            && stderr.contains("step 1: place 10 N on sensor 0"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.matches(" samples").count(), 13, "{stderr}");
+    let p = Profile::load(&out).unwrap();
+    assert_eq!(
+        p.provenance[0].input[0].bytes,
+        std::fs::metadata(&cap).unwrap().len()
+    );
+    // the recorded capture holds the thirteen stretches
+    let again = dir.path().join("again.toml");
+    let o = kneebench(&[
+        "calibrate",
+        "force",
+        "--capture",
+        cap.to_str().unwrap(),
+        "--settle-samples",
+        "1",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("force: 13 stretches"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+}
