@@ -66,15 +66,19 @@ pub fn view_errors_png(
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d(0f64..n as f64, 0f64..top)
+            .build_cartesian_2d(-0.5f64..n as f64 - 0.5, 0f64..top)
             .map_err(|e| err(&e))?;
         chart
             .configure_mesh()
             .disable_x_mesh()
             .x_labels(n.min(30))
             .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
-                names.get(i).cloned().unwrap_or_default()
+                // ticks at whole numbers, the bars centred on them
+                let i = x.round();
+                if (x - i).abs() > 0.01 || i < 0.0 {
+                    return String::new();
+                }
+                names.get(i as usize).cloned().unwrap_or_default()
             })
             .y_desc("RMS error (px)")
             .x_desc("view")
@@ -84,14 +88,14 @@ pub fn view_errors_png(
             .draw_series(view_rms_px.iter().enumerate().map(|(i, &e)| {
                 let colour = if flagged.contains(&i) { RED } else { BLUE };
                 Rectangle::new(
-                    [(i as f64 + 0.15, 0.0), (i as f64 + 0.85, e)],
+                    [(i as f64 - 0.35, 0.0), (i as f64 + 0.35, e)],
                     colour.filled(),
                 )
             }))
             .map_err(|e| err(&e))?;
         chart
             .draw_series(LineSeries::new(
-                [(0.0, rms_px), (n as f64, rms_px)],
+                [(-0.5, rms_px), (n as f64 - 0.5, rms_px)],
                 BLACK.stroke_width(1),
             ))
             .map_err(|e| err(&e))?;

@@ -209,9 +209,8 @@ pub fn initialise(
                         ok = false;
                         break;
                     };
-                    // measured back in equidistant pixels, where the data lives
-                    cost += homography_residual(&h, &flat, &u)
-                        / (1.0 + (u[0] - Vector2::new(cx0, cy0)).norm() / f);
+                    // in normalised units, so that different f compare
+                    cost += homography_residual(&h, &flat, &u) / f;
                 }
                 if ok && best.is_none_or(|(_, c)| cost < c) {
                     best = Some((f, cost));
@@ -328,5 +327,41 @@ mod tests {
             (cx - 160.0).abs() < 1e-5 && (cy - 120.0).abs() < 1e-5,
             "{cx} {cy}"
         );
+    }
+
+    #[test]
+    fn first_estimates_of_both_models_are_close_enough_for_the_bundle() {
+        use crate::sim::chessboard::{survey_views, test_camera, true_corners};
+        let board = Board::parse("7x5", 5.0).unwrap();
+        for kb in [true, false] {
+            let cam = test_camera(kb, 240);
+            let poses = survey_views(&cam, &board, 8, 2);
+            let views: Vec<Vec<Vector2<f64>>> = poses
+                .iter()
+                .map(|p| {
+                    true_corners(&cam, &board, p)
+                        .into_iter()
+                        .map(Option::unwrap)
+                        .collect()
+                })
+                .collect();
+            let model = if kb {
+                CameraModel::KannalaBrandt
+            } else {
+                CameraModel::BrownConrady
+            };
+            let (init, est) = initialise(model, 240, 240, &board, &views).unwrap();
+            eprintln!("{kb}: {init:?}");
+            assert!((init.fx / cam.fx - 1.0).abs() < 0.1, "{init:?}");
+            assert!(
+                (init.cx - cam.cx).abs() < 10.0 && (init.cy - cam.cy).abs() < 10.0,
+                "{init:?}"
+            );
+            // the poses put the board in front of the camera, about where it is
+            for (e, t) in est.iter().zip(&poses) {
+                assert!(e.translation.z > 0.0);
+                assert!((e.translation - t.translation).norm() < 0.25 * t.translation.norm());
+            }
+        }
     }
 }

@@ -25,6 +25,14 @@ use crate::protocol::{PacketType, StreamParser, rgb565};
 use crate::sim::Emitted;
 use crate::sim::chessboard::{ChessboardLook, ChessboardRenderer, survey_views, test_camera};
 
+/// `println!` that does not panic when stdout is a closed pipe (`… | head`): the
+/// report is for reading, the profile is what matters, and it is written after.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        let _ = writeln!(std::io::stdout().lock(), $($t)*);
+    }};
+}
+
 /// `kneebench calibrate` subcommands.
 #[derive(Debug, Subcommand)]
 pub enum CalibrateCommand {
@@ -200,6 +208,13 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     let mut inputs = Vec::new();
     let mut size: Option<(u32, u32)> = None;
     let mut skipped = 0usize;
+    // a capture may hold many frames without a whole board: name the first few only
+    let mut warned = 0usize;
+    let warn_limit = if args.capture.is_some() {
+        5
+    } else {
+        usize::MAX
+    };
     let mut take = |name: String,
                     w: u32,
                     h: u32,
@@ -229,7 +244,10 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
                 Ok(true)
             }
             Err(e) => {
-                warn(&format!("{e}, view skipped"));
+                warned += 1;
+                if warned <= warn_limit {
+                    warn(&format!("{e}, view skipped"));
+                }
                 Ok(false)
             }
         }
@@ -300,6 +318,12 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         if let Some(e) = failure {
             return Err(e);
         }
+        if skipped > 5 {
+            warn(&format!(
+                "{} more frames without a whole board skipped",
+                skipped - 5
+            ));
+        }
         if lossy > 0 {
             warn(&format!("{lossy} frames with radio-lost rows skipped"));
         }
@@ -310,7 +334,7 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     let solution = calibrate::calibrate_camera(model, w, h, &board, &corners)
         .with_context(|| format!("calibrate: {} views used, {skipped} skipped", corners.len()))?;
     let flagged = chart::flagged_views(&solution.view_rms_px);
-    println!(
+    say!(
         "camera {w}x{h} {}: {} views ({skipped} skipped), {} corners each, RMS reprojection {:.4} px, {} LM iterations",
         match model {
             CameraModel::KannalaBrandt => "kannala-brandt",
@@ -333,7 +357,7 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         v
     };
     for ((name, sd), v) in solution.std_dev.iter().zip(&values) {
-        println!("  {name:>3} = {v:>12.6} ± {sd:.6}");
+        say!("  {name:>3} = {v:>12.6} ± {sd:.6}");
     }
     for (k, (n, e)) in names.iter().zip(&solution.view_rms_px).enumerate() {
         let flag = if flagged.contains(&k) {
@@ -341,7 +365,7 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         } else {
             ""
         };
-        println!("  view {k:>3} {n}: {e:.4} px{flag}");
+        say!("  view {k:>3} {n}: {e:.4} px{flag}");
     }
     let chart_path = args.chart.clone().unwrap_or_else(|| {
         let stem = args
@@ -374,7 +398,7 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         },
     );
     write_profile(&profile, &args.out, "camera calibrated")?;
-    println!("wrote {:?} and {:?}", args.out, chart_path);
+    say!("wrote {:?} and {:?}", args.out, chart_path);
     Ok(ExitCode::SUCCESS)
 }
 
@@ -467,18 +491,18 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
     }
     let stretches = collector.finish();
     let fit = cforce::fit(&stretches, profile.force.range_n)?;
-    println!(
+    say!(
         "force: {} stretches, range {} N",
         stretches.len(),
         profile.force.range_n
     );
-    println!("  ch      offset     gain N/code   noise N  linearity N (%FS)  hysteresis N (%FS)");
+    say!("  ch      offset     gain N/code   noise N  linearity N (%FS)  hysteresis N (%FS)");
     for (c, f) in fit.channels.iter().enumerate() {
         let hyst = match (f.hysteresis_n, fit.hysteresis_percent(c)) {
             (Some(h), Some(p)) => format!("{h:.3} ({p:.2} %)"),
             _ => "n/a (no load visited both ways)".into(),
         };
-        println!(
+        say!(
             "  {c}  {:>12.1}  {:.5e}  {:>8.3}  {:.3} ({:.2} %)  {hyst}",
             f.offset,
             f.gain_n_per_code,
@@ -508,7 +532,7 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
         },
     );
     write_profile(&profile, &args.out, "force calibrated")?;
-    println!("wrote {:?}", args.out);
+    say!("wrote {:?}", args.out);
     Ok(ExitCode::SUCCESS)
 }
 
@@ -649,7 +673,7 @@ fn views(args: &ViewsArgs) -> Result<ExitCode> {
     let truth = args.out.join("camera.txt");
     std::fs::write(&truth, format!("{camera:?}\n"))
         .with_context(|| format!("calibrate views: {truth:?}"))?;
-    println!(
+    say!(
         "wrote {} views to {:?}; the true camera is in {truth:?}",
         poses.len(),
         args.out

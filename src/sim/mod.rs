@@ -27,6 +27,9 @@
 //!   frame by frame, with the ANNOTATION each frame falls under.
 //! - [`receiver::Receiver`] — the receiver firmware: radio loss tied to RSSI, STATUS
 //!   once a second, INFO, the host commands, the spec's byte stream.
+//! - [`chessboard`] — chessboard views through a known camera (either lens model), for
+//!   the camera calibration's tests; [`weights`] — known weights placed on the sensors
+//!   one by one, on an optionally miscalibrated device, for the force calibration's.
 //! - [`Simulator`] — all of the above on one clock, producing the receiver's bytes and
 //!   the annotations a capturing host would insert ([`Emitted`]); after each step,
 //!   [`Simulator::last_frame`] tells the true pose and loads of the latest frame.
