@@ -245,13 +245,7 @@ fn board_text_errors_quote_the_value() {
     for bad in ["9y6", "9x", "1x6", "9x600", ""] {
         let e = Board::parse(bad, 5.0).unwrap_err().to_string();
         assert!(e.contains(&format!("{bad:?}")) && !e.contains('\n'), "{e}");
-        assert_eq!(
-            e,
-            e.to_lowercase()
-                .replace("cols", "COLS")
-                .replace("rows", "ROWS"),
-            "{e}"
-        );
+        assert_eq!(e, e.to_lowercase(), "{e}");
     }
     let e = Board::parse("9x6", -1.0).unwrap_err().to_string();
     assert!(e.contains("'-1'"), "{e}");

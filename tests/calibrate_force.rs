@@ -139,6 +139,8 @@ fn headless_from_a_capture_writes_a_profile_that_loads_with_its_provenance() {
         "force",
         "--capture",
         cap.to_str().unwrap(),
+        "--name",
+        "spacer-17",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -149,6 +151,7 @@ fn headless_from_a_capture_writes_a_profile_that_loads_with_its_provenance() {
         "{stdout}"
     );
     let p = Profile::load(&out).unwrap();
+    assert_eq!(p.name, "spacer-17");
     // the capture gives exactly what the live run gave
     assert_eq!(p.force, Profile::load(&first).unwrap().force);
     let truth = ForceModel::new(&Profile::reference(), 0.0).miscalibrated(31);

@@ -96,6 +96,9 @@ pub struct CameraArgs {
     /// Where to write the calibrated profile (TOML).
     #[arg(long, env = "KNEEBENCH_OUT")]
     pub out: PathBuf,
+    /// Name of the written profile (default: the starting profile's).
+    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
+    pub name: Option<String>,
     /// Per-view error bar chart (PNG); default: next to --out, `NAME-views.png`.
     #[arg(long, env = "KNEEBENCH_CALIBRATE_CHART")]
     pub chart: Option<PathBuf>,
@@ -139,6 +142,9 @@ pub struct ForceArgs {
     /// Where to write the calibrated profile (TOML).
     #[arg(long, env = "KNEEBENCH_OUT")]
     pub out: PathBuf,
+    /// Name of the written profile (default: the starting profile's).
+    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
+    pub name: Option<String>,
 }
 
 /// Options of `calibrate views`.
@@ -397,6 +403,9 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
             residuals,
         },
     );
+    if let Some(n) = &args.name {
+        profile.name.clone_from(n);
+    }
     write_profile(&profile, &args.out, "camera calibrated")?;
     say!("wrote {:?} and {:?}", args.out, chart_path);
     Ok(ExitCode::SUCCESS)
@@ -531,6 +540,9 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
             residuals,
         },
     );
+    if let Some(n) = &args.name {
+        profile.name.clone_from(n);
+    }
     write_profile(&profile, &args.out, "force calibrated")?;
     say!("wrote {:?}", args.out);
     Ok(ExitCode::SUCCESS)
