@@ -26,7 +26,7 @@ use nalgebra::{Matrix3, Vector3};
 pub enum Error {
     /// A `--board` text that is not `COLSxROWS`.
     #[error(
-        "calibrate: board {0:?} is not understood (expected COLSxROWS inner corners, e.g. 9x6, each 2 to 50)"
+        "calibrate: board {0:?} is not understood (expected inner corners as columns x rows, e.g. 9x6, each 2 to 50)"
     )]
     Board(String),
     /// A value out of its range.
