@@ -283,6 +283,18 @@ fn the_command_calibrates_a_png_directory_skips_bad_views_and_writes_a_profile_t
         );
     }
     write_png(&views.join("zz-blank.png"), vec![90; 240 * 240], 240);
+    // a view taken badly (defocused, noisy): usable, but to be flagged for a retake
+    let bad_pose = survey_views(&cam, &board, 9, 11)[8];
+    let shaky = ChessboardLook {
+        blur_px: 1.3,
+        noise: 14.0,
+        ..ChessboardLook::clean()
+    };
+    write_png(
+        &views.join("v8-shaky.png"),
+        r.render(&board, &bad_pose, &shaky),
+        240,
+    );
     let out = dir.path().join("spacer.toml");
     let o = kneebench(&[
         "calibrate",
@@ -300,6 +312,15 @@ fn the_command_calibrates_a_png_directory_skips_bad_views_and_writes_a_profile_t
     ]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let flagged: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.contains("more than 3x the median"))
+        .collect();
+    assert!(
+        flagged.len() == 1 && flagged[0].contains("v8-shaky.png"),
+        "{stdout}"
+    );
     assert!(
         stderr.contains("zz-blank.png: no 7x5 chessboard found") && stderr.contains("skipped"),
         "{stderr}"
@@ -319,7 +340,7 @@ fn the_command_calibrates_a_png_directory_skips_bad_views_and_writes_a_profile_t
         .iter()
         .find(|e| e.section == "camera 240x240")
         .unwrap();
-    assert_eq!(prov.input.len(), 8);
+    assert_eq!(prov.input.len(), 9);
     assert!(prov.input.iter().all(|i| i.bytes > 0 && i.crc32.len() == 8));
     assert!(prov.residuals["rms-px"] <= 0.1 && prov.residuals["views-skipped"] == 1.0);
     assert!(prov.command.contains("--model brown-conrady"));
