@@ -488,3 +488,43 @@ fn larger_run_at_480() {
         );
     }
 }
+
+#[test]
+fn noise_images_and_degenerate_view_sets_give_errors_not_panics() {
+    use rand::{Rng, SeedableRng};
+    let board = Board::parse("7x5", 5.0).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    for res in [16u32, 40, 240] {
+        let noise: Vec<u8> = (0..res * res).map(|_| rng.random()).collect();
+        assert!(detect(&grey(&noise, res), &board, "noise.png").is_err());
+    }
+    // force rows beyond the image, a wrong pixel count
+    let img = vec![0u8; 240 * 240];
+    let tall = GreyImage {
+        first_row: 500,
+        ..grey(&img, 240)
+    };
+    assert!(detect(&tall, &board, "x").is_err());
+    assert!(
+        detect(
+            &GreyImage {
+                width: 241,
+                ..grey(&img, 240)
+            },
+            &board,
+            "x"
+        )
+        .is_err()
+    );
+    // the same view three times: no perspective to calibrate from
+    let cam = test_camera(true, 240);
+    let pose = survey_views(&cam, &board, 1, 3)[0];
+    let corners: Vec<_> = true_corners(&cam, &board, &pose)
+        .into_iter()
+        .map(Option::unwrap)
+        .collect();
+    let same = vec![corners.clone(), corners.clone(), corners];
+    let _ = calibrate_camera(CameraModel::KannalaBrandt, 240, 240, &board, &same);
+    let _ = calibrate_camera(CameraModel::BrownConrady, 240, 240, &board, &same);
+    assert!(calibrate_camera(CameraModel::BrownConrady, 240, 240, &board, &same[..2]).is_err());
+}
