@@ -200,9 +200,10 @@ fn write_profile(profile: &Profile, out: &Path, what: &str) -> Result<()> {
         "# kneebench device profile, {what} by `kneebench calibrate` ({}); see [[provenance]].\n{body}",
         provenance::rfc3339_utc(SystemTime::now())
     );
+    // read back as any profile is read before it replaces anything on disk
+    Profile::from_toml(&text, out)
+        .with_context(|| format!("the profile for {out:?} does not read back"))?;
     std::fs::write(out, text).with_context(|| format!("profile {out:?}"))?;
-    Profile::load(out)
-        .with_context(|| format!("the profile written to {out:?} does not read back"))?;
     Ok(())
 }
 
