@@ -528,3 +528,57 @@ fn noise_images_and_degenerate_view_sets_give_errors_not_panics() {
     let _ = calibrate_camera(CameraModel::BrownConrady, 240, 240, &board, &same);
     assert!(calibrate_camera(CameraModel::BrownConrady, 240, 240, &board, &same[..2]).is_err());
 }
+
+#[test]
+fn the_views_command_renders_what_the_camera_command_calibrates() {
+    let dir = tempfile::tempdir().unwrap();
+    let views = dir.path().join("views");
+    let o = kneebench(&[
+        "calibrate",
+        "views",
+        "--out",
+        views.to_str().unwrap(),
+        "--views",
+        "6",
+        "--bench-look",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_dir(&views).unwrap().count(), 7); // six PNGs and camera.txt
+    let truth = test_camera(true, 240);
+    assert!(
+        std::fs::read_to_string(views.join("camera.txt"))
+            .unwrap()
+            .contains(&format!("fx: {}", truth.fx))
+    );
+    let out = dir.path().join("p.toml");
+    let o = kneebench(&[
+        "calibrate",
+        "camera",
+        "--images",
+        views.to_str().unwrap(),
+        "--board",
+        "7x5",
+        "--square-mm",
+        "5",
+        "--model",
+        "kannala-brandt",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c = Profile::load(&out).unwrap().camera(240, 240).unwrap();
+    assert!(
+        (c.fx / truth.fx - 1.0).abs() < 0.01 && (c.cx - truth.cx).abs() < 1.0,
+        "{c:?}"
+    );
+    let o = kneebench(&[
+        "calibrate",
+        "views",
+        "--out",
+        views.to_str().unwrap(),
+        "--resolution",
+        "300",
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && stderr.contains("'300'"), "{stderr}");
+}
