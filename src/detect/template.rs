@@ -250,6 +250,16 @@ pub(crate) fn fit(
     // `reach`: how far off the footprint may be, px at 240²
     let pad = (reach + 0.5) * scale;
     gather(image, circle, window, pad, &mut scratch.samples);
+    // a marker cut by a lost row has no measurable shape: every row the
+    // footprint spans (and one either side, for the blur) must have arrived
+    let b = bbox(poly);
+    let (r0, r1) = (
+        (b[1].floor() as i64 - 1).max(0),
+        (b[3].ceil() as i64 + 1).min(image.height as i64 - 1),
+    );
+    if (r0..=r1).any(|r| !image.row_valid[r as usize]) {
+        return None;
+    }
     let samples = &scratch.samples;
     let n_all = samples.len();
     if n_all < 12 {
