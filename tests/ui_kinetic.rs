@@ -291,11 +291,26 @@ fn stepping_the_good_capture_the_pose_and_camera_are_those_of_frames_csv() {
             ("ty_mm", "ty_sd_mm", "ty   "),
             ("tz_mm", "tz_sd_mm", "tz   "),
         ] {
+            // frames.csv holds three decimals, the screen two of the unrounded
+            // value: a csv "0.135" may show as 0.13 or 0.14
             let sd: f64 = row[sd].parse().unwrap();
-            let needle = format!("{name} {} ±{sd:>4.2}", shown(row, col, 7, 2));
+            let sds: Vec<String> = [sd - 5e-4, sd, sd + 5e-4]
+                .iter()
+                .map(|s| format!("±{s:>4.2}"))
+                .collect();
+            let v: f64 = row[col].parse().unwrap();
+            let values: Vec<String> = [v - 5e-4, v, v + 5e-4]
+                .iter()
+                .map(|x| {
+                    let x = if (x * 100.0).round() == 0.0 { 0.0 } else { *x };
+                    format!("{x:>+7.2}")
+                })
+                .collect();
             assert!(
-                text.contains(&needle),
-                "{k}: {needle:?} not on screen:\n{text}"
+                values.iter().any(|value| sds
+                    .iter()
+                    .any(|s| text.contains(&format!("{name} {value} {s}")))),
+                "{k}: {name} {values:?} {sds:?} not on screen:\n{text}"
             );
         }
         let pairs = row["pairs"].clone();
