@@ -227,16 +227,6 @@ fn csv_rows(path: &std::path::Path) -> Vec<HashMap<String, String>> {
         .collect()
 }
 
-/// `row[col]` as the screen rounds it: `+x.xx` in 7 columns, never −0.
-fn shown(row: &HashMap<String, String>, col: &str, width: usize, prec: usize) -> String {
-    let v: f64 = row[col]
-        .parse()
-        .unwrap_or_else(|_| panic!("{col} = {:?}", row[col]));
-    let scale = 10f64.powi(prec as i32);
-    let v = if (v * scale).round() == 0.0 { 0.0 } else { v };
-    format!("{v:>+width$.prec$}")
-}
-
 #[test]
 fn stepping_the_good_capture_the_pose_and_camera_are_those_of_frames_csv() {
     let dir = tempfile::tempdir().unwrap();
