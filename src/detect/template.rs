@@ -54,6 +54,10 @@ struct Sample {
     u: f64,
     v: f64,
     value: f64,
+    /// signed distance to the footprint as predicted (no shift), px
+    d0: f64,
+    /// the footprint's segment nearest the pixel, as predicted
+    near: usize,
 }
 
 /// Reused buffers.
@@ -102,6 +106,67 @@ fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>
     if inside { (-dist, -g) } else { (dist, g) }
 }
 
+/// Distance from `p` to the segments `near ± 3` of `poly` (wrapping), with the
+/// sign given: the unsigned part of [`signed_distance`] over a few segments, for a
+/// point whose nearest segment is known to be among them.
+fn near_distance(
+    poly: &[Vector2<f64>],
+    p: Vector2<f64>,
+    near: usize,
+    inside: bool,
+) -> (f64, Vector2<f64>) {
+    let n = poly.len();
+    let mut best = f64::INFINITY;
+    let mut best_q = poly[0];
+    for k in 0..7 {
+        let i = (near + n + k - 3) % n;
+        let a = poly[i];
+        let ab = poly[(i + 1) % n] - a;
+        let len2 = ab.norm_squared();
+        let t = if len2 > 0.0 {
+            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + ab * t;
+        let d2 = (p - q).norm_squared();
+        if d2 < best {
+            best = d2;
+            best_q = q;
+        }
+    }
+    let dist = best.sqrt();
+    let g = if dist > 1e-12 {
+        (p - best_q) / dist
+    } else {
+        Vector2::zeros()
+    };
+    if inside { (-dist, -g) } else { (dist, g) }
+}
+
+/// Index of the segment of `poly` nearest `p`.
+fn nearest_segment(poly: &[Vector2<f64>], p: Vector2<f64>) -> usize {
+    let n = poly.len();
+    let mut best = f64::INFINITY;
+    let mut idx = 0;
+    for i in 0..n {
+        let a = poly[i];
+        let ab = poly[(i + 1) % n] - a;
+        let len2 = ab.norm_squared();
+        let t = if len2 > 0.0 {
+            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let d2 = (p - (a + ab * t)).norm_squared();
+        if d2 < best {
+            best = d2;
+            idx = i;
+        }
+    }
+    idx
+}
+
 /// Normal CDF and density (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7:
 /// ample for a model whose noise is percent-level).
 fn phi(x: f64) -> (f64, f64) {
@@ -111,13 +176,15 @@ fn phi(x: f64) -> (f64, f64) {
         * (0.254_829_592
             + t * (-0.284_496_736
                 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
-    let erf = 1.0 - poly * (-z * z).exp();
+    // e^(−z²) = e^(−x²/2): one exponential serves the CDF and the density
+    let gauss = (-z * z).exp();
+    let erf = 1.0 - poly * gauss;
     let cdf = if x >= 0.0 {
         0.5 * (1.0 + erf)
     } else {
         0.5 * (1.0 - erf)
     };
-    let pdf = (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    let pdf = gauss / (2.0 * std::f64::consts::PI).sqrt();
     (cdf, pdf)
 }
 
@@ -131,19 +198,61 @@ const NP: usize = 9;
 /// centre. The darkening is linear across the window too: a marker reflects part
 /// of the light the metal would, so where the shading is brighter the marker's
 /// contrast is larger, and a uniform `A` would pull the fit towards the bright side.
-fn model(poly: &[Vector2<f64>], p: &P7, u: f64, v: f64, centre: Vector2<f64>) -> (f64, P7) {
+fn model(poly: &[Vector2<f64>], p: &P7, smp: &Sample, centre: Vector2<f64>) -> (f64, P7) {
+    let (u, v) = (smp.u, smp.v);
     let (x, y) = (u - centre.x, v - centre.y);
     let t = Vector2::new(p[4], p[5]);
     let s = (p[6] * p[6] + 1.0 / 12.0).sqrt();
-    let (d, g) = signed_distance(poly, Vector2::new(u, v) - t);
-    let (cdf, pdf) = phi(-d / s);
     let a = p[3] + p[7] * x + p[8] * y;
+    // The distance is 1-Lipschitz: |d(p − t) − d(p)| ≤ |t|. A pixel farther from
+    // the predicted outline than the shift plus four blur σ sees a saturated edge
+    // (Φ within 3e-5 of 0 or 1, no slope), so its distance need not be computed:
+    // most of a window is such pixels. (Measured: the distance to the outline's
+    // segments was most of the fit's time.)
+    if smp.d0.abs() - t.norm() > 4.0 * s {
+        let cdf = if smp.d0 < 0.0 { 1.0 } else { 0.0 };
+        let value = p[0] + p[1] * x + p[2] * y - a * cdf;
+        let j = P7::from_column_slice(&[1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf]);
+        return (value, j);
+    }
+    // the sign cannot change while |d0| > |t| (Lipschitz again); the nearest
+    // segment moves little for a shift of a pixel or two
+    let q = Vector2::new(u, v) - t;
+    let (d, g) = if smp.d0.abs() > t.norm() + 0.25 {
+        near_distance(poly, q, smp.near, smp.d0 < 0.0)
+    } else {
+        signed_distance(poly, q)
+    };
+    let (cdf, pdf) = phi(-d / s);
     let value = p[0] + p[1] * x + p[2] * y - a * cdf;
     // ∂Φ(−d/s)/∂t = φ · g / s ; ∂Φ(−d/s)/∂s_eff = φ · d / s² ; ∂s_eff/∂s = s / s_eff
     let dt = -a * pdf / s;
     let ds = -a * pdf * d / (s * s) * (p[6] / s);
     let j = P7::from_column_slice(&[1.0, x, y, -cdf, dt * g.x, dt * g.y, ds, -x * cdf, -y * cdf]);
     (value, j)
+}
+
+/// `JᵀJ += j jᵀ` on the upper triangle, skipping the zeros a saturated pixel's
+/// row has (most rows); [`symmetrise`] completes it.
+fn accumulate(jtj: &mut SMatrix<f64, NP, NP>, j: &P7) {
+    for a in 0..NP {
+        let ja = j[a];
+        if ja == 0.0 {
+            continue;
+        }
+        for b in a..NP {
+            jtj[(a, b)] += ja * j[b];
+        }
+    }
+}
+
+/// Copies the upper triangle of `m` to the lower.
+fn symmetrise(m: &mut SMatrix<f64, NP, NP>) {
+    for a in 0..NP {
+        for b in 0..a {
+            m[(a, b)] = m[(b, a)];
+        }
+    }
 }
 
 /// Bounding box `[u0, v0, u1, v1]` of points, px.
@@ -177,6 +286,8 @@ fn gather(image: &GrayImage, circle: &[bool], b: [f64; 4], pad: f64, out: &mut V
                     u: u as f64,
                     v: v as f64,
                     value: f64::from(image.data[i]),
+                    d0: 0.0,
+                    near: 0,
                 });
             }
         }
@@ -209,7 +320,7 @@ fn linear_start(
         if !k {
             continue;
         }
-        let (_, j) = model(poly, p, smp.u, smp.v, centre);
+        let (_, j) = model(poly, p, smp, centre);
         let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
         ata += a * a.transpose();
         atb += a * smp.value;
@@ -260,6 +371,11 @@ pub(crate) fn fit(
     if (r0..=r1).any(|r| !image.row_valid[r as usize]) {
         return None;
     }
+    for smp in &mut scratch.samples {
+        let q = Vector2::new(smp.u, smp.v);
+        smp.d0 = signed_distance(poly, q).0;
+        smp.near = nearest_segment(poly, q);
+    }
     let samples = &scratch.samples;
     let n_all = samples.len();
     if n_all < 12 {
@@ -278,10 +394,7 @@ pub(crate) fn fit(
     let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
     scratch.keep.clear();
     scratch.keep.resize(n_all, true);
-    let inside = samples
-        .iter()
-        .filter(|s| signed_distance(poly, Vector2::new(s.u, s.v)).0 < 0.0)
-        .count();
+    let inside = samples.iter().filter(|s| s.d0 < 0.0).count();
     if (inside as f64) < 0.8 * area_px.max(1.0) - 2.0 {
         return None;
     }
@@ -293,71 +406,67 @@ pub(crate) fn fit(
     }
     let max_shift = reach * scale;
     let (s_lo, s_hi) = (0.2 * scale, 3.0 * scale);
-    let ssr_of = |p: &P7, keep: &[bool]| -> f64 {
-        samples
-            .iter()
-            .zip(keep)
-            .filter(|(_, k)| **k)
-            .map(|(s, _)| {
-                let (m, _) = model(poly, p, s.u, s.v, centre);
-                (s.value - m).powi(2)
-            })
-            .sum()
+    // one pass over the kept pixels gives the normal equations and the residual
+    // at once: every Levenberg-Marquardt trial costs one pass, accepted or not
+    let normal = |p: &P7, keep: &[bool]| -> (SMatrix<f64, NP, NP>, P7, f64) {
+        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
+        let mut jtr = P7::zeros();
+        let mut ssr = 0.0;
+        for (s, &k) in samples.iter().zip(keep) {
+            if !k {
+                continue;
+            }
+            let (m, j) = model(poly, p, s, centre);
+            let r = s.value - m;
+            accumulate(&mut jtj, &j);
+            jtr += j * r;
+            ssr += r * r;
+        }
+        symmetrise(&mut jtj);
+        (jtj, jtr, ssr)
     };
-    let mut jtj = SMatrix::<f64, NP, NP>::zeros();
-    let mut ssr = ssr_of(&p, &scratch.keep);
+    let (mut jtj, mut jtr, mut ssr) = normal(&p, &scratch.keep);
     for pass in 0..2 {
         let mut lambda = 1e-3;
         // the refit after dropping pixels starts close: fewer steps
-        let steps = if pass == 0 {
+        let trials = 2 * if pass == 0 {
             iterations
         } else {
             iterations.div_ceil(2)
         };
-        for _ in 0..steps {
-            jtj.fill(0.0);
-            let mut jtr = P7::zeros();
-            for (s, &k) in samples.iter().zip(&scratch.keep) {
-                if !k {
-                    continue;
-                }
-                let (m, j) = model(poly, &p, s.u, s.v, centre);
-                jtj += j * j.transpose();
-                jtr += j * (s.value - m);
+        for _ in 0..trials {
+            let mut a = jtj;
+            for d in 0..NP {
+                a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
             }
-            let mut improved = false;
-            for _ in 0..6 {
-                let mut a = jtj;
-                for d in 0..NP {
-                    a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
-                }
-                let Some(step) = a.lu().solve(&jtr) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let mut q = p + step;
-                q[6] = q[6].clamp(s_lo, s_hi);
-                let sh = Vector2::new(q[4], q[5]);
-                if sh.norm() > max_shift {
-                    let c = sh * (max_shift / sh.norm());
-                    q[4] = c.x;
-                    q[5] = c.y;
-                }
-                let e = ssr_of(&q, &scratch.keep);
-                if e < ssr {
-                    // converged: the shift and blur have stopped moving
-                    let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
-                        && (q[6] - p[6]).abs() < 0.01 * scale;
-                    p = q;
-                    ssr = e;
-                    lambda = (lambda * 0.3).max(1e-7);
-                    improved = !done;
+            let Some(step) = a.lu().solve(&jtr) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let mut q = p + step;
+            q[6] = q[6].clamp(s_lo, s_hi);
+            let sh = Vector2::new(q[4], q[5]);
+            if sh.norm() > max_shift {
+                let c = sh * (max_shift / sh.norm());
+                q[4] = c.x;
+                q[5] = c.y;
+            }
+            let (jtj_q, jtr_q, ssr_q) = normal(&q, &scratch.keep);
+            if ssr_q < ssr {
+                // converged: the shift and blur have stopped moving
+                let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
+                    && (q[6] - p[6]).abs() < 0.01 * scale;
+                p = q;
+                (jtj, jtr, ssr) = (jtj_q, jtr_q, ssr_q);
+                lambda = (lambda * 0.3).max(1e-7);
+                if done {
                     break;
                 }
+            } else {
                 lambda *= 10.0;
-            }
-            if !improved {
-                break;
+                if lambda > 1e6 {
+                    break;
+                }
             }
         }
         if pass == 1 {
@@ -368,7 +477,7 @@ pub(crate) fn fit(
         let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
         let mut changed = false;
         for (s, k) in samples.iter().zip(scratch.keep.iter_mut()) {
-            let (m, _) = model(poly, &p, s.u, s.v, centre);
+            let (m, _) = model(poly, &p, s, centre);
             let dark = s.value - m < -3.5 * sigma;
             if dark == *k {
                 *k = !dark;
@@ -378,20 +487,14 @@ pub(crate) fn fit(
         if !changed {
             break;
         }
-        ssr = ssr_of(&p, &scratch.keep);
+        (jtj, jtr, ssr) = normal(&p, &scratch.keep);
     }
+    let _ = jtr;
     let kept = scratch.keep.iter().filter(|k| **k).count();
     if kept < 12 || !ssr.is_finite() {
         return None;
     }
-    // covariance from the last Jacobian with the residual's variance
-    jtj.fill(0.0);
-    for (s, &k) in samples.iter().zip(&scratch.keep) {
-        if k {
-            let (_, j) = model(poly, &p, s.u, s.v, centre);
-            jtj += j * j.transpose();
-        }
-    }
+    // covariance from the Jacobian at the solution with the residual's variance
     let var = (ssr / (kept as f64 - NP as f64).max(1.0)).max(noise * noise);
     let cov = jtj.try_inverse()? * var;
     let sigma_a = cov[(3, 3)].max(0.0).sqrt();

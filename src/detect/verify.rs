@@ -48,6 +48,13 @@ pub(crate) struct Verified {
 struct Place {
     pair: i32,
     right: bool,
+    /// the control point's projection, px
+    point: Vector2<f64>,
+    /// the footprint of each kind here, and the window they share
+    polys: Vec<Option<Vec<Vector2<f64>>>>,
+    window: [f64; 4],
+    /// the kind fitted in full (the coarse labelling's)
+    own: Option<usize>,
     fits: Vec<Option<TemplateFit>>,
     /// narrowest width of the footprint, px
     width: f64,
@@ -184,7 +191,7 @@ impl Identifier {
             }
             // six parameters need four points (three leave the fit too loose to
             // predict the other markers' places)
-            if round + 1 == rounds || found.len() < 4 {
+            if found.len() < 4 {
                 break;
             }
             let pts: Vec<_> = found
@@ -212,7 +219,7 @@ impl Identifier {
         coarse: &Pose,
         scratch: &mut FitScratch,
     ) -> Option<Verified> {
-        let (pose, found) = self.template_rounds(image, circle, valid, noise, coarse, 2, scratch);
+        let (pose, found) = self.template_rounds(image, circle, valid, noise, coarse, 1, scratch);
         if found.len() < 2 {
             return None;
         }
@@ -286,14 +293,13 @@ impl Identifier {
                     point = Some(fp.point);
                     *slot = Some(template::decimate(&fp.outline, 16));
                 }
+                // one window for every kind, so their residuals compare
+                let all: Vec<Vector2<f64>> = polys.iter().flatten().flatten().copied().collect();
+                let window = template::bbox(&all);
+                let own = kind_of(pair, right);
                 if usable {
-                    // one window for every kind, so their residuals compare
-                    let all: Vec<Vector2<f64>> =
-                        polys.iter().flatten().flatten().copied().collect();
-                    let window = template::bbox(&all);
                     // the place's own kind (under the coarse labelling) fitted in
                     // full; the others from its shift and blur, a few steps each
-                    let own = kind_of(pair, right);
                     let order: Vec<usize> = own
                         .into_iter()
                         .chain((0..n_kinds).filter(|&k| Some(k) != own))
@@ -314,10 +320,14 @@ impl Identifier {
                         }
                     }
                 }
-                if usable && point.is_some() {
+                if let (true, Some(point)) = (usable, point) {
                     places.push(Place {
                         pair,
                         right,
+                        point,
+                        polys,
+                        window,
+                        own,
                         fits,
                         width,
                     });
@@ -393,20 +403,51 @@ impl Identifier {
             translation: pose.translation,
         };
         let confidence = 1.0 - (-margin / 2.0).exp();
-        // the centres, fitted again with the kinds the shift gives, from its pose
-        let (pose, found) = self.template_rounds(image, circle, valid, noise, &pose, 1, scratch);
-        // a centre the fit cannot pin (a sliver, a faint far marker) is left out
+        // the centres: each place's fit of the kind the shift gives it (fitted in
+        // full again when only a few steps were spent on it)
         let max_sigma = MAX_SIGMA_PX * self.scale;
-        let mut points: Vec<IdentifiedPoint> = found
-            .iter()
-            .filter(|&&(_, _, s)| s <= max_sigma)
-            .map(|&(m, uv, sigma_px)| IdentifiedPoint {
-                id: self.models[m].id,
-                uv,
-                sigma_px,
+        let mut points: Vec<IdentifiedPoint> = Vec::new();
+        for pl in &places {
+            let Ok(pair) = u8::try_from(pl.pair + k) else {
+                continue;
+            };
+            let Some(kind) = kind_of(pl.pair + k, pl.right) else {
+                continue;
+            };
+            let Some(mut f) = pl.fits[kind] else { continue };
+            if pl.own != Some(kind) {
+                let Some(poly) = &pl.polys[kind] else {
+                    continue;
+                };
+                match template::fit(
+                    image,
+                    circle,
+                    poly,
+                    pl.window,
+                    2.5,
+                    self.scale,
+                    noise,
+                    6,
+                    Some(&f),
+                    scratch,
+                ) {
+                    Some(g) => f = g,
+                    None => continue,
+                }
+            }
+            if !self.accepted(&f) || f.sigma_px.max(0.01 * self.scale) > max_sigma {
+                continue;
+            }
+            points.push(IdentifiedPoint {
+                id: ControlPointId {
+                    pair,
+                    right: pl.right,
+                },
+                uv: pl.point + f.shift,
+                sigma_px: f.sigma_px.max(0.01 * self.scale),
                 confidence,
-            })
-            .collect();
+            });
+        }
         // the identified centres must agree with one pose: refit, and leave out
         // any far off it (a fit that latched onto the wrong dark patch)
         let mut pose = pose;
