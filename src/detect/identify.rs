@@ -353,7 +353,6 @@ impl Identifier {
         cands: &[usize],
     ) -> Vec<Pose> {
         let gate = 12.0 * self.scale;
-        let seated = self.grid.first().map_or(37.0, |g| g.pose.translation.z);
         let mut out: Vec<(f64, Pose)> = Vec::new();
         for &(_, k) in scored.iter().take(12) {
             let g = &self.grid[k];
@@ -377,76 +376,15 @@ impl Identifier {
             if assign.len() < 2 {
                 continue;
             }
-            let e = g.pose.euler();
-            let mut x = [e.pitch, e.yaw, g.pose.translation.x];
-            let resid = |x: &[f64; 3]| -> Option<Vec<f64>> {
-                let pose = Pose::from_setting(x[0], x[1], x[2], seated);
-                let mut r = Vec::with_capacity(2 * assign.len());
-                for &(c, m) in &assign {
-                    let p = self
-                        .camera
-                        .project(&pose.femoral_to_spacer(&self.models[m].position_f))?;
-                    let d = p - blobs[c].centroid;
-                    r.push(d.x);
-                    r.push(d.y);
-                }
-                Some(r)
-            };
-            // Gauss-Newton with a numeric Jacobian: three parameters, a few blobs
-            let mut ok = true;
-            for _ in 0..10 {
-                let Some(r0) = resid(&x) else {
-                    ok = false;
-                    break;
-                };
-                let mut jtj = nalgebra::Matrix3::<f64>::zeros();
-                let mut jtr = Vector3::zeros();
-                let steps = [0.05, 0.05, 0.02];
-                let mut cols = Vec::with_capacity(3);
-                for (i, h) in steps.iter().enumerate() {
-                    let mut xh = x;
-                    xh[i] += h;
-                    let Some(rh) = resid(&xh) else {
-                        ok = false;
-                        break;
-                    };
-                    cols.push(
-                        rh.iter()
-                            .zip(&r0)
-                            .map(|(a, b)| (a - b) / h)
-                            .collect::<Vec<_>>(),
-                    );
-                }
-                if !ok {
-                    break;
-                }
-                for i in 0..3 {
-                    for j in 0..3 {
-                        jtj[(i, j)] = cols[i].iter().zip(&cols[j]).map(|(a, b)| a * b).sum();
-                    }
-                    jtr[i] = cols[i].iter().zip(&r0).map(|(a, b)| a * b).sum();
-                }
-                for d in 0..3 {
-                    jtj[(d, d)] *= 1.0 + 1e-3;
-                    jtj[(d, d)] += 1e-9;
-                }
-                let Some(step) = jtj.lu().solve(&jtr) else {
-                    break;
-                };
-                for i in 0..3 {
-                    x[i] -= step[i];
-                }
-                if step.norm() < 1e-4 {
-                    break;
-                }
-            }
-            if !ok {
+            let pts: Vec<_> = assign
+                .iter()
+                .map(|&(_, m)| self.models[m].position_f)
+                .collect();
+            let obs: Vec<_> = assign.iter().map(|&(c, _)| blobs[c].centroid).collect();
+            let Some((pose, rms)) = self.fit_seated(&g.pose, &pts, &obs) else {
                 continue;
-            }
-            let Some(r) = resid(&x) else { continue };
-            let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();
+            };
             if rms < 3.0 * self.scale {
-                let pose = Pose::from_setting(x[0], x[1], x[2], seated);
                 let duplicate = out.iter().any(|(_, p)| {
                     (p.translation - pose.translation).norm() < 0.5
                         && (p.rotation - pose.rotation).norm() < 0.01
@@ -458,6 +396,68 @@ impl Identifier {
         }
         out.sort_by(|a, b| a.0.total_cmp(&b.0));
         out.into_iter().take(3).map(|(_, p)| p).collect()
+    }
+
+    /// The seated pose (`φ = 0`, `t_y = 0`, `t_z` the seated height; pitch, yaw and
+    /// `t_x` free) that best projects `points_f` onto `observed`, from `start`:
+    /// Gauss-Newton with a numeric Jacobian (three parameters, a few points).
+    /// Returns it with the RMS residual, px.
+    pub(super) fn fit_seated(
+        &self,
+        start: &Pose,
+        points_f: &[Vector3<f64>],
+        observed: &[Vector2<f64>],
+    ) -> Option<(Pose, f64)> {
+        let seated = self.grid.first().map_or(37.0, |g| g.pose.translation.z);
+        let e = start.euler();
+        let mut x = [e.pitch, e.yaw, start.translation.x];
+        let resid = |x: &[f64; 3]| -> Option<Vec<f64>> {
+            let pose = Pose::from_setting(x[0], x[1], x[2], seated);
+            let mut r = Vec::with_capacity(2 * points_f.len());
+            for (pf, o) in points_f.iter().zip(observed) {
+                let d = self.camera.project(&pose.femoral_to_spacer(pf))? - o;
+                r.push(d.x);
+                r.push(d.y);
+            }
+            Some(r)
+        };
+        for _ in 0..10 {
+            let r0 = resid(&x)?;
+            let steps = [0.05, 0.05, 0.02];
+            let mut cols = Vec::with_capacity(3);
+            for (i, h) in steps.iter().enumerate() {
+                let mut xh = x;
+                xh[i] += h;
+                let rh = resid(&xh)?;
+                cols.push(
+                    rh.iter()
+                        .zip(&r0)
+                        .map(|(a, b)| (a - b) / h)
+                        .collect::<Vec<_>>(),
+                );
+            }
+            let mut jtj = nalgebra::Matrix3::<f64>::zeros();
+            let mut jtr = Vector3::zeros();
+            for i in 0..3 {
+                for j in 0..3 {
+                    jtj[(i, j)] = cols[i].iter().zip(&cols[j]).map(|(a, b)| a * b).sum();
+                }
+                jtr[i] = cols[i].iter().zip(&r0).map(|(a, b)| a * b).sum();
+            }
+            for d in 0..3 {
+                jtj[(d, d)] = jtj[(d, d)] * (1.0 + 1e-3) + 1e-9;
+            }
+            let step = jtj.lu().solve(&jtr)?;
+            for i in 0..3 {
+                x[i] -= step[i];
+            }
+            if step.norm() < 1e-4 {
+                break;
+            }
+        }
+        let r = resid(&x)?;
+        let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt();
+        Some((Pose::from_setting(x[0], x[1], x[2], seated), rms))
     }
 
     /// Nearest-blob assignment and pose fit, alternated until the assignment settles.

@@ -223,6 +223,23 @@ impl Identifier {
         if found.len() < 2 {
             return None;
         }
+        // Too few markers for six parameters (one condyle too dim or too oblique):
+        // the component seated on the spacer (three parameters) fitted to them.
+        // The shapes and the notch still decide the identity below.
+        let seated = found.len() < 4;
+        let pose = if seated {
+            let pts: Vec<_> = found
+                .iter()
+                .map(|&(m, _, _)| self.models[m].position_f)
+                .collect();
+            let obs: Vec<_> = found.iter().map(|&(_, c, _)| c).collect();
+            match self.fit_seated(&pose, &pts, &obs) {
+                Some((p, rms)) if rms <= self.cfg.max_residual * self.scale => p,
+                _ => return None,
+            }
+        } else {
+            pose
+        };
         // the layout's spacing and the pair → kind table (per side)
         let alpha = |pair: u8| {
             self.models
@@ -391,7 +408,7 @@ impl Identifier {
         // the best shift must label enough to be checked; every other shift is a
         // competitor, even one that labels little (it pays for what it leaves out)
         let &(k, best, labelled) = costs.first()?;
-        if labelled < 4 {
+        if labelled < if seated { 2 } else { 4 } {
             return None;
         }
         let margin = costs.get(1).map_or(f64::INFINITY, |c| c.1 - best);
@@ -482,15 +499,86 @@ impl Identifier {
                 break;
             }
         }
-        // fewer than four cannot be checked against a rigid pose
+        // fewer than four cannot be checked against a rigid pose: against the
+        // seated one, then (three parameters, at least two points)
         if points.len() < 4 {
-            return None;
+            if !seated || points.len() < 2 {
+                return None;
+            }
+            let pts: Vec<_> = points
+                .iter()
+                .filter_map(|p| self.position_f(p.id))
+                .collect();
+            let obs: Vec<_> = points.iter().map(|p| p.uv).collect();
+            let (p, _) = self.fit_seated(&pose, &pts, &obs)?;
+            pose = p;
+            let max_r = self.cfg.max_residual * self.scale;
+            let agree = points.iter().all(|q| {
+                self.position_f(q.id)
+                    .and_then(|pf| self.camera.project(&pose.femoral_to_spacer(&pf)))
+                    .is_some_and(|pr| (pr - q.uv).norm() <= max_r)
+            });
+            if !agree {
+                return None;
+            }
         }
         // Left and right: a marker of one condyle, moved 24 mm along X_F, is the
         // other's, seen exactly alike; what tells them apart is the notch, dark,
         // on the inner side of each condyle. At each identified marker's arc
         // angle the notch (x = 0) must be darker than the condyle's outer part.
-        if self.notch_evidence(image, circle, &pose, &points) < 0.0 {
+        // The same centres are also labelled with the sides swapped and posed
+        // again; the notch must say clearly which of the two it is.
+        let evidence = self.notch_evidence(image, circle, &pose, &points);
+        let swapped: Vec<IdentifiedPoint> = points
+            .iter()
+            .map(|p| IdentifiedPoint {
+                id: ControlPointId {
+                    pair: p.id.pair,
+                    right: !p.id.right,
+                },
+                ..*p
+            })
+            .collect();
+        let pts: Vec<_> = swapped
+            .iter()
+            .filter_map(|p| self.position_f(p.id))
+            .collect();
+        let obs: Vec<_> = swapped.iter().map(|p| p.uv).collect();
+        let w: Vec<_> = swapped
+            .iter()
+            .map(|p| 1.0 / (p.sigma_px * p.sigma_px))
+            .collect();
+        // the swapped pose: the same pose moved by the condyles' spacing along
+        // X_F, then refitted
+        let dx = self
+            .position_f(ControlPointId {
+                pair: 1,
+                right: true,
+            })
+            .map_or(24.0, |p| 2.0 * p.x);
+        let sign = if points.iter().filter(|p| p.id.right).count() * 2 >= points.len() {
+            1.0
+        } else {
+            -1.0
+        };
+        let start = Pose {
+            rotation: pose.rotation,
+            translation: pose.translation
+                + pose.rotation.transpose() * Vector3::new(sign * dx, 0.0, 0.0),
+        };
+        let swapped_pose = if seated || pts.len() < 4 {
+            self.fit_seated(&start, &pts, &obs).map(|(p, _)| p)
+        } else {
+            fit_pose(&self.camera, &start, &pts, &obs, &w, 10).map(|(p, _)| p)
+        };
+        let evidence_swapped = swapped_pose.map_or(f64::NEG_INFINITY, |sp| {
+            self.notch_evidence(image, circle, &sp, &swapped)
+        });
+        // markers of both condyles fix the sides by the geometry (the rigid fit
+        // above); markers of one alone leave it to the notch
+        let one_side = points.iter().all(|p| p.id.right) || points.iter().all(|p| !p.id.right);
+        let threshold = 4.0 * noise * (points.len() as f64).sqrt();
+        if evidence < 0.0 || (one_side && evidence < evidence_swapped + threshold) {
             return None;
         }
         points.sort_by_key(|p| p.id);
