@@ -408,9 +408,11 @@ impl Identifier {
         // the best shift must label enough to be checked; every other shift is a
         // competitor, even one that labels little (it pays for what it leaves out)
         let &(k, best, labelled) = costs.first()?;
-        if labelled < if seated { 2 } else { 4 } {
+        if labelled < 2 {
             return None;
         }
+        // too few for the rigid check: the seated one, as if found so from the start
+        let seated = seated || labelled < 4;
         let margin = costs.get(1).map_or(f64::INFINITY, |c| c.1 - best);
         // the pose of the shifted labelling: the same image, the femoral frame
         // turned by k pairs about X_F (a point at α maps to α + kΔα)
@@ -468,7 +470,7 @@ impl Identifier {
         // the identified centres must agree with one pose: refit, and leave out
         // any far off it (a fit that latched onto the wrong dark patch)
         let mut pose = pose;
-        for _ in 0..2 {
+        for _ in 0..3 {
             if points.len() < 4 {
                 break;
             }
@@ -488,15 +490,25 @@ impl Identifier {
                 break;
             };
             pose = p;
-            let before = points.len();
+            // the worst centre, in units of its own σ, goes if it is off by more
+            // than five σ (and half a pixel), or by more than the residual limit
             let max_r = self.cfg.max_residual * self.scale;
-            points.retain(|q| {
-                self.position_f(q.id)
-                    .and_then(|pf| self.camera.project(&pose.femoral_to_spacer(&pf)))
-                    .is_some_and(|pr| (pr - q.uv).norm() <= max_r)
-            });
-            if points.len() == before {
-                break;
+            let worst = points
+                .iter()
+                .enumerate()
+                .filter_map(|(i, q)| {
+                    let pr = self
+                        .position_f(q.id)
+                        .and_then(|pf| self.camera.project(&pose.femoral_to_spacer(&pf)))?;
+                    let r = (pr - q.uv).norm();
+                    Some((i, r, r / q.sigma_px))
+                })
+                .max_by(|a, b| a.2.total_cmp(&b.2));
+            match worst {
+                Some((i, r, z)) if r > max_r || (z > 5.0 && r > 0.5 * self.scale) => {
+                    points.remove(i);
+                }
+                _ => break,
             }
         }
         // fewer than four cannot be checked against a rigid pose: against the
