@@ -118,7 +118,14 @@ impl FrameSolver for VisionPose {
             camera: &camera,
             profile,
             method: self.method,
-            prior: self.previous.as_ref().map(|(p, _)| p),
+            // the previous frame's pose in this segment, else the detector's own
+            // (fitted to the same centres): a start where one pair alone leaves
+            // the paper's rectangle undefined
+            prior: self
+                .previous
+                .as_ref()
+                .map(|(p, _)| p)
+                .or(detection.pose.as_ref()),
             constraint: constraint.as_ref(),
         };
         match pose::solve(&input) {

@@ -362,10 +362,10 @@ impl Identifier {
             let mut cost = 0.0;
             let mut labelled = 0;
             for pl in &places {
-                // something dark of a marker's size is there, wherever the fit
-                // settled; the kinds are compared on their residuals
-                let found =
-                    |f: &TemplateFit| f.darkening > 0.0 && f.snr >= 8.0 && f.relative >= 0.08;
+                // something dark of a marker's size is there; the kinds are
+                // compared on their residuals (a fit pinned at the edge of its
+                // reach has latched onto something else: no evidence of a kind)
+                let found = |f: &TemplateFit| self.accepted_within(f, 2.25);
                 let best_mse = pl
                     .fits
                     .iter()
@@ -524,8 +524,13 @@ impl Identifier {
             let obs: Vec<_> = points.iter().map(|p| p.uv).collect();
             let (p, _) = self.fit_seated(&pose, &pts, &obs)?;
             pose = p;
-            let max_r = self.cfg.max_residual * self.scale;
+            // two or three points and three parameters leave little
+            // redundancy: each must sit on the seated pose within four of its
+            // σ (and a pixel)
             let agree = points.iter().all(|q| {
+                let max_r = (4.0 * q.sigma_px)
+                    .max(self.scale)
+                    .min(self.cfg.max_residual * self.scale);
                 self.position_f(q.id)
                     .and_then(|pf| self.camera.project(&pose.femoral_to_spacer(&pf)))
                     .is_some_and(|pr| (pr - q.uv).norm() <= max_r)
