@@ -352,8 +352,8 @@ pub fn solve(input: &PoseInput<'_>) -> Result<PoseSolution> {
 }
 
 struct Checked {
-    /// per input point, its position in F
-    positions_f: Vec<Vector3<f64>>,
+    /// per input point, its position in F, pixel and σ
+    observations: Vec<refine::Observation>,
     /// per input point, its unit ray in C
     rays: Vec<Vector3<f64>>,
     /// pairs with both points: (pair, index of L, index of R)
@@ -362,7 +362,7 @@ struct Checked {
 
 fn check(input: &PoseInput<'_>) -> Result<Checked> {
     let cps = input.profile.control_points();
-    let mut positions_f = Vec::with_capacity(input.points.len());
+    let mut observations = Vec::with_capacity(input.points.len());
     for (i, p) in input.points.iter().enumerate() {
         if !(p.uv.x.is_finite() && p.uv.y.is_finite()) {
             return Err(Error::NonFinite {
@@ -387,7 +387,11 @@ fn check(input: &PoseInput<'_>) -> Result<Checked> {
                 id: p.id,
                 profile: input.profile.name.clone(),
             })?;
-        positions_f.push(cp.position_f);
+        observations.push(refine::Observation {
+            position_f: cp.position_f,
+            uv: p.uv,
+            sigma_px: p.sigma_px,
+        });
     }
     let mut rays = Vec::with_capacity(input.points.len());
     for p in input.points {
@@ -402,7 +406,7 @@ fn check(input: &PoseInput<'_>) -> Result<Checked> {
                 })?,
         );
     }
-    let mut whole_pairs = Vec::new();
+    let mut whole_pairs = Vec::with_capacity(input.points.len() / 2);
     for (i, p) in input.points.iter().enumerate() {
         if !p.id.right {
             if let Some(j) = input
@@ -416,7 +420,7 @@ fn check(input: &PoseInput<'_>) -> Result<Checked> {
     }
     whole_pairs.sort_unstable();
     Ok(Checked {
-        positions_f,
+        observations,
         rays,
         whole_pairs,
     })
@@ -428,33 +432,35 @@ fn biggest_rectangle(
     points: &[ImagePoint],
     whole: &[(u8, usize, usize)],
 ) -> Result<((u8, u8), [usize; 4])> {
-    // (area, pairs, corner indices, perimeter)
-    type Candidate = (f64, (u8, u8), [usize; 4], f64);
+    // (area, pairs, corner indices)
+    type Candidate = (f64, (u8, u8), [usize; 4]);
     let mut best: Option<Candidate> = None;
     for (a, &(pi, il, ir)) in whole.iter().enumerate() {
         for &(pj, jl, jr) in &whole[a + 1..] {
             let idx = [il, ir, jr, jl];
-            let c: Vec<Vector2<f64>> = idx.iter().map(|&k| points[k].uv).collect();
+            let c: [Vector2<f64>; 4] = idx.map(|k| points[k].uv);
             // shoelace
             let mut twice = 0.0;
-            let mut perimeter = 0.0;
             for k in 0..4 {
                 let (p, q) = (c[k], c[(k + 1) % 4]);
                 twice += p.x * q.y - q.x * p.y;
-                perimeter += (q - p).norm();
             }
             let area = 0.5 * twice.abs();
             if best.as_ref().is_none_or(|b| area > b.0) {
-                best = Some((area, (pi, pj), idx, perimeter));
+                best = Some((area, (pi, pj), idx));
             }
         }
     }
-    let (area, pairs, idx, perimeter) = best.ok_or(Error::TooFewPoints {
+    let (area, pairs, idx) = best.ok_or(Error::TooFewPoints {
         found: points.len(),
         whole_pairs: whole.len(),
         need: "the paper's P4P needs two whole pairs",
     })?;
     // A square has area / perimeter² = 1/16; a sliver below 1e-3 of that is collinear.
+    // (The perimeter of the winner only: four square roots per candidate were a tenth
+    // of the P4P's time.)
+    let c: [Vector2<f64>; 4] = idx.map(|k| points[k].uv);
+    let perimeter: f64 = (0..4).map(|k| (c[(k + 1) % 4] - c[k]).norm()).sum();
     if !(area > 1e-3 / 16.0 * perimeter * perimeter && area > 1e-6) {
         return Err(Error::Degenerate {
             reason: format!(
@@ -470,7 +476,7 @@ fn biggest_rectangle(
 fn paper_p4p(checked: &Checked, idx: [usize; 4]) -> Result<Pose> {
     // unit rays from Camera::unproject (checked in `check`)
     let rays = idx.map(|i| checked.rays[i]);
-    let corners_f = idx.map(|i| checked.positions_f[i]);
+    let corners_f = idx.map(|i| checked.observations[i].position_f);
     let side1 = corners_f[1] - corners_f[0];
     let side2 = corners_f[3] - corners_f[0];
     let diagonal = corners_f[2] - corners_f[0];
@@ -510,7 +516,8 @@ fn paper_p4p(checked: &Checked, idx: [usize; 4]) -> Result<Pose> {
 /// the outward normal of the condylar cylinder (about `X_F`) within 100° of the line of
 /// sight (10° beyond grazing, for noise on the most oblique markers).
 fn physically_possible(input: &PoseInput<'_>, checked: &Checked, pose: &Pose) -> Result<()> {
-    for (p, f) in input.points.iter().zip(&checked.positions_f) {
+    for (p, o) in input.points.iter().zip(&checked.observations) {
+        let f = &o.position_f;
         let c = pose.femoral_to_spacer(f);
         if !(c.z > 0.0) {
             return Err(Error::BehindCamera {
@@ -556,16 +563,7 @@ fn planar_mirror(pose: &Pose, corners_f: &[Vector3<f64>; 4]) -> Option<Pose> {
 pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
     let checked = check(input)?;
     let n = input.points.len();
-    let observations: Vec<refine::Observation> = input
-        .points
-        .iter()
-        .zip(&checked.positions_f)
-        .map(|(p, f)| refine::Observation {
-            position_f: *f,
-            uv: p.uv,
-            sigma_px: p.sigma_px,
-        })
-        .collect();
+    let observations = &checked.observations;
     let rectangle = if checked.whole_pairs.len() >= 2
         || input.method == Method::PaperP4p
         || input.prior.is_none()
@@ -585,8 +583,8 @@ pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution
         p4p_pose,
     };
     let mut solution = match input.method {
-        Method::PaperP4p => paper_solution(input, &observations, &rect)?,
-        Method::Refined => refined_solution(input, limits, &checked, &observations, &rect)?,
+        Method::PaperP4p => paper_solution(input, observations, &rect)?,
+        Method::Refined => refined_solution(input, limits, &checked, observations, &rect)?,
     };
     physically_possible(input, &checked, &solution.pose)?;
     let limit_px = limits.max_rms_px_at_240 * f64::from(input.camera.width) / 240.0;
@@ -621,7 +619,17 @@ fn paper_solution(
 
     let (pairs, idx) = rectangle.expect("P4P always has a rectangle");
     let pose = p4p_pose.expect("P4P pose");
-    let q = refine::params_of(&pose);
+    let euler = pose.euler();
+    let t = pose.translation;
+    // refine::params_of without computing the angles twice
+    let q = refine::Params::new(
+        euler.pitch.to_radians(),
+        euler.yaw.to_radians(),
+        euler.roll.to_radians(),
+        t.x,
+        t.y,
+        t.z,
+    );
     let (information, _, chi2, sq) =
         refine::normal_equations_of_some(input.camera, observations, &q, |i| idx.contains(&i))
             .ok_or_else(|| Error::Degenerate {
@@ -629,11 +637,11 @@ fn paper_solution(
             })?;
     // σ from the four points the pose used and their given σ, not rescaled: the P4P
     // fits them up to two redundant equations, too few to judge the given σ by.
-    let cov = refine::covariance(&information, 0.0, 4);
+    let variance = refine::covariance_diagonal(&information, 0.0, 4);
     Ok(build(
         input,
-        pose,
-        cov.as_ref(),
+        (pose, euler),
+        variance.as_ref(),
         vec![pairs.0, pairs.1],
         (sq / n as f64).sqrt(),
         chi2,
@@ -662,7 +670,7 @@ fn refinement_starts(
     for (a, &(_, il, ir)) in whole.iter().enumerate() {
         for &(_, jl, jr) in &whole[a + 1..] {
             let idx = [il, ir, jr, jl];
-            let corners_f = idx.map(|i| checked.positions_f[i]);
+            let corners_f = idx.map(|i| checked.observations[i].position_f);
             let Some(pose) = planar::homography_pose(&idx.map(|i| rays[i]), &corners_f) else {
                 continue;
             };
@@ -674,7 +682,7 @@ fn refinement_starts(
     }
     let mut with_mirror = |pose: Pose, idx: [usize; 4]| {
         starts.push(pose);
-        if let Some(m) = planar_mirror(&pose, &idx.map(|i| checked.positions_f[i])) {
+        if let Some(m) = planar_mirror(&pose, &idx.map(|i| checked.observations[i].position_f)) {
             starts.push(m);
         }
     };
@@ -765,14 +773,14 @@ fn refined_solution(
                 rms_px: c.rms_px,
             }
         });
-    let cov = refine::covariance(&best.information, best.chi2, n);
+    let variance = refine::covariance_diagonal(&best.information, best.chi2, n);
     let mut pairs: Vec<u8> = input.points.iter().map(|p| p.id.pair).collect();
     pairs.sort_unstable();
     pairs.dedup();
     let mut s = build(
         input,
-        best_pose,
-        cov.as_ref(),
+        (best_pose, best_pose.euler()),
+        variance.as_ref(),
         pairs,
         best.rms_px,
         best.chi2,
@@ -788,25 +796,25 @@ fn refined_solution(
 #[allow(clippy::too_many_arguments)]
 fn build(
     input: &PoseInput<'_>,
-    pose: Pose,
-    cov: Option<&nalgebra::Matrix6<f64>>,
+    (pose, euler): (Pose, EulerDeg),
+    variance: Option<&nalgebra::Vector6<f64>>,
     pairs_used: Vec<u8>,
     rms_px: f64,
     chi2: f64,
     method: Method,
     rectangle: Option<(u8, u8)>,
 ) -> PoseSolution {
-    let sigma = cov.map_or([f64::INFINITY; 6], |c| {
+    let sigma = variance.map_or([f64::INFINITY; 6], |c| {
         let mut s = [0.0; 6];
         for (i, v) in s.iter_mut().enumerate() {
-            let sd = c[(i, i)].max(0.0).sqrt();
+            let sd = c[i].max(0.0).sqrt();
             *v = if i < 3 { sd.to_degrees() } else { sd };
         }
         s
     });
     PoseSolution {
         pose,
-        euler: pose.euler(),
+        euler,
         sigma,
         pairs_used,
         rms_px,

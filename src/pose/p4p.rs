@@ -32,7 +32,7 @@
 //!   are not exactly orthogonal, so the second column is made orthogonal to the first
 //!   (Gram-Schmidt) to keep `R_CF` a rotation.
 
-use nalgebra::{Matrix3, Matrix3x5, Matrix5, Vector3};
+use nalgebra::{Matrix3, Matrix3x5, Matrix5, Vector3, Vector5};
 
 use super::{Error, Result};
 
@@ -120,11 +120,9 @@ pub fn solve_rectangle(
     d2_mm: f64,
 ) -> Result<[Vector3<f64>; 4]> {
     let co = coefficients(rays, d1_mm, d2_mm);
-    // (23): the null space of the 3×5 matrix by SVD. The thin SVD gives the row space
-    // (right singular vectors of the non-zero singular values); the null space is its
-    // orthogonal complement, spanned by the columns of the projector P = I − VᵀV. Its
-    // columns 3 and 4 are the two null vectors used below. (Rows are scaled to unit
-    // norm first, which leaves the null space unchanged.)
+    // (23): the null space of the 3×5 matrix, with components 3 and 4 as its
+    // coordinates. (Rows are scaled to unit norm first, which leaves the null space
+    // unchanged.)
     let mut a = Matrix3x5::zeros();
     for (i, row) in co.rows.iter().enumerate() {
         let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -137,32 +135,7 @@ pub fn solve_rectangle(
             a[(i, j)] = v / norm;
         }
     }
-    let svd = a.svd_unordered(false, true);
-    let vt = svd.v_t.ok_or_else(|| Error::Degenerate {
-        reason: "svd of equation (23) failed".into(),
-    })?;
-    let largest = svd.singular_values.max();
-    let mut projector = Matrix5::identity();
-    for (i, sv) in svd.singular_values.iter().enumerate() {
-        if *sv > 1e-12 * largest {
-            let v = vt.row(i).transpose();
-            projector -= v * v.transpose();
-        }
-    }
-    let (na, nb) = (
-        projector.column(3).into_owned(),
-        projector.column(4).into_owned(),
-    );
-    // Re-express the null space with (v3, v4) as coordinates: p = N B⁻¹, so that
-    // v(k) = k p_a + p_b has v3 = k, v4 = 1.
-    let det = na[3] * nb[4] - nb[3] * na[4];
-    if det.is_nan() || det.abs() <= 1e-12 {
-        return Err(Error::Degenerate {
-            reason: format!("null space of (23) has no (k, 1) tail (det {det:.3e})"),
-        });
-    }
-    let pa = (na * nb[4] - nb * na[4]) / det;
-    let pb = (nb * na[3] - na * nb[3]) / det;
+    let (pa, pb) = null_space_with_k_tail(&a)?;
     // v2 = k²: k² − pa2 k − pb2 = 0
     let disc = pa[2] * pa[2] + 4.0 * pb[2];
     let (roots, n_roots) = if disc > 0.0 {
@@ -177,8 +150,15 @@ pub fn solve_rectangle(
     // rectangle (the sides not used by (11)–(21): C2C3, C3C4, and the right angle at C1)
     // is kept.
     let rows: [[f64; 5]; 3] = [0, 1, 2].map(|i| [0, 1, 2, 3, 4].map(|j| a[(i, j)]));
+    // the ray angles of (24), once for the up to 20 evaluations of the misfit
+    let cos_gamma = [
+        rays[0].dot(&rays[1]),
+        rays[0].dot(&rays[2]),
+        rays[0].dot(&rays[3]),
+    ];
     let misfit = |k2: f64| {
-        points_from_k2(rays, &co, k2, d1_mm).map(|p| (rectangle_misfit(&p, d1_mm, d2_mm), p))
+        points_of_k2(rays, cos_gamma, &co, k2, d1_mm)
+            .map(|p| (rectangle_misfit(&p, d1_mm, d2_mm), p))
     };
     let mut best: Option<(f64, f64, [Vector3<f64>; 4])> = None;
     for &root in &roots[..n_roots] {
@@ -227,6 +207,65 @@ pub fn solve_rectangle(
     })
 }
 
+/// The null space of (23) as `v(k) = k p_a + p_b` with `v3 = k`, `v4 = 1`.
+///
+/// With the rows of `a` of full rank, that is `p_a = (−M⁻¹ a₃, 1, 0)`,
+/// `p_b = (−M⁻¹ a₄, 0, 1)` for `M` the first three columns: a 3×3 inverse instead of
+/// the SVD, which took 0.6 µs of the 1.2 µs P4P (`cargo bench --bench pose`). The
+/// SVD's refusal test, `det` of the projector's tail `= det(M)² / det(a aᵀ)` (the tail
+/// of an orthonormal null basis has `|det| = |det M| / √det(a aᵀ)`), is computed the
+/// same way; near its threshold, or with the rows nearly dependent, the SVD decides.
+fn null_space_with_k_tail(a: &Matrix3x5<f64>) -> Result<(Vector5<f64>, Vector5<f64>)> {
+    let m: Matrix3<f64> = a.fixed_columns::<3>(0).into_owned();
+    let gram_det = (a * a.transpose()).determinant();
+    let det_m = m.determinant();
+    let tail_det = det_m * det_m / gram_det;
+    if gram_det > 1e-6 && tail_det > 1e-6 {
+        if let Some(inv) = m.try_inverse() {
+            let x3 = -(inv * a.column(3));
+            let x4 = -(inv * a.column(4));
+            return Ok((
+                Vector5::new(x3[0], x3[1], x3[2], 1.0, 0.0),
+                Vector5::new(x4[0], x4[1], x4[2], 0.0, 1.0),
+            ));
+        }
+    }
+    null_space_by_svd(a)
+}
+
+/// [`null_space_with_k_tail`] by SVD, for rows near rank deficiency. The thin SVD gives
+/// the row space (right singular vectors of the non-zero singular values); the null
+/// space is its orthogonal complement, spanned by the columns of the projector
+/// `P = I − VᵀV`. Its columns 3 and 4 are the two null vectors, re-expressed with
+/// `(v3, v4)` as coordinates: `p = N B⁻¹`.
+fn null_space_by_svd(a: &Matrix3x5<f64>) -> Result<(Vector5<f64>, Vector5<f64>)> {
+    let svd = a.svd_unordered(false, true);
+    let vt = svd.v_t.ok_or_else(|| Error::Degenerate {
+        reason: "svd of equation (23) failed".into(),
+    })?;
+    let largest = svd.singular_values.max();
+    let mut projector = Matrix5::identity();
+    for (i, sv) in svd.singular_values.iter().enumerate() {
+        if *sv > 1e-12 * largest {
+            let v = vt.row(i).transpose();
+            projector -= v * v.transpose();
+        }
+    }
+    let (na, nb) = (
+        projector.column(3).into_owned(),
+        projector.column(4).into_owned(),
+    );
+    let det = na[3] * nb[4] - nb[3] * na[4];
+    if det.is_nan() || det.abs() <= 1e-12 {
+        return Err(Error::Degenerate {
+            reason: format!("null space of (23) has no (k, 1) tail (det {det:.3e})"),
+        });
+    }
+    let pa = (na * nb[4] - nb * na[4]) / det;
+    let pb = (nb * na[3] - na * nb[3]) / det;
+    Ok((pa, pb))
+}
+
 /// Minimises `Σ q_i(k)²` over the three quartics of (23) by Newton steps from `k`.
 fn polish_common_root(rows: &[[f64; 5]; 3], mut k: f64) -> f64 {
     for _ in 0..8 {
@@ -269,6 +308,22 @@ pub fn points_from_k2(
     k2: f64,
     d1_mm: f64,
 ) -> Option<[Vector3<f64>; 4]> {
+    let cos_gamma = [
+        rays[0].dot(&rays[1]),
+        rays[0].dot(&rays[2]),
+        rays[0].dot(&rays[3]),
+    ];
+    points_of_k2(rays, cos_gamma, co, k2, d1_mm)
+}
+
+/// [`points_from_k2`] with `cos γ1..3` given.
+fn points_of_k2(
+    rays: &[Vector3<f64>; 4],
+    [cg1, cg2, cg3]: [f64; 3],
+    co: &Coefficients,
+    k2: f64,
+    d1_mm: f64,
+) -> Option<[Vector3<f64>; 4]> {
     let [a1, b1, c1, d1, e1] = co.t1;
     let [a2, b2, c2, d2, e2] = co.t2;
     let den1 = d1 * k2 + e1;
@@ -278,11 +333,6 @@ pub fn points_from_k2(
     }
     let k1 = (a1 * k2 * k2 + b1 * k2 + c1) / den1; // (17)
     let k3 = (a2 * k2 * k2 + b2 * k2 + c2) / den3; // (19)
-    let (cg1, cg2, cg3) = (
-        rays[0].dot(&rays[1]),
-        rays[0].dot(&rays[2]),
-        rays[0].dot(&rays[3]),
-    );
     let x = d1_mm / ((1.0 - cg1 * cg1) + k1 * k1).sqrt(); // (11)
     let depths = [x, x * (cg1 + k1), x * (cg2 + k2), x * (cg3 + k3)]; // (24)
     if !depths.iter().all(|d| d.is_finite() && *d > 0.0) {

@@ -270,3 +270,55 @@ pub fn covariance(information: &Matrix6<f64>, chi2: f64, n_obs: usize) -> Option
     };
     cov.iter().all(|v| v.is_finite()).then(|| cov * scale)
 }
+
+/// The diagonal of [`covariance`] only, which is all the reported σ need: `diag(H⁻¹)_i =
+/// Σ_k (L⁻¹)_{ki}²` from the Cholesky factor `H = L Lᵀ`, one triangular inverse
+/// instead of the full inverse (0.35 µs of the P4P's 3 µs, `cargo bench --bench pose`).
+#[must_use]
+pub fn covariance_diagonal(
+    information: &Matrix6<f64>,
+    chi2: f64,
+    n_obs: usize,
+) -> Option<Vector6<f64>> {
+    // H = L Lᵀ, written out: nalgebra's generic Cholesky took as long as the rest of
+    // this function (perf on `cargo bench --bench pose`, paper_p4p_solve)
+    let mut l = Matrix6::<f64>::zeros();
+    for j in 0..6 {
+        let mut d = information[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if !(d > 0.0) {
+            return None;
+        }
+        let ljj = d.sqrt();
+        l[(j, j)] = ljj;
+        for i in j + 1..6 {
+            let mut v = information[(i, j)];
+            for k in 0..j {
+                v -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = v / ljj;
+        }
+    }
+    // L⁻¹ by forward substitution, column by column (lower triangular)
+    let mut inv = Matrix6::<f64>::zeros();
+    for c in 0..6 {
+        inv[(c, c)] = 1.0 / l[(c, c)];
+        for r in c + 1..6 {
+            let mut sum = 0.0;
+            for k in c..r {
+                sum += l[(r, k)] * inv[(k, c)];
+            }
+            inv[(r, c)] = -sum / l[(r, r)];
+        }
+    }
+    let dof = (2 * n_obs).saturating_sub(6);
+    let scale = if dof > 0 {
+        (chi2 / dof as f64).max(1.0)
+    } else {
+        1.0
+    };
+    let diag = Vector6::from_fn(|i, _| inv.column(i).norm_squared() * scale);
+    diag.iter().all(|v| v.is_finite()).then_some(diag)
+}

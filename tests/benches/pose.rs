@@ -61,6 +61,37 @@ fn paper_p4p_solve(bencher: Bencher, width: u32) {
 }
 
 #[divan::bench]
+fn paper_p4p_solve_noisy_240(bencher: Bencher) {
+    // 0.1 px: the misfit polish of the P4P takes about twice the steps of exact points
+    let (profile, camera, points) = frame(240, 0.1);
+    bencher.bench(|| {
+        pose::solve(black_box(&PoseInput {
+            points: &points,
+            camera: &camera,
+            profile: &profile,
+            method: Method::PaperP4p,
+            prior: None,
+            constraint: None,
+        }))
+        .unwrap()
+    });
+}
+
+/// The ratio reference: a fixed workload outside this crate (nalgebra's SVD of a 3×5
+/// matrix, what equation (23)'s null space cost before), to compare runs on a shared
+/// machine.
+#[divan::bench]
+fn reference_svd_3x5(bencher: Bencher) {
+    let a = nalgebra::Matrix3x5::from_fn(|i, j| ((i * 5 + j) as f64 * 0.7).sin());
+    bencher.bench(|| {
+        black_box(&a)
+            .svd_unordered(false, true)
+            .singular_values
+            .sum()
+    });
+}
+
+#[divan::bench]
 fn paper_p4p_core(bencher: Bencher) {
     // equations (11)–(24) alone, on four rays
     let (profile, camera, points) = frame(240, 0.0);
