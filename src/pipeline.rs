@@ -29,7 +29,14 @@ use crate::protocol::FrameView;
 /// The analyzer every command uses.
 #[must_use]
 pub fn analyzer(profile: Profile) -> Analyzer {
-    Analyzer::new(profile).with_solver(Box::new(VisionPose::new(Method::Refined)))
+    analyzer_with(profile, Method::Refined)
+}
+
+/// The same chain with the pose solved by `method`: [`Method::PaperP4p`] gives the
+/// paper's instant pose alone, for the accuracy comparison (`kneebench accuracy`).
+#[must_use]
+pub fn analyzer_with(profile: Profile, method: Method) -> Analyzer {
+    Analyzer::new(profile).with_solver(Box::new(VisionPose::new(method)))
 }
 
 /// The identified control points as the pose solver takes them.

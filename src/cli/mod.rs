@@ -3,6 +3,7 @@
 //! This is the binary layer: the only place that uses `anyhow`, and where errors
 //! become one line on stderr and a non-zero exit status.
 
+mod accuracy;
 mod bench;
 mod calibrate;
 mod console;
@@ -53,6 +54,9 @@ pub enum Command {
     Sweep(Box<sweep::SweepArgs>),
     /// Per-stage times of the per-frame chain on simulated frames.
     Bench(bench::BenchArgs),
+    /// The pose accuracy table (paper's Table 2 format) for the analytic P4P and the
+    /// refined pose: simulated sweeps at each resolution into --out.
+    Accuracy(accuracy::AccuracyArgs),
     /// Commissioning: calibrate the camera (chessboard views) or the force sensors
     /// (known weights) and write the device's profile.
     #[command(subcommand)]
@@ -76,6 +80,7 @@ pub fn main() -> ExitCode {
         Some(Command::Sim(a)) => sim::run(&a),
         Some(Command::Sweep(a)) => sweep::run(&a),
         Some(Command::Bench(a)) => bench::run(&a),
+        Some(Command::Accuracy(a)) => accuracy::run(&a),
         Some(Command::Calibrate(c)) => calibrate::run(&c),
     };
     match result {

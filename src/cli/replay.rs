@@ -12,6 +12,8 @@ use crate::capture::CaptureReader;
 use crate::profile::Profile;
 use crate::session::Session;
 
+use super::sweep::PoseMethod;
+
 /// Arguments of `replay`.
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -23,6 +25,9 @@ pub struct ReplayArgs {
     /// Output directory for frames.csv and summary.csv (created if missing).
     #[arg(long, env = "KNEEBENCH_OUT")]
     pub out: PathBuf,
+    /// Pose solver.
+    #[arg(long, value_enum, default_value_t = PoseMethod::Refined)]
+    pub method: PoseMethod,
 }
 
 /// Replays a capture headless: every frame, in order, none skipped.
@@ -31,7 +36,9 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let reader = CaptureReader::open(&args.capture)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("output directory {:?}", args.out))?;
-    let mut session = Session::new(profile, None, Some(&args.out), false)?;
+    let mut session = Session::new(profile.clone(), None, Some(&args.out), false)?;
+    // the same chain with the chosen pose solver (nothing was processed yet)
+    *session.analyzer_mut() = crate::pipeline::analyzer_with(profile, args.method.method());
     let progress = std::io::stderr().is_terminal().then(|| {
         let bar = indicatif::ProgressBar::new_spinner();
         bar.set_message("replaying");

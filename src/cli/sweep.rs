@@ -16,9 +16,10 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use clap::Args;
+use clap::{Args, ValueEnum};
 
 use super::link_args::{Choice, LinkArgs};
+use crate::analysis::SweepSummary;
 use crate::capture::Compression;
 use crate::live::{Live, LiveOptions};
 use crate::profile::Profile;
@@ -29,6 +30,36 @@ use crate::sim::{Emitted, Preset, SimConfig};
 use crate::sweep::sim_platform::SimPlatform;
 use crate::sweep::stage::{ManualPlatform, PlatformDriver, Reading, StagePlatform};
 use crate::sweep::{SweepPlan, finished_labels};
+
+/// The pose solver of a headless run (`--method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum PoseMethod {
+    /// the paper's analytic P4P on the biggest rectangle alone (its instant pose)
+    PaperP4p,
+    /// Levenberg-Marquardt over every identified point (what the console shows)
+    #[default]
+    Refined,
+}
+
+impl PoseMethod {
+    /// The core's method.
+    #[must_use]
+    pub fn method(self) -> crate::pose::Method {
+        match self {
+            Self::PaperP4p => crate::pose::Method::PaperP4p,
+            Self::Refined => crate::pose::Method::Refined,
+        }
+    }
+
+    /// The word on the command line.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::PaperP4p => "paper-p4p",
+            Self::Refined => "refined",
+        }
+    }
+}
 
 /// Arguments of `sweep`.
 #[derive(Debug, Args)]
@@ -60,6 +91,9 @@ pub struct SweepArgs {
     /// Simulator seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Pose solver (with --simulate; a receiver's sweep always refines).
+    #[arg(long, value_enum, default_value_t = PoseMethod::Refined)]
+    pub method: PoseMethod,
     /// Platform driver with a real receiver: `manual` or `stage:PORT`.
     #[arg(long, default_value = "manual")]
     pub platform: String,
@@ -70,6 +104,14 @@ pub struct SweepArgs {
 
 /// Runs the sweep.
 pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
+    let (_, line) = sweep(args)?;
+    println!("{line}");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Runs the sweep (or resumes it) and writes `summary.csv`: the summary, computed from
+/// `frames.csv`, and the one line `run` prints.
+pub fn sweep(args: &SweepArgs) -> anyhow::Result<(SweepSummary, String)> {
     let profile = Profile::find(&args.profile)?;
     let plan = match &args.plan {
         Some(p) => SweepPlan::load(p)?,
@@ -86,13 +128,18 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
     let start = Instant::now();
     let taken = if args.simulate {
         simulate(args, &profile, &plan, &done, resuming)?
+    } else if args.method != PoseMethod::Refined {
+        bail!(
+            "--method {} needs --simulate: a receiver's sweep runs the console's refined pose (replay its capture with --method instead)",
+            args.method.name()
+        );
     } else {
         live(args, &profile, &plan, &done, resuming)?
     };
     let summary = resume::summary_from_frames(&frames_csv, profile.platform.seated_height_mm)?;
     write_summary(&args.out.join("summary.csv"), &summary)?;
     let pitch = summary.get(crate::analysis::Quantity::Pitch).summary();
-    println!(
+    let line = format!(
         "sweep {:?}: {} settings ({} done before, {} frames kept), {} frames now, {} without pose, max |pitch error| {}, in {:.1} s",
         args.out,
         plan.settings.len(),
@@ -103,7 +150,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
         pitch.map_or_else(|| "-".to_owned(), |p| format!("{:.3}°", p.max_abs)),
         start.elapsed().as_secs_f64()
     );
-    Ok(ExitCode::SUCCESS)
+    Ok((summary, line))
 }
 
 fn progress_bar(len: usize, done: usize) -> Option<indicatif::ProgressBar> {
@@ -147,6 +194,8 @@ fn simulate(
         .as_ref()
         .map(|p| (p.as_path(), Compression::for_path(p)));
     let mut session = Session::new(profile.clone(), record, Some(&args.out), resuming)?;
+    // the same chain with the chosen pose solver (nothing was processed yet)
+    *session.analyzer_mut() = crate::pipeline::analyzer_with(profile.clone(), args.method.method());
     session
         .analyzer_mut()
         .continue_settings_from(done.len() as u64);
