@@ -52,6 +52,9 @@ pub struct AccuracyArgs {
     /// Simulator seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Sweeps run at the same time (each on one thread).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
 }
 
 /// The quantities of the paper's Table 2.
@@ -65,30 +68,44 @@ pub fn run(args: &AccuracyArgs) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("output directory {:?}", args.out))?;
     check_same_parameters(args)?;
-    let mut runs: Vec<(u32, PoseMethod, SweepSummary)> = Vec::new();
-    for &resolution in &args.resolution {
-        for &method in &args.method {
-            let sweep_args = SweepArgs {
-                simulate: true,
-                plan: args.plan.clone(),
-                frames_per_setting: args.frames_per_setting,
-                out: run_dir(&args.out, resolution, method),
-                capture: None,
-                profile: args.profile.clone(),
-                preset: args.preset.clone(),
-                resolution,
-                seed: args.seed,
-                method,
-                platform: "manual".to_owned(),
-                link: LinkArgs {
-                    port: None,
-                    usb: None,
-                },
+    let todo: Vec<(u32, PoseMethod)> = args
+        .resolution
+        .iter()
+        .flat_map(|&r| args.method.iter().map(move |&m| (r, m)))
+        .collect();
+    // a shared queue of the sweeps; each worker takes the next one
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: std::sync::Mutex<Vec<Option<anyhow::Result<SweepSummary>>>> =
+        std::sync::Mutex::new(todo.iter().map(|_| None).collect());
+    let work = || {
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let Some(&(resolution, method)) = todo.get(i) else {
+                break;
             };
-            let (summary, line) = sweep(&sweep_args)?;
-            eprintln!("{line}");
-            runs.push((resolution, method, summary));
+            let result = one_sweep(args, resolution, method);
+            if let Ok(mut r) = results.lock() {
+                r[i] = Some(result);
+            }
         }
+    };
+    std::thread::scope(|s| {
+        for _ in 1..args.jobs.clamp(1, todo.len()) {
+            s.spawn(work);
+        }
+        work();
+    });
+    let mut runs: Vec<(u32, PoseMethod, SweepSummary)> = Vec::new();
+    let results = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("accuracy: a sweep thread panicked"))?;
+    for ((resolution, method), result) in todo.into_iter().zip(results) {
+        let summary = result
+            .ok_or_else(|| {
+                anyhow::anyhow!("accuracy: sweep {resolution}-{} did not run", method.name())
+            })?
+            .with_context(|| format!("sweep {resolution}² {}", method.name()))?;
+        runs.push((resolution, method, summary));
     }
     let table = markdown(args, &runs);
     let md = args.out.join("accuracy.md");
@@ -96,6 +113,34 @@ pub fn run(args: &AccuracyArgs) -> anyhow::Result<ExitCode> {
     write_csv(&args.out.join("accuracy.csv"), &runs)?;
     print!("{table}");
     Ok(ExitCode::SUCCESS)
+}
+
+/// One simulated sweep into `DIR/RES-METHOD/`.
+fn one_sweep(
+    args: &AccuracyArgs,
+    resolution: u32,
+    method: PoseMethod,
+) -> anyhow::Result<SweepSummary> {
+    let sweep_args = SweepArgs {
+        simulate: true,
+        plan: args.plan.clone(),
+        frames_per_setting: args.frames_per_setting,
+        out: run_dir(&args.out, resolution, method),
+        capture: None,
+        profile: args.profile.clone(),
+        preset: args.preset.clone(),
+        resolution,
+        seed: args.seed,
+        method,
+        platform: "manual".to_owned(),
+        link: LinkArgs {
+            port: None,
+            usb: None,
+        },
+    };
+    let (summary, line) = sweep(&sweep_args)?;
+    eprintln!("{line}");
+    Ok(summary)
 }
 
 /// `DIR/240-paper-p4p` and so on.
