@@ -36,7 +36,16 @@ fn table_has_both_methods_and_equals_the_frames_statistics() {
         Command::new(env!("CARGO_BIN_EXE_kneebench"))
             .args(["accuracy", "--out", out.to_str().unwrap(), "--plan"])
             .arg(&plan)
-            .args(["-k", "2", "--resolution", "240", "--seed", "3", "--jobs", "2"])
+            .args([
+                "-k",
+                "2",
+                "--resolution",
+                "240",
+                "--seed",
+                "3",
+                "--jobs",
+                "2",
+            ])
             .output()
             .unwrap()
     };

@@ -156,20 +156,11 @@ pub fn solve_rectangle(
         rays[0].dot(&rays[2]),
         rays[0].dot(&rays[3]),
     ];
-    // and the other ray angles the misfit needs: it is evaluated on the depths alone
-    // (sides by the law of cosines), the points are made once at the end
-    let dots = RayDots {
-        r01: cos_gamma[0],
-        r03: cos_gamma[2],
-        r12: rays[1].dot(&rays[2]),
-        r23: rays[2].dot(&rays[3]),
-        r13: rays[1].dot(&rays[3]),
-    };
     let misfit = |k2: f64| {
-        depths_of_k2(cos_gamma, &co, k2, d1_mm)
-            .map(|d| (rectangle_misfit(&d, &dots, d1_mm, d2_mm), d))
+        points_of_k2(rays, cos_gamma, &co, k2, d1_mm)
+            .map(|p| (rectangle_misfit(&p, d1_mm, d2_mm), p))
     };
-    let mut best: Option<(f64, f64, [f64; 4])> = None;
+    let mut best: Option<(f64, f64, [Vector3<f64>; 4])> = None;
     for &root in &roots[..n_roots] {
         for k2 in [root, polish_common_root(&rows, root)] {
             let Some((score, points)) = misfit(k2) else {
@@ -211,10 +202,9 @@ pub fn solve_rectangle(
         }
         best = Some((score, k2, points));
     }
-    best.map(|(.., d)| [0, 1, 2, 3].map(|i| rays[i] * d[i]))
-        .ok_or_else(|| Error::Degenerate {
-            reason: "no root of equation (23) gives positive depths for all four points".into(),
-        })
+    best.map(|(.., p)| p).ok_or_else(|| Error::Degenerate {
+        reason: "no root of equation (23) gives positive depths for all four points".into(),
+    })
 }
 
 /// The null space of (23) as `v(k) = k p_a + p_b` with `v3 = k`, `v4 = 1`.
@@ -292,35 +282,20 @@ fn polish_common_root(rows: &[[f64; 5]; 3], mut k: f64) -> f64 {
         }
         let step = d1 / d2;
         k -= step;
-        if step.abs() < 1e-13 * (1.0 + k.abs()) {
+        if step.abs() < 1e-15 * (1.0 + k.abs()) {
             break;
         }
     }
     k
 }
 
-/// The dot products `r_i · r_j` of the unit rays that [`rectangle_misfit`] needs.
-struct RayDots {
-    r01: f64,
-    r03: f64,
-    r12: f64,
-    r23: f64,
-    r13: f64,
-}
-
-/// How far the four points at `depths` along the rays are from the profile's
-/// rectangle, mm²: the sides `C2C3`, `C3C4`, `C1C4` against `D2, D1, D2` and the right
-/// angle at `C1` (`C1C2 · C1C4 / D1`), from the depths and the ray angles
-/// (`|C_i C_j|² = d_i² + d_j² − 2 d_i d_j r_i·r_j`) without forming the points: 0.43 µs of
-/// the 2.3 µs a noisy frame's P4P took went to the up to 20 evaluations.
-fn rectangle_misfit(depths: &[f64; 4], r: &RayDots, d1_mm: f64, d2_mm: f64) -> f64 {
-    let [d0, d1, d2, d3] = *depths;
-    let side = |a: f64, b: f64, dot: f64| (a * a + b * b - 2.0 * a * b * dot).max(0.0).sqrt();
-    // (C2 − C1)·(C4 − C1) = d1 d3 r13 − d0 d1 r01 − d0 d3 r03 + d0²
-    let right_angle = (d1 * d3 * r.r13 - d0 * d1 * r.r01 - d0 * d3 * r.r03 + d0 * d0) / d1_mm;
-    (side(d1, d2, r.r12) - d2_mm).powi(2)
-        + (side(d2, d3, r.r23) - d1_mm).powi(2)
-        + (side(d0, d3, r.r03) - d2_mm).powi(2)
+/// How far four points are from the profile's rectangle, mm².
+fn rectangle_misfit(c: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> f64 {
+    let side = |i: usize, j: usize| (c[j] - c[i]).norm();
+    let right_angle = (c[1] - c[0]).dot(&(c[3] - c[0])) / d1_mm;
+    (side(1, 2) - d2_mm).powi(2)
+        + (side(2, 3) - d1_mm).powi(2)
+        + (side(0, 3) - d2_mm).powi(2)
         + right_angle * right_angle
 }
 
@@ -338,16 +313,17 @@ pub fn points_from_k2(
         rays[0].dot(&rays[2]),
         rays[0].dot(&rays[3]),
     ];
-    depths_of_k2(cos_gamma, co, k2, d1_mm).map(|d| [0, 1, 2, 3].map(|i| rays[i] * d[i]))
+    points_of_k2(rays, cos_gamma, co, k2, d1_mm)
 }
 
-/// The depths `|OC_i|` of [`points_from_k2`], with `cos γ1..3` given.
-fn depths_of_k2(
+/// [`points_from_k2`] with `cos γ1..3` given.
+fn points_of_k2(
+    rays: &[Vector3<f64>; 4],
     [cg1, cg2, cg3]: [f64; 3],
     co: &Coefficients,
     k2: f64,
     d1_mm: f64,
-) -> Option<[f64; 4]> {
+) -> Option<[Vector3<f64>; 4]> {
     let [a1, b1, c1, d1, e1] = co.t1;
     let [a2, b2, c2, d2, e2] = co.t2;
     let den1 = d1 * k2 + e1;
@@ -359,10 +335,15 @@ fn depths_of_k2(
     let k3 = (a2 * k2 * k2 + b2 * k2 + c2) / den3; // (19)
     let x = d1_mm / ((1.0 - cg1 * cg1) + k1 * k1).sqrt(); // (11)
     let depths = [x, x * (cg1 + k1), x * (cg2 + k2), x * (cg3 + k3)]; // (24)
-    depths
-        .iter()
-        .all(|d| d.is_finite() && *d > 0.0)
-        .then_some(depths)
+    if !depths.iter().all(|d| d.is_finite() && *d > 0.0) {
+        return None;
+    }
+    Some([
+        rays[0] * depths[0],
+        rays[1] * depths[1],
+        rays[2] * depths[2],
+        rays[3] * depths[3],
+    ])
 }
 
 /// The frame A of a rectangle from its four corners (any frame): origin at the centroid
