@@ -713,11 +713,19 @@ fn refined_solution(
     let n = input.points.len();
     let rectangle = rect.rectangle;
 
-    if n < 4 {
+    // Six parameters: four points (eight equations), or three under a constraint
+    // that pins three parameters (the bench platform's φ, t_y, t_z), which leaves
+    // six equations for three free parameters.
+    let need = if input.constraint.is_some() { 3 } else { 4 };
+    if n < need {
         return Err(Error::TooFewPoints {
             found: n,
             whole_pairs: checked.whole_pairs.len(),
-            need: "the refinement needs at least 4 points",
+            need: if input.constraint.is_some() {
+                "the refinement needs at least 3 points under a constraint"
+            } else {
+                "the refinement needs at least 4 points"
+            },
         });
     }
     let starts = refinement_starts(input, checked, observations, rect);
