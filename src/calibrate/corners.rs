@@ -95,35 +95,14 @@ pub fn detect(image: &GreyImage<'_>, board: &Board, view: &str) -> Result<Vec<Ve
     Ok(out)
 }
 
+/// Separable sampled Gaussian: `vision::blur`'s kernel and convolutions (reflected
+/// edges), the project's one direct Gaussian.
 fn blur(img: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
-    let r = (3.0 * sigma).ceil() as isize;
-    let k: Vec<f32> = (-r..=r)
-        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
-        .collect();
-    let sum: f32 = k.iter().sum();
-    let k: Vec<f32> = k.iter().map(|x| x / sum).collect();
+    let k = crate::vision::blur::gaussian_kernel(sigma);
     let mut tmp = vec![0.0; img.len()];
     let mut out = vec![0.0; img.len()];
-    for y in 0..h {
-        for x in 0..w {
-            let mut a = 0.0;
-            for (o, kv) in k.iter().enumerate() {
-                let xx = (x as isize + o as isize - r).clamp(0, w as isize - 1) as usize;
-                a += kv * img[y * w + xx];
-            }
-            tmp[y * w + x] = a;
-        }
-    }
-    for y in 0..h {
-        for x in 0..w {
-            let mut a = 0.0;
-            for (o, kv) in k.iter().enumerate() {
-                let yy = (y as isize + o as isize - r).clamp(0, h as isize - 1) as usize;
-                a += kv * tmp[yy * w + x];
-            }
-            out[y * w + x] = a;
-        }
-    }
+    crate::vision::blur::convolve_rows(img, w, h, &k, &mut tmp);
+    crate::vision::blur::convolve_cols(&tmp, w, h, &k, &mut out);
     out
 }
 

@@ -67,6 +67,31 @@ pub(crate) struct FitScratch {
     keep: Vec<bool>,
 }
 
+/// The point of segment `ab` nearest `p`, and its squared distance.
+fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> (Vector2<f64>, f64) {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let q = a + ab * t;
+    (q, (p - q).norm_squared())
+}
+
+/// The signed distance (negative inside) and outward unit gradient at `p`, from its
+/// nearest boundary point `q` at squared distance `d2`.
+fn signed(p: Vector2<f64>, q: Vector2<f64>, d2: f64, inside: bool) -> (f64, Vector2<f64>) {
+    let dist = d2.sqrt();
+    let g = if dist > 1e-12 {
+        (p - q) / dist
+    } else {
+        Vector2::zeros()
+    };
+    if inside { (-dist, -g) } else { (dist, g) }
+}
+
 /// Signed distance from `p` to the closed polygon `poly` (negative inside) and its
 /// gradient (unit, pointing outward).
 fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>) {
@@ -77,15 +102,7 @@ fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>
     for i in 0..n {
         let a = poly[i];
         let b = poly[(i + 1) % n];
-        let ab = b - a;
-        let len2 = ab.norm_squared();
-        let t = if len2 > 0.0 {
-            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let q = a + ab * t;
-        let d2 = (p - q).norm_squared();
+        let (q, d2) = nearest_on_segment(a, b, p);
         if d2 < best {
             best = d2;
             best_q = q;
@@ -97,13 +114,7 @@ fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>
             }
         }
     }
-    let dist = best.sqrt();
-    let g = if dist > 1e-12 {
-        (p - best_q) / dist
-    } else {
-        Vector2::zeros()
-    };
-    if inside { (-dist, -g) } else { (dist, g) }
+    signed(p, best_q, best, inside)
 }
 
 /// Distance from `p` to the segments `near ± 3` of `poly` (wrapping), with the
@@ -120,28 +131,13 @@ fn near_distance(
     let mut best_q = poly[0];
     for k in 0..7 {
         let i = (near + n + k - 3) % n;
-        let a = poly[i];
-        let ab = poly[(i + 1) % n] - a;
-        let len2 = ab.norm_squared();
-        let t = if len2 > 0.0 {
-            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let q = a + ab * t;
-        let d2 = (p - q).norm_squared();
+        let (q, d2) = nearest_on_segment(poly[i], poly[(i + 1) % n], p);
         if d2 < best {
             best = d2;
             best_q = q;
         }
     }
-    let dist = best.sqrt();
-    let g = if dist > 1e-12 {
-        (p - best_q) / dist
-    } else {
-        Vector2::zeros()
-    };
-    if inside { (-dist, -g) } else { (dist, g) }
+    signed(p, best_q, best, inside)
 }
 
 /// Index of the segment of `poly` nearest `p`.
@@ -150,15 +146,7 @@ fn nearest_segment(poly: &[Vector2<f64>], p: Vector2<f64>) -> usize {
     let mut best = f64::INFINITY;
     let mut idx = 0;
     for i in 0..n {
-        let a = poly[i];
-        let ab = poly[(i + 1) % n] - a;
-        let len2 = ab.norm_squared();
-        let t = if len2 > 0.0 {
-            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let d2 = (p - (a + ab * t)).norm_squared();
+        let (_, d2) = nearest_on_segment(poly[i], poly[(i + 1) % n], p);
         if d2 < best {
             best = d2;
             idx = i;
