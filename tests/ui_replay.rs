@@ -136,8 +136,18 @@ fn the_screen_shows_the_rows_of_frames_csv() {
         assert_eq!(all.len() as u64, k + 1);
         check_screen(&app, &all[k as usize]);
         // the camera shows the frame stepped to, pre-processed, once the screen asked
-        let img = live.snapshot().image.clone().expect("an image");
-        assert_eq!(img.frame_seq.to_string(), all[k as usize]["frame_seq"]);
+        // (the picture is made on request on the processing thread: on a loaded
+        // machine it may come a little after the numbers)
+        let want = all[k as usize]["frame_seq"].clone();
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        let img = loop {
+            let img = live.snapshot().image.clone().expect("an image");
+            if img.frame_seq.to_string() == want || std::time::Instant::now() > deadline {
+                break img;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        assert_eq!(img.frame_seq.to_string(), want);
         assert!(img.enhanced.is_some() && img.undistorted.is_some());
     }
     assert_eq!(
