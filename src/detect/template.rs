@@ -610,32 +610,23 @@ mod tests {
             .collect();
         let mut scratch = FitScratch::default();
         let win = bbox(&disc);
-        let own = fit(
-            &image,
-            &circle,
-            &sq,
-            win,
-            2.5,
-            1.0,
-            0.002,
-            20,
-            None,
-            &mut scratch,
-        )
-        .unwrap();
-        let other = fit(
-            &image,
-            &circle,
-            &disc,
-            win,
-            2.5,
-            1.0,
-            0.002,
-            20,
-            None,
-            &mut scratch,
-        )
-        .unwrap();
+        let mut fit_in_window = |poly: &[Vector2<f64>]| {
+            fit(
+                &image,
+                &circle,
+                poly,
+                win,
+                2.5,
+                1.0,
+                0.002,
+                20,
+                None,
+                &mut scratch,
+            )
+            .unwrap()
+        };
+        let own = fit_in_window(&sq);
+        let other = fit_in_window(&disc);
         assert!(other.ssr > 5.0 * own.ssr, "{own:?} {other:?}");
     }
 }

@@ -12,12 +12,10 @@
 //!
 //! `cargo bench --bench screen`
 
-use std::io;
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 use kneebench::analysis::{FrameRecord, GroundTruth, KineticWindow, PoseOutcome, PoseRecord};
-use kneebench::link::{Connector, LinkSource};
 use kneebench::live::{KINETIC_SPAN_S, Live, LiveOptions, VIEW_ZOOM};
 use kneebench::profile::Profile;
 use kneebench::protocol::FrameHeader;
@@ -28,46 +26,9 @@ fn main() {
     divan::main();
 }
 
-struct ChannelSource(mpsc::Receiver<Vec<u8>>, Vec<u8>);
-
-impl LinkSource for ChannelSource {
-    fn describe(&self) -> String {
-        "bench channel".into()
-    }
-    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
-        if self.1.is_empty() {
-            match self.0.recv_timeout(Duration::from_millis(100)) {
-                Ok(b) => self.1 = b,
-                Err(mpsc::RecvTimeoutError::Timeout) => return Ok(0),
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    return Err(io::ErrorKind::UnexpectedEof.into());
-                }
-            }
-        }
-        let n = buf.len().min(self.1.len());
-        buf[..n].copy_from_slice(&self.1[..n]);
-        self.1.drain(..n);
-        Ok(n)
-    }
-    fn send(&mut self, _: &[u8]) -> io::Result<()> {
-        Ok(())
-    }
-}
-
-struct ChannelConnector(Option<mpsc::Receiver<Vec<u8>>>);
-
-impl Connector for ChannelConnector {
-    fn describe(&self) -> String {
-        "bench channel".into()
-    }
-    fn connect(&mut self) -> io::Result<Box<dyn LinkSource>> {
-        let rx = self
-            .0
-            .take()
-            .ok_or_else(|| io::Error::other("connected once"))?;
-        Ok(Box::new(ChannelSource(rx, Vec::new())))
-    }
-}
+#[path = "support/channel.rs"]
+mod channel;
+use channel::ChannelConnector;
 
 /// Simulated frames (whole FRAME packets) of the reference sweep.
 fn frames(n: usize, resolution: u32) -> Vec<Vec<u8>> {
