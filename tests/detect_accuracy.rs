@@ -28,6 +28,8 @@ struct Tally {
     frames: usize,
     frames_two_pairs: usize,
     frames_correct: usize,
+    /// frames with two pairs whole where some points were identified
+    frames_with_points: usize,
     required_markers: usize,
     missed_markers: usize,
     false_identities: usize,
@@ -115,6 +117,9 @@ fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32
         }
         if truth.pairs_shown_whole.len() >= 2 {
             t.frames_two_pairs += 1;
+            if det.points.len() >= 2 {
+                t.frames_with_points += 1;
+            }
             let cov = renderer.marker_coverage(&pose);
             for c in &cov {
                 if !truth.shown_whole(c.id.pair) {
@@ -148,9 +153,10 @@ fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32
 
 fn table_row(preset: Preset, res: u32, t: &Tally) -> String {
     format!(
-        "| {preset} | {res} | {} | {} | {} | {}/{} | {} | {:.3} | {:.3} | {:.2} |",
+        "| {preset} | {res} | {} | {} | {} | {} | {}/{} | {} | {:.3} | {:.3} | {:.2} |",
         t.frames,
         t.frames_two_pairs,
+        t.frames_with_points,
         t.frames_correct,
         t.missed_markers,
         t.required_markers,
@@ -161,7 +167,7 @@ fn table_row(preset: Preset, res: u32, t: &Tally) -> String {
     )
 }
 
-const HEADER: &str = "| preset | res | frames | ≥2 pairs whole | identified correctly | missed markers | false identities | centre RMS (px@240) | centre max (px@240) | ms/frame |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |";
+const HEADER: &str = "| preset | res | frames | ≥2 pairs whole | with points | all whole-pair markers | missed markers | false identities | centre RMS (px@240) | centre max (px@240) | ms/frame |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |";
 
 /// 20 settings spread over the grid (every 24th, offset so all pitches appear).
 fn subset(profile: &Profile) -> Vec<(f64, f64, f64)> {
@@ -196,6 +202,14 @@ fn subset_identifies_without_false_identities() {
     for (preset, t) in &results {
         // the hard rule: never a wrong identity
         assert_eq!(t.false_identities, 0, "{preset}: {:?}", t.failures);
+    }
+    // every frame of the subset gets an identification on clean and bench frames
+    // (harsh frames lose too many rows for that)
+    for (preset, t) in &results[..2] {
+        assert_eq!(
+            t.frames_with_points, t.frames_two_pairs,
+            "{preset}: frames identified"
+        );
     }
     // a floor (40 %) under the identification rate on clean frames, so a regression
     // shows (the acceptance target, every whole-pair marker on every preset, is

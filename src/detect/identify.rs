@@ -353,49 +353,112 @@ impl Identifier {
         cands: &[usize],
     ) -> Vec<Pose> {
         let gate = 12.0 * self.scale;
-        let mut out: Vec<(f64, Pose)> = Vec::new();
-        for &(_, k) in scored.iter().take(12) {
+        // With so few blobs the two-way chamfer favours grid poses that predict
+        // few markers; rank instead by how well each grid pose explains the
+        // blobs (the markers it predicts beyond them cost little, the two-way
+        // score breaks ties). What matters is the labelling each grid pose
+        // gives the blobs: one seated fit per distinct labelling, in rank
+        // order, and with it the same blobs given the other condyle (the one
+        // confusion a seated fit of two or three blobs cannot settle, and the
+        // verification's pair-shift rerun does not reach).
+        let gate2 = gate * gate;
+        let mut explaining: Vec<(f64, usize)> = scored
+            .iter()
+            .map(|&(two_way, k)| {
+                let explained: f64 = cands
+                    .iter()
+                    .map(|&c| {
+                        self.grid[k]
+                            .points
+                            .iter()
+                            .flatten()
+                            .map(|p| (p - blobs[c].centroid).norm_squared())
+                            .fold(gate2, f64::min)
+                    })
+                    .sum();
+                (explained + 0.01 * two_way, k)
+            })
+            .collect();
+        explaining.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut seen: Vec<Vec<(usize, usize)>> = Vec::new();
+        let mut out: Vec<Pose> = Vec::new();
+        for &(_, k) in explaining.iter().take(40) {
+            let Some(assign) = self.nearest_assignment(k, blobs, cands, gate) else {
+                continue;
+            };
+            if seen.contains(&assign) {
+                continue;
+            }
             let g = &self.grid[k];
-            let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-            for (m, p) in g.points.iter().enumerate() {
-                let Some(p) = p else { continue };
-                for &c in cands {
-                    let d = (blobs[c].centroid - p).norm();
-                    if d < gate {
-                        pairs.push((d, c, m));
+            let other_side: Vec<(usize, usize)> = assign
+                .iter()
+                .filter_map(|&(c, m)| {
+                    let id = self.models[m].id;
+                    self.models
+                        .iter()
+                        .position(|x| x.id.pair == id.pair && x.id.right != id.right)
+                        .map(|m2| (c, m2))
+                })
+                .collect();
+            // the other condyle is the condyles' spacing away along X
+            let dx = 2.0 * self.models[assign[0].1].position_f.x;
+            let moved = Pose::from_setting(
+                g.pose.euler().pitch,
+                g.pose.euler().yaw,
+                g.pose.translation.x + dx,
+                g.pose.translation.z,
+            );
+            for (a, start) in [(assign, g.pose), (other_side, moved)] {
+                let mut sorted = a.clone();
+                sorted.sort_unstable();
+                if a.len() < 2 || seen.contains(&sorted) {
+                    continue;
+                }
+                seen.push(sorted);
+                let pts: Vec<_> = a.iter().map(|&(_, m)| self.models[m].position_f).collect();
+                let obs: Vec<_> = a.iter().map(|&(c, _)| blobs[c].centroid).collect();
+                if let Some((pose, rms)) = self.fit_seated(&start, &pts, &obs) {
+                    if rms < 3.0 * self.scale {
+                        out.push(pose);
                     }
                 }
             }
-            pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let mut assign: Vec<(usize, usize)> = Vec::new();
-            for &(_, c, m) in &pairs {
-                if !assign.iter().any(|&(c2, m2)| c2 == c || m2 == m) {
-                    assign.push((c, m));
-                }
+            if out.len() >= 6 {
+                break;
             }
-            if assign.len() < 2 {
-                continue;
-            }
-            let pts: Vec<_> = assign
-                .iter()
-                .map(|&(_, m)| self.models[m].position_f)
-                .collect();
-            let obs: Vec<_> = assign.iter().map(|&(c, _)| blobs[c].centroid).collect();
-            let Some((pose, rms)) = self.fit_seated(&g.pose, &pts, &obs) else {
-                continue;
-            };
-            if rms < 3.0 * self.scale {
-                let duplicate = out.iter().any(|(_, p)| {
-                    (p.translation - pose.translation).norm() < 0.5
-                        && (p.rotation - pose.rotation).norm() < 0.01
-                });
-                if !duplicate {
-                    out.push((rms, pose));
+        }
+        out
+    }
+
+    /// The blobs nearest grid pose `k`'s projections (each blob and marker used
+    /// once, at least two matched), as `(blob, model)` sorted.
+    fn nearest_assignment(
+        &self,
+        k: usize,
+        blobs: &[Blob],
+        cands: &[usize],
+        gate: f64,
+    ) -> Option<Vec<(usize, usize)>> {
+        let g = &self.grid[k];
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (m, p) in g.points.iter().enumerate() {
+            let Some(p) = p else { continue };
+            for &c in cands {
+                let d = (blobs[c].centroid - p).norm();
+                if d < gate {
+                    pairs.push((d, c, m));
                 }
             }
         }
-        out.sort_by(|a, b| a.0.total_cmp(&b.0));
-        out.into_iter().take(3).map(|(_, p)| p).collect()
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut assign: Vec<(usize, usize)> = Vec::new();
+        for &(_, c, m) in &pairs {
+            if !assign.iter().any(|&(c2, m2)| c2 == c || m2 == m) {
+                assign.push((c, m));
+            }
+        }
+        assign.sort_unstable();
+        (assign.len() >= 2).then_some(assign)
     }
 
     /// The seated pose (`φ = 0`, `t_y = 0`, `t_z` the seated height; pitch, yaw and

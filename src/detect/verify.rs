@@ -208,8 +208,116 @@ impl Identifier {
         (pose, found)
     }
 
+    /// The cost of each pair shift over the places (see the module doc): a fit
+    /// counts as finding a marker when it lies within `found_reach` px (at
+    /// 240²) of its prediction. Returns `(shift, cost, markers labelled)`.
+    fn shift_costs(
+        &self,
+        places: &[Place],
+        shifts: &[i32],
+        kind_of: &dyn Fn(i32, bool) -> Option<usize>,
+        noise: f64,
+        found_reach: f64,
+    ) -> Vec<(i32, f64, usize)> {
+        let mut costs: Vec<(i32, f64, usize)> = Vec::new();
+        for &k in shifts {
+            let mut cost = 0.0;
+            let mut labelled = 0;
+            for pl in places {
+                // something dark of a marker's size is there; the kinds are
+                // compared on their residuals (a fit pinned at the edge of its
+                // reach has latched onto something else: no evidence of a kind)
+                let found = |f: &TemplateFit| self.accepted_within(f, found_reach);
+                let best_mse = pl
+                    .fits
+                    .iter()
+                    .flatten()
+                    .filter(|f| found(f))
+                    .map(|f| f.ssr / f.pixels as f64)
+                    .fold(f64::INFINITY, f64::min);
+                let any_found = best_mse.is_finite();
+                // a sliver's outline is not the flat polygon the model draws:
+                // its shape says nothing under 3 px, all from 7 px
+                let w = ((pl.width / self.scale - 3.0) / 4.0).clamp(0.0, 1.0);
+                if let Some(kind) = kind_of(pl.pair + k, pl.right) {
+                    match pl.fits[kind].filter(|f| found(f)) {
+                        Some(f) => {
+                            if self.accepted(&f) {
+                                labelled += 1;
+                            }
+                            // per-pixel residuals (a kind may drop a few more
+                            // dark pixels than another), over the best's variance
+                            let var = best_mse.max(noise * noise);
+                            let n = f.pixels as f64;
+                            cost += ((f.ssr / n - best_mse) * n / var).clamp(0.0, SHAPE_CAP) * w;
+                        }
+                        None if any_found => cost += SHAPE_CAP * w,
+                        None => {
+                            // a marker that must be here is not: sure only when
+                            // it would be seen broad
+                            let wm = pl.width / self.scale;
+                            cost += self.cfg.missing_cost * ((wm - 3.0) / 5.0).clamp(0.0, 1.0);
+                        }
+                    }
+                } else {
+                    {
+                        // a marker where the layout has none: the clearer and
+                        // broader it is, the surer
+                        let clear = pl
+                            .fits
+                            .iter()
+                            .flatten()
+                            .filter(|f| found(f))
+                            .map(|f| ((f.snr - 8.0) / 20.0).clamp(0.0, 1.0))
+                            .fold(0.0, f64::max);
+                        if any_found {
+                            cost += self.cfg.missing_cost + SHAPE_CAP * w * clear;
+                        }
+                    }
+                }
+            }
+            costs.push((k, cost, labelled));
+        }
+        costs
+    }
+
+    /// Whether a broad place's chosen kind (under shift `k`) is beaten by far by
+    /// another kind's fit pinned at its reach.
+    fn contradicted(
+        &self,
+        places: &[Place],
+        k: i32,
+        kind_of: &dyn Fn(i32, bool) -> Option<usize>,
+    ) -> bool {
+        places.iter().any(|pl| {
+            if pl.width < 7.0 * self.scale {
+                return false;
+            }
+            let Some(kind) = kind_of(pl.pair + k, pl.right) else {
+                return false;
+            };
+            let Some(chosen) = pl.fits[kind].filter(|f| self.accepted_within(f, 2.25)) else {
+                return false;
+            };
+            let mse = |f: &TemplateFit| f.ssr / f.pixels as f64;
+            pl.fits.iter().flatten().any(|f| {
+                !self.accepted_within(f, 2.25)
+                    && self.accepted_within(f, f64::INFINITY)
+                    && f.snr >= 20.0
+                    && mse(f) < 0.5 * mse(&chosen)
+            })
+        })
+    }
+
     /// Decides the pair shift of the coarse pose on the image and gives the
     /// identified points with their template-fit centres.
+    ///
+    /// A coarse pose labelled a pair or more off is refined on the wrong labels,
+    /// which bends it: at the shifted pose the places are then predicted off by
+    /// more than a fit's reach and their evidence is lost. So when the shift is
+    /// not zero the whole verification runs again from the shifted pose, whose
+    /// labels are now the right ones; a decision is kept only when it confirms
+    /// itself (shift zero from its own pose), else nothing is reported.
     pub(crate) fn verify(
         &self,
         image: &GrayImage,
@@ -218,6 +326,45 @@ impl Identifier {
         noise: f64,
         coarse: &Pose,
         scratch: &mut FitScratch,
+    ) -> Option<Verified> {
+        let mut start = *coarse;
+        for _ in 0..3 {
+            let (result, decided) = self.verify_once(image, circle, valid, noise, &start, scratch);
+            match decided {
+                Some((_, 0)) => return result,
+                Some((shifted, _)) => start = shifted,
+                None => return None,
+            }
+        }
+        None
+    }
+
+    /// One verification from `coarse`: the result, and the shifted pose with its
+    /// shift once the shift is decided (even when the points are refused later).
+    fn verify_once(
+        &self,
+        image: &GrayImage,
+        circle: &[bool],
+        valid: &dyn Fn(f64, f64) -> bool,
+        noise: f64,
+        coarse: &Pose,
+        scratch: &mut FitScratch,
+    ) -> (Option<Verified>, Option<(Pose, i32)>) {
+        let mut decided: Option<(Pose, i32)> = None;
+        let result = self.verify_inner(image, circle, valid, noise, coarse, scratch, &mut decided);
+        (result, decided)
+    }
+
+    #[allow(clippy::too_many_arguments)] // verify_once's inputs and its out-slot
+    fn verify_inner(
+        &self,
+        image: &GrayImage,
+        circle: &[bool],
+        valid: &dyn Fn(f64, f64) -> bool,
+        noise: f64,
+        coarse: &Pose,
+        scratch: &mut FitScratch,
+        decided: &mut Option<(Pose, i32)>,
     ) -> Option<Verified> {
         let (pose, found) = self.template_rounds(image, circle, valid, noise, coarse, 1, scratch);
         if found.len() < 2 {
@@ -351,60 +498,39 @@ impl Identifier {
                 }
             }
         }
-        let cfg = &self.cfg;
         let shifts: Vec<i32> = if uniform {
             (-(i32::from(last) - i32::from(first))..=(i32::from(last) - i32::from(first))).collect()
         } else {
             vec![0]
         };
-        let mut costs: Vec<(i32, f64, usize)> = Vec::new();
-        for &k in &shifts {
-            let mut cost = 0.0;
-            let mut labelled = 0;
-            for pl in &places {
-                // something dark of a marker's size is there; the kinds are
-                // compared on their residuals (a fit pinned at the edge of its
-                // reach has latched onto something else: no evidence of a kind)
-                let found = |f: &TemplateFit| self.accepted_within(f, 2.25);
-                let best_mse = pl
-                    .fits
-                    .iter()
-                    .flatten()
-                    .filter(|f| found(f))
-                    .map(|f| f.ssr / f.pixels as f64)
-                    .fold(f64::INFINITY, f64::min);
-                let any_found = best_mse.is_finite();
-                let w = ((pl.width / self.scale - 2.0) / 4.0).clamp(0.0, 1.0);
-                match kind_of(pl.pair + k, pl.right) {
-                    Some(kind) => match pl.fits[kind].filter(|f| found(f)) {
-                        Some(f) => {
-                            if self.accepted(&f) {
-                                labelled += 1;
-                            }
-                            // per-pixel residuals (a kind may drop a few more
-                            // dark pixels than another), over the best's variance
-                            let var = best_mse.max(noise * noise);
-                            let n = f.pixels as f64;
-                            cost += ((f.ssr / n - best_mse) * n / var).clamp(0.0, SHAPE_CAP) * w;
-                        }
-                        None if any_found => cost += SHAPE_CAP * w,
-                        None => {
-                            // a marker that must be here is not: sure only when
-                            // it would be seen broad
-                            let wm = pl.width / self.scale;
-                            cost += cfg.missing_cost * ((wm - 3.0) / 5.0).clamp(0.0, 1.0);
-                        }
-                    },
-                    None => {
-                        if any_found {
-                            cost += cfg.missing_cost;
-                        }
-                    }
-                }
-            }
-            costs.push((k, cost, labelled));
-        }
+        let mut costs = self.shift_costs(&places, &shifts, &kind_of, noise, 2.25);
         costs.sort_by(|a, b| a.1.total_cmp(&b.1));
+        // A fit pinned at its reach is no evidence of a kind (it may have latched
+        // onto another dark patch), unless the pose is off: a broad marker whose
+        // pinned fit of another kind explains it far better than the chosen
+        // kind's says the labelling is wrong. The shifts are then weighed with
+        // the pinned fits as evidence, and a different shift is handed back to
+        // be verified from its own pose (see `verify`); the same shift again
+        // cannot be trusted.
+        if let Some(&(k, _, _)) = costs.first() {
+            if self.contradicted(&places, k, &kind_of) {
+                let mut wide = self.shift_costs(&places, &shifts, &kind_of, noise, f64::INFINITY);
+                wide.sort_by(|a, b| a.1.total_cmp(&b.1));
+                let k2 = wide.first()?.0;
+                if k2 == k {
+                    return None;
+                }
+                let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), spacing * f64::from(k2));
+                *decided = Some((
+                    Pose {
+                        rotation: turn.matrix() * pose.rotation,
+                        translation: pose.translation,
+                    },
+                    k2,
+                ));
+                return None;
+            }
+        }
         // the best shift must label enough to be checked; every other shift is a
         // competitor, even one that labels little (it pays for what it leaves out)
         let &(k, best, labelled) = costs.first()?;
@@ -421,6 +547,7 @@ impl Identifier {
             rotation: turn.matrix() * pose.rotation,
             translation: pose.translation,
         };
+        *decided = Some((pose, k));
         let confidence = 1.0 - (-margin / 2.0).exp();
         // the centres: each place's fit of the kind the shift gives it (fitted in
         // full again when only a few steps were spent on it)
@@ -514,7 +641,7 @@ impl Identifier {
         // fewer than four cannot be checked against a rigid pose: against the
         // seated one, then (three parameters, at least two points)
         if points.len() < 4 {
-            if !seated || points.len() < 2 {
+            if points.len() < 2 {
                 return None;
             }
             let pts: Vec<_> = points

@@ -560,8 +560,67 @@ fn planar_mirror(pose: &Pose, corners_f: &[Vector3<f64>; 4]) -> Option<Pose> {
     })
 }
 
+/// A point this many of its own σ off the refined pose (and more than
+/// [`OUTLIER_MIN_PX`]) is taken for a centre the detector got wrong.
+const OUTLIER_Z: f64 = 6.0;
+
+/// Smallest pixel offset (at 240²) taken for an outlier, whatever the σ.
+const OUTLIER_MIN_PX: f64 = 0.6;
+
 /// Solves one frame.
+///
+/// With [`Method::Refined`] a centre far off the refined pose (more than
+/// [`OUTLIER_Z`] of its σ) is left out and the frame solved again, while
+/// enough points remain (at most twice): one bad centre among four to six
+/// would otherwise bend the whole pose (a least-squares fit spreads it).
 pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
+    let mut solution = solve_all(input, limits)?;
+    if input.method != Method::Refined {
+        return Ok(solution);
+    }
+    let need = if input.constraint.is_some() { 3 } else { 4 };
+    let cps = input.profile.control_points();
+    let min_px = OUTLIER_MIN_PX * f64::from(input.camera.width) / 240.0;
+    let mut points = input.points.to_vec();
+    for _ in 0..2 {
+        if points.len() <= need {
+            break;
+        }
+        let worst = points
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| {
+                let pf = cps.iter().find(|c| c.id == p.id)?.position_f;
+                let pr = input
+                    .camera
+                    .project(&solution.pose.femoral_to_spacer(&pf))?;
+                let r = (pr - p.uv).norm();
+                Some((i, r, r / p.sigma_px))
+            })
+            .max_by(|a, b| a.2.total_cmp(&b.2));
+        let Some((i, r, z)) = worst else { break };
+        if z <= OUTLIER_Z || r <= min_px {
+            break;
+        }
+        let mut fewer = points.clone();
+        fewer.remove(i);
+        let again = PoseInput {
+            points: &fewer,
+            ..*input
+        };
+        match solve_all(&again, limits) {
+            Ok(s) if s.chi2 < solution.chi2 => {
+                solution = s;
+                points = fewer;
+            }
+            _ => break,
+        }
+    }
+    Ok(solution)
+}
+
+/// Solves one frame on all its points.
+fn solve_all(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
     let checked = check(input)?;
     let n = input.points.len();
     let observations = &checked.observations;
