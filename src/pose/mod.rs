@@ -772,16 +772,21 @@ fn refined_solution(
     let n = input.points.len();
     let rectangle = rect.rectangle;
 
-    // Six parameters: four points (eight equations), or three under a constraint
+    // Six parameters: four points (eight equations), or two under a constraint
     // that pins three parameters (the bench platform's φ, t_y, t_z), which leaves
-    // six equations for three free parameters.
-    let need = if input.constraint.is_some() { 3 } else { 4 };
-    if n < need {
+    // four equations for three free parameters (a whole pair, or a marker of
+    // each of two pairs on one condyle: either fixes pitch, yaw and t_x).
+    let need = if input.constraint.is_some() { 2 } else { 4 };
+    // Two markers of different pairs leave more than one seated pose that
+    // projects them exactly (measured on the reference sweep: poses 12° and
+    // 34° off); a whole pair has only the one.
+    let loose_two = n == 2 && checked.whole_pairs.is_empty();
+    if n < need || loose_two {
         return Err(Error::TooFewPoints {
             found: n,
             whole_pairs: checked.whole_pairs.len(),
             need: if input.constraint.is_some() {
-                "the refinement needs at least 3 points under a constraint"
+                "the refinement needs at least 3 points under a constraint, or a whole pair"
             } else {
                 "the refinement needs at least 4 points"
             },
