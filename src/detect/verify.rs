@@ -641,7 +641,12 @@ impl Identifier {
         // fewer than four cannot be checked against a rigid pose: against the
         // seated one, then (three parameters, at least two points)
         if points.len() < 4 {
-            if points.len() < 2 {
+            // two markers of different pairs fit more than one seated pose
+            // exactly (the labelling cannot be checked); a whole pair fits one
+            let whole_pair = points.len() == 2
+                && points[0].id.pair == points[1].id.pair
+                && points[0].id.right != points[1].id.right;
+            if points.len() < 2 || (points.len() == 2 && !whole_pair) {
                 return None;
             }
             let pts: Vec<_> = points
