@@ -185,6 +185,22 @@ impl Identifier {
                 }
             }
         }
+        // and the best two rows of the straight-on yaw: four blobs in a
+        // rectangle (two pairs alike) also fit a skewed labelling, L of one pair
+        // with R of the next, at the grid's largest yaw, which can take every
+        // row above
+        let mut straight: Vec<i64> = Vec::new();
+        for &(_, k) in &scored {
+            let e = self.grid[k].pose.euler();
+            let p = (e.pitch / 10.0).round() as i64;
+            if e.yaw.abs() < 1.0 && !straight.contains(&p) && !seeds.contains(&k) {
+                straight.push(p);
+                seeds.push(k);
+                if straight.len() == 2 {
+                    break;
+                }
+            }
+        }
         // 2. ICP from each seed, then the ±30°/±60° shifts of each result
         let mut hyps: Vec<Hypothesis> = Vec::new();
         let push = |h: Option<(Pose, Vec<(usize, usize)>)>, hyps: &mut Vec<Hypothesis>| {
@@ -332,11 +348,21 @@ impl Identifier {
             .collect();
         // the verification decides the pair shift itself: the best pose, and the
         // next that differs by more than a shift of pairs, to fall back on
+        // and the next few that differ from those before them by more than a
+        // shift of pairs (a frame that shows two pairs alike, e.g. the two round
+        // ones half way between them, can rank a skewed labelling first)
         let mut coarse = vec![best.pose];
-        if let Some(h) = hyps[1..].iter().find(|h| {
-            (h.pose.translation - best.pose.translation).norm() > 2.0 && h.score.is_finite()
-        }) {
-            coarse.push(h.pose);
+        for h in &hyps[1..] {
+            if coarse.len() >= 4 {
+                break;
+            }
+            let distinct = coarse.iter().all(|c| {
+                (h.pose.translation - c.translation).norm() > 2.0
+                    || (h.pose.euler().yaw - c.euler().yaw).abs() > 5.0
+            });
+            if distinct && h.score.is_finite() {
+                coarse.push(h.pose);
+            }
         }
         Some(Outcome {
             alternatives,
