@@ -65,9 +65,146 @@ struct Sample {
 pub(crate) struct FitScratch {
     samples: Vec<Sample>,
     keep: Vec<bool>,
+    outline: Outline,
+    /// per sample, its distance to each of the outline's segments as predicted
+    /// (`outline.len()` per sample): the bound that prunes segments in [`model`]
+    seg_dist: Vec<f32>,
+}
+
+/// Slack of the segment pruning, px: far above the f32 rounding of the stored
+/// distances (≈ 1e-6 px), far below a segment's length.
+const PRUNE_SLACK: f64 = 1e-3;
+
+/// The footprint's segments, laid out once per fit for the distance queries
+/// (the wrap-around index and the segment vector are not recomputed per pixel).
+#[derive(Debug, Default, Clone)]
+struct Outline {
+    /// segment `i` runs from `a[i]` to `b[i]` (`= a[i + 1]`, wrapping)
+    a: Vec<Vector2<f64>>,
+    b: Vec<Vector2<f64>>,
+    /// `b[i] − a[i]` and its squared length
+    ab: Vec<Vector2<f64>>,
+    len2: Vec<f64>,
+}
+
+impl Outline {
+    fn set(&mut self, poly: &[Vector2<f64>]) {
+        let n = poly.len();
+        self.a.clear();
+        self.b.clear();
+        self.ab.clear();
+        self.len2.clear();
+        for i in 0..n {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            let ab = b - a;
+            self.a.push(a);
+            self.b.push(b);
+            self.ab.push(ab);
+            self.len2.push(ab.norm_squared());
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.a.len()
+    }
+
+    /// The point of segment `i` nearest `p`, and its squared distance (the
+    /// arithmetic of [`nearest_on_segment`], operation for operation).
+    fn nearest_on(&self, i: usize, p: Vector2<f64>) -> (Vector2<f64>, f64) {
+        let (a, ab, len2) = (self.a[i], self.ab[i], self.len2[i]);
+        let t = if len2 > 0.0 {
+            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + ab * t;
+        (q, (p - q).norm_squared())
+    }
+
+    /// Whether `p` is inside, by the crossing rule of [`signed_distance`].
+    fn inside(&self, p: Vector2<f64>) -> bool {
+        let mut inside = false;
+        for (a, b) in self.a.iter().zip(&self.b) {
+            if (a.y <= p.y && p.y < b.y) || (b.y <= p.y && p.y < a.y) {
+                let x = a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y);
+                if p.x < x {
+                    inside = !inside;
+                }
+            }
+        }
+        inside
+    }
+
+    /// [`signed_distance`] and [`nearest_segment`] at once, and each segment's
+    /// distance into `dist`.
+    fn predict(&self, p: Vector2<f64>, dist: &mut Vec<f32>) -> (f64, usize) {
+        let mut best = f64::INFINITY;
+        let mut best_q = self.a[0];
+        let mut idx = 0;
+        for i in 0..self.len() {
+            let (q, d2) = self.nearest_on(i, p);
+            dist.push(d2.sqrt() as f32);
+            if d2 < best {
+                best = d2;
+                best_q = q;
+                idx = i;
+            }
+        }
+        (signed(p, best_q, best, self.inside(p)).0, idx)
+    }
+
+    /// [`signed_distance`] at `p`, skipping the segments whose predicted distance
+    /// `dist` exceeds `bound`. Exact when `bound` ≥ the predicted distance plus
+    /// twice the shift from the predicted point (the distance is 1-Lipschitz: a
+    /// segment skipped is farther than the nearest one).
+    fn signed_pruned(&self, p: Vector2<f64>, dist: &[f32], bound: f64) -> (f64, Vector2<f64>) {
+        let mut best = f64::INFINITY;
+        let mut best_q = self.a[0];
+        for (i, &e) in dist.iter().enumerate() {
+            if f64::from(e) > bound {
+                continue;
+            }
+            let (q, d2) = self.nearest_on(i, p);
+            if d2 < best {
+                best = d2;
+                best_q = q;
+            }
+        }
+        signed(p, best_q, best, self.inside(p))
+    }
+
+    /// [`near_distance`], pruned as [`Outline::signed_pruned`].
+    fn near_pruned(
+        &self,
+        p: Vector2<f64>,
+        near: usize,
+        inside: bool,
+        dist: &[f32],
+        bound: f64,
+    ) -> (f64, Vector2<f64>) {
+        let n = self.len();
+        let mut best = f64::INFINITY;
+        let mut best_q = self.a[0];
+        for k in 0..7 {
+            let mut i = near + n + k - 3;
+            while i >= n {
+                i -= n;
+            }
+            if f64::from(dist[i]) > bound {
+                continue;
+            }
+            let (q, d2) = self.nearest_on(i, p);
+            if d2 < best {
+                best = d2;
+                best_q = q;
+            }
+        }
+        signed(p, best_q, best, inside)
+    }
 }
 
 /// The point of segment `ab` nearest `p`, and its squared distance.
+#[cfg(test)]
 fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> (Vector2<f64>, f64) {
     let ab = b - a;
     let len2 = ab.norm_squared();
@@ -93,7 +230,9 @@ fn signed(p: Vector2<f64>, q: Vector2<f64>, d2: f64, inside: bool) -> (f64, Vect
 }
 
 /// Signed distance from `p` to the closed polygon `poly` (negative inside) and its
-/// gradient (unit, pointing outward).
+/// gradient (unit, pointing outward): the reference the fit's [`Outline`] queries
+/// reproduce.
+#[cfg(test)]
 fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>) {
     let n = poly.len();
     let mut best = f64::INFINITY;
@@ -120,6 +259,7 @@ fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>
 /// Distance from `p` to the segments `near ± 3` of `poly` (wrapping), with the
 /// sign given: the unsigned part of [`signed_distance`] over a few segments, for a
 /// point whose nearest segment is known to be among them.
+#[cfg(test)]
 fn near_distance(
     poly: &[Vector2<f64>],
     p: Vector2<f64>,
@@ -138,21 +278,6 @@ fn near_distance(
         }
     }
     signed(p, best_q, best, inside)
-}
-
-/// Index of the segment of `poly` nearest `p`.
-fn nearest_segment(poly: &[Vector2<f64>], p: Vector2<f64>) -> usize {
-    let n = poly.len();
-    let mut best = f64::INFINITY;
-    let mut idx = 0;
-    for i in 0..n {
-        let (_, d2) = nearest_on_segment(poly[i], poly[(i + 1) % n], p);
-        if d2 < best {
-            best = d2;
-            idx = i;
-        }
-    }
-    idx
 }
 
 /// Normal CDF and density (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7:
@@ -186,30 +311,33 @@ const NP: usize = 9;
 /// centre. The darkening is linear across the window too: a marker reflects part
 /// of the light the metal would, so where the shading is brighter the marker's
 /// contrast is larger, and a uniform `A` would pull the fit towards the bright side.
-fn model(poly: &[Vector2<f64>], p: &P7, smp: &Sample, centre: Vector2<f64>) -> (f64, P7) {
+fn model(o: &Outline, p: &P7, smp: &Sample, dist: &[f32], centre: Vector2<f64>) -> (f64, P7) {
     let (u, v) = (smp.u, smp.v);
     let (x, y) = (u - centre.x, v - centre.y);
     let t = Vector2::new(p[4], p[5]);
     let s = (p[6] * p[6] + 1.0 / 12.0).sqrt();
     let a = p[3] + p[7] * x + p[8] * y;
+    let t_norm = t.norm();
     // The distance is 1-Lipschitz: |d(p − t) − d(p)| ≤ |t|. A pixel farther from
     // the predicted outline than the shift plus four blur σ sees a saturated edge
     // (Φ within 3e-5 of 0 or 1, no slope), so its distance need not be computed:
     // most of a window is such pixels. (Measured: the distance to the outline's
     // segments was most of the fit's time.)
-    if smp.d0.abs() - t.norm() > 4.0 * s {
+    if smp.d0.abs() - t_norm > 4.0 * s {
         let cdf = if smp.d0 < 0.0 { 1.0 } else { 0.0 };
         let value = p[0] + p[1] * x + p[2] * y - a * cdf;
         let j = P7::from_column_slice(&[1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf]);
         return (value, j);
     }
     // the sign cannot change while |d0| > |t| (Lipschitz again); the nearest
-    // segment moves little for a shift of a pixel or two
+    // segment moves little for a shift of a pixel or two. Lipschitz once more:
+    // a segment predicted farther than |d0| + 2|t| cannot be the nearest now.
     let q = Vector2::new(u, v) - t;
-    let (d, g) = if smp.d0.abs() > t.norm() + 0.25 {
-        near_distance(poly, q, smp.near, smp.d0 < 0.0)
+    let bound = smp.d0.abs() + 2.0 * t_norm + PRUNE_SLACK;
+    let (d, g) = if smp.d0.abs() > t_norm + 0.25 {
+        o.near_pruned(q, smp.near, smp.d0 < 0.0, dist, bound)
     } else {
-        signed_distance(poly, q)
+        o.signed_pruned(q, dist, bound)
     };
     let (cdf, pdf) = phi(-d / s);
     let value = p[0] + p[1] * x + p[2] * y - a * cdf;
@@ -295,8 +423,9 @@ pub(crate) fn decimate(poly: &[Vector2<f64>], n: usize) -> Vec<Vector2<f64>> {
 /// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
 /// shift and blur held: the starting point of the Gauss-Newton iterations.
 fn linear_start(
-    poly: &[Vector2<f64>],
+    o: &Outline,
     samples: &[Sample],
+    seg_dist: &[f32],
     keep: &[bool],
     p: &mut P7,
     centre: Vector2<f64>,
@@ -304,11 +433,12 @@ fn linear_start(
     const LIN: [usize; 6] = [0, 1, 2, 3, 7, 8];
     let mut ata = SMatrix::<f64, 6, 6>::zeros();
     let mut atb = SVector::<f64, 6>::zeros();
-    for (smp, &k) in samples.iter().zip(keep) {
+    let n = o.len();
+    for ((smp, &k), dist) in samples.iter().zip(keep).zip(seg_dist.chunks_exact(n)) {
         if !k {
             continue;
         }
-        let (_, j) = model(poly, p, smp, centre);
+        let (_, j) = model(o, p, smp, dist, centre);
         let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
         ata += a * a.transpose();
         atb += a * smp.value;
@@ -359,12 +489,17 @@ pub(crate) fn fit(
     if (r0..=r1).any(|r| !image.row_valid[r as usize]) {
         return None;
     }
+    scratch.outline.set(poly);
+    scratch.seg_dist.clear();
     for smp in &mut scratch.samples {
-        let q = Vector2::new(smp.u, smp.v);
-        smp.d0 = signed_distance(poly, q).0;
-        smp.near = nearest_segment(poly, q);
+        (smp.d0, smp.near) = scratch
+            .outline
+            .predict(Vector2::new(smp.u, smp.v), &mut scratch.seg_dist);
     }
     let samples = &scratch.samples;
+    let outline = &scratch.outline;
+    let seg_dist = &scratch.seg_dist;
+    let n_seg = outline.len();
     let n_all = samples.len();
     if n_all < 12 {
         return None;
@@ -389,7 +524,7 @@ pub(crate) fn fit(
     // from another kind's fit at the same place when given: its shift and blur
     let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
     let mut p = P7::from_column_slice(&[0.0, 0.0, 0.0, 0.0, t0.x, t0.y, s0, 0.0, 0.0]);
-    if !linear_start(poly, samples, &scratch.keep, &mut p, centre) {
+    if !linear_start(outline, samples, seg_dist, &scratch.keep, &mut p, centre) {
         return None;
     }
     let max_shift = reach * scale;
@@ -400,11 +535,11 @@ pub(crate) fn fit(
         let mut jtj = SMatrix::<f64, NP, NP>::zeros();
         let mut jtr = P7::zeros();
         let mut ssr = 0.0;
-        for (s, &k) in samples.iter().zip(keep) {
+        for ((s, &k), dist) in samples.iter().zip(keep).zip(seg_dist.chunks_exact(n_seg)) {
             if !k {
                 continue;
             }
-            let (m, j) = model(poly, p, s, centre);
+            let (m, j) = model(outline, p, s, dist, centre);
             let r = s.value - m;
             accumulate(&mut jtj, &j);
             jtr += j * r;
@@ -464,8 +599,12 @@ pub(crate) fn fit(
         let kept = scratch.keep.iter().filter(|k| **k).count();
         let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
         let mut changed = false;
-        for (s, k) in samples.iter().zip(scratch.keep.iter_mut()) {
-            let (m, _) = model(poly, &p, s, centre);
+        for ((s, k), dist) in samples
+            .iter()
+            .zip(scratch.keep.iter_mut())
+            .zip(seg_dist.chunks_exact(n_seg))
+        {
+            let (m, _) = model(outline, &p, s, dist, centre);
             let dark = s.value - m < -3.5 * sigma;
             if dark == *k {
                 *k = !dark;
