@@ -53,22 +53,40 @@ pub(crate) struct TemplateFit {
 struct Sample {
     u: f64,
     v: f64,
+    /// relative to the footprint's centre (the model's `x`, `y`)
+    x: f64,
+    y: f64,
     value: f64,
     /// signed distance to the footprint as predicted (no shift), px
     d0: f64,
     /// the footprint's segment nearest the pixel, as predicted
     near: usize,
+    /// where its distances to the segments start in [`FitScratch::seg_dist`]
+    dist_at: usize,
+    /// not dropped as darker than the model
+    keep: bool,
 }
+
+/// Sums over pixels on one side of the outline of `[1, x, y, x², xy, y², I, xI,
+/// yI, I²]`: what a saturated pixel adds to the normal equations depends on its
+/// parameters only through these.
+type Moments = [f64; 10];
 
 /// Reused buffers.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct FitScratch {
     samples: Vec<Sample>,
-    keep: Vec<bool>,
     outline: Outline,
     /// per sample, its distance to each of the outline's segments as predicted
-    /// (`outline.len()` per sample): the bound that prunes segments in [`model`]
+    /// (`outline.len()` per sample): the bound that prunes segments in [`edge`]
     seg_dist: Vec<f32>,
+    /// the pixels inside (`d0 < 0`) and outside the predicted outline, each by
+    /// `|d0|` ascending: the ones a trial's edge saturates are a suffix
+    inner: Vec<Sample>,
+    outer: Vec<Sample>,
+    /// suffix sums of the kept pixels' [`Moments`] (one more entry than pixels)
+    inner_sums: Vec<Moments>,
+    outer_sums: Vec<Moments>,
 }
 
 /// Slack of the segment pruning, px: far above the f32 rounding of the stored
@@ -306,33 +324,69 @@ type P7 = SVector<f64, NP>;
 /// Parameters: `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`.
 const NP: usize = 9;
 
+/// The surface's parameters `[B₀, B_u, B_v]` and the darkening's `[A₀, A_u, A_v]`.
+const B_IDX: [usize; 3] = [0, 1, 2];
+const A_IDX: [usize; 3] = [3, 7, 8];
+
+/// What one trial's parameters give every pixel alike.
+struct Trial {
+    p: P7,
+    t: Vector2<f64>,
+    t_norm: f64,
+    /// the effective blur σ (the pixel's box added)
+    s: f64,
+}
+
+impl Trial {
+    fn new(p: &P7) -> Self {
+        let t = Vector2::new(p[4], p[5]);
+        Self {
+            p: *p,
+            t,
+            t_norm: t.norm(),
+            s: (p[6] * p[6] + 1.0 / 12.0).sqrt(),
+        }
+    }
+
+    /// The distance is 1-Lipschitz: |d(p − t) − d(p)| ≤ |t|. A pixel farther from
+    /// the predicted outline than the shift plus four blur σ sees a saturated
+    /// edge (Φ within 3e-5 of 0 or 1, no slope), so its distance need not be
+    /// computed: most of a window is such pixels. (Measured: the distance to the
+    /// outline's segments was most of the fit's time.)
+    fn saturated(&self, smp: &Sample) -> bool {
+        smp.d0.abs() - self.t_norm > 4.0 * self.s
+    }
+}
+
 /// Model value and Jacobian at one pixel, parameters
 /// `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`; `(x, y)` relative to the window
 /// centre. The darkening is linear across the window too: a marker reflects part
 /// of the light the metal would, so where the shading is brighter the marker's
 /// contrast is larger, and a uniform `A` would pull the fit towards the bright side.
-fn model(o: &Outline, p: &P7, smp: &Sample, dist: &[f32], centre: Vector2<f64>) -> (f64, P7) {
-    let (u, v) = (smp.u, smp.v);
-    let (x, y) = (u - centre.x, v - centre.y);
-    let t = Vector2::new(p[4], p[5]);
-    let s = (p[6] * p[6] + 1.0 / 12.0).sqrt();
-    let a = p[3] + p[7] * x + p[8] * y;
-    let t_norm = t.norm();
-    // The distance is 1-Lipschitz: |d(p − t) − d(p)| ≤ |t|. A pixel farther from
-    // the predicted outline than the shift plus four blur σ sees a saturated edge
-    // (Φ within 3e-5 of 0 or 1, no slope), so its distance need not be computed:
-    // most of a window is such pixels. (Measured: the distance to the outline's
-    // segments was most of the fit's time.)
-    if smp.d0.abs() - t_norm > 4.0 * s {
+fn model(o: &Outline, tr: &Trial, smp: &Sample, dist: &[f32]) -> (f64, P7) {
+    if tr.saturated(smp) {
+        let p = &tr.p;
+        let (x, y) = (smp.x, smp.y);
+        let a = p[3] + p[7] * x + p[8] * y;
         let cdf = if smp.d0 < 0.0 { 1.0 } else { 0.0 };
         let value = p[0] + p[1] * x + p[2] * y - a * cdf;
         let j = P7::from_column_slice(&[1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf]);
         return (value, j);
     }
+    edge(o, tr, smp, dist)
+}
+
+/// [`model`] at a pixel the edge does not saturate.
+#[inline]
+fn edge(o: &Outline, tr: &Trial, smp: &Sample, dist: &[f32]) -> (f64, P7) {
+    let p = &tr.p;
+    let (x, y) = (smp.x, smp.y);
+    let (s, t_norm) = (tr.s, tr.t_norm);
+    let a = p[3] + p[7] * x + p[8] * y;
     // the sign cannot change while |d0| > |t| (Lipschitz again); the nearest
     // segment moves little for a shift of a pixel or two. Lipschitz once more:
     // a segment predicted farther than |d0| + 2|t| cannot be the nearest now.
-    let q = Vector2::new(u, v) - t;
+    let q = Vector2::new(smp.u, smp.v) - tr.t;
     let bound = smp.d0.abs() + 2.0 * t_norm + PRUNE_SLACK;
     let (d, g) = if smp.d0.abs() > t_norm + 0.25 {
         o.near_pruned(q, smp.near, smp.d0 < 0.0, dist, bound)
@@ -348,14 +402,11 @@ fn model(o: &Outline, p: &P7, smp: &Sample, dist: &[f32], centre: Vector2<f64>) 
     (value, j)
 }
 
-/// `JᵀJ += j jᵀ` on the upper triangle, skipping the zeros a saturated pixel's
-/// row has (most rows); [`symmetrise`] completes it.
+/// `JᵀJ += j jᵀ` on the upper triangle; [`symmetrise`] completes it.
+#[inline]
 fn accumulate(jtj: &mut SMatrix<f64, NP, NP>, j: &P7) {
     for a in 0..NP {
         let ja = j[a];
-        if ja == 0.0 {
-            continue;
-        }
         for b in a..NP {
             jtj[(a, b)] += ja * j[b];
         }
@@ -401,9 +452,13 @@ fn gather(image: &GrayImage, circle: &[bool], b: [f64; 4], pad: f64, out: &mut V
                 out.push(Sample {
                     u: u as f64,
                     v: v as f64,
+                    x: 0.0,
+                    y: 0.0,
                     value: f64::from(image.data[i]),
                     d0: 0.0,
                     near: 0,
+                    dist_at: 0,
+                    keep: true,
                 });
             }
         }
@@ -420,38 +475,138 @@ pub(crate) fn decimate(poly: &[Vector2<f64>], n: usize) -> Vec<Vector2<f64>> {
     poly.iter().step_by(step).copied().collect()
 }
 
-/// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
-/// shift and blur held: the starting point of the Gauss-Newton iterations.
-fn linear_start(
-    o: &Outline,
-    samples: &[Sample],
-    seg_dist: &[f32],
-    keep: &[bool],
-    p: &mut P7,
-    centre: Vector2<f64>,
-) -> bool {
-    const LIN: [usize; 6] = [0, 1, 2, 3, 7, 8];
-    let mut ata = SMatrix::<f64, 6, 6>::zeros();
-    let mut atb = SVector::<f64, 6>::zeros();
-    let n = o.len();
-    for ((smp, &k), dist) in samples.iter().zip(keep).zip(seg_dist.chunks_exact(n)) {
-        if !k {
-            continue;
-        }
-        let (_, j) = model(o, p, smp, dist, centre);
-        let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
-        ata += a * a.transpose();
-        atb += a * smp.value;
-    }
-    match ata.try_inverse() {
-        Some(inv) => {
-            let x = inv * atb;
-            for (i, &k) in LIN.iter().enumerate() {
-                p[k] = x[i];
+/// Suffix sums of the kept pixels' [`Moments`] of `side` (sorted by `|d0|`).
+fn suffix_moments(side: &[Sample], out: &mut Vec<Moments>) {
+    out.clear();
+    out.resize(side.len() + 1, [0.0; 10]);
+    for (i, smp) in side.iter().enumerate().rev() {
+        let mut m = out[i + 1];
+        if smp.keep {
+            let (x, y, v) = (smp.x, smp.y, smp.value);
+            let add = [1.0, x, y, x * x, x * y, y * y, v, x * v, y * v, v * v];
+            for (acc, a) in m.iter_mut().zip(add) {
+                *acc += a;
             }
-            true
         }
-        None => false,
+        out[i] = m;
+    }
+}
+
+/// What the saturated pixels of one side, with moments `m`, add to the normal
+/// equations and the residual. Outside (`inside` false) a pixel's Jacobian row is
+/// `f = [1, x, y]` on the surface's parameters and its residual `I − f·B`;
+/// inside it is `f` there and `−f` on the darkening's, residual `I − f·(B − A)`.
+fn add_saturated(
+    jtj: &mut SMatrix<f64, NP, NP>,
+    jtr: &mut P7,
+    ssr: &mut f64,
+    m: &Moments,
+    p: &P7,
+    inside: bool,
+) {
+    if m[0] == 0.0 {
+        return;
+    }
+    let ff = [[m[0], m[1], m[2]], [m[1], m[3], m[4]], [m[2], m[4], m[5]]];
+    let fv = [m[6], m[7], m[8]];
+    let gamma: [f64; 3] = std::array::from_fn(|k| {
+        let b = p[B_IDX[k]];
+        if inside { b - p[A_IDX[k]] } else { b }
+    });
+    // Σ f r = Σ f I − (Σ f fᵀ) γ ; Σ r² = Σ I² − 2 γ·Σ f I + γᵀ (Σ f fᵀ) γ
+    let ffg: [f64; 3] = std::array::from_fn(|k| (0..3).map(|l| ff[k][l] * gamma[l]).sum());
+    let fr: [f64; 3] = std::array::from_fn(|k| fv[k] - ffg[k]);
+    *ssr += m[9] - 2.0 * (0..3).map(|k| gamma[k] * fv[k]).sum::<f64>()
+        + (0..3).map(|k| gamma[k] * ffg[k]).sum::<f64>();
+    for k in 0..3 {
+        jtr[B_IDX[k]] += fr[k];
+        for l in k..3 {
+            jtj[(B_IDX[k], B_IDX[l])] += ff[k][l];
+        }
+    }
+    if inside {
+        for k in 0..3 {
+            jtr[A_IDX[k]] -= fr[k];
+            for l in 0..3 {
+                jtj[(B_IDX[k], A_IDX[l])] -= ff[k][l];
+            }
+            for l in k..3 {
+                jtj[(A_IDX[k], A_IDX[l])] += ff[k][l];
+            }
+        }
+    }
+}
+
+/// One fit's window, its pixels split and sorted (see [`FitScratch`]).
+struct Window<'a> {
+    outline: &'a Outline,
+    seg_dist: &'a [f32],
+    inner: &'a [Sample],
+    outer: &'a [Sample],
+    inner_sums: &'a [Moments],
+    outer_sums: &'a [Moments],
+}
+
+impl Window<'_> {
+    fn dist(&self, smp: &Sample) -> &[f32] {
+        &self.seg_dist[smp.dist_at..smp.dist_at + self.outline.len()]
+    }
+
+    /// One pass over the kept pixels: the normal equations and the residual at
+    /// once (every Levenberg-Marquardt trial costs one pass, accepted or not).
+    /// The pixels the edge saturates enter through their moments.
+    fn normal(&self, p: &P7) -> (SMatrix<f64, NP, NP>, P7, f64) {
+        let tr = Trial::new(p);
+        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
+        let mut jtr = P7::zeros();
+        let mut ssr = 0.0;
+        for (side, sums, inside) in [
+            (self.inner, self.inner_sums, true),
+            (self.outer, self.outer_sums, false),
+        ] {
+            let split = side.partition_point(|smp| !tr.saturated(smp));
+            for smp in &side[..split] {
+                if !smp.keep {
+                    continue;
+                }
+                let (m, j) = edge(self.outline, &tr, smp, self.dist(smp));
+                let r = smp.value - m;
+                accumulate(&mut jtj, &j);
+                jtr += j * r;
+                ssr += r * r;
+            }
+            add_saturated(&mut jtj, &mut jtr, &mut ssr, &sums[split], p, inside);
+        }
+        symmetrise(&mut jtj);
+        (jtj, jtr, ssr)
+    }
+
+    /// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
+    /// shift and blur held: the starting point of the Gauss-Newton iterations.
+    fn linear_start(&self, p: &mut P7) -> bool {
+        const LIN: [usize; 6] = [0, 1, 2, 3, 7, 8];
+        let tr = Trial::new(p);
+        let mut ata = SMatrix::<f64, 6, 6>::zeros();
+        let mut atb = SVector::<f64, 6>::zeros();
+        for smp in self.inner.iter().chain(self.outer) {
+            if !smp.keep {
+                continue;
+            }
+            let (_, j) = model(self.outline, &tr, smp, self.dist(smp));
+            let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
+            ata += a * a.transpose();
+            atb += a * smp.value;
+        }
+        match ata.try_inverse() {
+            Some(inv) => {
+                let x = inv * atb;
+                for (i, &k) in LIN.iter().enumerate() {
+                    p[k] = x[i];
+                }
+                true
+            }
+            None => false,
+        }
     }
 }
 
@@ -489,20 +644,26 @@ pub(crate) fn fit(
     if (r0..=r1).any(|r| !image.row_valid[r as usize]) {
         return None;
     }
+    let n_all = scratch.samples.len();
+    if n_all < 12 {
+        return None;
+    }
+    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
     scratch.outline.set(poly);
     scratch.seg_dist.clear();
+    scratch.inner.clear();
+    scratch.outer.clear();
     for smp in &mut scratch.samples {
+        smp.dist_at = scratch.seg_dist.len();
         (smp.d0, smp.near) = scratch
             .outline
             .predict(Vector2::new(smp.u, smp.v), &mut scratch.seg_dist);
-    }
-    let samples = &scratch.samples;
-    let outline = &scratch.outline;
-    let seg_dist = &scratch.seg_dist;
-    let n_seg = outline.len();
-    let n_all = samples.len();
-    if n_all < 12 {
-        return None;
+        (smp.x, smp.y) = (smp.u - centre.x, smp.v - centre.y);
+        if smp.d0 < 0.0 {
+            scratch.inner.push(*smp);
+        } else {
+            scratch.outer.push(*smp);
+        }
     }
     // the window must hold the whole footprint: a marker cut by a lost row or the
     // image circle has no measurable shape
@@ -514,110 +675,98 @@ pub(crate) fn fit(
         }
         a.abs() / 2.0
     };
-    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
-    scratch.keep.clear();
-    scratch.keep.resize(n_all, true);
-    let inside = samples.iter().filter(|s| s.d0 < 0.0).count();
-    if (inside as f64) < 0.8 * area_px.max(1.0) - 2.0 {
+    if (scratch.inner.len() as f64) < 0.8 * area_px.max(1.0) - 2.0 {
         return None;
     }
+    for side in [&mut scratch.inner, &mut scratch.outer] {
+        side.sort_unstable_by(|a, b| a.d0.abs().total_cmp(&b.d0.abs()));
+    }
+    suffix_moments(&scratch.inner, &mut scratch.inner_sums);
+    suffix_moments(&scratch.outer, &mut scratch.outer_sums);
     // from another kind's fit at the same place when given: its shift and blur
     let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
     let mut p = P7::from_column_slice(&[0.0, 0.0, 0.0, 0.0, t0.x, t0.y, s0, 0.0, 0.0]);
-    if !linear_start(outline, samples, seg_dist, &scratch.keep, &mut p, centre) {
-        return None;
-    }
     let max_shift = reach * scale;
     let (s_lo, s_hi) = (0.2 * scale, 3.0 * scale);
-    // one pass over the kept pixels gives the normal equations and the residual
-    // at once: every Levenberg-Marquardt trial costs one pass, accepted or not
-    let normal = |p: &P7, keep: &[bool]| -> (SMatrix<f64, NP, NP>, P7, f64) {
-        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
-        let mut jtr = P7::zeros();
-        let mut ssr = 0.0;
-        for ((s, &k), dist) in samples.iter().zip(keep).zip(seg_dist.chunks_exact(n_seg)) {
-            if !k {
-                continue;
-            }
-            let (m, j) = model(outline, p, s, dist, centre);
-            let r = s.value - m;
-            accumulate(&mut jtj, &j);
-            jtr += j * r;
-            ssr += r * r;
-        }
-        symmetrise(&mut jtj);
-        (jtj, jtr, ssr)
-    };
-    let (mut jtj, mut jtr, mut ssr) = normal(&p, &scratch.keep);
-    for pass in 0..2 {
-        let mut lambda = 1e-3;
-        // the refit after dropping pixels starts close: fewer steps
-        let trials = 2 * if pass == 0 {
-            iterations
-        } else {
-            iterations.div_ceil(2)
+    let mut jtj;
+    let mut ssr;
+    {
+        let win = Window {
+            outline: &scratch.outline,
+            seg_dist: &scratch.seg_dist,
+            inner: &scratch.inner,
+            outer: &scratch.outer,
+            inner_sums: &scratch.inner_sums,
+            outer_sums: &scratch.outer_sums,
         };
-        for _ in 0..trials {
-            let mut a = jtj;
-            for d in 0..NP {
-                a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
-            }
-            let Some(step) = a.lu().solve(&jtr) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let mut q = p + step;
-            q[6] = q[6].clamp(s_lo, s_hi);
-            let sh = Vector2::new(q[4], q[5]);
-            if sh.norm() > max_shift {
-                let c = sh * (max_shift / sh.norm());
-                q[4] = c.x;
-                q[5] = c.y;
-            }
-            let (jtj_q, jtr_q, ssr_q) = normal(&q, &scratch.keep);
-            if ssr_q < ssr {
-                // converged: the shift and blur have stopped moving
-                let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
-                    && (q[6] - p[6]).abs() < 0.01 * scale;
-                p = q;
-                (jtj, jtr, ssr) = (jtj_q, jtr_q, ssr_q);
-                lambda = (lambda * 0.3).max(1e-7);
-                if done {
-                    break;
-                }
-            } else {
-                lambda *= 10.0;
-                if lambda > 1e6 {
-                    break;
-                }
-            }
+        if !win.linear_start(&mut p) {
+            return None;
         }
-        if pass == 1 {
-            break;
-        }
-        // drop pixels far darker than the model (notch, shell, silhouette) and refit
-        let kept = scratch.keep.iter().filter(|k| **k).count();
-        let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
-        let mut changed = false;
-        for ((s, k), dist) in samples
-            .iter()
-            .zip(scratch.keep.iter_mut())
-            .zip(seg_dist.chunks_exact(n_seg))
-        {
-            let (m, _) = model(outline, &p, s, dist, centre);
-            let dark = s.value - m < -3.5 * sigma;
-            if dark == *k {
-                *k = !dark;
+        let mut jtr;
+        (jtj, jtr, ssr) = win.normal(&p);
+        (p, jtj, jtr, ssr) = descend(
+            &win,
+            p,
+            (jtj, jtr, ssr),
+            2 * iterations,
+            scale,
+            max_shift,
+            (s_lo, s_hi),
+        );
+        let _ = jtr;
+    }
+    // drop pixels far darker than the model (notch, shell, silhouette) and refit
+    let kept = scratch
+        .inner
+        .iter()
+        .chain(&scratch.outer)
+        .filter(|s| s.keep)
+        .count();
+    let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
+    let mut changed = false;
+    {
+        let tr = Trial::new(&p);
+        let (outline, seg_dist) = (&scratch.outline, &scratch.seg_dist);
+        let n_seg = outline.len();
+        for smp in scratch.inner.iter_mut().chain(scratch.outer.iter_mut()) {
+            let dist = &seg_dist[smp.dist_at..smp.dist_at + n_seg];
+            let (m, _) = model(outline, &tr, smp, dist);
+            let dark = smp.value - m < -3.5 * sigma;
+            if dark == smp.keep {
+                smp.keep = !dark;
                 changed = true;
             }
         }
-        if !changed {
-            break;
-        }
-        (jtj, jtr, ssr) = normal(&p, &scratch.keep);
     }
-    let _ = jtr;
-    let kept = scratch.keep.iter().filter(|k| **k).count();
+    if changed {
+        suffix_moments(&scratch.inner, &mut scratch.inner_sums);
+        suffix_moments(&scratch.outer, &mut scratch.outer_sums);
+        let win = Window {
+            outline: &scratch.outline,
+            seg_dist: &scratch.seg_dist,
+            inner: &scratch.inner,
+            outer: &scratch.outer,
+            inner_sums: &scratch.inner_sums,
+            outer_sums: &scratch.outer_sums,
+        };
+        let normal = win.normal(&p);
+        // the refit after dropping pixels starts close: fewer steps
+        (p, jtj, _, ssr) = descend(
+            &win,
+            p,
+            normal,
+            2 * iterations.div_ceil(2),
+            scale,
+            max_shift,
+            (s_lo, s_hi),
+        );
+    }
+    let kept = scratch
+        .inner
+        .iter()
+        .chain(&scratch.outer)
+        .filter(|s| s.keep)
+        .count();
     if kept < 12 || !ssr.is_finite() {
         return None;
     }
@@ -635,6 +784,58 @@ pub(crate) fn fit(
         ssr,
         pixels: kept,
     })
+}
+
+/// Damped Gauss-Newton (Levenberg-Marquardt) from `p`, whose normal equations
+/// and residual are `normal`, for at most `trials` trials; the shift is held
+/// within `max_shift` and the blur within `blur`.
+fn descend(
+    win: &Window,
+    mut p: P7,
+    normal: (SMatrix<f64, NP, NP>, P7, f64),
+    trials: usize,
+    scale: f64,
+    max_shift: f64,
+    blur: (f64, f64),
+) -> (P7, SMatrix<f64, NP, NP>, P7, f64) {
+    let (mut jtj, mut jtr, mut ssr) = normal;
+    let mut lambda = 1e-3;
+    for _ in 0..trials {
+        let mut a = jtj;
+        for d in 0..NP {
+            a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
+        }
+        let Some(step) = a.lu().solve(&jtr) else {
+            lambda *= 10.0;
+            continue;
+        };
+        let mut q = p + step;
+        q[6] = q[6].clamp(blur.0, blur.1);
+        let sh = Vector2::new(q[4], q[5]);
+        if sh.norm() > max_shift {
+            let c = sh * (max_shift / sh.norm());
+            q[4] = c.x;
+            q[5] = c.y;
+        }
+        let (jtj_q, jtr_q, ssr_q) = win.normal(&q);
+        if ssr_q < ssr {
+            // converged: the shift and blur have stopped moving
+            let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
+                && (q[6] - p[6]).abs() < 0.01 * scale;
+            p = q;
+            (jtj, jtr, ssr) = (jtj_q, jtr_q, ssr_q);
+            lambda = (lambda * 0.3).max(1e-7);
+            if done {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e6 {
+                break;
+            }
+        }
+    }
+    (p, jtj, jtr, ssr)
 }
 
 #[cfg(test)]
