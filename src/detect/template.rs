@@ -59,10 +59,12 @@ struct Sample {
     value: f64,
     /// signed distance to the footprint as predicted (no shift), px
     d0: f64,
-    /// the footprint's segment nearest the pixel, as predicted
-    near: usize,
-    /// where its distances to the segments start in [`FitScratch::seg_dist`]
-    dist_at: usize,
+    /// where its [`Candidate`]s are in [`FitScratch::candidates`] (all
+    /// segments) and [`FitScratch::window`] (the near path's)
+    cand_at: u32,
+    cand_len: u32,
+    window_at: u32,
+    window_len: u32,
     /// not dropped as darker than the model
     keep: bool,
 }
@@ -77,16 +79,51 @@ type Moments = [f64; 10];
 pub(crate) struct FitScratch {
     samples: Vec<Sample>,
     outline: Outline,
-    /// per sample, its distance to each of the outline's segments as predicted
-    /// (`outline.len()` per sample): the bound that prunes segments in [`edge`]
-    seg_dist: Vec<f32>,
+    /// per sample, the segments that can be its nearest (see [`Candidate`])
+    candidates: Vec<Candidate>,
+    window: Vec<Candidate>,
+    /// one sample's distances to every segment, while they are sorted out
+    seg_dist: Vec<f64>,
     /// the pixels inside (`d0 < 0`) and outside the predicted outline, each by
     /// `|d0|` ascending: the ones a trial's edge saturates are a suffix
     inner: Vec<Sample>,
     outer: Vec<Sample>,
+    /// one trial's edge pixels
+    batch: EdgeBatch,
     /// suffix sums of the kept pixels' [`Moments`] (one more entry than pixels)
     inner_sums: Vec<Moments>,
     outer_sums: Vec<Moments>,
+}
+
+/// A segment that can be a pixel's nearest under some trial's shift.
+///
+/// The distance is 1-Lipschitz: shifted by `t`, a pixel's distance to a segment
+/// moves by at most `|t|`, so a segment predicted farther than the nearest one
+/// plus `2|t|` cannot be the nearest. A pixel's candidates are the segments
+/// within twice the largest shift a fit may try, nearest first: each trial
+/// stops at the first beyond its own shift's bound (mostly after one or two).
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    /// its distance from the pixel as predicted, px
+    dist: f32,
+    seg: u16,
+}
+
+/// One pixel's [`Candidate`]s: over all segments, and over the near path's window.
+#[derive(Clone, Copy)]
+struct Cands<'a> {
+    all: &'a [Candidate],
+    window: &'a [Candidate],
+}
+
+impl<'a> Cands<'a> {
+    fn of(smp: &Sample, all: &'a [Candidate], window: &'a [Candidate]) -> Self {
+        let (a, w) = (smp.cand_at as usize, smp.window_at as usize);
+        Self {
+            all: &all[a..a + smp.cand_len as usize],
+            window: &window[w..w + smp.window_len as usize],
+        }
+    }
 }
 
 /// Slack of the segment pruning, px: far above the f32 rounding of the stored
@@ -103,6 +140,14 @@ struct Outline {
     /// `b[i] − a[i]` and its squared length
     ab: Vec<Vector2<f64>>,
     len2: Vec<f64>,
+    /// the same, one array per coordinate (loops over every segment vectorise)
+    ax: Vec<f64>,
+    ay: Vec<f64>,
+    by: Vec<f64>,
+    abx: Vec<f64>,
+    aby: Vec<f64>,
+    /// `∂x/∂y` along segment `i` (for the crossing rule)
+    slope: Vec<f64>,
 }
 
 impl Outline {
@@ -112,6 +157,16 @@ impl Outline {
         self.b.clear();
         self.ab.clear();
         self.len2.clear();
+        for v in [
+            &mut self.ax,
+            &mut self.ay,
+            &mut self.by,
+            &mut self.abx,
+            &mut self.aby,
+            &mut self.slope,
+        ] {
+            v.clear();
+        }
         for i in 0..n {
             let (a, b) = (poly[i], poly[(i + 1) % n]);
             let ab = b - a;
@@ -119,6 +174,12 @@ impl Outline {
             self.b.push(b);
             self.ab.push(ab);
             self.len2.push(ab.norm_squared());
+            self.ax.push(a.x);
+            self.ay.push(a.y);
+            self.by.push(b.y);
+            self.abx.push(ab.x);
+            self.aby.push(ab.y);
+            self.slope.push(ab.x / ab.y);
         }
     }
 
@@ -128,6 +189,7 @@ impl Outline {
 
     /// The point of segment `i` nearest `p`, and its squared distance (the
     /// arithmetic of [`nearest_on_segment`], operation for operation).
+    #[inline(always)]
     fn nearest_on(&self, i: usize, p: Vector2<f64>) -> (Vector2<f64>, f64) {
         let (a, ab, len2) = (self.a[i], self.ab[i], self.len2[i]);
         let t = if len2 > 0.0 {
@@ -139,50 +201,107 @@ impl Outline {
         (q, (p - q).norm_squared())
     }
 
-    /// Whether `p` is inside, by the crossing rule of [`signed_distance`].
+    /// Whether `p` is inside, by the crossing rule of [`signed_distance`]
+    /// (without branches: segment `i` spans `p.y` when exactly one end is at or
+    /// below it; the crossing abscissa is taken along the slope).
+    #[inline(always)]
     fn inside(&self, p: Vector2<f64>) -> bool {
-        let mut inside = false;
-        for (a, b) in self.a.iter().zip(&self.b) {
-            if (a.y <= p.y && p.y < b.y) || (b.y <= p.y && p.y < a.y) {
-                let x = a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y);
-                if p.x < x {
-                    inside = !inside;
+        let n = self.len();
+        let (ax, ay, by, slope) = (
+            &self.ax[..n],
+            &self.ay[..n],
+            &self.by[..n],
+            &self.slope[..n],
+        );
+        let mut crossings = 0u32;
+        for i in 0..n {
+            let spans = (ay[i] <= p.y) != (by[i] <= p.y);
+            let x = ax[i] + (p.y - ay[i]) * slope[i];
+            crossings += u32::from(spans & (p.x < x));
+        }
+        crossings % 2 == 1
+    }
+
+    /// [`signed_distance`] at `p`, and into `all` its [`Candidate`]s for shifts up
+    /// to `max_shift`, into `window` those among the predicted nearest segment ± 3
+    /// (the near path's; `dist`: a buffer).
+    fn predict(
+        &self,
+        p: Vector2<f64>,
+        max_shift: f64,
+        dist: &mut Vec<f64>,
+        all: &mut Vec<Candidate>,
+        window: &mut Vec<Candidate>,
+    ) -> f64 {
+        let n = self.len();
+        dist.clear();
+        dist.resize(n, 0.0);
+        let (ax, ay, abx, aby, len2) = (
+            &self.ax[..n],
+            &self.ay[..n],
+            &self.abx[..n],
+            &self.aby[..n],
+            &self.len2[..n],
+        );
+        // the squared distances to every segment, as [`Outline::nearest_on`]
+        for (i, d2) in dist.iter_mut().enumerate() {
+            let (dx, dy) = (p.x - ax[i], p.y - ay[i]);
+            let t = if len2[i] > 0.0 {
+                ((dx * abx[i] + dy * aby[i]) / len2[i]).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let (ex, ey) = (p.x - (ax[i] + abx[i] * t), p.y - (ay[i] + aby[i] * t));
+            *d2 = ex * ex + ey * ey;
+        }
+        let mut best = f64::INFINITY;
+        let mut near = 0;
+        for (i, &d2) in dist.iter().enumerate() {
+            if d2 < best {
+                best = d2;
+                near = i;
+            }
+        }
+        let (best_q, best) = self.nearest_on(near, p);
+        let d0 = signed(p, best_q, best, self.inside(p)).0;
+        let limit = d0.abs() + 2.0 * max_shift + PRUNE_SLACK;
+        let (first_all, first_window) = (all.len(), window.len());
+        for (i, &d2) in dist.iter().enumerate() {
+            let e = d2.sqrt();
+            if e <= limit {
+                let c = Candidate {
+                    dist: e as f32,
+                    seg: i as u16,
+                };
+                all.push(c);
+                // the segments `(near + n + k − 3) mod n`, k = 0‥6
+                if (i + n + 3 - near) % n <= 6 {
+                    window.push(c);
                 }
             }
         }
-        inside
+        all[first_all..].sort_unstable_by(|a, b| a.dist.total_cmp(&b.dist));
+        window[first_window..].sort_unstable_by(|a, b| a.dist.total_cmp(&b.dist));
+        d0
     }
 
-    /// [`signed_distance`] and [`nearest_segment`] at once, and each segment's
-    /// distance into `dist`.
-    fn predict(&self, p: Vector2<f64>, dist: &mut Vec<f32>) -> (f64, usize) {
+    /// [`signed_distance`] at `p`, over the `candidates` not beyond `bound`: exact
+    /// when `bound` ≥ the predicted distance plus twice the shift from the
+    /// predicted point (see [`Candidate`]).
+    #[inline(always)]
+    fn signed_pruned(
+        &self,
+        p: Vector2<f64>,
+        candidates: &[Candidate],
+        bound: f64,
+    ) -> (f64, Vector2<f64>) {
         let mut best = f64::INFINITY;
         let mut best_q = self.a[0];
-        let mut idx = 0;
-        for i in 0..self.len() {
-            let (q, d2) = self.nearest_on(i, p);
-            dist.push(d2.sqrt() as f32);
-            if d2 < best {
-                best = d2;
-                best_q = q;
-                idx = i;
+        for c in candidates {
+            if f64::from(c.dist) > bound {
+                break;
             }
-        }
-        (signed(p, best_q, best, self.inside(p)).0, idx)
-    }
-
-    /// [`signed_distance`] at `p`, skipping the segments whose predicted distance
-    /// `dist` exceeds `bound`. Exact when `bound` ≥ the predicted distance plus
-    /// twice the shift from the predicted point (the distance is 1-Lipschitz: a
-    /// segment skipped is farther than the nearest one).
-    fn signed_pruned(&self, p: Vector2<f64>, dist: &[f32], bound: f64) -> (f64, Vector2<f64>) {
-        let mut best = f64::INFINITY;
-        let mut best_q = self.a[0];
-        for (i, &e) in dist.iter().enumerate() {
-            if f64::from(e) > bound {
-                continue;
-            }
-            let (q, d2) = self.nearest_on(i, p);
+            let (q, d2) = self.nearest_on(usize::from(c.seg), p);
             if d2 < best {
                 best = d2;
                 best_q = q;
@@ -191,27 +310,22 @@ impl Outline {
         signed(p, best_q, best, self.inside(p))
     }
 
-    /// [`near_distance`], pruned as [`Outline::signed_pruned`].
+    /// [`near_distance`] at `p`, pruned as [`Outline::signed_pruned`].
+    #[inline(always)]
     fn near_pruned(
         &self,
         p: Vector2<f64>,
-        near: usize,
         inside: bool,
-        dist: &[f32],
+        candidates: &[Candidate],
         bound: f64,
     ) -> (f64, Vector2<f64>) {
-        let n = self.len();
         let mut best = f64::INFINITY;
         let mut best_q = self.a[0];
-        for k in 0..7 {
-            let mut i = near + n + k - 3;
-            while i >= n {
-                i -= n;
+        for c in candidates {
+            if f64::from(c.dist) > bound {
+                break;
             }
-            if f64::from(dist[i]) > bound {
-                continue;
-            }
-            let (q, d2) = self.nearest_on(i, p);
+            let (q, d2) = self.nearest_on(usize::from(c.seg), p);
             if d2 < best {
                 best = d2;
                 best_q = q;
@@ -220,7 +334,6 @@ impl Outline {
         signed(p, best_q, best, inside)
     }
 }
-
 /// The point of segment `ab` nearest `p`, and its squared distance.
 #[cfg(test)]
 fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> (Vector2<f64>, f64) {
@@ -237,6 +350,7 @@ fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> (Vec
 
 /// The signed distance (negative inside) and outward unit gradient at `p`, from its
 /// nearest boundary point `q` at squared distance `d2`.
+#[inline(always)]
 fn signed(p: Vector2<f64>, q: Vector2<f64>, d2: f64, inside: bool) -> (f64, Vector2<f64>) {
     let dist = d2.sqrt();
     let g = if dist > 1e-12 {
@@ -300,6 +414,7 @@ fn near_distance(
 
 /// Normal CDF and density (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7:
 /// ample for a model whose noise is percent-level).
+#[inline(always)]
 fn phi(x: f64) -> (f64, f64) {
     let z = x.abs() / std::f64::consts::SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
@@ -363,7 +478,7 @@ impl Trial {
 /// centre. The darkening is linear across the window too: a marker reflects part
 /// of the light the metal would, so where the shading is brighter the marker's
 /// contrast is larger, and a uniform `A` would pull the fit towards the bright side.
-fn model(o: &Outline, tr: &Trial, smp: &Sample, dist: &[f32]) -> (f64, P7) {
+fn model(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, P7) {
     if tr.saturated(smp) {
         let p = &tr.p;
         let (x, y) = (smp.x, smp.y);
@@ -373,45 +488,131 @@ fn model(o: &Outline, tr: &Trial, smp: &Sample, dist: &[f32]) -> (f64, P7) {
         let j = P7::from_column_slice(&[1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf]);
         return (value, j);
     }
-    edge(o, tr, smp, dist)
+    edge(o, tr, smp, cands)
 }
 
 /// [`model`] at a pixel the edge does not saturate.
-#[inline]
-fn edge(o: &Outline, tr: &Trial, smp: &Sample, dist: &[f32]) -> (f64, P7) {
-    let p = &tr.p;
-    let (x, y) = (smp.x, smp.y);
-    let (s, t_norm) = (tr.s, tr.t_norm);
-    let a = p[3] + p[7] * x + p[8] * y;
+#[inline(always)]
+fn edge(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, P7) {
+    let (d, g) = edge_distance(o, tr, smp, cands);
+    let e = edge_terms(&tr.p, tr.s, smp.x, smp.y, d, g.x, g.y);
+    let j = P7::from_column_slice(&[1.0, smp.x, smp.y, e[1], e[2], e[3], e[4], e[5], e[6]]);
+    (e[0], j)
+}
+
+/// The signed distance of a pixel the edge does not saturate to the shifted
+/// outline, and its gradient.
+#[inline(always)]
+fn edge_distance(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, Vector2<f64>) {
     // the sign cannot change while |d0| > |t| (Lipschitz again); the nearest
     // segment moves little for a shift of a pixel or two. Lipschitz once more:
     // a segment predicted farther than |d0| + 2|t| cannot be the nearest now.
     let q = Vector2::new(smp.u, smp.v) - tr.t;
-    let bound = smp.d0.abs() + 2.0 * t_norm + PRUNE_SLACK;
-    let (d, g) = if smp.d0.abs() > t_norm + 0.25 {
-        o.near_pruned(q, smp.near, smp.d0 < 0.0, dist, bound)
+    let bound = smp.d0.abs() + 2.0 * tr.t_norm + PRUNE_SLACK;
+    if smp.d0.abs() > tr.t_norm + 0.25 {
+        o.near_pruned(q, smp.d0 < 0.0, cands.window, bound)
     } else {
-        o.signed_pruned(q, dist, bound)
-    };
+        o.signed_pruned(q, cands.all, bound)
+    }
+}
+
+/// The model value and the Jacobian's entries `[∂A₀, ∂t_u, ∂t_v, ∂s, ∂A_u, ∂A_v]`
+/// at a pixel at `(x, y)` from the centre, signed distance `d` and gradient `g`
+/// (the surface's are `[1, x, y]`), effective blur `s`.
+#[inline(always)]
+fn edge_terms(p: &P7, s: f64, x: f64, y: f64, d: f64, gx: f64, gy: f64) -> [f64; 7] {
+    let a = p[3] + p[7] * x + p[8] * y;
     let (cdf, pdf) = phi(-d / s);
     let value = p[0] + p[1] * x + p[2] * y - a * cdf;
     // ∂Φ(−d/s)/∂t = φ · g / s ; ∂Φ(−d/s)/∂s_eff = φ · d / s² ; ∂s_eff/∂s = s / s_eff
     let dt = -a * pdf / s;
     let ds = -a * pdf * d / (s * s) * (p[6] / s);
-    let j = P7::from_column_slice(&[1.0, x, y, -cdf, dt * g.x, dt * g.y, ds, -x * cdf, -y * cdf]);
-    (value, j)
+    [value, -cdf, dt * gx, dt * gy, ds, -x * cdf, -y * cdf]
 }
 
-/// `JᵀJ += j jᵀ` on the upper triangle; [`symmetrise`] completes it.
-#[inline]
-fn accumulate(jtj: &mut SMatrix<f64, NP, NP>, j: &P7) {
-    for a in 0..NP {
-        let ja = j[a];
-        for b in a..NP {
-            jtj[(a, b)] += ja * j[b];
+/// Pixels processed side by side in [`Window::normal`]: independent lanes the
+/// compiler can vectorise (the per-pixel chain of divisions, square root and
+/// exponential is long; one pixel at a time leaves the core idle).
+const LANES: usize = 1;
+
+/// The edge pixels of one trial, one array per quantity (padded to [`LANES`]
+/// with pixels of weight 0).
+#[derive(Debug, Default, Clone)]
+struct EdgeBatch {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    value: Vec<f64>,
+    d: Vec<f64>,
+    gx: Vec<f64>,
+    gy: Vec<f64>,
+    weight: Vec<f64>,
+}
+
+impl EdgeBatch {
+    fn clear(&mut self) {
+        for v in [
+            &mut self.x,
+            &mut self.y,
+            &mut self.value,
+            &mut self.d,
+            &mut self.gx,
+            &mut self.gy,
+            &mut self.weight,
+        ] {
+            v.clear();
         }
     }
+
+    fn push(&mut self, smp: &Sample, d: f64, g: Vector2<f64>, weight: f64) {
+        self.x.push(smp.x);
+        self.y.push(smp.y);
+        self.value.push(smp.value);
+        self.d.push(d);
+        self.gx.push(g.x);
+        self.gy.push(g.y);
+        self.weight.push(weight);
+    }
+
+    /// `[JᵀJ upper triangle row by row (45), Jᵀr (9), Σr²]` over the batch.
+    fn sums(&self, p: &P7, s: f64) -> [f64; ACC] {
+        let mut acc = [[0.0; LANES]; ACC];
+        for c in (0..self.x.len()).step_by(LANES) {
+            let mut j = [[0.0; LANES]; NP];
+            let mut r = [0.0; LANES];
+            for l in 0..LANES {
+                let i = c + l;
+                let (x, y, w) = (self.x[i], self.y[i], self.weight[i]);
+                let e = edge_terms(p, s, x, y, self.d[i], self.gx[i], self.gy[i]);
+                let row = [1.0, x, y, e[1], e[2], e[3], e[4], e[5], e[6]];
+                for k in 0..NP {
+                    j[k][l] = row[k] * w;
+                }
+                r[l] = (self.value[i] - e[0]) * w;
+            }
+            let mut k = 0;
+            for a in 0..NP {
+                for b in a..NP {
+                    for l in 0..LANES {
+                        acc[k][l] += j[a][l] * j[b][l];
+                    }
+                    k += 1;
+                }
+            }
+            for a in 0..NP {
+                for l in 0..LANES {
+                    acc[k + a][l] += j[a][l] * r[l];
+                }
+            }
+            for l in 0..LANES {
+                acc[ACC - 1][l] += r[l] * r[l];
+            }
+        }
+        acc.map(|lanes| lanes.iter().sum())
+    }
 }
+
+/// Entries of [`EdgeBatch::sums`].
+const ACC: usize = NP * (NP + 1) / 2 + NP + 1;
 
 /// Copies the upper triangle of `m` to the lower.
 fn symmetrise(m: &mut SMatrix<f64, NP, NP>) {
@@ -456,8 +657,10 @@ fn gather(image: &GrayImage, circle: &[bool], b: [f64; 4], pad: f64, out: &mut V
                     y: 0.0,
                     value: f64::from(image.data[i]),
                     d0: 0.0,
-                    near: 0,
-                    dist_at: 0,
+                    cand_at: 0,
+                    cand_len: 0,
+                    window_at: 0,
+                    window_len: 0,
                     keep: true,
                 });
             }
@@ -540,7 +743,8 @@ fn add_saturated(
 /// One fit's window, its pixels split and sorted (see [`FitScratch`]).
 struct Window<'a> {
     outline: &'a Outline,
-    seg_dist: &'a [f32],
+    candidates: &'a [Candidate],
+    window: &'a [Candidate],
     inner: &'a [Sample],
     outer: &'a [Sample],
     inner_sums: &'a [Moments],
@@ -548,35 +752,60 @@ struct Window<'a> {
 }
 
 impl Window<'_> {
-    fn dist(&self, smp: &Sample) -> &[f32] {
-        &self.seg_dist[smp.dist_at..smp.dist_at + self.outline.len()]
+    fn candidates(&self, smp: &Sample) -> Cands<'_> {
+        Cands::of(smp, self.candidates, self.window)
     }
 
     /// One pass over the kept pixels: the normal equations and the residual at
     /// once (every Levenberg-Marquardt trial costs one pass, accepted or not).
     /// The pixels the edge saturates enter through their moments.
-    fn normal(&self, p: &P7) -> (SMatrix<f64, NP, NP>, P7, f64) {
+    fn normal(&self, p: &P7, batch: &mut EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
         let tr = Trial::new(p);
         let mut jtj = SMatrix::<f64, NP, NP>::zeros();
         let mut jtr = P7::zeros();
         let mut ssr = 0.0;
+        batch.clear();
         for (side, sums, inside) in [
             (self.inner, self.inner_sums, true),
             (self.outer, self.outer_sums, false),
         ] {
             let split = side.partition_point(|smp| !tr.saturated(smp));
             for smp in &side[..split] {
-                if !smp.keep {
-                    continue;
+                if smp.keep {
+                    let (d, g) = edge_distance(self.outline, &tr, smp, self.candidates(smp));
+                    batch.push(smp, d, g, 1.0);
                 }
-                let (m, j) = edge(self.outline, &tr, smp, self.dist(smp));
-                let r = smp.value - m;
-                accumulate(&mut jtj, &j);
-                jtr += j * r;
-                ssr += r * r;
             }
             add_saturated(&mut jtj, &mut jtr, &mut ssr, &sums[split], p, inside);
         }
+        let pad = Sample {
+            u: 0.0,
+            v: 0.0,
+            x: 0.0,
+            y: 0.0,
+            value: 0.0,
+            d0: 0.0,
+            cand_at: 0,
+            cand_len: 0,
+            window_at: 0,
+            window_len: 0,
+            keep: false,
+        };
+        while batch.x.len() % LANES != 0 {
+            batch.push(&pad, 1.0, Vector2::zeros(), 0.0);
+        }
+        let acc = batch.sums(p, tr.s);
+        let mut k = 0;
+        for a in 0..NP {
+            for b in a..NP {
+                jtj[(a, b)] += acc[k];
+                k += 1;
+            }
+        }
+        for a in 0..NP {
+            jtr[a] += acc[k + a];
+        }
+        ssr += acc[ACC - 1];
         symmetrise(&mut jtj);
         (jtj, jtr, ssr)
     }
@@ -592,7 +821,7 @@ impl Window<'_> {
             if !smp.keep {
                 continue;
             }
-            let (_, j) = model(self.outline, &tr, smp, self.dist(smp));
+            let (_, j) = model(self.outline, &tr, smp, self.candidates(smp));
             let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
             ata += a * a.transpose();
             atb += a * smp.value;
@@ -650,14 +879,28 @@ pub(crate) fn fit(
     }
     let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
     scratch.outline.set(poly);
-    scratch.seg_dist.clear();
+    // the largest shift any trial tries: the start's, or the reach (the steps are
+    // held within it), with a margin for the rounding of that hold
+    let max_shift = reach * scale;
+    let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
+    let shift_cap = max_shift.max(t0.norm()) * (1.0 + 1e-9) + 1e-9;
+    scratch.candidates.clear();
+    scratch.window.clear();
     scratch.inner.clear();
     scratch.outer.clear();
     for smp in &mut scratch.samples {
-        smp.dist_at = scratch.seg_dist.len();
-        (smp.d0, smp.near) = scratch
-            .outline
-            .predict(Vector2::new(smp.u, smp.v), &mut scratch.seg_dist);
+        let (all_at, window_at) = (scratch.candidates.len(), scratch.window.len());
+        smp.d0 = scratch.outline.predict(
+            Vector2::new(smp.u, smp.v),
+            shift_cap,
+            &mut scratch.seg_dist,
+            &mut scratch.candidates,
+            &mut scratch.window,
+        );
+        smp.cand_at = all_at as u32;
+        smp.cand_len = (scratch.candidates.len() - all_at) as u32;
+        smp.window_at = window_at as u32;
+        smp.window_len = (scratch.window.len() - window_at) as u32;
         (smp.x, smp.y) = (smp.u - centre.x, smp.v - centre.y);
         if smp.d0 < 0.0 {
             scratch.inner.push(*smp);
@@ -684,16 +927,15 @@ pub(crate) fn fit(
     suffix_moments(&scratch.inner, &mut scratch.inner_sums);
     suffix_moments(&scratch.outer, &mut scratch.outer_sums);
     // from another kind's fit at the same place when given: its shift and blur
-    let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
     let mut p = P7::from_column_slice(&[0.0, 0.0, 0.0, 0.0, t0.x, t0.y, s0, 0.0, 0.0]);
-    let max_shift = reach * scale;
     let (s_lo, s_hi) = (0.2 * scale, 3.0 * scale);
     let mut jtj;
     let mut ssr;
     {
         let win = Window {
             outline: &scratch.outline,
-            seg_dist: &scratch.seg_dist,
+            candidates: &scratch.candidates,
+            window: &scratch.window,
             inner: &scratch.inner,
             outer: &scratch.outer,
             inner_sums: &scratch.inner_sums,
@@ -703,9 +945,10 @@ pub(crate) fn fit(
             return None;
         }
         let mut jtr;
-        (jtj, jtr, ssr) = win.normal(&p);
+        (jtj, jtr, ssr) = win.normal(&p, &mut scratch.batch);
         (p, jtj, jtr, ssr) = descend(
             &win,
+            &mut scratch.batch,
             p,
             (jtj, jtr, ssr),
             2 * iterations,
@@ -726,11 +969,10 @@ pub(crate) fn fit(
     let mut changed = false;
     {
         let tr = Trial::new(&p);
-        let (outline, seg_dist) = (&scratch.outline, &scratch.seg_dist);
-        let n_seg = outline.len();
+        let (outline, all, window) = (&scratch.outline, &scratch.candidates, &scratch.window);
         for smp in scratch.inner.iter_mut().chain(scratch.outer.iter_mut()) {
-            let dist = &seg_dist[smp.dist_at..smp.dist_at + n_seg];
-            let (m, _) = model(outline, &tr, smp, dist);
+            let cands = Cands::of(smp, all, window);
+            let (m, _) = model(outline, &tr, smp, cands);
             let dark = smp.value - m < -3.5 * sigma;
             if dark == smp.keep {
                 smp.keep = !dark;
@@ -743,16 +985,18 @@ pub(crate) fn fit(
         suffix_moments(&scratch.outer, &mut scratch.outer_sums);
         let win = Window {
             outline: &scratch.outline,
-            seg_dist: &scratch.seg_dist,
+            candidates: &scratch.candidates,
+            window: &scratch.window,
             inner: &scratch.inner,
             outer: &scratch.outer,
             inner_sums: &scratch.inner_sums,
             outer_sums: &scratch.outer_sums,
         };
-        let normal = win.normal(&p);
+        let normal = win.normal(&p, &mut scratch.batch);
         // the refit after dropping pixels starts close: fewer steps
         (p, jtj, _, ssr) = descend(
             &win,
+            &mut scratch.batch,
             p,
             normal,
             2 * iterations.div_ceil(2),
@@ -791,6 +1035,7 @@ pub(crate) fn fit(
 /// within `max_shift` and the blur within `blur`.
 fn descend(
     win: &Window,
+    batch: &mut EdgeBatch,
     mut p: P7,
     normal: (SMatrix<f64, NP, NP>, P7, f64),
     trials: usize,
@@ -817,7 +1062,7 @@ fn descend(
             q[4] = c.x;
             q[5] = c.y;
         }
-        let (jtj_q, jtr_q, ssr_q) = win.normal(&q);
+        let (jtj_q, jtr_q, ssr_q) = win.normal(&q, batch);
         if ssr_q < ssr {
             // converged: the shift and blur have stopped moving
             let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
