@@ -59,6 +59,8 @@ struct Sample {
     value: f64,
     /// signed distance to the footprint as predicted (no shift), px
     d0: f64,
+    /// the predicted nearest segment
+    near: u16,
     /// where its [`Candidate`]s are in [`FitScratch::candidates`] (all
     /// segments) and [`FitScratch::window`] (the near path's)
     cand_at: u32,
@@ -125,6 +127,9 @@ impl<'a> Cands<'a> {
         }
     }
 }
+
+/// Shift up to which a pixel's [`Candidate`]s are listed, px at 240².
+const CANDIDATE_COVER: f64 = 3.0;
 
 /// Slack of the segment pruning, px: far above the f32 rounding of the stored
 /// distances (≈ 1e-6 px), far below a segment's length.
@@ -222,9 +227,9 @@ impl Outline {
         crossings % 2 == 1
     }
 
-    /// [`signed_distance`] at `p`, and into `all` its [`Candidate`]s for shifts up
-    /// to `max_shift`, into `window` those among the predicted nearest segment ± 3
-    /// (the near path's; `dist`: a buffer).
+    /// [`signed_distance`] at `p` and its nearest segment, and into `all` its
+    /// [`Candidate`]s for shifts up to `max_shift`, into `window` those among the
+    /// nearest segment ± 3 (the near path's; `dist`: a buffer).
     fn predict(
         &self,
         p: Vector2<f64>,
@@ -232,7 +237,7 @@ impl Outline {
         dist: &mut Vec<f64>,
         all: &mut Vec<Candidate>,
         window: &mut Vec<Candidate>,
-    ) -> f64 {
+    ) -> (f64, usize) {
         let n = self.len();
         dist.clear();
         dist.resize(n, 0.0);
@@ -265,10 +270,11 @@ impl Outline {
         let (best_q, best) = self.nearest_on(near, p);
         let d0 = signed(p, best_q, best, self.inside(p)).0;
         let limit = d0.abs() + 2.0 * max_shift + PRUNE_SLACK;
+        let limit2 = limit * limit * (1.0 + 1e-12);
         let (first_all, first_window) = (all.len(), window.len());
         for (i, &d2) in dist.iter().enumerate() {
-            let e = d2.sqrt();
-            if e <= limit {
+            if d2 <= limit2 {
+                let e = d2.sqrt();
                 let c = Candidate {
                     dist: e as f32,
                     seg: i as u16,
@@ -282,7 +288,7 @@ impl Outline {
         }
         all[first_all..].sort_unstable_by(|a, b| a.dist.total_cmp(&b.dist));
         window[first_window..].sort_unstable_by(|a, b| a.dist.total_cmp(&b.dist));
-        d0
+        (d0, near)
     }
 
     /// [`signed_distance`] at `p`, over the `candidates` not beyond `bound`: exact
@@ -308,6 +314,35 @@ impl Outline {
             }
         }
         signed(p, best_q, best, self.inside(p))
+    }
+
+    /// [`signed_distance`] at `p`.
+    fn signed_all(&self, p: Vector2<f64>) -> (f64, Vector2<f64>) {
+        let mut best = f64::INFINITY;
+        let mut best_q = self.a[0];
+        for i in 0..self.len() {
+            let (q, d2) = self.nearest_on(i, p);
+            if d2 < best {
+                best = d2;
+                best_q = q;
+            }
+        }
+        signed(p, best_q, best, self.inside(p))
+    }
+
+    /// [`near_distance`] at `p`.
+    fn near_all(&self, p: Vector2<f64>, near: usize, inside: bool) -> (f64, Vector2<f64>) {
+        let n = self.len();
+        let mut best = f64::INFINITY;
+        let mut best_q = self.a[0];
+        for k in 0..7 {
+            let (q, d2) = self.nearest_on((near + n + k - 3) % n, p);
+            if d2 < best {
+                best = d2;
+                best_q = q;
+            }
+        }
+        signed(p, best_q, best, inside)
     }
 
     /// [`near_distance`] at `p`, pruned as [`Outline::signed_pruned`].
@@ -450,16 +485,19 @@ struct Trial {
     t_norm: f64,
     /// the effective blur σ (the pixel's box added)
     s: f64,
+    /// the shift within the candidates' cover
+    covered: bool,
 }
 
 impl Trial {
-    fn new(p: &P7) -> Self {
+    fn new(p: &P7, cover: f64) -> Self {
         let t = Vector2::new(p[4], p[5]);
         Self {
             p: *p,
             t,
             t_norm: t.norm(),
             s: (p[6] * p[6] + 1.0 / 12.0).sqrt(),
+            covered: t.norm() <= cover,
         }
     }
 
@@ -508,8 +546,17 @@ fn edge_distance(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, V
     // segment moves little for a shift of a pixel or two. Lipschitz once more:
     // a segment predicted farther than |d0| + 2|t| cannot be the nearest now.
     let q = Vector2::new(smp.u, smp.v) - tr.t;
+    let near = smp.d0.abs() > tr.t_norm + 0.25;
+    if !tr.covered {
+        // a shift beyond the candidates' cover: every segment of the window
+        return if near {
+            o.near_all(q, usize::from(smp.near), smp.d0 < 0.0)
+        } else {
+            o.signed_all(q)
+        };
+    }
     let bound = smp.d0.abs() + 2.0 * tr.t_norm + PRUNE_SLACK;
-    if smp.d0.abs() > tr.t_norm + 0.25 {
+    if near {
         o.near_pruned(q, smp.d0 < 0.0, cands.window, bound)
     } else {
         o.signed_pruned(q, cands.all, bound)
@@ -530,13 +577,7 @@ fn edge_terms(p: &P7, s: f64, x: f64, y: f64, d: f64, gx: f64, gy: f64) -> [f64;
     [value, -cdf, dt * gx, dt * gy, ds, -x * cdf, -y * cdf]
 }
 
-/// Pixels processed side by side in [`Window::normal`]: independent lanes the
-/// compiler can vectorise (the per-pixel chain of divisions, square root and
-/// exponential is long; one pixel at a time leaves the core idle).
-const LANES: usize = 1;
-
-/// The edge pixels of one trial, one array per quantity (padded to [`LANES`]
-/// with pixels of weight 0).
+/// The edge pixels of one trial, one array per quantity.
 #[derive(Debug, Default, Clone)]
 struct EdgeBatch {
     x: Vec<f64>,
@@ -545,7 +586,10 @@ struct EdgeBatch {
     d: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
-    weight: Vec<f64>,
+    /// per side (inside, outside), where the saturated pixels start
+    split: [usize; 2],
+    /// the shift and blur collected under
+    shift_blur: [f64; 3],
 }
 
 impl EdgeBatch {
@@ -557,57 +601,50 @@ impl EdgeBatch {
             &mut self.d,
             &mut self.gx,
             &mut self.gy,
-            &mut self.weight,
         ] {
             v.clear();
         }
     }
 
-    fn push(&mut self, smp: &Sample, d: f64, g: Vector2<f64>, weight: f64) {
+    fn push(&mut self, smp: &Sample, d: f64, g: Vector2<f64>) {
         self.x.push(smp.x);
         self.y.push(smp.y);
         self.value.push(smp.value);
         self.d.push(d);
         self.gx.push(g.x);
         self.gy.push(g.y);
-        self.weight.push(weight);
     }
 
     /// `[JᵀJ upper triangle row by row (45), Jᵀr (9), Σr²]` over the batch.
     fn sums(&self, p: &P7, s: f64) -> [f64; ACC] {
-        let mut acc = [[0.0; LANES]; ACC];
-        for c in (0..self.x.len()).step_by(LANES) {
-            let mut j = [[0.0; LANES]; NP];
-            let mut r = [0.0; LANES];
-            for l in 0..LANES {
-                let i = c + l;
-                let (x, y, w) = (self.x[i], self.y[i], self.weight[i]);
-                let e = edge_terms(p, s, x, y, self.d[i], self.gx[i], self.gy[i]);
-                let row = [1.0, x, y, e[1], e[2], e[3], e[4], e[5], e[6]];
-                for k in 0..NP {
-                    j[k][l] = row[k] * w;
-                }
-                r[l] = (self.value[i] - e[0]) * w;
-            }
+        let mut acc = [0.0; ACC];
+        let n = self.x.len();
+        let (xs, ys, vs, ds, gxs, gys) = (
+            &self.x[..n],
+            &self.y[..n],
+            &self.value[..n],
+            &self.d[..n],
+            &self.gx[..n],
+            &self.gy[..n],
+        );
+        for i in 0..n {
+            let (x, y) = (xs[i], ys[i]);
+            let e = edge_terms(p, s, x, y, ds[i], gxs[i], gys[i]);
+            let j = [1.0, x, y, e[1], e[2], e[3], e[4], e[5], e[6]];
+            let r = vs[i] - e[0];
             let mut k = 0;
             for a in 0..NP {
                 for b in a..NP {
-                    for l in 0..LANES {
-                        acc[k][l] += j[a][l] * j[b][l];
-                    }
+                    acc[k] += j[a] * j[b];
                     k += 1;
                 }
             }
             for a in 0..NP {
-                for l in 0..LANES {
-                    acc[k + a][l] += j[a][l] * r[l];
-                }
+                acc[k + a] += j[a] * r;
             }
-            for l in 0..LANES {
-                acc[ACC - 1][l] += r[l] * r[l];
-            }
+            acc[ACC - 1] += r * r;
         }
-        acc.map(|lanes| lanes.iter().sum())
+        acc
     }
 }
 
@@ -657,6 +694,7 @@ fn gather(image: &GrayImage, circle: &[bool], b: [f64; 4], pad: f64, out: &mut V
                     y: 0.0,
                     value: f64::from(image.data[i]),
                     d0: 0.0,
+                    near: 0,
                     cand_at: 0,
                     cand_len: 0,
                     window_at: 0,
@@ -745,6 +783,8 @@ struct Window<'a> {
     outline: &'a Outline,
     candidates: &'a [Candidate],
     window: &'a [Candidate],
+    /// the shift the candidates cover
+    cover: f64,
     inner: &'a [Sample],
     outer: &'a [Sample],
     inner_sums: &'a [Moments],
@@ -760,41 +800,42 @@ impl Window<'_> {
     /// once (every Levenberg-Marquardt trial costs one pass, accepted or not).
     /// The pixels the edge saturates enter through their moments.
     fn normal(&self, p: &P7, batch: &mut EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
-        let tr = Trial::new(p);
-        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
-        let mut jtr = P7::zeros();
-        let mut ssr = 0.0;
+        self.collect(p, batch);
+        self.normal_of(p, batch)
+    }
+
+    /// The edge pixels under `p`'s shift and blur, their distances and gradients
+    /// into `batch` (they depend on nothing else: the linear parameters may
+    /// change and the batch serve again).
+    fn collect(&self, p: &P7, batch: &mut EdgeBatch) {
+        let tr = Trial::new(p, self.cover);
         batch.clear();
-        for (side, sums, inside) in [
-            (self.inner, self.inner_sums, true),
-            (self.outer, self.outer_sums, false),
-        ] {
+        for (k, side) in [self.inner, self.outer].into_iter().enumerate() {
             let split = side.partition_point(|smp| !tr.saturated(smp));
             for smp in &side[..split] {
                 if smp.keep {
                     let (d, g) = edge_distance(self.outline, &tr, smp, self.candidates(smp));
-                    batch.push(smp, d, g, 1.0);
+                    batch.push(smp, d, g);
                 }
             }
-            add_saturated(&mut jtj, &mut jtr, &mut ssr, &sums[split], p, inside);
+            batch.split[k] = split;
         }
-        let pad = Sample {
-            u: 0.0,
-            v: 0.0,
-            x: 0.0,
-            y: 0.0,
-            value: 0.0,
-            d0: 0.0,
-            cand_at: 0,
-            cand_len: 0,
-            window_at: 0,
-            window_len: 0,
-            keep: false,
-        };
-        while batch.x.len() % LANES != 0 {
-            batch.push(&pad, 1.0, Vector2::zeros(), 0.0);
-        }
-        let acc = batch.sums(p, tr.s);
+        batch.shift_blur = [p[4], p[5], p[6]];
+    }
+
+    /// [`Window::normal`] from a batch collected under `p`'s shift and blur.
+    fn normal_of(&self, p: &P7, batch: &EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
+        debug_assert!(batch.shift_blur == [p[4], p[5], p[6]]);
+        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
+        let mut jtr = P7::zeros();
+        let mut ssr = 0.0;
+        let (inner, outer) = (
+            &self.inner_sums[batch.split[0]],
+            &self.outer_sums[batch.split[1]],
+        );
+        add_saturated(&mut jtj, &mut jtr, &mut ssr, inner, p, true);
+        add_saturated(&mut jtj, &mut jtr, &mut ssr, outer, p, false);
+        let acc = batch.sums(p, Trial::new(p, self.cover).s);
         let mut k = 0;
         for a in 0..NP {
             for b in a..NP {
@@ -812,20 +853,15 @@ impl Window<'_> {
 
     /// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
     /// shift and blur held: the starting point of the Gauss-Newton iterations.
-    fn linear_start(&self, p: &mut P7) -> bool {
+    /// With them all zero in `p` the residual is the image, so the normal
+    /// equations' linear block is theirs. Leaves `batch` collected under `p`.
+    fn linear_start(&self, p: &mut P7, batch: &mut EdgeBatch) -> bool {
         const LIN: [usize; 6] = [0, 1, 2, 3, 7, 8];
-        let tr = Trial::new(p);
-        let mut ata = SMatrix::<f64, 6, 6>::zeros();
-        let mut atb = SVector::<f64, 6>::zeros();
-        for smp in self.inner.iter().chain(self.outer) {
-            if !smp.keep {
-                continue;
-            }
-            let (_, j) = model(self.outline, &tr, smp, self.candidates(smp));
-            let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
-            ata += a * a.transpose();
-            atb += a * smp.value;
-        }
+        debug_assert!(LIN.iter().all(|&k| p[k] == 0.0));
+        self.collect(p, batch);
+        let (jtj, jtr, _) = self.normal_of(p, batch);
+        let ata = SMatrix::<f64, 6, 6>::from_fn(|i, k| jtj[(LIN[i], LIN[k])]);
+        let atb = SVector::<f64, 6>::from_fn(|i, _| jtr[LIN[i]]);
         match ata.try_inverse() {
             Some(inv) => {
                 let x = inv * atb;
@@ -884,19 +920,24 @@ pub(crate) fn fit(
     let max_shift = reach * scale;
     let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
     let shift_cap = max_shift.max(t0.norm()) * (1.0 + 1e-9) + 1e-9;
+    // the candidates cover the shifts most trials try; a trial beyond falls back
+    // to every segment (the longer the lists, the more each pixel sorts)
+    let cover = shift_cap.min(CANDIDATE_COVER * scale);
     scratch.candidates.clear();
     scratch.window.clear();
     scratch.inner.clear();
     scratch.outer.clear();
     for smp in &mut scratch.samples {
         let (all_at, window_at) = (scratch.candidates.len(), scratch.window.len());
-        smp.d0 = scratch.outline.predict(
+        let near;
+        (smp.d0, near) = scratch.outline.predict(
             Vector2::new(smp.u, smp.v),
-            shift_cap,
+            cover,
             &mut scratch.seg_dist,
             &mut scratch.candidates,
             &mut scratch.window,
         );
+        smp.near = near as u16;
         smp.cand_at = all_at as u32;
         smp.cand_len = (scratch.candidates.len() - all_at) as u32;
         smp.window_at = window_at as u32;
@@ -936,16 +977,17 @@ pub(crate) fn fit(
             outline: &scratch.outline,
             candidates: &scratch.candidates,
             window: &scratch.window,
+            cover,
             inner: &scratch.inner,
             outer: &scratch.outer,
             inner_sums: &scratch.inner_sums,
             outer_sums: &scratch.outer_sums,
         };
-        if !win.linear_start(&mut p) {
+        if !win.linear_start(&mut p, &mut scratch.batch) {
             return None;
         }
         let mut jtr;
-        (jtj, jtr, ssr) = win.normal(&p, &mut scratch.batch);
+        (jtj, jtr, ssr) = win.normal_of(&p, &scratch.batch);
         (p, jtj, jtr, ssr) = descend(
             &win,
             &mut scratch.batch,
@@ -968,7 +1010,7 @@ pub(crate) fn fit(
     let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
     let mut changed = false;
     {
-        let tr = Trial::new(&p);
+        let tr = Trial::new(&p, cover);
         let (outline, all, window) = (&scratch.outline, &scratch.candidates, &scratch.window);
         for smp in scratch.inner.iter_mut().chain(scratch.outer.iter_mut()) {
             let cands = Cands::of(smp, all, window);
@@ -987,6 +1029,7 @@ pub(crate) fn fit(
             outline: &scratch.outline,
             candidates: &scratch.candidates,
             window: &scratch.window,
+            cover,
             inner: &scratch.inner,
             outer: &scratch.outer,
             inner_sums: &scratch.inner_sums,
