@@ -586,6 +586,8 @@ struct EdgeBatch {
     d: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
+    /// pixels in the batch (the arrays are longer: they only grow)
+    len: usize,
     /// per side (inside, outside), where the saturated pixels start
     split: [usize; 2],
     /// the shift and blur collected under
@@ -593,32 +595,38 @@ struct EdgeBatch {
 }
 
 impl EdgeBatch {
-    fn clear(&mut self) {
-        for v in [
-            &mut self.x,
-            &mut self.y,
-            &mut self.value,
-            &mut self.d,
-            &mut self.gx,
-            &mut self.gy,
-        ] {
-            v.clear();
+    /// Empties the batch, with room for `n` pixels.
+    fn clear(&mut self, n: usize) {
+        self.len = 0;
+        if self.x.len() < n {
+            for v in [
+                &mut self.x,
+                &mut self.y,
+                &mut self.value,
+                &mut self.d,
+                &mut self.gx,
+                &mut self.gy,
+            ] {
+                v.resize(n, 0.0);
+            }
         }
     }
 
     fn push(&mut self, smp: &Sample, d: f64, g: Vector2<f64>) {
-        self.x.push(smp.x);
-        self.y.push(smp.y);
-        self.value.push(smp.value);
-        self.d.push(d);
-        self.gx.push(g.x);
-        self.gy.push(g.y);
+        let i = self.len;
+        self.x[i] = smp.x;
+        self.y[i] = smp.y;
+        self.value[i] = smp.value;
+        self.d[i] = d;
+        self.gx[i] = g.x;
+        self.gy[i] = g.y;
+        self.len = i + 1;
     }
 
     /// `[JᵀJ upper triangle row by row (45), Jᵀr (9), Σr²]` over the batch.
     fn sums(&self, p: &P7, s: f64) -> [f64; ACC] {
         let mut acc = [0.0; ACC];
-        let n = self.x.len();
+        let n = self.len;
         let (xs, ys, vs, ds, gxs, gys) = (
             &self.x[..n],
             &self.y[..n],
@@ -809,7 +817,7 @@ impl Window<'_> {
     /// change and the batch serve again).
     fn collect(&self, p: &P7, batch: &mut EdgeBatch) {
         let tr = Trial::new(p, self.cover);
-        batch.clear();
+        batch.clear(self.inner.len() + self.outer.len());
         for (k, side) in [self.inner, self.outer].into_iter().enumerate() {
             let split = side.partition_point(|smp| !tr.saturated(smp));
             for smp in &side[..split] {
