@@ -586,6 +586,9 @@ struct EdgeBatch {
     d: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
+    /// the edge's `Φ` and `φ` at each pixel, from [`EdgeBatch::residual`]
+    cdf: Vec<f64>,
+    pdf: Vec<f64>,
     /// pixels in the batch (the arrays are longer: they only grow)
     len: usize,
     /// per side (inside, outside), where the saturated pixels start
@@ -606,6 +609,8 @@ impl EdgeBatch {
                 &mut self.d,
                 &mut self.gx,
                 &mut self.gy,
+                &mut self.cdf,
+                &mut self.pdf,
             ] {
                 v.resize(n, 0.0);
             }
@@ -623,7 +628,28 @@ impl EdgeBatch {
         self.len = i + 1;
     }
 
-    /// `[JᵀJ upper triangle row by row (45), Jᵀr (9), Σr²]` over the batch.
+    /// `Σr²` over the batch, keeping each pixel's `Φ` and `φ` for
+    /// [`EdgeBatch::sums`]: a trial that does not lower the residual needs no
+    /// more (its Jacobian is never used).
+    fn residual(&mut self, p: &P7, s: f64) -> f64 {
+        let n = self.len;
+        let (xs, ys, vs, ds) = (&self.x[..n], &self.y[..n], &self.value[..n], &self.d[..n]);
+        let (cdfs, pdfs) = (&mut self.cdf[..n], &mut self.pdf[..n]);
+        let mut ssr = 0.0;
+        for i in 0..n {
+            let (x, y) = (xs[i], ys[i]);
+            let a = p[3] + p[7] * x + p[8] * y;
+            let (cdf, pdf) = phi(-ds[i] / s);
+            let value = p[0] + p[1] * x + p[2] * y - a * cdf;
+            let r = vs[i] - value;
+            ssr += r * r;
+            (cdfs[i], pdfs[i]) = (cdf, pdf);
+        }
+        ssr
+    }
+
+    /// `[JᵀJ upper triangle row by row (45), Jᵀr (9)]` over the batch, after
+    /// [`EdgeBatch::residual`] at the same `p` (the arithmetic of [`edge_terms`]).
     fn sums(&self, p: &P7, s: f64) -> [f64; ACC] {
         let mut acc = [0.0; ACC];
         let n = self.len;
@@ -635,11 +661,26 @@ impl EdgeBatch {
             &self.gx[..n],
             &self.gy[..n],
         );
+        let (cdfs, pdfs) = (&self.cdf[..n], &self.pdf[..n]);
         for i in 0..n {
-            let (x, y) = (xs[i], ys[i]);
-            let e = edge_terms(p, s, x, y, ds[i], gxs[i], gys[i]);
-            let j = [1.0, x, y, e[1], e[2], e[3], e[4], e[5], e[6]];
-            let r = vs[i] - e[0];
+            let (x, y, d) = (xs[i], ys[i], ds[i]);
+            let (cdf, pdf) = (cdfs[i], pdfs[i]);
+            let a = p[3] + p[7] * x + p[8] * y;
+            let value = p[0] + p[1] * x + p[2] * y - a * cdf;
+            let dt = -a * pdf / s;
+            let dsig = -a * pdf * d / (s * s) * (p[6] / s);
+            let j = [
+                1.0,
+                x,
+                y,
+                -cdf,
+                dt * gxs[i],
+                dt * gys[i],
+                dsig,
+                -x * cdf,
+                -y * cdf,
+            ];
+            let r = vs[i] - value;
             let mut k = 0;
             for a in 0..NP {
                 for b in a..NP {
@@ -650,14 +691,13 @@ impl EdgeBatch {
             for a in 0..NP {
                 acc[k + a] += j[a] * r;
             }
-            acc[ACC - 1] += r * r;
         }
         acc
     }
 }
 
 /// Entries of [`EdgeBatch::sums`].
-const ACC: usize = NP * (NP + 1) / 2 + NP + 1;
+const ACC: usize = NP * (NP + 1) / 2 + NP;
 
 /// Copies the upper triangle of `m` to the lower.
 fn symmetrise(m: &mut SMatrix<f64, NP, NP>) {
@@ -832,8 +872,29 @@ impl Window<'_> {
     }
 
     /// [`Window::normal`] from a batch collected under `p`'s shift and blur.
-    fn normal_of(&self, p: &P7, batch: &EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
+    fn normal_of(&self, p: &P7, batch: &mut EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
+        let ssr = self.residual_of(p, batch);
+        let (jtj, jtr) = self.jacobian_of(p, batch);
+        (jtj, jtr, ssr)
+    }
+
+    /// The residual `Σr²` from a batch collected under `p`'s shift and blur.
+    fn residual_of(&self, p: &P7, batch: &mut EdgeBatch) -> f64 {
         debug_assert!(batch.shift_blur == [p[4], p[5], p[6]]);
+        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
+        let mut jtr = P7::zeros();
+        let mut ssr = 0.0;
+        let (inner, outer) = (
+            &self.inner_sums[batch.split[0]],
+            &self.outer_sums[batch.split[1]],
+        );
+        add_saturated(&mut jtj, &mut jtr, &mut ssr, inner, p, true);
+        add_saturated(&mut jtj, &mut jtr, &mut ssr, outer, p, false);
+        ssr + batch.residual(p, Trial::new(p, self.cover).s)
+    }
+
+    /// The normal equations `JᵀJ`, `Jᵀr` after [`Window::residual_of`] at `p`.
+    fn jacobian_of(&self, p: &P7, batch: &EdgeBatch) -> (SMatrix<f64, NP, NP>, P7) {
         let mut jtj = SMatrix::<f64, NP, NP>::zeros();
         let mut jtr = P7::zeros();
         let mut ssr = 0.0;
@@ -854,9 +915,8 @@ impl Window<'_> {
         for a in 0..NP {
             jtr[a] += acc[k + a];
         }
-        ssr += acc[ACC - 1];
         symmetrise(&mut jtj);
-        (jtj, jtr, ssr)
+        (jtj, jtr)
     }
 
     /// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
@@ -995,7 +1055,7 @@ pub(crate) fn fit(
             return None;
         }
         let mut jtr;
-        (jtj, jtr, ssr) = win.normal_of(&p, &scratch.batch);
+        (jtj, jtr, ssr) = win.normal_of(&p, &mut scratch.batch);
         (p, jtj, jtr, ssr) = descend(
             &win,
             &mut scratch.batch,
@@ -1113,8 +1173,10 @@ fn descend(
             q[4] = c.x;
             q[5] = c.y;
         }
-        let (jtj_q, jtr_q, ssr_q) = win.normal(&q, batch);
+        win.collect(&q, batch);
+        let ssr_q = win.residual_of(&q, batch);
         if ssr_q < ssr {
+            let (jtj_q, jtr_q) = win.jacobian_of(&q, batch);
             // converged: the shift and blur have stopped moving
             let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
                 && (q[6] - p[6]).abs() < 0.01 * scale;
