@@ -92,6 +92,8 @@ pub(crate) struct FitScratch {
     outer: Vec<Sample>,
     /// one trial's edge pixels
     batch: EdgeBatch,
+    /// the pixels the first fit found too dark (as [`EdgeBatch`]'s `src`)
+    dropped: Vec<u32>,
     /// suffix sums of the kept pixels' [`Moments`] (one more entry than pixels)
     inner_sums: Vec<Moments>,
     outer_sums: Vec<Moments>,
@@ -480,7 +482,6 @@ const A_IDX: [usize; 3] = [3, 7, 8];
 
 /// What one trial's parameters give every pixel alike.
 struct Trial {
-    p: P7,
     t: Vector2<f64>,
     t_norm: f64,
     /// the effective blur σ (the pixel's box added)
@@ -493,7 +494,6 @@ impl Trial {
     fn new(p: &P7, cover: f64) -> Self {
         let t = Vector2::new(p[4], p[5]);
         Self {
-            p: *p,
             t,
             t_norm: t.norm(),
             s: (p[6] * p[6] + 1.0 / 12.0).sqrt(),
@@ -509,33 +509,6 @@ impl Trial {
     fn saturated(&self, smp: &Sample) -> bool {
         smp.d0.abs() - self.t_norm > 4.0 * self.s
     }
-}
-
-/// Model value and Jacobian at one pixel, parameters
-/// `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`; `(x, y)` relative to the window
-/// centre. The darkening is linear across the window too: a marker reflects part
-/// of the light the metal would, so where the shading is brighter the marker's
-/// contrast is larger, and a uniform `A` would pull the fit towards the bright side.
-fn model(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, P7) {
-    if tr.saturated(smp) {
-        let p = &tr.p;
-        let (x, y) = (smp.x, smp.y);
-        let a = p[3] + p[7] * x + p[8] * y;
-        let cdf = if smp.d0 < 0.0 { 1.0 } else { 0.0 };
-        let value = p[0] + p[1] * x + p[2] * y - a * cdf;
-        let j = P7::from_column_slice(&[1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf]);
-        return (value, j);
-    }
-    edge(o, tr, smp, cands)
-}
-
-/// [`model`] at a pixel the edge does not saturate.
-#[inline(always)]
-fn edge(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, P7) {
-    let (d, g) = edge_distance(o, tr, smp, cands);
-    let e = edge_terms(&tr.p, tr.s, smp.x, smp.y, d, g.x, g.y);
-    let j = P7::from_column_slice(&[1.0, smp.x, smp.y, e[1], e[2], e[3], e[4], e[5], e[6]]);
-    (e[0], j)
 }
 
 /// The signed distance of a pixel the edge does not saturate to the shifted
@@ -563,20 +536,6 @@ fn edge_distance(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, V
     }
 }
 
-/// The model value and the Jacobian's entries `[∂A₀, ∂t_u, ∂t_v, ∂s, ∂A_u, ∂A_v]`
-/// at a pixel at `(x, y)` from the centre, signed distance `d` and gradient `g`
-/// (the surface's are `[1, x, y]`), effective blur `s`.
-#[inline(always)]
-fn edge_terms(p: &P7, s: f64, x: f64, y: f64, d: f64, gx: f64, gy: f64) -> [f64; 7] {
-    let a = p[3] + p[7] * x + p[8] * y;
-    let (cdf, pdf) = phi(-d / s);
-    let value = p[0] + p[1] * x + p[2] * y - a * cdf;
-    // ∂Φ(−d/s)/∂t = φ · g / s ; ∂Φ(−d/s)/∂s_eff = φ · d / s² ; ∂s_eff/∂s = s / s_eff
-    let dt = -a * pdf / s;
-    let ds = -a * pdf * d / (s * s) * (p[6] / s);
-    [value, -cdf, dt * gx, dt * gy, ds, -x * cdf, -y * cdf]
-}
-
 /// The edge pixels of one trial, one array per quantity.
 #[derive(Debug, Default, Clone)]
 struct EdgeBatch {
@@ -586,6 +545,8 @@ struct EdgeBatch {
     d: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
+    /// which pixel: its index in its side, the top bit set outside
+    src: Vec<u32>,
     /// the edge's `Φ` and `φ` at each pixel, from [`EdgeBatch::residual`]
     cdf: Vec<f64>,
     pdf: Vec<f64>,
@@ -601,6 +562,9 @@ impl EdgeBatch {
     /// Empties the batch, with room for `n` pixels.
     fn clear(&mut self, n: usize) {
         self.len = 0;
+        if self.src.len() < n {
+            self.src.resize(n, 0);
+        }
         if self.x.len() < n {
             for v in [
                 &mut self.x,
@@ -617,8 +581,9 @@ impl EdgeBatch {
         }
     }
 
-    fn push(&mut self, smp: &Sample, d: f64, g: Vector2<f64>) {
+    fn push(&mut self, smp: &Sample, src: u32, d: f64, g: Vector2<f64>) {
         let i = self.len;
+        self.src[i] = src;
         self.x[i] = smp.x;
         self.y[i] = smp.y;
         self.value[i] = smp.value;
@@ -628,6 +593,31 @@ impl EdgeBatch {
         self.len = i + 1;
     }
 
+    /// Keeps the pixels `keep` says (order kept).
+    fn retain(&mut self, keep: impl Fn(u32) -> bool) {
+        let mut n = 0;
+        for i in 0..self.len {
+            if keep(self.src[i]) {
+                self.src[n] = self.src[i];
+                self.x[n] = self.x[i];
+                self.y[n] = self.y[i];
+                self.value[n] = self.value[i];
+                self.d[n] = self.d[i];
+                self.gx[n] = self.gx[i];
+                self.gy[n] = self.gy[i];
+                n += 1;
+            }
+        }
+        self.len = n;
+    }
+
+    /// The model at a pixel, parameters `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`,
+    /// `(x, y)` relative to the window centre, is `B₀ + B_u x + B_v y − (A₀ + A_u x
+    /// + A_v y) Φ(−d/s)`. The darkening is linear across the window too: a marker
+    /// reflects part of the light the metal would, so where the shading is
+    /// brighter the marker's contrast is larger, and a uniform `A` would pull the
+    /// fit towards the bright side.
+    ///
     /// `Σr²` over the batch, keeping each pixel's `Φ` and `φ` for
     /// [`EdgeBatch::sums`]: a trial that does not lower the residual needs no
     /// more (its Jacobian is never used).
@@ -649,7 +639,7 @@ impl EdgeBatch {
     }
 
     /// `[JᵀJ upper triangle row by row (45), Jᵀr (9)]` over the batch, after
-    /// [`EdgeBatch::residual`] at the same `p` (the arithmetic of [`edge_terms`]).
+    /// [`EdgeBatch::residual`] at the same `p` (the derivatives of the model of [`EdgeBatch::residual`]).
     fn sums(&self, p: &P7, s: f64) -> [f64; ACC] {
         let mut acc = [0.0; ACC];
         let n = self.len;
@@ -844,14 +834,6 @@ impl Window<'_> {
         Cands::of(smp, self.candidates, self.window)
     }
 
-    /// One pass over the kept pixels: the normal equations and the residual at
-    /// once (every Levenberg-Marquardt trial costs one pass, accepted or not).
-    /// The pixels the edge saturates enter through their moments.
-    fn normal(&self, p: &P7, batch: &mut EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
-        self.collect(p, batch);
-        self.normal_of(p, batch)
-    }
-
     /// The edge pixels under `p`'s shift and blur, their distances and gradients
     /// into `batch` (they depend on nothing else: the linear parameters may
     /// change and the batch serve again).
@@ -860,10 +842,10 @@ impl Window<'_> {
         batch.clear(self.inner.len() + self.outer.len());
         for (k, side) in [self.inner, self.outer].into_iter().enumerate() {
             let split = side.partition_point(|smp| !tr.saturated(smp));
-            for smp in &side[..split] {
+            for (i, smp) in side[..split].iter().enumerate() {
                 if smp.keep {
                     let (d, g) = edge_distance(self.outline, &tr, smp, self.candidates(smp));
-                    batch.push(smp, d, g);
+                    batch.push(smp, i as u32 | (k as u32) << 31, d, g);
                 }
             }
             batch.split[k] = split;
@@ -871,7 +853,9 @@ impl Window<'_> {
         batch.shift_blur = [p[4], p[5], p[6]];
     }
 
-    /// [`Window::normal`] from a batch collected under `p`'s shift and blur.
+    /// The normal equations and the residual over the kept pixels, from a batch
+    /// collected under `p`'s shift and blur; the pixels the edge saturates enter
+    /// through their moments.
     fn normal_of(&self, p: &P7, batch: &mut EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
         let ssr = self.residual_of(p, batch);
         let (jtj, jtr) = self.jacobian_of(p, batch);
@@ -1076,23 +1060,11 @@ pub(crate) fn fit(
         .filter(|s| s.keep)
         .count();
     let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
-    let mut changed = false;
+    // (every pixel is kept until now; the edge pixels' model from the batch,
+    // collected again only when the last trial was not taken)
+    debug_assert!(scratch.inner.iter().chain(&scratch.outer).all(|s| s.keep));
+    scratch.dropped.clear();
     {
-        let tr = Trial::new(&p, cover);
-        let (outline, all, window) = (&scratch.outline, &scratch.candidates, &scratch.window);
-        for smp in scratch.inner.iter_mut().chain(scratch.outer.iter_mut()) {
-            let cands = Cands::of(smp, all, window);
-            let (m, _) = model(outline, &tr, smp, cands);
-            let dark = smp.value - m < -3.5 * sigma;
-            if dark == smp.keep {
-                smp.keep = !dark;
-                changed = true;
-            }
-        }
-    }
-    if changed {
-        suffix_moments(&scratch.inner, &mut scratch.inner_sums);
-        suffix_moments(&scratch.outer, &mut scratch.outer_sums);
         let win = Window {
             outline: &scratch.outline,
             candidates: &scratch.candidates,
@@ -1103,7 +1075,58 @@ pub(crate) fn fit(
             inner_sums: &scratch.inner_sums,
             outer_sums: &scratch.outer_sums,
         };
-        let normal = win.normal(&p, &mut scratch.batch);
+        let batch = &mut scratch.batch;
+        if batch.shift_blur != [p[4], p[5], p[6]] {
+            win.collect(&p, batch);
+        }
+        batch.residual(&p, Trial::new(&p, cover).s);
+        let model_at = |x: f64, y: f64, cdf: f64| {
+            let a = p[3] + p[7] * x + p[8] * y;
+            p[0] + p[1] * x + p[2] * y - a * cdf
+        };
+        for i in 0..batch.len {
+            let m = model_at(batch.x[i], batch.y[i], batch.cdf[i]);
+            if batch.value[i] - m < -3.5 * sigma {
+                scratch.dropped.push(batch.src[i]);
+            }
+        }
+        for (k, side) in [win.inner, win.outer].into_iter().enumerate() {
+            for (i, smp) in side.iter().enumerate().skip(batch.split[k]) {
+                let m = model_at(smp.x, smp.y, if smp.d0 < 0.0 { 1.0 } else { 0.0 });
+                if smp.value - m < -3.5 * sigma {
+                    scratch.dropped.push(i as u32 | (k as u32) << 31);
+                }
+            }
+        }
+    }
+    let changed = !scratch.dropped.is_empty();
+    for &src in &scratch.dropped {
+        let side = if src >> 31 == 0 {
+            &mut scratch.inner
+        } else {
+            &mut scratch.outer
+        };
+        side[(src & !(1 << 31)) as usize].keep = false;
+    }
+    if changed {
+        suffix_moments(&scratch.inner, &mut scratch.inner_sums);
+        suffix_moments(&scratch.outer, &mut scratch.outer_sums);
+        let (inner, outer) = (&scratch.inner, &scratch.outer);
+        scratch.batch.retain(|src| {
+            let side = if src >> 31 == 0 { inner } else { outer };
+            side[(src & !(1 << 31)) as usize].keep
+        });
+        let win = Window {
+            outline: &scratch.outline,
+            candidates: &scratch.candidates,
+            window: &scratch.window,
+            cover,
+            inner: &scratch.inner,
+            outer: &scratch.outer,
+            inner_sums: &scratch.inner_sums,
+            outer_sums: &scratch.outer_sums,
+        };
+        let normal = win.normal_of(&p, &mut scratch.batch);
         // the refit after dropping pixels starts close: fewer steps
         (p, jtj, _, ssr) = descend(
             &win,
