@@ -111,6 +111,9 @@ struct Candidate {
     /// its distance from the pixel as predicted, px
     dist: f32,
     seg: u16,
+    /// its place in the unpruned query's order, which breaks exact ties (the
+    /// first of equally near segments wins there)
+    rank: u16,
 }
 
 /// One pixel's [`Candidate`]s: over all segments, and over the near path's window.
@@ -196,7 +199,7 @@ impl Outline {
 
     /// The point of segment `i` nearest `p`, and its squared distance (the
     /// arithmetic of [`nearest_on_segment`], operation for operation).
-    #[inline(always)]
+    #[inline]
     fn nearest_on(&self, i: usize, p: Vector2<f64>) -> (Vector2<f64>, f64) {
         let (a, ab, len2) = (self.a[i], self.ab[i], self.len2[i]);
         let t = if len2 > 0.0 {
@@ -211,7 +214,7 @@ impl Outline {
     /// Whether `p` is inside, by the crossing rule of [`signed_distance`]
     /// (without branches: segment `i` spans `p.y` when exactly one end is at or
     /// below it; the crossing abscissa is taken along the slope).
-    #[inline(always)]
+    #[inline]
     fn inside(&self, p: Vector2<f64>) -> bool {
         let n = self.len();
         let (ax, ay, by, slope) = (
@@ -224,7 +227,7 @@ impl Outline {
         for i in 0..n {
             let spans = (ay[i] <= p.y) != (by[i] <= p.y);
             let x = ax[i] + (p.y - ay[i]) * slope[i];
-            crossings += u32::from(spans & (p.x < x));
+            crossings += u32::from(spans) & u32::from(p.x < x);
         }
         crossings % 2 == 1
     }
@@ -280,11 +283,16 @@ impl Outline {
                 let c = Candidate {
                     dist: e as f32,
                     seg: i as u16,
+                    rank: i as u16,
                 };
                 all.push(c);
                 // the segments `(near + n + k − 3) mod n`, k = 0‥6
-                if (i + n + 3 - near) % n <= 6 {
-                    window.push(c);
+                let k = (i + n + 3 - near) % n;
+                if k <= 6 {
+                    window.push(Candidate {
+                        rank: k as u16,
+                        ..c
+                    });
                 }
             }
         }
@@ -296,25 +304,26 @@ impl Outline {
     /// [`signed_distance`] at `p`, over the `candidates` not beyond `bound`: exact
     /// when `bound` ≥ the predicted distance plus twice the shift from the
     /// predicted point (see [`Candidate`]).
-    #[inline(always)]
+    #[inline]
     fn signed_pruned(
         &self,
         p: Vector2<f64>,
         candidates: &[Candidate],
         bound: f64,
     ) -> (f64, Vector2<f64>) {
-        let mut best = f64::INFINITY;
+        let mut best = (f64::INFINITY, u16::MAX);
         let mut best_q = self.a[0];
         for c in candidates {
             if f64::from(c.dist) > bound {
                 break;
             }
             let (q, d2) = self.nearest_on(usize::from(c.seg), p);
-            if d2 < best {
-                best = d2;
+            if (d2, c.rank) < best {
+                best = (d2, c.rank);
                 best_q = q;
             }
         }
+        let best = best.0;
         signed(p, best_q, best, self.inside(p))
     }
 
@@ -348,7 +357,7 @@ impl Outline {
     }
 
     /// [`near_distance`] at `p`, pruned as [`Outline::signed_pruned`].
-    #[inline(always)]
+    #[inline]
     fn near_pruned(
         &self,
         p: Vector2<f64>,
@@ -356,18 +365,19 @@ impl Outline {
         candidates: &[Candidate],
         bound: f64,
     ) -> (f64, Vector2<f64>) {
-        let mut best = f64::INFINITY;
+        let mut best = (f64::INFINITY, u16::MAX);
         let mut best_q = self.a[0];
         for c in candidates {
             if f64::from(c.dist) > bound {
                 break;
             }
             let (q, d2) = self.nearest_on(usize::from(c.seg), p);
-            if d2 < best {
-                best = d2;
+            if (d2, c.rank) < best {
+                best = (d2, c.rank);
                 best_q = q;
             }
         }
+        let best = best.0;
         signed(p, best_q, best, inside)
     }
 }
@@ -387,7 +397,7 @@ fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> (Vec
 
 /// The signed distance (negative inside) and outward unit gradient at `p`, from its
 /// nearest boundary point `q` at squared distance `d2`.
-#[inline(always)]
+#[inline]
 fn signed(p: Vector2<f64>, q: Vector2<f64>, d2: f64, inside: bool) -> (f64, Vector2<f64>) {
     let dist = d2.sqrt();
     let g = if dist > 1e-12 {
@@ -451,7 +461,7 @@ fn near_distance(
 
 /// Normal CDF and density (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7:
 /// ample for a model whose noise is percent-level).
-#[inline(always)]
+#[inline]
 fn phi(x: f64) -> (f64, f64) {
     let z = x.abs() / std::f64::consts::SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
@@ -513,7 +523,7 @@ impl Trial {
 
 /// The signed distance of a pixel the edge does not saturate to the shifted
 /// outline, and its gradient.
-#[inline(always)]
+#[inline]
 fn edge_distance(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, Vector2<f64>) {
     // the sign cannot change while |d0| > |t| (Lipschitz again); the nearest
     // segment moves little for a shift of a pixel or two. Lipschitz once more:
@@ -559,6 +569,11 @@ struct EdgeBatch {
 }
 
 impl EdgeBatch {
+    /// Whether the batch was collected under `p`'s shift and blur, exactly.
+    fn collected_under(&self, p: &P7) -> bool {
+        self.shift_blur.map(f64::to_bits) == [p[4], p[5], p[6]].map(f64::to_bits)
+    }
+
     /// Empties the batch, with room for `n` pixels.
     fn clear(&mut self, n: usize) {
         self.len = 0;
@@ -612,8 +627,8 @@ impl EdgeBatch {
     }
 
     /// The model at a pixel, parameters `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`,
-    /// `(x, y)` relative to the window centre, is `B₀ + B_u x + B_v y − (A₀ + A_u x
-    /// + A_v y) Φ(−d/s)`. The darkening is linear across the window too: a marker
+    /// `(x, y)` relative to the window centre, is
+    /// `B₀ + B_u x + B_v y − (A₀ + A_u x + A_v y) Φ(−d/s)`. The darkening is linear across the window too: a marker
     /// reflects part of the light the metal would, so where the shading is
     /// brighter the marker's contrast is larger, and a uniform `A` would pull the
     /// fit towards the bright side.
@@ -820,7 +835,7 @@ fn add_saturated(
 struct Window<'a> {
     outline: &'a Outline,
     candidates: &'a [Candidate],
-    window: &'a [Candidate],
+    near_candidates: &'a [Candidate],
     /// the shift the candidates cover
     cover: f64,
     inner: &'a [Sample],
@@ -831,7 +846,7 @@ struct Window<'a> {
 
 impl Window<'_> {
     fn candidates(&self, smp: &Sample) -> Cands<'_> {
-        Cands::of(smp, self.candidates, self.window)
+        Cands::of(smp, self.candidates, self.near_candidates)
     }
 
     /// The edge pixels under `p`'s shift and blur, their distances and gradients
@@ -864,7 +879,7 @@ impl Window<'_> {
 
     /// The residual `Σr²` from a batch collected under `p`'s shift and blur.
     fn residual_of(&self, p: &P7, batch: &mut EdgeBatch) -> f64 {
-        debug_assert!(batch.shift_blur == [p[4], p[5], p[6]]);
+        debug_assert!(batch.collected_under(p));
         let mut jtj = SMatrix::<f64, NP, NP>::zeros();
         let mut jtr = P7::zeros();
         let mut ssr = 0.0;
@@ -1021,14 +1036,18 @@ pub(crate) fn fit(
     suffix_moments(&scratch.outer, &mut scratch.outer_sums);
     // from another kind's fit at the same place when given: its shift and blur
     let mut p = P7::from_column_slice(&[0.0, 0.0, 0.0, 0.0, t0.x, t0.y, s0, 0.0, 0.0]);
-    let (s_lo, s_hi) = (0.2 * scale, 3.0 * scale);
+    let limits = Limits {
+        scale,
+        max_shift,
+        blur: (0.2 * scale, 3.0 * scale),
+    };
     let mut jtj;
     let mut ssr;
     {
         let win = Window {
             outline: &scratch.outline,
             candidates: &scratch.candidates,
-            window: &scratch.window,
+            near_candidates: &scratch.window,
             cover,
             inner: &scratch.inner,
             outer: &scratch.outer,
@@ -1044,11 +1063,9 @@ pub(crate) fn fit(
             &win,
             &mut scratch.batch,
             p,
-            (jtj, jtr, ssr),
+            &(jtj, jtr, ssr),
             2 * iterations,
-            scale,
-            max_shift,
-            (s_lo, s_hi),
+            &limits,
         );
         let _ = jtr;
     }
@@ -1068,7 +1085,7 @@ pub(crate) fn fit(
         let win = Window {
             outline: &scratch.outline,
             candidates: &scratch.candidates,
-            window: &scratch.window,
+            near_candidates: &scratch.window,
             cover,
             inner: &scratch.inner,
             outer: &scratch.outer,
@@ -1076,7 +1093,7 @@ pub(crate) fn fit(
             outer_sums: &scratch.outer_sums,
         };
         let batch = &mut scratch.batch;
-        if batch.shift_blur != [p[4], p[5], p[6]] {
+        if !batch.collected_under(&p) {
             win.collect(&p, batch);
         }
         batch.residual(&p, Trial::new(&p, cover).s);
@@ -1119,7 +1136,7 @@ pub(crate) fn fit(
         let win = Window {
             outline: &scratch.outline,
             candidates: &scratch.candidates,
-            window: &scratch.window,
+            near_candidates: &scratch.window,
             cover,
             inner: &scratch.inner,
             outer: &scratch.outer,
@@ -1132,11 +1149,9 @@ pub(crate) fn fit(
             &win,
             &mut scratch.batch,
             p,
-            normal,
+            &normal,
             2 * iterations.div_ceil(2),
-            scale,
-            max_shift,
-            (s_lo, s_hi),
+            &limits,
         );
     }
     let kept = scratch
@@ -1164,20 +1179,30 @@ pub(crate) fn fit(
     })
 }
 
+/// What holds a fit's steps: the image scale, the largest shift, the blur's range.
+#[derive(Clone, Copy)]
+struct Limits {
+    scale: f64,
+    max_shift: f64,
+    blur: (f64, f64),
+}
+
 /// Damped Gauss-Newton (Levenberg-Marquardt) from `p`, whose normal equations
-/// and residual are `normal`, for at most `trials` trials; the shift is held
-/// within `max_shift` and the blur within `blur`.
+/// and residual are `normal`, for at most `trials` trials, within `limits`.
 fn descend(
     win: &Window,
     batch: &mut EdgeBatch,
     mut p: P7,
-    normal: (SMatrix<f64, NP, NP>, P7, f64),
+    normal: &(SMatrix<f64, NP, NP>, P7, f64),
     trials: usize,
-    scale: f64,
-    max_shift: f64,
-    blur: (f64, f64),
+    limits: &Limits,
 ) -> (P7, SMatrix<f64, NP, NP>, P7, f64) {
-    let (mut jtj, mut jtr, mut ssr) = normal;
+    let Limits {
+        scale,
+        max_shift,
+        blur,
+    } = *limits;
+    let (mut jtj, mut jtr, mut ssr) = *normal;
     let mut lambda = 1e-3;
     for _ in 0..trials {
         let mut a = jtj;
@@ -1278,6 +1303,52 @@ mod tests {
             (d - 2.0).abs() < 1e-9 && (g.x - 1.0).abs() < 1e-9,
             "{d} {g:?}"
         );
+    }
+
+    /// The pruned distance queries of a fit give what the full ones give, for
+    /// every shift the candidates cover.
+    #[test]
+    fn pruned_distances_match_the_full_ones() {
+        let disc: Vec<_> = (0..16)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 16.0;
+                Vector2::new(20.0 + 7.0 * a.cos(), 20.0 + 4.0 * a.sin())
+            })
+            .collect();
+        let mut o = Outline::default();
+        o.set(&disc);
+        let (mut buf, mut all, mut window) = (Vec::new(), Vec::new(), Vec::new());
+        let cover = 2.0;
+        let mut checked = 0;
+        for v in 10..31 {
+            for u in 8..33 {
+                let p = Vector2::new(f64::from(u), f64::from(v));
+                all.clear();
+                window.clear();
+                let (d0, near) = o.predict(p, cover, &mut buf, &mut all, &mut window);
+                assert!((d0 - signed_distance(&disc, p).0).abs() < 1e-12);
+                for k in 0..12 {
+                    let a = std::f64::consts::TAU * f64::from(k) / 12.0;
+                    let t = Vector2::new(a.cos(), a.sin()) * (cover * f64::from(k % 4) / 3.0);
+                    let q = p - t;
+                    let bound = d0.abs() + 2.0 * t.norm() + PRUNE_SLACK;
+                    let (d, g) = o.signed_pruned(q, &all, bound);
+                    let (d_ref, g_ref) = signed_distance(&disc, q);
+                    assert!(
+                        (d - d_ref).abs() < 1e-12 && (g - g_ref).norm() < 1e-9,
+                        "{p:?} {t:?}"
+                    );
+                    let (d, g) = o.near_pruned(q, d0 < 0.0, &window, bound);
+                    let (d_ref, g_ref) = near_distance(&disc, q, near, d0 < 0.0);
+                    assert!(
+                        (d - d_ref).abs() < 1e-12 && (g - g_ref).norm() < 1e-9,
+                        "{p:?} {t:?}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 21 * 25 * 12);
     }
 
     #[test]
