@@ -71,11 +71,6 @@ struct Sample {
     keep: bool,
 }
 
-/// Sums over pixels on one side of the outline of `[1, x, y, x², xy, y², I, xI,
-/// yI, I²]`: what a saturated pixel adds to the normal equations depends on its
-/// parameters only through these.
-type Moments = [f64; 10];
-
 /// Reused buffers.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct FitScratch {
@@ -86,17 +81,15 @@ pub(crate) struct FitScratch {
     window: Vec<Candidate>,
     /// one sample's distances to every segment, while they are sorted out
     seg_dist: Vec<f64>,
-    /// the pixels inside (`d0 < 0`) and outside the predicted outline, each by
-    /// `|d0|` ascending: the ones a trial's edge saturates are a suffix
-    inner: Vec<Sample>,
-    outer: Vec<Sample>,
+    /// the window's pixels with their predictions, in raster order (the order
+    /// every sum runs in, as it always has: a fit sits near enough to the
+    /// 3.5 σ cut and the trials' acceptance for the rounding of a reordered
+    /// sum to change a frame's outcome now and then)
+    pixels: Vec<Sample>,
     /// one trial's edge pixels
     batch: EdgeBatch,
     /// the pixels the first fit found too dark (as [`EdgeBatch`]'s `src`)
     dropped: Vec<u32>,
-    /// suffix sums of the kept pixels' [`Moments`] (one more entry than pixels)
-    inner_sums: Vec<Moments>,
-    outer_sums: Vec<Moments>,
 }
 
 /// A segment that can be a pixel's nearest under some trial's shift.
@@ -132,6 +125,10 @@ impl<'a> Cands<'a> {
         }
     }
 }
+
+/// The distance given a saturated pixel (signed as it lies): far enough that
+/// `Φ` is exactly 0 or 1 and `φ` exactly 0, small enough that `0 · d` is 0.
+const SATURATED: f64 = 1e300;
 
 /// Shift up to which a pixel's [`Candidate`]s are listed, px at 240².
 const CANDIDATE_COVER: f64 = 3.0;
@@ -486,10 +483,6 @@ type P7 = SVector<f64, NP>;
 /// Parameters: `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`.
 const NP: usize = 9;
 
-/// The surface's parameters `[B₀, B_u, B_v]` and the darkening's `[A₀, A_u, A_v]`.
-const B_IDX: [usize; 3] = [0, 1, 2];
-const A_IDX: [usize; 3] = [3, 7, 8];
-
 /// What one trial's parameters give every pixel alike.
 struct Trial {
     t: Vector2<f64>,
@@ -546,7 +539,8 @@ fn edge_distance(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, V
     }
 }
 
-/// The edge pixels of one trial, one array per quantity.
+/// The kept pixels of one trial, one array per quantity; a pixel the edge
+/// saturates has distance ±[`SATURATED`] and no gradient.
 #[derive(Debug, Default, Clone)]
 struct EdgeBatch {
     x: Vec<f64>,
@@ -555,15 +549,13 @@ struct EdgeBatch {
     d: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
-    /// which pixel: its index in its side, the top bit set outside
+    /// which pixel: its index in the window
     src: Vec<u32>,
     /// the edge's `Φ` and `φ` at each pixel, from [`EdgeBatch::residual`]
     cdf: Vec<f64>,
     pdf: Vec<f64>,
     /// pixels in the batch (the arrays are longer: they only grow)
     len: usize,
-    /// per side (inside, outside), where the saturated pixels start
-    split: [usize; 2],
     /// the shift and blur collected under
     shift_blur: [f64; 3],
 }
@@ -644,7 +636,11 @@ impl EdgeBatch {
         for i in 0..n {
             let (x, y) = (xs[i], ys[i]);
             let a = p[3] + p[7] * x + p[8] * y;
-            let (cdf, pdf) = phi(-ds[i] / s);
+            let (cdf, pdf) = if ds[i].abs() == SATURATED {
+                (if ds[i] < 0.0 { 1.0 } else { 0.0 }, 0.0)
+            } else {
+                phi(-ds[i] / s)
+            };
             let value = p[0] + p[1] * x + p[2] * y - a * cdf;
             let r = vs[i] - value;
             ssr += r * r;
@@ -672,6 +668,26 @@ impl EdgeBatch {
             let (cdf, pdf) = (cdfs[i], pdfs[i]);
             let a = p[3] + p[7] * x + p[8] * y;
             let value = p[0] + p[1] * x + p[2] * y - a * cdf;
+            if d.abs() == SATURATED {
+                // no slope: only the entries of `[1, x, y, −Φ, 0, 0, 0, −xΦ, −yΦ]`
+                // that are not zero (Φ is 0 or 1), added in the same order
+                let r = vs[i] - value;
+                let j = [1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf];
+                let rows: &[usize] = if cdf == 0.0 {
+                    &[0, 1, 2]
+                } else {
+                    &[0, 1, 2, 3, 7, 8]
+                };
+                for &a in rows {
+                    for &b in rows.iter().filter(|&&b| b >= a) {
+                        acc[TRIANGLE_AT[a] + b - a] += j[a] * j[b];
+                    }
+                }
+                for &a in rows {
+                    acc[NP * (NP + 1) / 2 + a] += j[a] * r;
+                }
+                continue;
+            }
             let dt = -a * pdf / s;
             let dsig = -a * pdf * d / (s * s) * (p[6] / s);
             let j = [
@@ -700,6 +716,17 @@ impl EdgeBatch {
         acc
     }
 }
+
+/// Where row `a` of the upper triangle starts in [`EdgeBatch::sums`].
+const TRIANGLE_AT: [usize; NP] = {
+    let mut at = [0; NP];
+    let mut a = 1;
+    while a < NP {
+        at[a] = at[a - 1] + NP - (a - 1);
+        a += 1;
+    }
+    at
+};
 
 /// Entries of [`EdgeBatch::sums`].
 const ACC: usize = NP * (NP + 1) / 2 + NP;
@@ -769,79 +796,14 @@ pub(crate) fn decimate(poly: &[Vector2<f64>], n: usize) -> Vec<Vector2<f64>> {
     poly.iter().step_by(step).copied().collect()
 }
 
-/// Suffix sums of the kept pixels' [`Moments`] of `side` (sorted by `|d0|`).
-fn suffix_moments(side: &[Sample], out: &mut Vec<Moments>) {
-    out.clear();
-    out.resize(side.len() + 1, [0.0; 10]);
-    for (i, smp) in side.iter().enumerate().rev() {
-        let mut m = out[i + 1];
-        if smp.keep {
-            let (x, y, v) = (smp.x, smp.y, smp.value);
-            let add = [1.0, x, y, x * x, x * y, y * y, v, x * v, y * v, v * v];
-            for (acc, a) in m.iter_mut().zip(add) {
-                *acc += a;
-            }
-        }
-        out[i] = m;
-    }
-}
-
-/// What the saturated pixels of one side, with moments `m`, add to the normal
-/// equations and the residual. Outside (`inside` false) a pixel's Jacobian row is
-/// `f = [1, x, y]` on the surface's parameters and its residual `I − f·B`;
-/// inside it is `f` there and `−f` on the darkening's, residual `I − f·(B − A)`.
-fn add_saturated(
-    jtj: &mut SMatrix<f64, NP, NP>,
-    jtr: &mut P7,
-    ssr: &mut f64,
-    m: &Moments,
-    p: &P7,
-    inside: bool,
-) {
-    if m[0] == 0.0 {
-        return;
-    }
-    let ff = [[m[0], m[1], m[2]], [m[1], m[3], m[4]], [m[2], m[4], m[5]]];
-    let fv = [m[6], m[7], m[8]];
-    let gamma: [f64; 3] = std::array::from_fn(|k| {
-        let b = p[B_IDX[k]];
-        if inside { b - p[A_IDX[k]] } else { b }
-    });
-    // Σ f r = Σ f I − (Σ f fᵀ) γ ; Σ r² = Σ I² − 2 γ·Σ f I + γᵀ (Σ f fᵀ) γ
-    let ffg: [f64; 3] = std::array::from_fn(|k| (0..3).map(|l| ff[k][l] * gamma[l]).sum());
-    let fr: [f64; 3] = std::array::from_fn(|k| fv[k] - ffg[k]);
-    *ssr += m[9] - 2.0 * (0..3).map(|k| gamma[k] * fv[k]).sum::<f64>()
-        + (0..3).map(|k| gamma[k] * ffg[k]).sum::<f64>();
-    for k in 0..3 {
-        jtr[B_IDX[k]] += fr[k];
-        for l in k..3 {
-            jtj[(B_IDX[k], B_IDX[l])] += ff[k][l];
-        }
-    }
-    if inside {
-        for k in 0..3 {
-            jtr[A_IDX[k]] -= fr[k];
-            for l in 0..3 {
-                jtj[(B_IDX[k], A_IDX[l])] -= ff[k][l];
-            }
-            for l in k..3 {
-                jtj[(A_IDX[k], A_IDX[l])] += ff[k][l];
-            }
-        }
-    }
-}
-
-/// One fit's window, its pixels split and sorted (see [`FitScratch`]).
+/// One fit's window (see [`FitScratch`]).
 struct Window<'a> {
     outline: &'a Outline,
     candidates: &'a [Candidate],
     near_candidates: &'a [Candidate],
     /// the shift the candidates cover
     cover: f64,
-    inner: &'a [Sample],
-    outer: &'a [Sample],
-    inner_sums: &'a [Moments],
-    outer_sums: &'a [Moments],
+    pixels: &'a [Sample],
 }
 
 impl Window<'_> {
@@ -849,28 +811,28 @@ impl Window<'_> {
         Cands::of(smp, self.candidates, self.near_candidates)
     }
 
-    /// The edge pixels under `p`'s shift and blur, their distances and gradients
+    /// The kept pixels under `p`'s shift and blur, their distances and gradients
     /// into `batch` (they depend on nothing else: the linear parameters may
     /// change and the batch serve again).
     fn collect(&self, p: &P7, batch: &mut EdgeBatch) {
         let tr = Trial::new(p, self.cover);
-        batch.clear(self.inner.len() + self.outer.len());
-        for (k, side) in [self.inner, self.outer].into_iter().enumerate() {
-            let split = side.partition_point(|smp| !tr.saturated(smp));
-            for (i, smp) in side[..split].iter().enumerate() {
-                if smp.keep {
-                    let (d, g) = edge_distance(self.outline, &tr, smp, self.candidates(smp));
-                    batch.push(smp, i as u32 | (k as u32) << 31, d, g);
-                }
+        batch.clear(self.pixels.len());
+        for (i, smp) in self.pixels.iter().enumerate() {
+            if !smp.keep {
+                continue;
             }
-            batch.split[k] = split;
+            let (d, g) = if tr.saturated(smp) {
+                (SATURATED.copysign(smp.d0), Vector2::zeros())
+            } else {
+                edge_distance(self.outline, &tr, smp, self.candidates(smp))
+            };
+            batch.push(smp, i as u32, d, g);
         }
         batch.shift_blur = [p[4], p[5], p[6]];
     }
 
     /// The normal equations and the residual over the kept pixels, from a batch
-    /// collected under `p`'s shift and blur; the pixels the edge saturates enter
-    /// through their moments.
+    /// collected under `p`'s shift and blur.
     fn normal_of(&self, p: &P7, batch: &mut EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
         let ssr = self.residual_of(p, batch);
         let (jtj, jtr) = self.jacobian_of(p, batch);
@@ -880,29 +842,13 @@ impl Window<'_> {
     /// The residual `Σr²` from a batch collected under `p`'s shift and blur.
     fn residual_of(&self, p: &P7, batch: &mut EdgeBatch) -> f64 {
         debug_assert!(batch.collected_under(p));
-        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
-        let mut jtr = P7::zeros();
-        let mut ssr = 0.0;
-        let (inner, outer) = (
-            &self.inner_sums[batch.split[0]],
-            &self.outer_sums[batch.split[1]],
-        );
-        add_saturated(&mut jtj, &mut jtr, &mut ssr, inner, p, true);
-        add_saturated(&mut jtj, &mut jtr, &mut ssr, outer, p, false);
-        ssr + batch.residual(p, Trial::new(p, self.cover).s)
+        batch.residual(p, Trial::new(p, self.cover).s)
     }
 
     /// The normal equations `JᵀJ`, `Jᵀr` after [`Window::residual_of`] at `p`.
     fn jacobian_of(&self, p: &P7, batch: &EdgeBatch) -> (SMatrix<f64, NP, NP>, P7) {
         let mut jtj = SMatrix::<f64, NP, NP>::zeros();
         let mut jtr = P7::zeros();
-        let mut ssr = 0.0;
-        let (inner, outer) = (
-            &self.inner_sums[batch.split[0]],
-            &self.outer_sums[batch.split[1]],
-        );
-        add_saturated(&mut jtj, &mut jtr, &mut ssr, inner, p, true);
-        add_saturated(&mut jtj, &mut jtr, &mut ssr, outer, p, false);
         let acc = batch.sums(p, Trial::new(p, self.cover).s);
         let mut k = 0;
         for a in 0..NP {
@@ -992,8 +938,7 @@ pub(crate) fn fit(
     let cover = shift_cap.min(CANDIDATE_COVER * scale);
     scratch.candidates.clear();
     scratch.window.clear();
-    scratch.inner.clear();
-    scratch.outer.clear();
+    scratch.pixels.clear();
     for smp in &mut scratch.samples {
         let (all_at, window_at) = (scratch.candidates.len(), scratch.window.len());
         let near;
@@ -1010,11 +955,7 @@ pub(crate) fn fit(
         smp.window_at = window_at as u32;
         smp.window_len = (scratch.window.len() - window_at) as u32;
         (smp.x, smp.y) = (smp.u - centre.x, smp.v - centre.y);
-        if smp.d0 < 0.0 {
-            scratch.inner.push(*smp);
-        } else {
-            scratch.outer.push(*smp);
-        }
+        scratch.pixels.push(*smp);
     }
     // the window must hold the whole footprint: a marker cut by a lost row or the
     // image circle has no measurable shape
@@ -1026,14 +967,10 @@ pub(crate) fn fit(
         }
         a.abs() / 2.0
     };
-    if (scratch.inner.len() as f64) < 0.8 * area_px.max(1.0) - 2.0 {
+    let inside = scratch.pixels.iter().filter(|s| s.d0 < 0.0).count();
+    if (inside as f64) < 0.8 * area_px.max(1.0) - 2.0 {
         return None;
     }
-    for side in [&mut scratch.inner, &mut scratch.outer] {
-        side.sort_unstable_by(|a, b| a.d0.abs().total_cmp(&b.d0.abs()));
-    }
-    suffix_moments(&scratch.inner, &mut scratch.inner_sums);
-    suffix_moments(&scratch.outer, &mut scratch.outer_sums);
     // from another kind's fit at the same place when given: its shift and blur
     let mut p = P7::from_column_slice(&[0.0, 0.0, 0.0, 0.0, t0.x, t0.y, s0, 0.0, 0.0]);
     let limits = Limits {
@@ -1049,10 +986,7 @@ pub(crate) fn fit(
             candidates: &scratch.candidates,
             near_candidates: &scratch.window,
             cover,
-            inner: &scratch.inner,
-            outer: &scratch.outer,
-            inner_sums: &scratch.inner_sums,
-            outer_sums: &scratch.outer_sums,
+            pixels: &scratch.pixels,
         };
         if !win.linear_start(&mut p, &mut scratch.batch) {
             return None;
@@ -1070,16 +1004,11 @@ pub(crate) fn fit(
         let _ = jtr;
     }
     // drop pixels far darker than the model (notch, shell, silhouette) and refit
-    let kept = scratch
-        .inner
-        .iter()
-        .chain(&scratch.outer)
-        .filter(|s| s.keep)
-        .count();
+    let kept = scratch.pixels.iter().filter(|s| s.keep).count();
     let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
-    // (every pixel is kept until now; the edge pixels' model from the batch,
-    // collected again only when the last trial was not taken)
-    debug_assert!(scratch.inner.iter().chain(&scratch.outer).all(|s| s.keep));
+    // (every pixel is kept until now, so the batch holds them all; collected
+    // again only when the last trial was not taken)
+    debug_assert!(scratch.pixels.iter().all(|s| s.keep));
     scratch.dropped.clear();
     {
         let win = Window {
@@ -1087,10 +1016,7 @@ pub(crate) fn fit(
             candidates: &scratch.candidates,
             near_candidates: &scratch.window,
             cover,
-            inner: &scratch.inner,
-            outer: &scratch.outer,
-            inner_sums: &scratch.inner_sums,
-            outer_sums: &scratch.outer_sums,
+            pixels: &scratch.pixels,
         };
         let batch = &mut scratch.batch;
         if !batch.collected_under(&p) {
@@ -1107,41 +1033,20 @@ pub(crate) fn fit(
                 scratch.dropped.push(batch.src[i]);
             }
         }
-        for (k, side) in [win.inner, win.outer].into_iter().enumerate() {
-            for (i, smp) in side.iter().enumerate().skip(batch.split[k]) {
-                let m = model_at(smp.x, smp.y, if smp.d0 < 0.0 { 1.0 } else { 0.0 });
-                if smp.value - m < -3.5 * sigma {
-                    scratch.dropped.push(i as u32 | (k as u32) << 31);
-                }
-            }
-        }
     }
     let changed = !scratch.dropped.is_empty();
     for &src in &scratch.dropped {
-        let side = if src >> 31 == 0 {
-            &mut scratch.inner
-        } else {
-            &mut scratch.outer
-        };
-        side[(src & !(1 << 31)) as usize].keep = false;
+        scratch.pixels[src as usize].keep = false;
     }
     if changed {
-        suffix_moments(&scratch.inner, &mut scratch.inner_sums);
-        suffix_moments(&scratch.outer, &mut scratch.outer_sums);
-        let (inner, outer) = (&scratch.inner, &scratch.outer);
-        scratch.batch.retain(|src| {
-            let side = if src >> 31 == 0 { inner } else { outer };
-            side[(src & !(1 << 31)) as usize].keep
-        });
+        let pixels = &scratch.pixels;
+        scratch.batch.retain(|src| pixels[src as usize].keep);
         let win = Window {
             outline: &scratch.outline,
             candidates: &scratch.candidates,
             near_candidates: &scratch.window,
             cover,
-            inner: &scratch.inner,
-            outer: &scratch.outer,
-            inner_sums: &scratch.inner_sums,
-            outer_sums: &scratch.outer_sums,
+            pixels: &scratch.pixels,
         };
         let normal = win.normal_of(&p, &mut scratch.batch);
         // the refit after dropping pixels starts close: fewer steps
@@ -1154,12 +1059,7 @@ pub(crate) fn fit(
             &limits,
         );
     }
-    let kept = scratch
-        .inner
-        .iter()
-        .chain(&scratch.outer)
-        .filter(|s| s.keep)
-        .count();
+    let kept = scratch.pixels.iter().filter(|s| s.keep).count();
     if kept < 12 || !ssr.is_finite() {
         return None;
     }
