@@ -141,9 +141,8 @@ const PRUNE_SLACK: f64 = 1e-3;
 /// (the wrap-around index and the segment vector are not recomputed per pixel).
 #[derive(Debug, Default, Clone)]
 struct Outline {
-    /// segment `i` runs from `a[i]` to `b[i]` (`= a[i + 1]`, wrapping)
+    /// segment `i` runs from `a[i]` to `a[i + 1]` (wrapping)
     a: Vec<Vector2<f64>>,
-    b: Vec<Vector2<f64>>,
     /// `b[i] − a[i]` and its squared length
     ab: Vec<Vector2<f64>>,
     len2: Vec<f64>,
@@ -153,15 +152,12 @@ struct Outline {
     by: Vec<f64>,
     abx: Vec<f64>,
     aby: Vec<f64>,
-    /// `∂x/∂y` along segment `i` (for the crossing rule)
-    slope: Vec<f64>,
 }
 
 impl Outline {
     fn set(&mut self, poly: &[Vector2<f64>]) {
         let n = poly.len();
         self.a.clear();
-        self.b.clear();
         self.ab.clear();
         self.len2.clear();
         for v in [
@@ -170,7 +166,6 @@ impl Outline {
             &mut self.by,
             &mut self.abx,
             &mut self.aby,
-            &mut self.slope,
         ] {
             v.clear();
         }
@@ -178,7 +173,6 @@ impl Outline {
             let (a, b) = (poly[i], poly[(i + 1) % n]);
             let ab = b - a;
             self.a.push(a);
-            self.b.push(b);
             self.ab.push(ab);
             self.len2.push(ab.norm_squared());
             self.ax.push(a.x);
@@ -186,7 +180,6 @@ impl Outline {
             self.by.push(b.y);
             self.abx.push(ab.x);
             self.aby.push(ab.y);
-            self.slope.push(ab.x / ab.y);
         }
     }
 
@@ -210,20 +203,21 @@ impl Outline {
 
     /// Whether `p` is inside, by the crossing rule of [`signed_distance`]
     /// (without branches: segment `i` spans `p.y` when exactly one end is at or
-    /// below it; the crossing abscissa is taken along the slope).
+    /// below it; the crossing abscissa is the same expression).
     #[inline]
     fn inside(&self, p: Vector2<f64>) -> bool {
         let n = self.len();
-        let (ax, ay, by, slope) = (
+        let (ax, ay, by, abx, aby) = (
             &self.ax[..n],
             &self.ay[..n],
             &self.by[..n],
-            &self.slope[..n],
+            &self.abx[..n],
+            &self.aby[..n],
         );
         let mut crossings = 0u32;
         for i in 0..n {
             let spans = (ay[i] <= p.y) != (by[i] <= p.y);
-            let x = ax[i] + (p.y - ay[i]) * slope[i];
+            let x = ax[i] + (p.y - ay[i]) * abx[i] / aby[i];
             crossings += u32::from(spans) & u32::from(p.x < x);
         }
         crossings % 2 == 1
