@@ -53,21 +53,327 @@ pub(crate) struct TemplateFit {
 struct Sample {
     u: f64,
     v: f64,
+    /// relative to the footprint's centre (the model's `x`, `y`)
+    x: f64,
+    y: f64,
     value: f64,
     /// signed distance to the footprint as predicted (no shift), px
     d0: f64,
-    /// the footprint's segment nearest the pixel, as predicted
-    near: usize,
+    /// the predicted nearest segment
+    near: u16,
+    /// where its [`Candidate`]s are in [`FitScratch::candidates`] (all
+    /// segments) and [`FitScratch::window`] (the near path's)
+    cand_at: u32,
+    cand_len: u32,
+    window_at: u32,
+    window_len: u32,
+    /// not dropped as darker than the model
+    keep: bool,
 }
 
 /// Reused buffers.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct FitScratch {
     samples: Vec<Sample>,
-    keep: Vec<bool>,
+    outline: Outline,
+    /// per sample, the segments that can be its nearest (see [`Candidate`])
+    candidates: Vec<Candidate>,
+    window: Vec<Candidate>,
+    /// one sample's distances to every segment, while they are sorted out
+    seg_dist: Vec<f64>,
+    /// the window's pixels with their predictions, in raster order (the order
+    /// every sum runs in, as it always has: a fit sits near enough to the
+    /// 3.5 σ cut and the trials' acceptance for the rounding of a reordered
+    /// sum to change a frame's outcome now and then)
+    pixels: Vec<Sample>,
+    /// one trial's edge pixels
+    batch: EdgeBatch,
+    /// the pixels the first fit found too dark (as [`EdgeBatch`]'s `src`)
+    dropped: Vec<u32>,
 }
 
+/// A segment that can be a pixel's nearest under some trial's shift.
+///
+/// The distance is 1-Lipschitz: shifted by `t`, a pixel's distance to a segment
+/// moves by at most `|t|`, so a segment predicted farther than the nearest one
+/// plus `2|t|` cannot be the nearest. A pixel's candidates are the segments
+/// within twice the largest shift a fit may try, nearest first: each trial
+/// stops at the first beyond its own shift's bound (mostly after one or two).
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    /// its distance from the pixel as predicted, px
+    dist: f32,
+    seg: u16,
+    /// its place in the unpruned query's order, which breaks exact ties (the
+    /// first of equally near segments wins there)
+    rank: u16,
+}
+
+/// One pixel's [`Candidate`]s: over all segments, and over the near path's window.
+#[derive(Clone, Copy)]
+struct Cands<'a> {
+    all: &'a [Candidate],
+    window: &'a [Candidate],
+}
+
+impl<'a> Cands<'a> {
+    fn of(smp: &Sample, all: &'a [Candidate], window: &'a [Candidate]) -> Self {
+        let (a, w) = (smp.cand_at as usize, smp.window_at as usize);
+        Self {
+            all: &all[a..a + smp.cand_len as usize],
+            window: &window[w..w + smp.window_len as usize],
+        }
+    }
+}
+
+/// The distance given a saturated pixel (signed as it lies): far enough that
+/// `Φ` is exactly 0 or 1 and `φ` exactly 0, small enough that `0 · d` is 0.
+const SATURATED: f64 = 1e300;
+
+/// Shift up to which a pixel's [`Candidate`]s are listed, px at 240².
+const CANDIDATE_COVER: f64 = 3.0;
+
+/// Slack of the segment pruning, px: far above the f32 rounding of the stored
+/// distances (≈ 1e-6 px), far below a segment's length.
+const PRUNE_SLACK: f64 = 1e-3;
+
+/// The footprint's segments, laid out once per fit for the distance queries
+/// (the wrap-around index and the segment vector are not recomputed per pixel).
+#[derive(Debug, Default, Clone)]
+struct Outline {
+    /// segment `i` runs from `a[i]` to `a[i + 1]` (wrapping)
+    a: Vec<Vector2<f64>>,
+    /// `b[i] − a[i]` and its squared length
+    ab: Vec<Vector2<f64>>,
+    len2: Vec<f64>,
+    /// the same, one array per coordinate (loops over every segment vectorise)
+    ax: Vec<f64>,
+    ay: Vec<f64>,
+    by: Vec<f64>,
+    abx: Vec<f64>,
+    aby: Vec<f64>,
+}
+
+impl Outline {
+    fn set(&mut self, poly: &[Vector2<f64>]) {
+        let n = poly.len();
+        self.a.clear();
+        self.ab.clear();
+        self.len2.clear();
+        for v in [
+            &mut self.ax,
+            &mut self.ay,
+            &mut self.by,
+            &mut self.abx,
+            &mut self.aby,
+        ] {
+            v.clear();
+        }
+        for i in 0..n {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            let ab = b - a;
+            self.a.push(a);
+            self.ab.push(ab);
+            self.len2.push(ab.norm_squared());
+            self.ax.push(a.x);
+            self.ay.push(a.y);
+            self.by.push(b.y);
+            self.abx.push(ab.x);
+            self.aby.push(ab.y);
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.a.len()
+    }
+
+    /// The point of segment `i` nearest `p`, and its squared distance (the
+    /// arithmetic of [`nearest_on_segment`], operation for operation).
+    #[inline]
+    fn nearest_on(&self, i: usize, p: Vector2<f64>) -> (Vector2<f64>, f64) {
+        let (a, ab, len2) = (self.a[i], self.ab[i], self.len2[i]);
+        let t = if len2 > 0.0 {
+            ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + ab * t;
+        (q, (p - q).norm_squared())
+    }
+
+    /// Whether `p` is inside, by the crossing rule of [`signed_distance`]
+    /// (without branches: segment `i` spans `p.y` when exactly one end is at or
+    /// below it; the crossing abscissa is the same expression).
+    #[inline]
+    fn inside(&self, p: Vector2<f64>) -> bool {
+        let n = self.len();
+        let (ax, ay, by, abx, aby) = (
+            &self.ax[..n],
+            &self.ay[..n],
+            &self.by[..n],
+            &self.abx[..n],
+            &self.aby[..n],
+        );
+        let mut crossings = 0u32;
+        for i in 0..n {
+            let spans = (ay[i] <= p.y) != (by[i] <= p.y);
+            let x = ax[i] + (p.y - ay[i]) * abx[i] / aby[i];
+            crossings += u32::from(spans) & u32::from(p.x < x);
+        }
+        crossings % 2 == 1
+    }
+
+    /// [`signed_distance`] at `p` and its nearest segment, and into `all` its
+    /// [`Candidate`]s for shifts up to `max_shift`, into `window` those among the
+    /// nearest segment ± 3 (the near path's; `dist`: a buffer).
+    fn predict(
+        &self,
+        p: Vector2<f64>,
+        max_shift: f64,
+        dist: &mut Vec<f64>,
+        all: &mut Vec<Candidate>,
+        window: &mut Vec<Candidate>,
+    ) -> (f64, usize) {
+        let n = self.len();
+        dist.clear();
+        dist.resize(n, 0.0);
+        let (ax, ay, abx, aby, len2) = (
+            &self.ax[..n],
+            &self.ay[..n],
+            &self.abx[..n],
+            &self.aby[..n],
+            &self.len2[..n],
+        );
+        // the squared distances to every segment, as [`Outline::nearest_on`]
+        for (i, d2) in dist.iter_mut().enumerate() {
+            let (dx, dy) = (p.x - ax[i], p.y - ay[i]);
+            let t = if len2[i] > 0.0 {
+                ((dx * abx[i] + dy * aby[i]) / len2[i]).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let (ex, ey) = (p.x - (ax[i] + abx[i] * t), p.y - (ay[i] + aby[i] * t));
+            *d2 = ex * ex + ey * ey;
+        }
+        let mut best = f64::INFINITY;
+        let mut near = 0;
+        for (i, &d2) in dist.iter().enumerate() {
+            if d2 < best {
+                best = d2;
+                near = i;
+            }
+        }
+        let (best_q, best) = self.nearest_on(near, p);
+        let d0 = signed(p, best_q, best, self.inside(p)).0;
+        let limit = d0.abs() + 2.0 * max_shift + PRUNE_SLACK;
+        let limit2 = limit * limit * (1.0 + 1e-12);
+        let (first_all, first_window) = (all.len(), window.len());
+        for (i, &d2) in dist.iter().enumerate() {
+            if d2 <= limit2 {
+                let e = d2.sqrt();
+                let c = Candidate {
+                    dist: e as f32,
+                    seg: i as u16,
+                    rank: i as u16,
+                };
+                all.push(c);
+                // the segments `(near + n + k − 3) mod n`, k = 0‥6
+                let k = (i + n + 3 - near) % n;
+                if k <= 6 {
+                    window.push(Candidate {
+                        rank: k as u16,
+                        ..c
+                    });
+                }
+            }
+        }
+        all[first_all..].sort_unstable_by(|a, b| a.dist.total_cmp(&b.dist));
+        window[first_window..].sort_unstable_by(|a, b| a.dist.total_cmp(&b.dist));
+        (d0, near)
+    }
+
+    /// [`signed_distance`] at `p`, over the `candidates` not beyond `bound`: exact
+    /// when `bound` ≥ the predicted distance plus twice the shift from the
+    /// predicted point (see [`Candidate`]).
+    #[inline]
+    fn signed_pruned(
+        &self,
+        p: Vector2<f64>,
+        candidates: &[Candidate],
+        bound: f64,
+    ) -> (f64, Vector2<f64>) {
+        let mut best = (f64::INFINITY, u16::MAX);
+        let mut best_q = self.a[0];
+        for c in candidates {
+            if f64::from(c.dist) > bound {
+                break;
+            }
+            let (q, d2) = self.nearest_on(usize::from(c.seg), p);
+            if (d2, c.rank) < best {
+                best = (d2, c.rank);
+                best_q = q;
+            }
+        }
+        let best = best.0;
+        signed(p, best_q, best, self.inside(p))
+    }
+
+    /// [`signed_distance`] at `p`.
+    fn signed_all(&self, p: Vector2<f64>) -> (f64, Vector2<f64>) {
+        let mut best = f64::INFINITY;
+        let mut best_q = self.a[0];
+        for i in 0..self.len() {
+            let (q, d2) = self.nearest_on(i, p);
+            if d2 < best {
+                best = d2;
+                best_q = q;
+            }
+        }
+        signed(p, best_q, best, self.inside(p))
+    }
+
+    /// [`near_distance`] at `p`.
+    fn near_all(&self, p: Vector2<f64>, near: usize, inside: bool) -> (f64, Vector2<f64>) {
+        let n = self.len();
+        let mut best = f64::INFINITY;
+        let mut best_q = self.a[0];
+        for k in 0..7 {
+            let (q, d2) = self.nearest_on((near + n + k - 3) % n, p);
+            if d2 < best {
+                best = d2;
+                best_q = q;
+            }
+        }
+        signed(p, best_q, best, inside)
+    }
+
+    /// [`near_distance`] at `p`, pruned as [`Outline::signed_pruned`].
+    #[inline]
+    fn near_pruned(
+        &self,
+        p: Vector2<f64>,
+        inside: bool,
+        candidates: &[Candidate],
+        bound: f64,
+    ) -> (f64, Vector2<f64>) {
+        let mut best = (f64::INFINITY, u16::MAX);
+        let mut best_q = self.a[0];
+        for c in candidates {
+            if f64::from(c.dist) > bound {
+                break;
+            }
+            let (q, d2) = self.nearest_on(usize::from(c.seg), p);
+            if (d2, c.rank) < best {
+                best = (d2, c.rank);
+                best_q = q;
+            }
+        }
+        let best = best.0;
+        signed(p, best_q, best, inside)
+    }
+}
 /// The point of segment `ab` nearest `p`, and its squared distance.
+#[cfg(test)]
 fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> (Vector2<f64>, f64) {
     let ab = b - a;
     let len2 = ab.norm_squared();
@@ -82,6 +388,7 @@ fn nearest_on_segment(a: Vector2<f64>, b: Vector2<f64>, p: Vector2<f64>) -> (Vec
 
 /// The signed distance (negative inside) and outward unit gradient at `p`, from its
 /// nearest boundary point `q` at squared distance `d2`.
+#[inline]
 fn signed(p: Vector2<f64>, q: Vector2<f64>, d2: f64, inside: bool) -> (f64, Vector2<f64>) {
     let dist = d2.sqrt();
     let g = if dist > 1e-12 {
@@ -93,7 +400,9 @@ fn signed(p: Vector2<f64>, q: Vector2<f64>, d2: f64, inside: bool) -> (f64, Vect
 }
 
 /// Signed distance from `p` to the closed polygon `poly` (negative inside) and its
-/// gradient (unit, pointing outward).
+/// gradient (unit, pointing outward): the reference the fit's [`Outline`] queries
+/// reproduce.
+#[cfg(test)]
 fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>) {
     let n = poly.len();
     let mut best = f64::INFINITY;
@@ -120,6 +429,7 @@ fn signed_distance(poly: &[Vector2<f64>], p: Vector2<f64>) -> (f64, Vector2<f64>
 /// Distance from `p` to the segments `near ± 3` of `poly` (wrapping), with the
 /// sign given: the unsigned part of [`signed_distance`] over a few segments, for a
 /// point whose nearest segment is known to be among them.
+#[cfg(test)]
 fn near_distance(
     poly: &[Vector2<f64>],
     p: Vector2<f64>,
@@ -140,23 +450,9 @@ fn near_distance(
     signed(p, best_q, best, inside)
 }
 
-/// Index of the segment of `poly` nearest `p`.
-fn nearest_segment(poly: &[Vector2<f64>], p: Vector2<f64>) -> usize {
-    let n = poly.len();
-    let mut best = f64::INFINITY;
-    let mut idx = 0;
-    for i in 0..n {
-        let (_, d2) = nearest_on_segment(poly[i], poly[(i + 1) % n], p);
-        if d2 < best {
-            best = d2;
-            idx = i;
-        }
-    }
-    idx
-}
-
 /// Normal CDF and density (Abramowitz & Stegun 7.1.26 for erf, |error| < 1.5e-7:
 /// ample for a model whose noise is percent-level).
+#[inline]
 fn phi(x: f64) -> (f64, f64) {
     let z = x.abs() / std::f64::consts::SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
@@ -181,58 +477,253 @@ type P7 = SVector<f64, NP>;
 /// Parameters: `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`.
 const NP: usize = 9;
 
-/// Model value and Jacobian at one pixel, parameters
-/// `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`; `(x, y)` relative to the window
-/// centre. The darkening is linear across the window too: a marker reflects part
-/// of the light the metal would, so where the shading is brighter the marker's
-/// contrast is larger, and a uniform `A` would pull the fit towards the bright side.
-fn model(poly: &[Vector2<f64>], p: &P7, smp: &Sample, centre: Vector2<f64>) -> (f64, P7) {
-    let (u, v) = (smp.u, smp.v);
-    let (x, y) = (u - centre.x, v - centre.y);
-    let t = Vector2::new(p[4], p[5]);
-    let s = (p[6] * p[6] + 1.0 / 12.0).sqrt();
-    let a = p[3] + p[7] * x + p[8] * y;
-    // The distance is 1-Lipschitz: |d(p − t) − d(p)| ≤ |t|. A pixel farther from
-    // the predicted outline than the shift plus four blur σ sees a saturated edge
-    // (Φ within 3e-5 of 0 or 1, no slope), so its distance need not be computed:
-    // most of a window is such pixels. (Measured: the distance to the outline's
-    // segments was most of the fit's time.)
-    if smp.d0.abs() - t.norm() > 4.0 * s {
-        let cdf = if smp.d0 < 0.0 { 1.0 } else { 0.0 };
-        let value = p[0] + p[1] * x + p[2] * y - a * cdf;
-        let j = P7::from_column_slice(&[1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf]);
-        return (value, j);
-    }
-    // the sign cannot change while |d0| > |t| (Lipschitz again); the nearest
-    // segment moves little for a shift of a pixel or two
-    let q = Vector2::new(u, v) - t;
-    let (d, g) = if smp.d0.abs() > t.norm() + 0.25 {
-        near_distance(poly, q, smp.near, smp.d0 < 0.0)
-    } else {
-        signed_distance(poly, q)
-    };
-    let (cdf, pdf) = phi(-d / s);
-    let value = p[0] + p[1] * x + p[2] * y - a * cdf;
-    // ∂Φ(−d/s)/∂t = φ · g / s ; ∂Φ(−d/s)/∂s_eff = φ · d / s² ; ∂s_eff/∂s = s / s_eff
-    let dt = -a * pdf / s;
-    let ds = -a * pdf * d / (s * s) * (p[6] / s);
-    let j = P7::from_column_slice(&[1.0, x, y, -cdf, dt * g.x, dt * g.y, ds, -x * cdf, -y * cdf]);
-    (value, j)
+/// What one trial's parameters give every pixel alike.
+struct Trial {
+    t: Vector2<f64>,
+    t_norm: f64,
+    /// the effective blur σ (the pixel's box added)
+    s: f64,
+    /// the shift within the candidates' cover
+    covered: bool,
 }
 
-/// `JᵀJ += j jᵀ` on the upper triangle, skipping the zeros a saturated pixel's
-/// row has (most rows); [`symmetrise`] completes it.
-fn accumulate(jtj: &mut SMatrix<f64, NP, NP>, j: &P7) {
-    for a in 0..NP {
-        let ja = j[a];
-        if ja == 0.0 {
-            continue;
-        }
-        for b in a..NP {
-            jtj[(a, b)] += ja * j[b];
+impl Trial {
+    fn new(p: &P7, cover: f64) -> Self {
+        let t = Vector2::new(p[4], p[5]);
+        Self {
+            t,
+            t_norm: t.norm(),
+            s: (p[6] * p[6] + 1.0 / 12.0).sqrt(),
+            covered: t.norm() <= cover,
         }
     }
+
+    /// The distance is 1-Lipschitz: |d(p − t) − d(p)| ≤ |t|. A pixel farther from
+    /// the predicted outline than the shift plus four blur σ sees a saturated
+    /// edge (Φ within 3e-5 of 0 or 1, no slope), so its distance need not be
+    /// computed: most of a window is such pixels. (Measured: the distance to the
+    /// outline's segments was most of the fit's time.)
+    fn saturated(&self, smp: &Sample) -> bool {
+        smp.d0.abs() - self.t_norm > 4.0 * self.s
+    }
 }
+
+/// The signed distance of a pixel the edge does not saturate to the shifted
+/// outline, and its gradient.
+#[inline]
+fn edge_distance(o: &Outline, tr: &Trial, smp: &Sample, cands: Cands) -> (f64, Vector2<f64>) {
+    // the sign cannot change while |d0| > |t| (Lipschitz again); the nearest
+    // segment moves little for a shift of a pixel or two. Lipschitz once more:
+    // a segment predicted farther than |d0| + 2|t| cannot be the nearest now.
+    let q = Vector2::new(smp.u, smp.v) - tr.t;
+    let near = smp.d0.abs() > tr.t_norm + 0.25;
+    if !tr.covered {
+        // a shift beyond the candidates' cover: every segment of the window
+        return if near {
+            o.near_all(q, usize::from(smp.near), smp.d0 < 0.0)
+        } else {
+            o.signed_all(q)
+        };
+    }
+    let bound = smp.d0.abs() + 2.0 * tr.t_norm + PRUNE_SLACK;
+    if near {
+        o.near_pruned(q, smp.d0 < 0.0, cands.window, bound)
+    } else {
+        o.signed_pruned(q, cands.all, bound)
+    }
+}
+
+/// The kept pixels of one trial, one array per quantity; a pixel the edge
+/// saturates has distance ±[`SATURATED`] and no gradient.
+#[derive(Debug, Default, Clone)]
+struct EdgeBatch {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    value: Vec<f64>,
+    d: Vec<f64>,
+    gx: Vec<f64>,
+    gy: Vec<f64>,
+    /// which pixel: its index in the window
+    src: Vec<u32>,
+    /// the edge's `Φ` and `φ` at each pixel, from [`EdgeBatch::residual`]
+    cdf: Vec<f64>,
+    pdf: Vec<f64>,
+    /// pixels in the batch (the arrays are longer: they only grow)
+    len: usize,
+    /// the shift and blur collected under
+    shift_blur: [f64; 3],
+}
+
+impl EdgeBatch {
+    /// Whether the batch was collected under `p`'s shift and blur, exactly.
+    fn collected_under(&self, p: &P7) -> bool {
+        self.shift_blur.map(f64::to_bits) == [p[4], p[5], p[6]].map(f64::to_bits)
+    }
+
+    /// Empties the batch, with room for `n` pixels.
+    fn clear(&mut self, n: usize) {
+        self.len = 0;
+        if self.src.len() < n {
+            self.src.resize(n, 0);
+        }
+        if self.x.len() < n {
+            for v in [
+                &mut self.x,
+                &mut self.y,
+                &mut self.value,
+                &mut self.d,
+                &mut self.gx,
+                &mut self.gy,
+                &mut self.cdf,
+                &mut self.pdf,
+            ] {
+                v.resize(n, 0.0);
+            }
+        }
+    }
+
+    fn push(&mut self, smp: &Sample, src: u32, d: f64, g: Vector2<f64>) {
+        let i = self.len;
+        self.src[i] = src;
+        self.x[i] = smp.x;
+        self.y[i] = smp.y;
+        self.value[i] = smp.value;
+        self.d[i] = d;
+        self.gx[i] = g.x;
+        self.gy[i] = g.y;
+        self.len = i + 1;
+    }
+
+    /// Keeps the pixels `keep` says (order kept).
+    fn retain(&mut self, keep: impl Fn(u32) -> bool) {
+        let mut n = 0;
+        for i in 0..self.len {
+            if keep(self.src[i]) {
+                self.src[n] = self.src[i];
+                self.x[n] = self.x[i];
+                self.y[n] = self.y[i];
+                self.value[n] = self.value[i];
+                self.d[n] = self.d[i];
+                self.gx[n] = self.gx[i];
+                self.gy[n] = self.gy[i];
+                n += 1;
+            }
+        }
+        self.len = n;
+    }
+
+    /// The model at a pixel, parameters `[B₀, B_u, B_v, A₀, t_u, t_v, s, A_u, A_v]`,
+    /// `(x, y)` relative to the window centre, is
+    /// `B₀ + B_u x + B_v y − (A₀ + A_u x + A_v y) Φ(−d/s)`. The darkening is linear across the window too: a marker
+    /// reflects part of the light the metal would, so where the shading is
+    /// brighter the marker's contrast is larger, and a uniform `A` would pull the
+    /// fit towards the bright side.
+    ///
+    /// `Σr²` over the batch, keeping each pixel's `Φ` and `φ` for
+    /// [`EdgeBatch::sums`]: a trial that does not lower the residual needs no
+    /// more (its Jacobian is never used).
+    fn residual(&mut self, p: &P7, s: f64) -> f64 {
+        let n = self.len;
+        let (xs, ys, vs, ds) = (&self.x[..n], &self.y[..n], &self.value[..n], &self.d[..n]);
+        let (cdfs, pdfs) = (&mut self.cdf[..n], &mut self.pdf[..n]);
+        let mut ssr = 0.0;
+        for i in 0..n {
+            let (x, y) = (xs[i], ys[i]);
+            let a = p[3] + p[7] * x + p[8] * y;
+            let (cdf, pdf) = if ds[i].abs() == SATURATED {
+                (if ds[i] < 0.0 { 1.0 } else { 0.0 }, 0.0)
+            } else {
+                phi(-ds[i] / s)
+            };
+            let value = p[0] + p[1] * x + p[2] * y - a * cdf;
+            let r = vs[i] - value;
+            ssr += r * r;
+            (cdfs[i], pdfs[i]) = (cdf, pdf);
+        }
+        ssr
+    }
+
+    /// `[JᵀJ upper triangle row by row (45), Jᵀr (9)]` over the batch, after
+    /// [`EdgeBatch::residual`] at the same `p` (the derivatives of the model of [`EdgeBatch::residual`]).
+    fn sums(&self, p: &P7, s: f64) -> [f64; ACC] {
+        let mut acc = [0.0; ACC];
+        let n = self.len;
+        let (xs, ys, vs, ds, gxs, gys) = (
+            &self.x[..n],
+            &self.y[..n],
+            &self.value[..n],
+            &self.d[..n],
+            &self.gx[..n],
+            &self.gy[..n],
+        );
+        let (cdfs, pdfs) = (&self.cdf[..n], &self.pdf[..n]);
+        for i in 0..n {
+            let (x, y, d) = (xs[i], ys[i], ds[i]);
+            let (cdf, pdf) = (cdfs[i], pdfs[i]);
+            let a = p[3] + p[7] * x + p[8] * y;
+            let value = p[0] + p[1] * x + p[2] * y - a * cdf;
+            if d.abs() == SATURATED {
+                // no slope: only the entries of `[1, x, y, −Φ, 0, 0, 0, −xΦ, −yΦ]`
+                // that are not zero (Φ is 0 or 1), added in the same order
+                let r = vs[i] - value;
+                let j = [1.0, x, y, -cdf, 0.0, 0.0, 0.0, -x * cdf, -y * cdf];
+                let rows: &[usize] = if cdf == 0.0 {
+                    &[0, 1, 2]
+                } else {
+                    &[0, 1, 2, 3, 7, 8]
+                };
+                for &a in rows {
+                    for &b in rows.iter().filter(|&&b| b >= a) {
+                        acc[TRIANGLE_AT[a] + b - a] += j[a] * j[b];
+                    }
+                }
+                for &a in rows {
+                    acc[NP * (NP + 1) / 2 + a] += j[a] * r;
+                }
+                continue;
+            }
+            let dt = -a * pdf / s;
+            let dsig = -a * pdf * d / (s * s) * (p[6] / s);
+            let j = [
+                1.0,
+                x,
+                y,
+                -cdf,
+                dt * gxs[i],
+                dt * gys[i],
+                dsig,
+                -x * cdf,
+                -y * cdf,
+            ];
+            let r = vs[i] - value;
+            let mut k = 0;
+            for a in 0..NP {
+                for b in a..NP {
+                    acc[k] += j[a] * j[b];
+                    k += 1;
+                }
+            }
+            for a in 0..NP {
+                acc[k + a] += j[a] * r;
+            }
+        }
+        acc
+    }
+}
+
+/// Where row `a` of the upper triangle starts in [`EdgeBatch::sums`].
+const TRIANGLE_AT: [usize; NP] = {
+    let mut at = [0; NP];
+    let mut a = 1;
+    while a < NP {
+        at[a] = at[a - 1] + NP - (a - 1);
+        a += 1;
+    }
+    at
+};
+
+/// Entries of [`EdgeBatch::sums`].
+const ACC: usize = NP * (NP + 1) / 2 + NP;
 
 /// Copies the upper triangle of `m` to the lower.
 fn symmetrise(m: &mut SMatrix<f64, NP, NP>) {
@@ -273,9 +764,16 @@ fn gather(image: &GrayImage, circle: &[bool], b: [f64; 4], pad: f64, out: &mut V
                 out.push(Sample {
                     u: u as f64,
                     v: v as f64,
+                    x: 0.0,
+                    y: 0.0,
                     value: f64::from(image.data[i]),
                     d0: 0.0,
                     near: 0,
+                    cand_at: 0,
+                    cand_len: 0,
+                    window_at: 0,
+                    window_len: 0,
+                    keep: true,
                 });
             }
         }
@@ -292,36 +790,95 @@ pub(crate) fn decimate(poly: &[Vector2<f64>], n: usize) -> Vec<Vector2<f64>> {
     poly.iter().step_by(step).copied().collect()
 }
 
-/// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
-/// shift and blur held: the starting point of the Gauss-Newton iterations.
-fn linear_start(
-    poly: &[Vector2<f64>],
-    samples: &[Sample],
-    keep: &[bool],
-    p: &mut P7,
-    centre: Vector2<f64>,
-) -> bool {
-    const LIN: [usize; 6] = [0, 1, 2, 3, 7, 8];
-    let mut ata = SMatrix::<f64, 6, 6>::zeros();
-    let mut atb = SVector::<f64, 6>::zeros();
-    for (smp, &k) in samples.iter().zip(keep) {
-        if !k {
-            continue;
-        }
-        let (_, j) = model(poly, p, smp, centre);
-        let a = SVector::<f64, 6>::from_fn(|i, _| j[LIN[i]]);
-        ata += a * a.transpose();
-        atb += a * smp.value;
+/// One fit's window (see [`FitScratch`]).
+struct Window<'a> {
+    outline: &'a Outline,
+    candidates: &'a [Candidate],
+    near_candidates: &'a [Candidate],
+    /// the shift the candidates cover
+    cover: f64,
+    pixels: &'a [Sample],
+}
+
+impl Window<'_> {
+    fn candidates(&self, smp: &Sample) -> Cands<'_> {
+        Cands::of(smp, self.candidates, self.near_candidates)
     }
-    match ata.try_inverse() {
-        Some(inv) => {
-            let x = inv * atb;
-            for (i, &k) in LIN.iter().enumerate() {
-                p[k] = x[i];
+
+    /// The kept pixels under `p`'s shift and blur, their distances and gradients
+    /// into `batch` (they depend on nothing else: the linear parameters may
+    /// change and the batch serve again).
+    fn collect(&self, p: &P7, batch: &mut EdgeBatch) {
+        let tr = Trial::new(p, self.cover);
+        batch.clear(self.pixels.len());
+        for (i, smp) in self.pixels.iter().enumerate() {
+            if !smp.keep {
+                continue;
             }
-            true
+            let (d, g) = if tr.saturated(smp) {
+                (SATURATED.copysign(smp.d0), Vector2::zeros())
+            } else {
+                edge_distance(self.outline, &tr, smp, self.candidates(smp))
+            };
+            batch.push(smp, i as u32, d, g);
         }
-        None => false,
+        batch.shift_blur = [p[4], p[5], p[6]];
+    }
+
+    /// The normal equations and the residual over the kept pixels, from a batch
+    /// collected under `p`'s shift and blur.
+    fn normal_of(&self, p: &P7, batch: &mut EdgeBatch) -> (SMatrix<f64, NP, NP>, P7, f64) {
+        let ssr = self.residual_of(p, batch);
+        let (jtj, jtr) = self.jacobian_of(p, batch);
+        (jtj, jtr, ssr)
+    }
+
+    /// The residual `Σr²` from a batch collected under `p`'s shift and blur.
+    fn residual_of(&self, p: &P7, batch: &mut EdgeBatch) -> f64 {
+        debug_assert!(batch.collected_under(p));
+        batch.residual(p, Trial::new(p, self.cover).s)
+    }
+
+    /// The normal equations `JᵀJ`, `Jᵀr` after [`Window::residual_of`] at `p`.
+    fn jacobian_of(&self, p: &P7, batch: &EdgeBatch) -> (SMatrix<f64, NP, NP>, P7) {
+        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
+        let mut jtr = P7::zeros();
+        let acc = batch.sums(p, Trial::new(p, self.cover).s);
+        let mut k = 0;
+        for a in 0..NP {
+            for b in a..NP {
+                jtj[(a, b)] += acc[k];
+                k += 1;
+            }
+        }
+        for a in 0..NP {
+            jtr[a] += acc[k + a];
+        }
+        symmetrise(&mut jtj);
+        (jtj, jtr)
+    }
+
+    /// Solves for the linear parameters `[B₀, B_u, B_v, A₀, A_u, A_v]` with the
+    /// shift and blur held: the starting point of the Gauss-Newton iterations.
+    /// With them all zero in `p` the residual is the image, so the normal
+    /// equations' linear block is theirs. Leaves `batch` collected under `p`.
+    fn linear_start(&self, p: &mut P7, batch: &mut EdgeBatch) -> bool {
+        const LIN: [usize; 6] = [0, 1, 2, 3, 7, 8];
+        debug_assert!(LIN.iter().all(|&k| p[k] == 0.0));
+        self.collect(p, batch);
+        let (jtj, jtr, _) = self.normal_of(p, batch);
+        let ata = SMatrix::<f64, 6, 6>::from_fn(|i, k| jtj[(LIN[i], LIN[k])]);
+        let atb = SVector::<f64, 6>::from_fn(|i, _| jtr[LIN[i]]);
+        match ata.try_inverse() {
+            Some(inv) => {
+                let x = inv * atb;
+                for (i, &k) in LIN.iter().enumerate() {
+                    p[k] = x[i];
+                }
+                true
+            }
+            None => false,
+        }
     }
 }
 
@@ -359,15 +916,40 @@ pub(crate) fn fit(
     if (r0..=r1).any(|r| !image.row_valid[r as usize]) {
         return None;
     }
-    for smp in &mut scratch.samples {
-        let q = Vector2::new(smp.u, smp.v);
-        smp.d0 = signed_distance(poly, q).0;
-        smp.near = nearest_segment(poly, q);
-    }
-    let samples = &scratch.samples;
-    let n_all = samples.len();
+    let n_all = scratch.samples.len();
     if n_all < 12 {
         return None;
+    }
+    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
+    scratch.outline.set(poly);
+    // the largest shift any trial tries: the start's, or the reach (the steps are
+    // held within it), with a margin for the rounding of that hold
+    let max_shift = reach * scale;
+    let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
+    let shift_cap = max_shift.max(t0.norm()) * (1.0 + 1e-9) + 1e-9;
+    // the candidates cover the shifts most trials try; a trial beyond falls back
+    // to every segment (the longer the lists, the more each pixel sorts)
+    let cover = shift_cap.min(CANDIDATE_COVER * scale);
+    scratch.candidates.clear();
+    scratch.window.clear();
+    scratch.pixels.clear();
+    for smp in &mut scratch.samples {
+        let (all_at, window_at) = (scratch.candidates.len(), scratch.window.len());
+        let near;
+        (smp.d0, near) = scratch.outline.predict(
+            Vector2::new(smp.u, smp.v),
+            cover,
+            &mut scratch.seg_dist,
+            &mut scratch.candidates,
+            &mut scratch.window,
+        );
+        smp.near = near as u16;
+        smp.cand_at = all_at as u32;
+        smp.cand_len = (scratch.candidates.len() - all_at) as u32;
+        smp.window_at = window_at as u32;
+        smp.window_len = (scratch.window.len() - window_at) as u32;
+        (smp.x, smp.y) = (smp.u - centre.x, smp.v - centre.y);
+        scratch.pixels.push(*smp);
     }
     // the window must hold the whole footprint: a marker cut by a lost row or the
     // image circle has no measurable shape
@@ -379,106 +961,99 @@ pub(crate) fn fit(
         }
         a.abs() / 2.0
     };
-    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
-    scratch.keep.clear();
-    scratch.keep.resize(n_all, true);
-    let inside = samples.iter().filter(|s| s.d0 < 0.0).count();
+    let inside = scratch.pixels.iter().filter(|s| s.d0 < 0.0).count();
     if (inside as f64) < 0.8 * area_px.max(1.0) - 2.0 {
         return None;
     }
     // from another kind's fit at the same place when given: its shift and blur
-    let (t0, s0) = start.map_or((Vector2::zeros(), 0.6 * scale), |f| (f.shift, f.blur));
     let mut p = P7::from_column_slice(&[0.0, 0.0, 0.0, 0.0, t0.x, t0.y, s0, 0.0, 0.0]);
-    if !linear_start(poly, samples, &scratch.keep, &mut p, centre) {
-        return None;
-    }
-    let max_shift = reach * scale;
-    let (s_lo, s_hi) = (0.2 * scale, 3.0 * scale);
-    // one pass over the kept pixels gives the normal equations and the residual
-    // at once: every Levenberg-Marquardt trial costs one pass, accepted or not
-    let normal = |p: &P7, keep: &[bool]| -> (SMatrix<f64, NP, NP>, P7, f64) {
-        let mut jtj = SMatrix::<f64, NP, NP>::zeros();
-        let mut jtr = P7::zeros();
-        let mut ssr = 0.0;
-        for (s, &k) in samples.iter().zip(keep) {
-            if !k {
-                continue;
-            }
-            let (m, j) = model(poly, p, s, centre);
-            let r = s.value - m;
-            accumulate(&mut jtj, &j);
-            jtr += j * r;
-            ssr += r * r;
-        }
-        symmetrise(&mut jtj);
-        (jtj, jtr, ssr)
+    let limits = Limits {
+        scale,
+        max_shift,
+        blur: (0.2 * scale, 3.0 * scale),
     };
-    let (mut jtj, mut jtr, mut ssr) = normal(&p, &scratch.keep);
-    for pass in 0..2 {
-        let mut lambda = 1e-3;
-        // the refit after dropping pixels starts close: fewer steps
-        let trials = 2 * if pass == 0 {
-            iterations
-        } else {
-            iterations.div_ceil(2)
+    let mut jtj;
+    let mut ssr;
+    {
+        let win = Window {
+            outline: &scratch.outline,
+            candidates: &scratch.candidates,
+            near_candidates: &scratch.window,
+            cover,
+            pixels: &scratch.pixels,
         };
-        for _ in 0..trials {
-            let mut a = jtj;
-            for d in 0..NP {
-                a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
-            }
-            let Some(step) = a.lu().solve(&jtr) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let mut q = p + step;
-            q[6] = q[6].clamp(s_lo, s_hi);
-            let sh = Vector2::new(q[4], q[5]);
-            if sh.norm() > max_shift {
-                let c = sh * (max_shift / sh.norm());
-                q[4] = c.x;
-                q[5] = c.y;
-            }
-            let (jtj_q, jtr_q, ssr_q) = normal(&q, &scratch.keep);
-            if ssr_q < ssr {
-                // converged: the shift and blur have stopped moving
-                let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
-                    && (q[6] - p[6]).abs() < 0.01 * scale;
-                p = q;
-                (jtj, jtr, ssr) = (jtj_q, jtr_q, ssr_q);
-                lambda = (lambda * 0.3).max(1e-7);
-                if done {
-                    break;
-                }
-            } else {
-                lambda *= 10.0;
-                if lambda > 1e6 {
-                    break;
-                }
-            }
+        if !win.linear_start(&mut p, &mut scratch.batch) {
+            return None;
         }
-        if pass == 1 {
-            break;
-        }
-        // drop pixels far darker than the model (notch, shell, silhouette) and refit
-        let kept = scratch.keep.iter().filter(|k| **k).count();
-        let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
-        let mut changed = false;
-        for (s, k) in samples.iter().zip(scratch.keep.iter_mut()) {
-            let (m, _) = model(poly, &p, s, centre);
-            let dark = s.value - m < -3.5 * sigma;
-            if dark == *k {
-                *k = !dark;
-                changed = true;
-            }
-        }
-        if !changed {
-            break;
-        }
-        (jtj, jtr, ssr) = normal(&p, &scratch.keep);
+        let mut jtr;
+        (jtj, jtr, ssr) = win.normal_of(&p, &mut scratch.batch);
+        (p, jtj, jtr, ssr) = descend(
+            &win,
+            &mut scratch.batch,
+            p,
+            &(jtj, jtr, ssr),
+            2 * iterations,
+            &limits,
+        );
+        let _ = jtr;
     }
-    let _ = jtr;
-    let kept = scratch.keep.iter().filter(|k| **k).count();
+    // drop pixels far darker than the model (notch, shell, silhouette) and refit
+    let kept = scratch.pixels.iter().filter(|s| s.keep).count();
+    let sigma = (ssr / (kept as f64 - NP as f64).max(1.0)).sqrt().max(noise);
+    // (every pixel is kept until now, so the batch holds them all; collected
+    // again only when the last trial was not taken)
+    debug_assert!(scratch.pixels.iter().all(|s| s.keep));
+    scratch.dropped.clear();
+    {
+        let win = Window {
+            outline: &scratch.outline,
+            candidates: &scratch.candidates,
+            near_candidates: &scratch.window,
+            cover,
+            pixels: &scratch.pixels,
+        };
+        let batch = &mut scratch.batch;
+        if !batch.collected_under(&p) {
+            win.collect(&p, batch);
+        }
+        batch.residual(&p, Trial::new(&p, cover).s);
+        let model_at = |x: f64, y: f64, cdf: f64| {
+            let a = p[3] + p[7] * x + p[8] * y;
+            p[0] + p[1] * x + p[2] * y - a * cdf
+        };
+        for i in 0..batch.len {
+            let m = model_at(batch.x[i], batch.y[i], batch.cdf[i]);
+            if batch.value[i] - m < -3.5 * sigma {
+                scratch.dropped.push(batch.src[i]);
+            }
+        }
+    }
+    let changed = !scratch.dropped.is_empty();
+    for &src in &scratch.dropped {
+        scratch.pixels[src as usize].keep = false;
+    }
+    if changed {
+        let pixels = &scratch.pixels;
+        scratch.batch.retain(|src| pixels[src as usize].keep);
+        let win = Window {
+            outline: &scratch.outline,
+            candidates: &scratch.candidates,
+            near_candidates: &scratch.window,
+            cover,
+            pixels: &scratch.pixels,
+        };
+        let normal = win.normal_of(&p, &mut scratch.batch);
+        // the refit after dropping pixels starts close: fewer steps
+        (p, jtj, _, ssr) = descend(
+            &win,
+            &mut scratch.batch,
+            p,
+            &normal,
+            2 * iterations.div_ceil(2),
+            &limits,
+        );
+    }
+    let kept = scratch.pixels.iter().filter(|s| s.keep).count();
     if kept < 12 || !ssr.is_finite() {
         return None;
     }
@@ -496,6 +1071,71 @@ pub(crate) fn fit(
         ssr,
         pixels: kept,
     })
+}
+
+/// What holds a fit's steps: the image scale, the largest shift, the blur's range.
+#[derive(Clone, Copy)]
+struct Limits {
+    scale: f64,
+    max_shift: f64,
+    blur: (f64, f64),
+}
+
+/// Damped Gauss-Newton (Levenberg-Marquardt) from `p`, whose normal equations
+/// and residual are `normal`, for at most `trials` trials, within `limits`.
+fn descend(
+    win: &Window,
+    batch: &mut EdgeBatch,
+    mut p: P7,
+    normal: &(SMatrix<f64, NP, NP>, P7, f64),
+    trials: usize,
+    limits: &Limits,
+) -> (P7, SMatrix<f64, NP, NP>, P7, f64) {
+    let Limits {
+        scale,
+        max_shift,
+        blur,
+    } = *limits;
+    let (mut jtj, mut jtr, mut ssr) = *normal;
+    let mut lambda = 1e-3;
+    for _ in 0..trials {
+        let mut a = jtj;
+        for d in 0..NP {
+            a[(d, d)] += lambda * jtj[(d, d)].max(1e-12);
+        }
+        let Some(step) = a.lu().solve(&jtr) else {
+            lambda *= 10.0;
+            continue;
+        };
+        let mut q = p + step;
+        q[6] = q[6].clamp(blur.0, blur.1);
+        let sh = Vector2::new(q[4], q[5]);
+        if sh.norm() > max_shift {
+            let c = sh * (max_shift / sh.norm());
+            q[4] = c.x;
+            q[5] = c.y;
+        }
+        win.collect(&q, batch);
+        let ssr_q = win.residual_of(&q, batch);
+        if ssr_q < ssr {
+            let (jtj_q, jtr_q) = win.jacobian_of(&q, batch);
+            // converged: the shift and blur have stopped moving
+            let done = (q[4] - p[4]).hypot(q[5] - p[5]) < 0.005 * scale
+                && (q[6] - p[6]).abs() < 0.01 * scale;
+            p = q;
+            (jtj, jtr, ssr) = (jtj_q, jtr_q, ssr_q);
+            lambda = (lambda * 0.3).max(1e-7);
+            if done {
+                break;
+            }
+        } else {
+            lambda *= 10.0;
+            if lambda > 1e6 {
+                break;
+            }
+        }
+    }
+    (p, jtj, jtr, ssr)
 }
 
 #[cfg(test)]
@@ -557,6 +1197,52 @@ mod tests {
             (d - 2.0).abs() < 1e-9 && (g.x - 1.0).abs() < 1e-9,
             "{d} {g:?}"
         );
+    }
+
+    /// The pruned distance queries of a fit give what the full ones give, for
+    /// every shift the candidates cover.
+    #[test]
+    fn pruned_distances_match_the_full_ones() {
+        let disc: Vec<_> = (0..16)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 16.0;
+                Vector2::new(20.0 + 7.0 * a.cos(), 20.0 + 4.0 * a.sin())
+            })
+            .collect();
+        let mut o = Outline::default();
+        o.set(&disc);
+        let (mut buf, mut all, mut window) = (Vec::new(), Vec::new(), Vec::new());
+        let cover = 2.0;
+        let mut checked = 0;
+        for v in 10..31 {
+            for u in 8..33 {
+                let p = Vector2::new(f64::from(u), f64::from(v));
+                all.clear();
+                window.clear();
+                let (d0, near) = o.predict(p, cover, &mut buf, &mut all, &mut window);
+                assert!((d0 - signed_distance(&disc, p).0).abs() < 1e-12);
+                for k in 0..12 {
+                    let a = std::f64::consts::TAU * f64::from(k) / 12.0;
+                    let t = Vector2::new(a.cos(), a.sin()) * (cover * f64::from(k % 4) / 3.0);
+                    let q = p - t;
+                    let bound = d0.abs() + 2.0 * t.norm() + PRUNE_SLACK;
+                    let (d, g) = o.signed_pruned(q, &all, bound);
+                    let (d_ref, g_ref) = signed_distance(&disc, q);
+                    assert!(
+                        (d - d_ref).abs() < 1e-12 && (g - g_ref).norm() < 1e-9,
+                        "{p:?} {t:?}"
+                    );
+                    let (d, g) = o.near_pruned(q, d0 < 0.0, &window, bound);
+                    let (d_ref, g_ref) = near_distance(&disc, q, near, d0 < 0.0);
+                    assert!(
+                        (d - d_ref).abs() < 1e-12 && (g - g_ref).norm() < 1e-9,
+                        "{p:?} {t:?}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 21 * 25 * 12);
     }
 
     #[test]
