@@ -444,7 +444,7 @@ impl Identifier {
                 let pts: Vec<_> = a.iter().map(|&(_, m)| self.models[m].position_f).collect();
                 let obs: Vec<_> = a.iter().map(|&(c, _)| blobs[c].centroid).collect();
                 if let Some((pose, rms)) = self.fit_seated(&start, &pts, &obs) {
-                    if rms < 3.0 * self.scale {
+                    if rms < 3.0 * self.scale && super::verify::plausible(&pose) {
                         out.push(pose);
                     }
                 }

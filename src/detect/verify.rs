@@ -35,6 +35,18 @@ const SHAPE_CAP: f64 = 30.0;
 /// Largest standard error of a reported centre, px at 240².
 const MAX_SIGMA_PX: f64 = 0.25;
 
+/// Largest internal-external rotation (yaw) and varus-valgus tilt (roll) of
+/// an identified pose, degrees: far beyond a knee's (and the bench's ±15°), so
+/// only the component turned round or on its side is refused.
+const MAX_YAW_DEG: f64 = 45.0;
+const MAX_ROLL_DEG: f64 = 30.0;
+
+/// Whether a knee can take `pose`.
+pub(crate) fn plausible(pose: &Pose) -> bool {
+    let e = pose.euler();
+    e.yaw.abs() <= MAX_YAW_DEG && e.roll.abs() <= MAX_ROLL_DEG
+}
+
 /// What verification decided.
 #[derive(Debug, Clone)]
 pub(crate) struct Verified {
@@ -317,7 +329,8 @@ impl Identifier {
     /// more than a fit's reach and their evidence is lost. So when the shift is
     /// not zero the whole verification runs again from the shifted pose, whose
     /// labels are now the right ones; a decision is kept only when it confirms
-    /// itself (shift zero from its own pose), else nothing is reported.
+    /// itself (shift zero from its own pose), else nothing is reported (also
+    /// when the chain of shifts comes back to a labelling it left).
     pub(crate) fn verify(
         &self,
         image: &GrayImage,
@@ -328,11 +341,21 @@ impl Identifier {
         scratch: &mut FitScratch,
     ) -> Option<Verified> {
         let mut start = *coarse;
+        // the labellings visited, as shifts from the coarse one: a chain that
+        // comes back to one (A says B, B says A) cannot decide
+        let mut visited = vec![0];
         for _ in 0..3 {
             let (result, decided) = self.verify_once(image, circle, valid, noise, &start, scratch);
             match decided {
                 Some((_, 0)) => return result,
-                Some((shifted, _)) => start = shifted,
+                Some((shifted, k)) => {
+                    let total = visited.last().copied().unwrap_or(0) + k;
+                    if visited.contains(&total) {
+                        return None;
+                    }
+                    visited.push(total);
+                    start = shifted;
+                }
                 None => return None,
             }
         }
@@ -728,6 +751,17 @@ impl Identifier {
         let one_side = points.iter().all(|p| p.id.right) || points.iter().all(|p| !p.id.right);
         let threshold = 4.0 * noise * (points.len() as f64).sqrt();
         if evidence < 0.0 || (one_side && evidence < evidence_swapped + threshold) {
+            return None;
+        }
+        // a whole pair alone says its kind but not which of two pairs of that
+        // kind it is (pairs 2 and 3 are round, 4 and 5 square): only the
+        // neighbours found or missed decide, so it needs twice the margin
+        if points.len() <= 2 && margin < 2.0 * self.cfg.min_margin {
+            return None;
+        }
+        // a pose no knee takes (the component turned round, or on its side)
+        // projects a few markers as well as the right one can
+        if !plausible(&pose) {
             return None;
         }
         points.sort_by_key(|p| p.id);
