@@ -664,12 +664,13 @@ impl Identifier {
         // fewer than four cannot be checked against a rigid pose: against the
         // seated one, then (three parameters, at least two points)
         if points.len() < 4 {
-            // two markers of different pairs fit more than one seated pose
-            // exactly (the labelling cannot be checked); a whole pair fits one
-            let whole_pair = points.len() == 2
-                && points[0].id.pair == points[1].id.pair
-                && points[0].id.right != points[1].id.right;
-            if points.len() < 2 || (points.len() == 2 && !whole_pair) {
+            // Two points are never enough: two markers of different pairs fit
+            // more than one seated pose exactly, and a whole pair alone says its
+            // kind but not which of two pairs of that kind it is (2 and 3 are
+            // round, 4 and 5 square), which only the neighbours found or
+            // missed decide. Measured: with twice the margin a lone pair was
+            // still mislabelled once in 1960 frames at 480² (a 90° pose).
+            if points.len() < 3 {
                 return None;
             }
             let pts: Vec<_> = points
@@ -751,12 +752,6 @@ impl Identifier {
         let one_side = points.iter().all(|p| p.id.right) || points.iter().all(|p| !p.id.right);
         let threshold = 4.0 * noise * (points.len() as f64).sqrt();
         if evidence < 0.0 || (one_side && evidence < evidence_swapped + threshold) {
-            return None;
-        }
-        // a whole pair alone says its kind but not which of two pairs of that
-        // kind it is (pairs 2 and 3 are round, 4 and 5 square): only the
-        // neighbours found or missed decide, so it needs twice the margin
-        if points.len() <= 2 && margin < 2.0 * self.cfg.min_margin {
             return None;
         }
         // a pose no knee takes (the component turned round, or on its side)
