@@ -224,6 +224,24 @@ fn subset_identifies_without_false_identities() {
     );
 }
 
+/// Half way between two pairs alike (both round at 15°, both square at 75°) the
+/// four broad markers form a rectangle that a skewed labelling (L of one pair, R of
+/// the next, at a large yaw) also fits: such frames, never on the sweep grid but in
+/// every kinetic run, were all refused once.
+#[test]
+fn frames_half_way_between_pairs_are_identified() {
+    let profile = Profile::reference();
+    let settings = [
+        (15.0, 0.0, 0.0),
+        (45.0, 0.0, 0.0),
+        (75.0, 0.0, 0.0),
+        (15.0, 2.0, 1.0),
+    ];
+    let t = run(&profile, &settings, Preset::Bench, 240);
+    assert_eq!(t.false_identities, 0, "{:?}", t.failures);
+    assert_eq!(t.frames_with_points, settings.len(), "{:?}", t.failures);
+}
+
 #[test]
 #[ignore = "full sweep: run in release with --ignored"]
 fn full_sweep_table() {
