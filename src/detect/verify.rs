@@ -125,6 +125,24 @@ impl Identifier {
         evidence
     }
 
+    /// The points' positions in F, their centres and weights `1/σ²`, for a
+    /// pose fit (a point the models do not know has no position).
+    fn fit_inputs(
+        &self,
+        points: &[IdentifiedPoint],
+    ) -> (Vec<Vector3<f64>>, Vec<Vector2<f64>>, Vec<f64>) {
+        let pts = points
+            .iter()
+            .filter_map(|p| self.position_f(p.id))
+            .collect();
+        let obs = points.iter().map(|p| p.uv).collect();
+        let w = points
+            .iter()
+            .map(|p| 1.0 / (p.sigma_px * p.sigma_px))
+            .collect();
+        (pts, obs, w)
+    }
+
     fn position_f(&self, id: ControlPointId) -> Option<Vector3<f64>> {
         self.models
             .iter()
@@ -624,15 +642,7 @@ impl Identifier {
             if points.len() < 4 {
                 break;
             }
-            let pts: Vec<_> = points
-                .iter()
-                .filter_map(|p| self.position_f(p.id))
-                .collect();
-            let obs: Vec<_> = points.iter().map(|p| p.uv).collect();
-            let w: Vec<_> = points
-                .iter()
-                .map(|p| 1.0 / (p.sigma_px * p.sigma_px))
-                .collect();
+            let (pts, obs, w) = self.fit_inputs(&points);
             if pts.len() != obs.len() {
                 break;
             }
@@ -673,11 +683,7 @@ impl Identifier {
             if points.len() < 3 {
                 return None;
             }
-            let pts: Vec<_> = points
-                .iter()
-                .filter_map(|p| self.position_f(p.id))
-                .collect();
-            let obs: Vec<_> = points.iter().map(|p| p.uv).collect();
+            let (pts, obs, _) = self.fit_inputs(&points);
             let (p, _) = self.fit_seated(&pose, &pts, &obs)?;
             pose = p;
             // two or three points and three parameters leave little
@@ -712,15 +718,7 @@ impl Identifier {
                 ..*p
             })
             .collect();
-        let pts: Vec<_> = swapped
-            .iter()
-            .filter_map(|p| self.position_f(p.id))
-            .collect();
-        let obs: Vec<_> = swapped.iter().map(|p| p.uv).collect();
-        let w: Vec<_> = swapped
-            .iter()
-            .map(|p| 1.0 / (p.sigma_px * p.sigma_px))
-            .collect();
+        let (pts, obs, w) = self.fit_inputs(&swapped);
         // the swapped pose: the same pose moved by the condyles' spacing along
         // X_F, then refitted
         let dx = self
