@@ -85,6 +85,20 @@ pub(crate) struct Outcome {
     pub(crate) coarse: Vec<Pose>,
 }
 
+/// From `(distance, blob, model)` candidates, nearest first, each blob and each
+/// model used once; the `(blob, model)` pairs sorted.
+fn greedy_assignment(mut pairs: Vec<(f64, usize, usize)>) -> Vec<(usize, usize)> {
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut assign: Vec<(usize, usize)> = Vec::new();
+    for &(_, c, m) in &pairs {
+        if !assign.iter().any(|&(c2, m2)| c2 == c || m2 == m) {
+            assign.push((c, m));
+        }
+    }
+    assign.sort_unstable();
+    assign
+}
+
 impl Identifier {
     pub(crate) fn new(profile: &Profile, camera: &Camera, cfg: &DetectConfig) -> Self {
         let models = MarkerModel::from_profile(profile);
@@ -476,14 +490,7 @@ impl Identifier {
                 }
             }
         }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut assign: Vec<(usize, usize)> = Vec::new();
-        for &(_, c, m) in &pairs {
-            if !assign.iter().any(|&(c2, m2)| c2 == c || m2 == m) {
-                assign.push((c, m));
-            }
-        }
-        assign.sort_unstable();
+        let assign = greedy_assignment(pairs);
         (assign.len() >= 2).then_some(assign)
     }
 
@@ -576,17 +583,10 @@ impl Identifier {
                     }
                 }
             }
-            pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let mut assign: Vec<(usize, usize)> = Vec::new();
-            for &(_, c, mi) in &pairs {
-                if !assign.iter().any(|&(c2, m2)| c2 == c || m2 == mi) {
-                    assign.push((c, mi));
-                }
-            }
+            let assign = greedy_assignment(pairs);
             if assign.len() < 4 {
                 return None;
             }
-            assign.sort_unstable();
             let pts: Vec<_> = assign
                 .iter()
                 .map(|&(_, m)| self.models[m].position_f)

@@ -302,20 +302,7 @@ impl Outline {
         candidates: &[Candidate],
         bound: f64,
     ) -> (f64, Vector2<f64>) {
-        let mut best = (f64::INFINITY, u16::MAX);
-        let mut best_q = self.a[0];
-        for c in candidates {
-            if f64::from(c.dist) > bound {
-                break;
-            }
-            let (q, d2) = self.nearest_on(usize::from(c.seg), p);
-            if (d2, c.rank) < best {
-                best = (d2, c.rank);
-                best_q = q;
-            }
-        }
-        let best = best.0;
-        signed(p, best_q, best, self.inside(p))
+        self.near_pruned(p, self.inside(p), candidates, bound)
     }
 
     /// [`signed_distance`] at `p`.

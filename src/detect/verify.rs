@@ -363,7 +363,9 @@ impl Identifier {
         // comes back to one (A says B, B says A) cannot decide
         let mut visited = vec![0];
         for _ in 0..3 {
-            let (result, decided) = self.verify_once(image, circle, valid, noise, &start, scratch);
+            let mut decided = None;
+            let result =
+                self.verify_inner(image, circle, valid, noise, &start, scratch, &mut decided);
             match decided {
                 Some((_, 0)) => return result,
                 Some((shifted, k)) => {
@@ -380,23 +382,10 @@ impl Identifier {
         None
     }
 
-    /// One verification from `coarse`: the result, and the shifted pose with its
-    /// shift once the shift is decided (even when the points are refused later).
-    fn verify_once(
-        &self,
-        image: &GrayImage,
-        circle: &[bool],
-        valid: &dyn Fn(f64, f64) -> bool,
-        noise: f64,
-        coarse: &Pose,
-        scratch: &mut FitScratch,
-    ) -> (Option<Verified>, Option<(Pose, i32)>) {
-        let mut decided: Option<(Pose, i32)> = None;
-        let result = self.verify_inner(image, circle, valid, noise, coarse, scratch, &mut decided);
-        (result, decided)
-    }
-
-    #[allow(clippy::too_many_arguments)] // verify_once's inputs and its out-slot
+    /// One verification from `coarse`. `decided` receives the shifted pose and
+    /// its shift once the shift is decided (even when the points are refused
+    /// later).
+    #[allow(clippy::too_many_arguments)] // verify's inputs and its out-slot
     fn verify_inner(
         &self,
         image: &GrayImage,
