@@ -66,6 +66,9 @@ pub(crate) struct Identifier {
     pub(super) scale: f64,
     /// the condyles span `inner ≤ |x| ≤ outer`, mm
     pub(super) condyle_x: (f64, f64),
+    /// each pixel's line of sight in C, unit (zero where the lens model has
+    /// none): the surface mask of the centre fits casts them on the condyles
+    pub(super) rays: Vec<[f32; 3]>,
 }
 
 /// A candidate assignment, `(blob index, model index)`, with its pose.
@@ -141,6 +144,14 @@ impl Identifier {
                 profile.femoral.condyle_inner_x_mm,
                 profile.femoral.condyle_outer_x_mm,
             ),
+            rays: (0..camera.height)
+                .flat_map(|v| (0..camera.width).map(move |u| (u, v)))
+                .map(|(u, v)| {
+                    camera
+                        .unproject(f64::from(u), f64::from(v))
+                        .map_or([0.0; 3], |d| [d.x as f32, d.y as f32, d.z as f32])
+                })
+                .collect(),
         }
     }
 

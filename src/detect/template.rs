@@ -46,6 +46,10 @@ pub(crate) struct TemplateFit {
     pub(crate) ssr: f64,
     /// pixels kept
     pub(crate) pixels: usize,
+    /// the surface `[B₀, B_u, B_v]` and the darkening's slope `[A_u, A_v]`, about
+    /// the footprint polygon's vertex mean (what [`model_bias`] renders with)
+    pub(crate) surface: [f64; 3],
+    pub(crate) darkening_slope: [f64; 2],
 }
 
 /// One pixel of a fit window.
@@ -90,6 +94,11 @@ pub(crate) struct FitScratch {
     batch: EdgeBatch,
     /// the pixels the first fit found too dark (as [`EdgeBatch`]'s `src`)
     dropped: Vec<u32>,
+    /// [`model_bias`]'s rendering: a frame-sized image (only the fit's window
+    /// is written) and its coverage rows
+    synthetic: Option<GrayImage>,
+    coverage: Vec<f64>,
+    blurred: Vec<f64>,
 }
 
 /// A segment that can be a pixel's nearest under some trial's shift.
@@ -1057,7 +1066,335 @@ pub(crate) fn fit(
         blur: p[6],
         ssr,
         pixels: kept,
+        surface: [p[0], p[1], p[2]],
+        darkening_slope: [p[7], p[8]],
     })
+}
+
+/// The fit again, with the metal's curvature round the marker taken out first.
+///
+/// The fitted surface is a plane, but the metal's shading is not: the specular
+/// lobe (`cos^n` of the incidence, steep where markers face the camera) and the
+/// light's unevenness bend it across a window, and a bent surface pulls the edge
+/// fit towards its bright side. Measured on the simulator's `bench` preset:
+/// 0.07–0.10 px (at 240²) outward below 30° incidence, 0.02 px with the
+/// highlight and unevenness off. The curvature is measured where only metal is
+/// seen (pixels beyond the fitted edge's blur, not much darker than the fit): a
+/// quadratic fitted to the first fit's residual there. Its second-order part,
+/// on the metal only (`(1 − Φ)`: the print is matte and lit alike), is taken off
+/// the window, and the same fit starts again from `f`. `None` when too few metal
+/// pixels are seen round the marker to measure a curvature, or the fit fails.
+#[allow(clippy::too_many_arguments)] // the fit's inputs, and the fit
+pub(crate) fn refit_flattened(
+    image: &GrayImage,
+    circle: &[bool],
+    poly: &[Vector2<f64>],
+    window: [f64; 4],
+    reach: f64,
+    scale: f64,
+    noise: f64,
+    f: &TemplateFit,
+    terms: usize,
+    scratch: &mut FitScratch,
+) -> Option<TemplateFit> {
+    if poly.len() < 3 {
+        return None;
+    }
+    let terms = terms.clamp(3, BEND_TERMS);
+    let (w, h) = (image.width, image.height);
+    let mut syn = scratch
+        .synthetic
+        .take()
+        .filter(|g| g.width == w && g.height == h)
+        .unwrap_or_else(|| GrayImage {
+            width: w,
+            height: h,
+            data: vec![0.0; w * h],
+            row_valid: image.row_valid.clone(),
+        });
+    syn.row_valid.copy_from_slice(&image.row_valid);
+    let pad = (reach + 0.5) * scale;
+    let lo_u = ((window[0] - pad).floor() as i64).max(0);
+    let lo_v = ((window[1] - pad).floor() as i64).max(0);
+    let hi_u = ((window[2] + pad).ceil() as i64).min(w as i64 - 1);
+    let hi_v = ((window[3] + pad).ceil() as i64).min(h as i64 - 1);
+    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
+    let shifted: Vec<Vector2<f64>> = poly.iter().map(|q| q + f.shift).collect();
+    let s = (f.blur * f.blur + 1.0 / 12.0).sqrt();
+    let [b0, bu, bv] = f.surface;
+    let [au, av] = f.darkening_slope;
+    // the window's pixels: (x, y), value, 1 − Φ, the first fit's residual, and
+    // whether only metal is seen there (beyond the edge's blur)
+    struct Px {
+        x: f64,
+        y: f64,
+        value: f64,
+        out: f64,
+        r: f64,
+        metal: bool,
+        i: usize,
+    }
+    let metal_at = 2.5 * s + 0.5;
+    let mut px: Vec<Px> = Vec::new();
+    scratch.outline.set(&shifted);
+    for v in lo_v..=hi_v {
+        if !image.row_valid[v as usize] {
+            continue;
+        }
+        for u in lo_u..=hi_u {
+            let i = v as usize * w + u as usize;
+            if !circle[i] {
+                continue;
+            }
+            let (d, _) = scratch.outline.signed_all(Vector2::new(u as f64, v as f64));
+            let cdf = phi(-d / s).0;
+            let (x, y) = (u as f64 - centre.x, v as f64 - centre.y);
+            let value = f64::from(image.data[i]);
+            let model = b0 + bu * x + bv * y - (f.darkening + au * x + av * y) * cdf;
+            px.push(Px {
+                x,
+                y,
+                value,
+                out: 1.0 - cdf,
+                r: value - model,
+                metal: d >= metal_at,
+                i,
+            });
+        }
+    }
+    let polynomial = |q: &[f64; BEND_TERMS], x: f64, y: f64| {
+        bend_terms(x, y)
+            .iter()
+            .zip(q)
+            .map(|(t, c)| t * c)
+            .sum::<f64>()
+    };
+    // a polynomial to the metal's residual; twice, leaving out what the first
+    // finds far off (the notch, the shell: darker than the metal)
+    let mut q = [0.0; BEND_TERMS];
+    let mut limit = f64::INFINITY;
+    for _ in 0..2 {
+        let mut m = SMatrix::<f64, BEND_TERMS, BEND_TERMS>::zeros();
+        let mut rhs = SVector::<f64, BEND_TERMS>::zeros();
+        let (mut n, mut ss) = (0usize, 0.0);
+        for p in px.iter().filter(|p| p.metal) {
+            let off = p.r - polynomial(&q, p.x, p.y);
+            if off.abs() > limit {
+                continue;
+            }
+            let j = SVector::<f64, BEND_TERMS>::from(bend_terms(p.x, p.y));
+            m += j * j.transpose();
+            rhs += j * p.r;
+            n += 1;
+            ss += off * off;
+        }
+        if n < 4 * terms {
+            scratch.synthetic = Some(syn);
+            return None;
+        }
+        // the terms not used held at zero
+        for k in terms..BEND_TERMS {
+            m[(k, k)] += 1e12;
+        }
+        let Some(sol) = m.cholesky().map(|c| c.solve(&rhs)) else {
+            scratch.synthetic = Some(syn);
+            return None;
+        };
+        q.copy_from_slice(sol.as_slice());
+        limit = 3.5 * (ss / n as f64).sqrt().max(noise);
+    }
+    for p in &px {
+        // the bend only: the plane is the fit's own
+        let curve: f64 = bend_terms(p.x, p.y)
+            .iter()
+            .zip(&q)
+            .skip(3)
+            .map(|(t, c)| t * c)
+            .sum();
+        syn.data[p.i] = (p.value - curve * p.out) as f32;
+    }
+    let g = fit(
+        &syn,
+        circle,
+        poly,
+        window,
+        reach,
+        scale,
+        noise,
+        6,
+        Some(f),
+        scratch,
+    );
+    scratch.synthetic = Some(syn);
+    g
+}
+
+/// Terms of [`refit_flattened`]'s bend: a plane (the fit's own) and the
+/// second- and third-order monomials (the specular lobe is steeper than a
+/// parabola across a marker facing the camera). Coordinates are scaled by
+/// 1/8 px to keep the normal equations well conditioned.
+const BEND_TERMS: usize = 10;
+
+fn bend_terms(x: f64, y: f64) -> [f64; BEND_TERMS] {
+    let (x, y) = (x / 8.0, y / 8.0);
+    [
+        1.0,
+        x,
+        y,
+        x * x,
+        x * y,
+        y * y,
+        x * x * x,
+        x * x * y,
+        x * y * y,
+        y * y * y,
+    ]
+}
+
+/// Sub-rows per pixel of [`model_bias`]'s coverage (along a row the coverage is
+/// integrated exactly).
+const BIAS_SUBROWS: usize = 16;
+
+/// The fit's own bias at `f`: how far [`fit`] puts a footprint it is given drawn
+/// exactly as the fit found it.
+///
+/// The model's edge, `Φ(−d/s)` of the distance to the *nearest* outline point, is
+/// exact for a straight edge only. Across a sliver narrower than a few blur
+/// widths both edges blur into each other, and at corners two edges do; the
+/// model reads such a marker too dark where it is narrow, and moves it. Measured
+/// on the simulator: 0.1–0.2 px (at 240²) of bias past 60° incidence, doubling
+/// with 0.6 px of defocus, against 0.03 px below 40°. So the footprint (its full
+/// outline, not the fit's decimated one) is drawn where the fit put it, over the
+/// same pixels: its area coverage per pixel (rows sampled, columns exact), blurred
+/// by the fitted Gaussian, on the fitted surface and darkening. The same fit of
+/// that drawing returns the shift plus the model's bias, which the caller takes
+/// off. Nothing is assumed of the image but a Gaussian blur, which is what the
+/// fit assumes already.
+#[allow(clippy::too_many_arguments)] // the fit's inputs, and the fit
+pub(crate) fn model_bias(
+    image: &GrayImage,
+    circle: &[bool],
+    outline: &[Vector2<f64>],
+    poly: &[Vector2<f64>],
+    window: [f64; 4],
+    reach: f64,
+    scale: f64,
+    noise: f64,
+    f: &TemplateFit,
+    scratch: &mut FitScratch,
+) -> Option<Vector2<f64>> {
+    if outline.len() < 3 || poly.len() < 3 {
+        return None;
+    }
+    let (w, h) = (image.width, image.height);
+    let mut syn = scratch
+        .synthetic
+        .take()
+        .filter(|g| g.width == w && g.height == h)
+        .unwrap_or_else(|| GrayImage {
+            width: w,
+            height: h,
+            data: vec![0.0; w * h],
+            row_valid: image.row_valid.clone(),
+        });
+    syn.row_valid.copy_from_slice(&image.row_valid);
+    // the pixels [`gather`] reads, and round them the blur's reach
+    let pad = (reach + 0.5) * scale;
+    let lo_u = ((window[0] - pad).floor() as i64).max(0);
+    let lo_v = ((window[1] - pad).floor() as i64).max(0);
+    let hi_u = ((window[2] + pad).ceil() as i64).min(w as i64 - 1);
+    let hi_v = ((window[3] + pad).ceil() as i64).min(h as i64 - 1);
+    if hi_u < lo_u || hi_v < lo_v {
+        scratch.synthetic = Some(syn);
+        return None;
+    }
+    let sigma = f.blur.max(1e-3);
+    let r = (3.5 * sigma).ceil() as i64;
+    let (ru0, rv0) = (lo_u - r, lo_v - r);
+    let (cw, ch) = (
+        (hi_u - lo_u + 1 + 2 * r) as usize,
+        (hi_v - lo_v + 1 + 2 * r) as usize,
+    );
+    let cov = &mut scratch.coverage;
+    cov.clear();
+    cov.resize(cw * ch, 0.0);
+    let n = outline.len();
+    let mut crossings: Vec<f64> = Vec::with_capacity(8);
+    let sub = BIAS_SUBROWS as f64;
+    for row in 0..ch {
+        let v = (rv0 + row as i64) as f64;
+        for k in 0..BIAS_SUBROWS {
+            // pixel (u, v) covers [u − ½, u + ½] × [v − ½, v + ½]
+            let y = v - 0.5 + (k as f64 + 0.5) / sub;
+            crossings.clear();
+            for i in 0..n {
+                let (a, b) = (outline[i] + f.shift, outline[(i + 1) % n] + f.shift);
+                if (a.y <= y) != (b.y <= y) {
+                    crossings.push(a.x + (y - a.y) * (b.x - a.x) / (b.y - a.y));
+                }
+            }
+            crossings.sort_by(f64::total_cmp);
+            for span in crossings.chunks_exact(2) {
+                let (x0, x1) = (span[0], span[1]);
+                let c0 = ((x0 + 0.5).floor() as i64).max(ru0);
+                let c1 = ((x1 + 0.5).floor() as i64).min(ru0 + cw as i64 - 1);
+                for u in c0..=c1 {
+                    let overlap = x1.min(u as f64 + 0.5) - x0.max(u as f64 - 0.5);
+                    if overlap > 0.0 {
+                        cov[row * cw + (u - ru0) as usize] += overlap / sub;
+                    }
+                }
+            }
+        }
+    }
+    // the fitted blur, separable, on the pixel grid
+    let taps: Vec<f64> = {
+        let t: Vec<f64> = (-r..=r)
+            .map(|k| (-((k * k) as f64) / (2.0 * sigma * sigma)).exp())
+            .collect();
+        let sum: f64 = t.iter().sum();
+        t.iter().map(|x| x / sum).collect()
+    };
+    let tmp = &mut scratch.blurred;
+    tmp.clear();
+    tmp.resize(cw * ch, 0.0);
+    let r = r as usize;
+    for row in 0..ch {
+        for col in r..cw - r {
+            tmp[row * cw + col] = (0..taps.len())
+                .map(|k| taps[k] * cov[row * cw + col + k - r])
+                .sum();
+        }
+    }
+    let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
+    let [b0, bu, bv] = f.surface;
+    let [au, av] = f.darkening_slope;
+    for v in lo_v..=hi_v {
+        let row = (v - rv0) as usize;
+        for u in lo_u..=hi_u {
+            let col = (u - ru0) as usize;
+            let c: f64 = (0..taps.len())
+                .map(|k| taps[k] * tmp[(row + k - r) * cw + col])
+                .sum();
+            let (x, y) = (u as f64 - centre.x, v as f64 - centre.y);
+            let value = b0 + bu * x + bv * y - (f.darkening + au * x + av * y) * c;
+            syn.data[v as usize * w + u as usize] = value as f32;
+        }
+    }
+    let g = fit(
+        &syn,
+        circle,
+        poly,
+        window,
+        reach,
+        scale,
+        noise,
+        6,
+        Some(f),
+        scratch,
+    );
+    scratch.synthetic = Some(syn);
+    Some(g?.shift - f.shift)
 }
 
 /// What holds a fit's steps: the image scale, the largest shift, the blur's range.

@@ -35,6 +35,14 @@ const SHAPE_CAP: f64 = 30.0;
 /// Largest standard error of a reported centre, px at 240².
 const MAX_SIGMA_PX: f64 = 0.25;
 
+/// Narrowest footprint width (px at 240²) whose surroundings are flattened before
+/// its centre is taken ([`template::refit_flattened`]): a sliver leaves the
+/// quadratic too little metal to tell its own edges from a bend.
+const FLATTEN_WIDTH: f64 = 5.0;
+
+/// Narrowest footprint width (px at 240²) whose bend gets cubic terms too.
+const CUBIC_BEND_WIDTH: f64 = 9.0;
+
 /// Largest internal-external rotation (yaw) and varus-valgus tilt (roll) of
 /// an identified pose, degrees: far beyond a knee's (and the bench's ±15°), so
 /// only the component turned round or on its side is refused.
@@ -64,6 +72,8 @@ struct Place {
     point: Vector2<f64>,
     /// the footprint of each kind here, and the window they share
     polys: Vec<Option<Vec<Vector2<f64>>>>,
+    /// the same footprints in full (what [`template::model_bias`] draws)
+    outlines: Vec<Option<Vec<Vector2<f64>>>>,
     window: [f64; 4],
     /// the kind fitted in full (the coarse labelling's)
     own: Option<usize>,
@@ -382,6 +392,190 @@ impl Identifier {
         None
     }
 
+    /// Clears in `mask`, over the fit region of `window` (as the template fit
+    /// gathers it), the pixels outside the footprint `poly` that lie within
+    /// `reach` px of where the condyles' surface ends in the image: the
+    /// silhouette, beyond which the shell is, and the condyles' sides, beyond
+    /// which the notch is, both darker than a marker (`reference-device.md` §3).
+    /// Blurred, they reach into the metal round a marker near them, and an edge
+    /// fit that sees them there moves the marker towards them. Measured on the
+    /// simulator: markers past 70° incidence, next to the silhouette, were put
+    /// 0.2–0.3 px (at 240²) towards it with 0.6 px of defocus. Returns the
+    /// pixels cleared (to restore).
+    fn mask_surface_edges(
+        &self,
+        pose: &Pose,
+        window: [f64; 4],
+        reach: f64,
+        poly: &[Vector2<f64>],
+        mask: &mut [bool],
+    ) -> Vec<usize> {
+        let (w, h) = (self.camera.width as i64, self.camera.height as i64);
+        let pad = 3.0 * self.scale;
+        let r = reach.ceil() as i64;
+        let (u0, v0) = (
+            (window[0] - pad).floor() as i64,
+            (window[1] - pad).floor() as i64,
+        );
+        let (u1, v1) = (
+            (window[2] + pad).ceil() as i64,
+            (window[3] + pad).ceil() as i64,
+        );
+        let (eu0, ev0) = (u0 - r, v0 - r);
+        let (ew, eh) = (
+            (u1 - u0 + 1 + 2 * r) as usize,
+            (v1 - v0 + 1 + 2 * r) as usize,
+        );
+        let origin = pose.spacer_to_femoral(&Vector3::zeros());
+        let (inner, outer) = self.condyle_x;
+        let radius = self.radius;
+        // whether the line of sight through a pixel meets a condyle's front
+        let on_surface = |u: i64, v: i64| -> bool {
+            if u < 0 || v < 0 || u >= w || v >= h {
+                return false;
+            }
+            let ray = self.rays[(v * w + u) as usize];
+            let d_c = Vector3::new(f64::from(ray[0]), f64::from(ray[1]), f64::from(ray[2]));
+            if d_c.z <= 0.0 {
+                return false;
+            }
+            let d = pose.rotation * d_c;
+            let a = d.y * d.y + d.z * d.z;
+            let b = 2.0 * (origin.y * d.y + origin.z * d.z);
+            let c = origin.y * origin.y + origin.z * origin.z - radius * radius;
+            let disc = b * b - 4.0 * a * c;
+            if a <= 0.0 || disc < 0.0 {
+                return false;
+            }
+            let lambda = (-b - disc.sqrt()) / (2.0 * a);
+            if lambda <= 0.0 {
+                return false;
+            }
+            let x = (origin.x + lambda * d.x).abs();
+            (inner..=outer).contains(&x)
+        };
+        let mut on = vec![false; ew * eh];
+        for j in 0..eh {
+            for i in 0..ew {
+                on[j * ew + i] = on_surface(eu0 + i as i64, ev0 + j as i64);
+            }
+        }
+        let inside = |p: Vector2<f64>| -> bool {
+            let n = poly.len();
+            let mut odd = false;
+            for i in 0..n {
+                let (a, b) = (poly[i], poly[(i + 1) % n]);
+                if (a.y <= p.y) != (b.y <= p.y)
+                    && p.x < a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y)
+                {
+                    odd = !odd;
+                }
+            }
+            odd
+        };
+        let mut cleared = Vec::new();
+        let r2 = reach * reach;
+        for v in v0.max(0)..=v1.min(h - 1) {
+            for u in u0.max(0)..=u1.min(w - 1) {
+                let k = (v * w + u) as usize;
+                if !mask[k] || inside(Vector2::new(u as f64, v as f64)) {
+                    continue;
+                }
+                let near_edge = (-r..=r).any(|dv| {
+                    (-r..=r).any(|du| {
+                        ((du * du + dv * dv) as f64) <= r2
+                            && !on[((v + dv - ev0) as usize) * ew + (u + du - eu0) as usize]
+                    })
+                });
+                if near_edge {
+                    mask[k] = false;
+                    cleared.push(k);
+                }
+            }
+        }
+        cleared
+    }
+
+    /// A place's centre and its σ, px, from its fit `f` of `kind` (`None` when the
+    /// fit is not accepted): the fit again without the metal next to where the
+    /// surface ends ([`Identifier::mask_surface_edges`]), again with the metal's
+    /// curvature round it taken out ([`template::refit_flattened`], on wide
+    /// footprints), and the model's own bias at the footprint taken off
+    /// ([`template::model_bias`]). A refit that fails leaves the fit as it was;
+    /// `mask` (the image circle, on entry) is left as it was found.
+    #[allow(clippy::too_many_arguments)] // the fit's inputs
+    fn centre(
+        &self,
+        image: &GrayImage,
+        circle: &[bool],
+        mask: &mut [bool],
+        pose: &Pose,
+        pl: &Place,
+        kind: usize,
+        mut f: TemplateFit,
+        noise: f64,
+        scratch: &mut FitScratch,
+    ) -> Option<(Vector2<f64>, f64)> {
+        let (Some(poly), Some(outline)) = (&pl.polys[kind], &pl.outlines[kind]) else {
+            return None;
+        };
+        let shifted: Vec<Vector2<f64>> = poly.iter().map(|q| q + f.shift).collect();
+        let reach = 2.5 * (f.blur * f.blur + 1.0 / 12.0).sqrt() + 0.5;
+        let cleared = self.mask_surface_edges(pose, pl.window, reach, &shifted, mask);
+        let mask_used: &[bool] = if cleared.is_empty() { circle } else { mask };
+        let result = (|| {
+            let keep_sigma = |f: &TemplateFit, g: TemplateFit| TemplateFit {
+                sigma_px: f.sigma_px.max(g.sigma_px),
+                ..g
+            };
+            let (window, scale) = (pl.window, self.scale);
+            if !cleared.is_empty() {
+                if let Some(g) = template::fit(
+                    image,
+                    mask_used,
+                    poly,
+                    window,
+                    2.5,
+                    scale,
+                    noise,
+                    6,
+                    Some(&f),
+                    scratch,
+                ) {
+                    f = keep_sigma(&f, g);
+                }
+            }
+            if !self.accepted(&f) || f.sigma_px.max(0.01 * scale) > MAX_SIGMA_PX * scale {
+                return None;
+            }
+            if pl.width >= FLATTEN_WIDTH * scale {
+                // the cubic terms where the marker is wide enough for the
+                // metal round it to hold them without the noise
+                let terms = if pl.width >= CUBIC_BEND_WIDTH * scale {
+                    10
+                } else {
+                    6
+                };
+                if let Some(g) = template::refit_flattened(
+                    image, mask_used, poly, window, 2.5, scale, noise, &f, terms, scratch,
+                ) {
+                    // a refit that moves far has fitted the bend to the marker
+                    if (g.shift - f.shift).norm() <= 3.0 * f.sigma_px + 0.1 * scale {
+                        f = keep_sigma(&f, g);
+                    }
+                }
+            }
+            let bias = template::model_bias(
+                image, mask_used, outline, poly, window, 2.5, scale, noise, &f, scratch,
+            )?;
+            Some((pl.point + f.shift - bias, f.sigma_px.max(0.01 * scale)))
+        })();
+        for k in cleared {
+            mask[k] = true;
+        }
+        result
+    }
+
     /// One verification from `coarse`. `decided` receives the shifted pose and
     /// its shift once the shift is decided (even when the points are refused
     /// later).
@@ -466,7 +660,8 @@ impl Identifier {
                 let mut point = None;
                 let mut usable = true;
                 let mut polys: Vec<Option<Vec<Vector2<f64>>>> = vec![None; n_kinds];
-                for (kind, slot) in polys.iter_mut().enumerate() {
+                let mut outlines: Vec<Option<Vec<Vector2<f64>>>> = vec![None; n_kinds];
+                for (kind, (slot, full)) in polys.iter_mut().zip(&mut outlines).enumerate() {
                     let Some(ex) = exemplar(kind, right) else {
                         continue;
                     };
@@ -486,6 +681,7 @@ impl Identifier {
                     width = width.min(fp.minor_width());
                     point = Some(fp.point);
                     *slot = Some(template::decimate(&fp.outline, 16));
+                    *full = Some(fp.outline);
                 }
                 // one window for every kind, so their residuals compare
                 let all: Vec<Vector2<f64>> = polys.iter().flatten().flatten().copied().collect();
@@ -520,6 +716,7 @@ impl Identifier {
                         right,
                         point,
                         polys,
+                        outlines,
                         window,
                         own,
                         fits,
@@ -581,7 +778,7 @@ impl Identifier {
         let confidence = 1.0 - (-margin / 2.0).exp();
         // the centres: each place's fit of the kind the shift gives it (fitted in
         // full again when only a few steps were spent on it)
-        let max_sigma = MAX_SIGMA_PX * self.scale;
+        let mut surface_mask = circle.to_vec();
         let mut points: Vec<IdentifiedPoint> = Vec::new();
         for pl in &places {
             let Ok(pair) = u8::try_from(pl.pair + k) else {
@@ -611,16 +808,26 @@ impl Identifier {
                     None => continue,
                 }
             }
-            if !self.accepted(&f) || f.sigma_px.max(0.01 * self.scale) > max_sigma {
+            let Some((uv, sigma_px)) = self.centre(
+                image,
+                circle,
+                &mut surface_mask,
+                &pose,
+                pl,
+                kind,
+                f,
+                noise,
+                scratch,
+            ) else {
                 continue;
-            }
+            };
             points.push(IdentifiedPoint {
                 id: ControlPointId {
                     pair,
                     right: pl.right,
                 },
-                uv: pl.point + f.shift,
-                sigma_px: f.sigma_px.max(0.01 * self.scale),
+                uv,
+                sigma_px,
                 confidence,
             });
         }
