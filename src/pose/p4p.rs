@@ -119,6 +119,38 @@ pub fn solve_rectangle(
     d1_mm: f64,
     d2_mm: f64,
 ) -> Result<[Vector3<f64>; 4]> {
+    let start = start_of_polish(rays, d1_mm, d2_mm)?;
+    // The quartics' common root is sensitive to pixel noise (the three are nearly
+    // tangent there): a 0.1 px error can move the corners by millimetres while the true
+    // k2 would leave them within 0.1 mm. So k2 is finally polished on the rectangle
+    // misfit itself, by safeguarded Newton steps with the misfit's first and second
+    // derivatives carried through (17), (19), (11), (24) ([`Jet`]). They replaced
+    // central differences (three evaluations per step, about two thirds of the
+    // noisy frame's P4P: `cargo bench --bench pose`, `paper_p4p_core_noisy_240`); the
+    // minimum found is the same to 1e-9 mm (`tests` below).
+    let k2 = start.k2.map(|k2| polish_misfit(&start.sides, k2));
+    k2.and_then(|k2| points_of_k2(rays, start.cos_gamma, &start.co, k2, d1_mm))
+        .ok_or_else(no_positive_root)
+}
+
+fn no_positive_root() -> Error {
+    Error::Degenerate {
+        reason: "no root of equation (23) gives positive depths for all four points".into(),
+    }
+}
+
+/// Where the misfit polish of [`solve_rectangle`] starts.
+struct PolishStart {
+    co: Coefficients,
+    /// `cos γ1..3` of (24)
+    cos_gamma: [f64; 3],
+    sides: RaySides,
+    /// the candidate root of (23) with the smallest misfit, if any has positive depths
+    k2: Option<f64>,
+}
+
+/// (23) and its candidate roots, each also polished on the quartics.
+fn start_of_polish(rays: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Result<PolishStart> {
     let co = coefficients(rays, d1_mm, d2_mm);
     // (23): the null space of the 3×5 matrix, with components 3 and 4 as its
     // coordinates. (Rows are scaled to unit norm first, which leaves the null space
@@ -150,61 +182,66 @@ pub fn solve_rectangle(
     // rectangle (the sides not used by (11)–(21): C2C3, C3C4, and the right angle at C1)
     // is kept.
     let rows: [[f64; 5]; 3] = [0, 1, 2].map(|i| [0, 1, 2, 3, 4].map(|j| a[(i, j)]));
-    // the ray angles of (24), once for the up to 20 evaluations of the misfit
+    // the ray angles of (24), once for all evaluations of the misfit
     let cos_gamma = [
         rays[0].dot(&rays[1]),
         rays[0].dot(&rays[2]),
         rays[0].dot(&rays[3]),
     ];
-    let misfit = |k2: f64| {
-        points_of_k2(rays, cos_gamma, &co, k2, d1_mm)
-            .map(|p| (rectangle_misfit(&p, d1_mm, d2_mm), p))
-    };
-    let mut best: Option<(f64, f64, [Vector3<f64>; 4])> = None;
+    let sides = RaySides::new(rays, cos_gamma, &co, d1_mm, d2_mm);
+    let mut best: Option<(f64, f64)> = None;
     for &root in &roots[..n_roots] {
         for k2 in [root, polish_common_root(&rows, root)] {
-            let Some((score, points)) = misfit(k2) else {
+            let Some(score) = sides.misfit(k2) else {
                 continue;
             };
-            if best.as_ref().is_none_or(|(s, ..)| score < *s) {
-                best = Some((score, k2, points));
+            if best.is_none_or(|(s, _)| score < s) {
+                best = Some((score, k2));
             }
         }
     }
-    // The quartics' common root is sensitive to pixel noise (the three are nearly
-    // tangent there): a 0.1 px error can move the corners by millimetres while the true
-    // k2 would leave them within 0.1 mm. So k2 is finally polished on the rectangle
-    // misfit itself, by safeguarded Newton steps with numerical derivatives.
-    if let Some((mut score, mut k2, mut points)) = best {
-        for _ in 0..6 {
-            let h = 1e-6 * (1.0 + k2.abs());
-            let (Some((fp, _)), Some((fm, _))) = (misfit(k2 + h), misfit(k2 - h)) else {
-                break;
-            };
-            let d1 = (fp - fm) / (2.0 * h);
-            let d2 = (fp - 2.0 * score + fm) / (h * h);
-            if !(d2 > 0.0) {
-                break;
-            }
-            let mut step = d1 / d2;
-            let mut improved = false;
-            for _ in 0..4 {
-                if let Some((f, p)) = misfit(k2 - step).filter(|(f, _)| *f < score) {
-                    (score, k2, points) = (f, k2 - step, p);
-                    improved = true;
-                    break;
-                }
-                step *= 0.5;
-            }
-            if !improved || step.abs() < 1e-12 * (1.0 + k2.abs()) {
-                break;
-            }
-        }
-        best = Some((score, k2, points));
-    }
-    best.map(|(.., p)| p).ok_or_else(|| Error::Degenerate {
-        reason: "no root of equation (23) gives positive depths for all four points".into(),
+    Ok(PolishStart {
+        co,
+        cos_gamma,
+        sides,
+        k2: best.map(|(_, k2)| k2),
     })
+}
+
+/// Safeguarded Newton on the rectangle misfit from `k2`: a step is taken only if it
+/// lowers the misfit (halved up to four times), and the search stops when it no longer
+/// can or the step is at rounding level.
+fn polish_misfit(sides: &RaySides, mut k2: f64) -> f64 {
+    let Some(mut at) = sides.misfit_jet(k2) else {
+        return k2;
+    };
+    // the misfit's rounding: sides of tens of mm from square roots of sums of squares
+    let rounding = 1e-15 * (sides.d1_mm * sides.d1_mm + sides.d2_mm * sides.d2_mm);
+    for _ in 0..10 {
+        if !(at.dd > 0.0) {
+            break;
+        }
+        let mut step = at.d / at.dd;
+        let mut improved = false;
+        for _ in 0..4 {
+            // Near the minimum the decrease (½ f'' step²) sinks below the misfit's
+            // rounding: a step that flattens the slope without raising the
+            // misfit beyond that rounding is taken too, so the polish ends at the minimum rather
+            // than where rounding first hides the decrease (the central differences'
+            // polish stopped up to 2e-11 in k2 short, 2e-8° on the noisy bench frame).
+            let better = |j: &Jet| j.v < at.v || (j.d.abs() < at.d.abs() && j.v <= at.v + rounding);
+            if let Some(next) = sides.misfit_jet(k2 - step).filter(better) {
+                (k2, at) = (k2 - step, next);
+                improved = true;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !improved || step.abs() < 1e-12 * (1.0 + k2.abs()) {
+            break;
+        }
+    }
+    k2
 }
 
 /// The null space of (23) as `v(k) = k p_a + p_b` with `v3 = k`, `v4 = 1`.
@@ -289,7 +326,249 @@ fn polish_common_root(rows: &[[f64; 5]; 3], mut k: f64) -> f64 {
     k
 }
 
+/// A function of `k2` with its first and second derivatives (forward mode, second
+/// order): the misfit's Newton steps need `f'` and `f''` exactly.
+#[derive(Debug, Clone, Copy)]
+struct Jet {
+    v: f64,
+    d: f64,
+    dd: f64,
+}
+
+impl Jet {
+    const fn constant(v: f64) -> Self {
+        Self { v, d: 0.0, dd: 0.0 }
+    }
+
+    fn add(self, o: Self) -> Self {
+        Self {
+            v: self.v + o.v,
+            d: self.d + o.d,
+            dd: self.dd + o.dd,
+        }
+    }
+
+    fn sub(self, o: Self) -> Self {
+        Self {
+            v: self.v - o.v,
+            d: self.d - o.d,
+            dd: self.dd - o.dd,
+        }
+    }
+
+    fn scale(self, c: f64) -> Self {
+        Self {
+            v: self.v * c,
+            d: self.d * c,
+            dd: self.dd * c,
+        }
+    }
+
+    fn mul(self, o: Self) -> Self {
+        Self {
+            v: self.v * o.v,
+            d: self.d * o.v + self.v * o.d,
+            dd: self.dd * o.v + 2.0 * self.d * o.d + self.v * o.dd,
+        }
+    }
+
+    /// `self / o`: from `q o = self`, `q' = (a' − q o') / o`, `q'' = (a'' − 2 q' o' − q o'') / o`.
+    fn div(self, o: Self) -> Self {
+        let v = self.v / o.v;
+        let d = (self.d - v * o.d) / o.v;
+        Self {
+            v,
+            d,
+            dd: (self.dd - 2.0 * d * o.d - v * o.dd) / o.v,
+        }
+    }
+
+    /// From `s² = a`: `s' = a' / 2s`, `s'' = (a'' − 2 s'²) / 2s`.
+    fn sqrt(self) -> Self {
+        let v = self.v.sqrt();
+        let d = self.d / (2.0 * v);
+        Self {
+            v,
+            d,
+            dd: (self.dd - 2.0 * d * d) / (2.0 * v),
+        }
+    }
+}
+
+/// Arithmetic that both the plain misfit and its [`Jet`] run, so the two are one formula.
+trait Scalar: Copy {
+    fn lift(v: f64) -> Self;
+    fn value(self) -> f64;
+    fn plus(self, o: Self) -> Self;
+    fn minus(self, o: Self) -> Self;
+    fn times(self, o: Self) -> Self;
+    fn times_c(self, c: f64) -> Self;
+    fn over(self, o: Self) -> Self;
+    fn root(self) -> Self;
+}
+
+impl Scalar for f64 {
+    fn lift(v: f64) -> Self {
+        v
+    }
+    fn value(self) -> f64 {
+        self
+    }
+    fn plus(self, o: Self) -> Self {
+        self + o
+    }
+    fn minus(self, o: Self) -> Self {
+        self - o
+    }
+    fn times(self, o: Self) -> Self {
+        self * o
+    }
+    fn times_c(self, c: f64) -> Self {
+        self * c
+    }
+    fn over(self, o: Self) -> Self {
+        self / o
+    }
+    fn root(self) -> Self {
+        self.sqrt()
+    }
+}
+
+impl Scalar for Jet {
+    fn lift(v: f64) -> Self {
+        Self::constant(v)
+    }
+    fn value(self) -> f64 {
+        self.v
+    }
+    fn plus(self, o: Self) -> Self {
+        self.add(o)
+    }
+    fn minus(self, o: Self) -> Self {
+        self.sub(o)
+    }
+    fn times(self, o: Self) -> Self {
+        self.mul(o)
+    }
+    fn times_c(self, c: f64) -> Self {
+        self.scale(c)
+    }
+    fn over(self, o: Self) -> Self {
+        self.div(o)
+    }
+    fn root(self) -> Self {
+        self.sqrt()
+    }
+}
+
+/// What the rectangle misfit of one `k2` needs from the rays, computed once per frame:
+/// with unit rays, `|λ_j r_j − λ_i r_i|² = λ_i² + λ_j² − 2 λ_i λ_j (r_i·r_j)`, so the
+/// misfit is a function of the four depths of (24) and six ray dot products.
+struct RaySides {
+    /// `cos γ1..3` of (24), with `sin² γ1` of (11)
+    cos_gamma: [f64; 3],
+    sin2_gamma1: f64,
+    /// (A1), (A4): `k1`, `k3` as rational functions of `k2`, (17) and (19)
+    t1: [f64; 5],
+    t2: [f64; 5],
+    /// `r2·r3`, `r3·r4`, `r2·r4`
+    dot12: f64,
+    dot23: f64,
+    dot13: f64,
+    d1_mm: f64,
+    d2_mm: f64,
+}
+
+impl RaySides {
+    fn new(
+        rays: &[Vector3<f64>; 4],
+        cos_gamma: [f64; 3],
+        co: &Coefficients,
+        d1_mm: f64,
+        d2_mm: f64,
+    ) -> Self {
+        Self {
+            cos_gamma,
+            sin2_gamma1: 1.0 - cos_gamma[0] * cos_gamma[0],
+            t1: co.t1,
+            t2: co.t2,
+            dot12: rays[1].dot(&rays[2]),
+            dot23: rays[2].dot(&rays[3]),
+            dot13: rays[1].dot(&rays[3]),
+            d1_mm,
+            d2_mm,
+        }
+    }
+
+    /// [`rectangle_misfit`] of the points of `k2` ([`points_of_k2`]), mm²; `None` where
+    /// those are `None`.
+    fn misfit(&self, k2: f64) -> Option<f64> {
+        self.misfit_of(k2)
+    }
+
+    /// [`Self::misfit`] with its derivatives by `k2`.
+    fn misfit_jet(&self, k2: f64) -> Option<Jet> {
+        self.misfit_of(Jet {
+            v: k2,
+            d: 1.0,
+            dd: 0.0,
+        })
+    }
+
+    fn misfit_of<T: Scalar>(&self, k2: T) -> Option<T> {
+        let [a1, b1, c1, d1, e1] = self.t1;
+        let [a2, b2, c2, d2, e2] = self.t2;
+        let [cg1, cg2, cg3] = self.cos_gamma;
+        let c = T::lift;
+        let den1 = k2.times_c(d1).plus(c(e1));
+        let den3 = k2.times_c(d2).plus(c(e2));
+        if den1.value().abs() < 1e-15 || den3.value().abs() < 1e-15 {
+            return None;
+        }
+        let quadratic = |a: f64, b: f64, cc: f64| k2.times(k2.times_c(a).plus(c(b))).plus(c(cc));
+        let k1 = quadratic(a1, b1, c1).over(den1); // (17)
+        let k3 = quadratic(a2, b2, c2).over(den3); // (19)
+        let x = c(self.d1_mm).over(c(self.sin2_gamma1).plus(k1.times(k1)).root()); // (11)
+        // (24): depths along r1..r4
+        let l0 = x;
+        let l1 = x.times(k1.plus(c(cg1)));
+        let l2 = x.times(k2.plus(c(cg2)));
+        let l3 = x.times(k3.plus(c(cg3)));
+        if ![l0, l1, l2, l3]
+            .iter()
+            .all(|d| d.value().is_finite() && d.value() > 0.0)
+        {
+            return None;
+        }
+        let side = |li: T, lj: T, dot: f64| {
+            li.times(li)
+                .plus(lj.times(lj))
+                .minus(li.times(lj).times_c(2.0 * dot))
+                .root()
+        };
+        let off = |s: T, d: f64| {
+            let e = s.minus(c(d));
+            e.times(e)
+        };
+        // (C2 − C1)·(C4 − C1) / D1, the right angle at C1
+        let right_angle = l1
+            .times(l3)
+            .times_c(self.dot13)
+            .minus(l0.times(l1).times_c(cg1))
+            .minus(l0.times(l3).times_c(cg3))
+            .plus(l0.times(l0))
+            .times_c(1.0 / self.d1_mm);
+        Some(
+            off(side(l1, l2, self.dot12), self.d2_mm)
+                .plus(off(side(l2, l3, self.dot23), self.d1_mm))
+                .plus(off(side(l0, l3, cg3), self.d2_mm))
+                .plus(right_angle.times(right_angle)),
+        )
+    }
+}
+
 /// How far four points are from the profile's rectangle, mm².
+#[cfg(test)]
 fn rectangle_misfit(c: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> f64 {
     let side = |i: usize, j: usize| (c[j] - c[i]).norm();
     let right_angle = (c[1] - c[0]).dot(&(c[3] - c[0])) / d1_mm;
@@ -364,4 +643,137 @@ pub fn rectangle_frame(c: &[Vector3<f64>; 4]) -> Result<(Matrix3<f64>, Vector3<f
         })?;
     let z = xn.cross(&yn);
     Ok((Matrix3::from_columns(&[xn, yn, z]), origin))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The misfit polish before [`Jet`]: Newton steps with central differences on the
+    /// misfit of the points (the code of session 2, kept as the reference).
+    pub(super) fn polish_by_differences(
+        start: &PolishStart,
+        rays: &[Vector3<f64>; 4],
+        d1: f64,
+        d2: f64,
+        k2: f64,
+    ) -> f64 {
+        let misfit = |k2: f64| {
+            points_of_k2(rays, start.cos_gamma, &start.co, k2, d1)
+                .map(|p| rectangle_misfit(&p, d1, d2))
+        };
+        let (mut k2, Some(mut score)) = (k2, misfit(k2)) else {
+            return k2;
+        };
+        for _ in 0..6 {
+            let h = 1e-6 * (1.0 + k2.abs());
+            let (Some(fp), Some(fm)) = (misfit(k2 + h), misfit(k2 - h)) else {
+                break;
+            };
+            let g = (fp - fm) / (2.0 * h);
+            let c = (fp - 2.0 * score + fm) / (h * h);
+            if !(c > 0.0) {
+                break;
+            }
+            let mut step = g / c;
+            let mut improved = false;
+            for _ in 0..4 {
+                if let Some(f) = misfit(k2 - step).filter(|f| *f < score) {
+                    (score, k2) = (f, k2 - step);
+                    improved = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if !improved || step.abs() < 1e-12 * (1.0 + k2.abs()) {
+                break;
+            }
+        }
+        k2
+    }
+
+    /// Rays to a 40 × 20 mm rectangle 30–45 mm from the camera, turned at random, each
+    /// perturbed by `noise_rad`.
+    fn noisy_rays(rng: &mut ChaCha8Rng, noise_rad: f64) -> ([Vector3<f64>; 4], f64, f64) {
+        let (d1, d2) = (40.0, 20.0);
+        let turn = Rotation3::from_euler_angles(
+            rng.random_range(-0.6..0.6),
+            rng.random_range(-0.6..0.6),
+            rng.random_range(-3.0..3.0),
+        );
+        let centre = Vector3::new(
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-5.0..5.0),
+            rng.random_range(30.0..45.0),
+        );
+        let corners = [(0.0, 0.0), (d1, 0.0), (d1, d2), (0.0, d2)]
+            .map(|(x, y)| turn * Vector3::new(x - d1 / 2.0, y - d2 / 2.0, 0.0) + centre);
+        let rays = corners.map(|c| {
+            let n = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            (c.normalize() + n * noise_rad).normalize()
+        });
+        (rays, d1, d2)
+    }
+
+    /// Where the differences' polish ended near a minimum (its Newton distance `|f'/f''|`
+    /// below 1e-9), the analytic one ends at that minimum (to 1e-12 in `k2`), within
+    /// twice that distance of the reference, with a misfit no higher.
+    #[test]
+    fn analytic_polish_ends_at_the_minimum_the_differences_approach() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (mut trials, mut near) = (0, 0);
+        let mut worst_mm = 0.0f64;
+        for trial in 0..2000 {
+            let noise = [0.0, 1e-4, 3e-4, 1e-3][trial % 4];
+            let (rays, d1, d2) = noisy_rays(&mut rng, noise);
+            let Ok(start) = start_of_polish(&rays, d1, d2) else {
+                continue;
+            };
+            let Some(k0) = start.k2 else { continue };
+            trials += 1;
+            let k_old = polish_by_differences(&start, &rays, d1, d2, k0);
+            let old = start.sides.misfit_jet(k_old).unwrap();
+            let distance_old = (old.d / old.dd).abs();
+            if !(old.dd > 0.0 && distance_old < 1e-9) {
+                continue;
+            }
+            near += 1;
+            let k_new = polish_misfit(&start.sides, k0);
+            let new = start.sides.misfit_jet(k_new).unwrap();
+            let tolerance = 1e-12 * (1.0 + k_new.abs());
+            assert!(
+                (new.d / new.dd).abs() < tolerance,
+                "{trial}: f' {:.3e} f'' {:.3e} at k2 {k_new}",
+                new.d,
+                new.dd
+            );
+            assert!(
+                (k_new - k_old).abs() <= 2.0 * distance_old + tolerance,
+                "{trial}: k2 {k_new} against {k_old} (Newton distance {distance_old:.3e})"
+            );
+            // no higher, up to the misfit's rounding (as in polish_misfit)
+            let rounding = 1e-15 * (d1 * d1 + d2 * d2);
+            assert!(
+                new.v <= old.v + rounding,
+                "{trial}: misfit {} against {}",
+                new.v,
+                old.v
+            );
+            let p_new = points_of_k2(&rays, start.cos_gamma, &start.co, k_new, d1).unwrap();
+            let p_old = points_of_k2(&rays, start.cos_gamma, &start.co, k_old, d1).unwrap();
+            let moved = (0..4)
+                .map(|i| (p_new[i] - p_old[i]).norm())
+                .fold(0.0, f64::max);
+            worst_mm = worst_mm.max(moved);
+        }
+        eprintln!("{near} of {trials} near a minimum, corners moved up to {worst_mm:.3e} mm");
+        assert!(near * 10 >= trials * 8, "only {near} of {trials}");
+    }
 }

@@ -94,7 +94,17 @@ fn reference_svd_3x5(bencher: Bencher) {
 #[divan::bench]
 fn paper_p4p_core(bencher: Bencher) {
     // equations (11)–(24) alone, on four rays
-    let (profile, camera, points) = frame(240, 0.0);
+    p4p_core(bencher, 0.0);
+}
+
+#[divan::bench]
+fn paper_p4p_core_noisy_240(bencher: Bencher) {
+    // with the misfit polish's work of paper_p4p_solve_noisy_240
+    p4p_core(bencher, 0.1);
+}
+
+fn p4p_core(bencher: Bencher, noise_px: f64) {
+    let (profile, camera, points) = frame(240, noise_px);
     let cps = profile.control_points();
     let get = |pair: u8, right: bool| {
         let p = points
