@@ -190,8 +190,9 @@ fn start_of_polish(rays: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Result<P
     ];
     let sides = RaySides::new(rays, cos_gamma, &co, d1_mm, d2_mm);
     let mut best: Option<(f64, f64)> = None;
-    for &root in &roots[..n_roots] {
-        for k2 in [root, polish_common_root(&rows, root)] {
+    let polished = polish_common_roots(&rows, roots);
+    for (&root, &polished) in roots[..n_roots].iter().zip(&polished) {
+        for k2 in [root, polished] {
             let Some(score) = sides.misfit(k2) else {
                 continue;
             };
@@ -217,19 +218,29 @@ fn polish_misfit(sides: &RaySides, mut k2: f64) -> f64 {
     };
     // the misfit's rounding: sides of tens of mm from square roots of sums of squares
     let rounding = 1e-15 * (sides.d1_mm * sides.d1_mm + sides.d2_mm * sides.d2_mm);
-    for _ in 0..10 {
+    // the last step taken whole (not halved), for the rate of convergence
+    let mut last_whole: Option<f64> = None;
+    for _ in 0..6 {
         if !(at.dd > 0.0) {
             break;
         }
         let mut step = at.d / at.dd;
-        if step.abs() < 1e-9 * (1.0 + k2.abs()) {
-            // converging quadratically: this last step is exact to about step² times
-            // the third over the second derivative, below rounding, and needs no
-            // evaluation to check
+        // Converging quadratically, the error after this step is about
+        // step³ / last_whole² (the step after a whole one is about C · last², the error
+        // after it C · step²): when that is far below rounding, or the step itself is,
+        // it is taken without an evaluation to check it (one evaluation of the three
+        // to five of a noisy frame).
+        let scale = 1.0 + k2.abs();
+        let converged = step.abs() < 1e-9 * scale
+            || last_whole.is_some_and(|last| {
+                step.abs() < 1e-6 * scale && step.abs().powi(3) < 1e-13 * scale * last * last
+            });
+        if converged {
             return k2 - step;
         }
         let mut improved = false;
-        for _ in 0..4 {
+        last_whole = None;
+        for halving in 0..4 {
             // Near the minimum the decrease (½ f'' step²) sinks below the misfit's
             // rounding: a step that flattens the slope without raising the
             // misfit beyond that rounding is taken too, so the polish ends at the minimum rather
@@ -239,6 +250,9 @@ fn polish_misfit(sides: &RaySides, mut k2: f64) -> f64 {
             if let Some(next) = sides.misfit_jet(k2 - step).filter(better) {
                 (k2, at) = (k2 - step, next);
                 improved = true;
+                if halving == 0 {
+                    last_whole = Some(step);
+                }
                 break;
             }
             step *= 0.5;
@@ -309,26 +323,37 @@ fn null_space_by_svd(a: &Matrix3x5<f64>) -> Result<(Vector5<f64>, Vector5<f64>)>
     Ok((pa, pb))
 }
 
-/// Minimises `Σ q_i(k)²` over the three quartics of (23) by Newton steps from `k`.
-fn polish_common_root(rows: &[[f64; 5]; 3], mut k: f64) -> f64 {
+/// Minimises `Σ q_i(k)²` over the three quartics of (23) by Newton steps from each of
+/// the two roots. The two are interleaved, each with its own steps and stop, so the
+/// processor overlaps their chains of dependent operations (each root alone was a
+/// tenth of the noisy frame's P4P; the spurious root often takes all eight steps).
+fn polish_common_roots(rows: &[[f64; 5]; 3], mut k: [f64; 2]) -> [f64; 2] {
+    let mut done = [false; 2];
     for _ in 0..8 {
-        let (mut d1, mut d2) = (0.0, 0.0);
-        for r in rows {
-            let q = (((r[0] * k + r[1]) * k + r[2]) * k + r[3]) * k + r[4];
-            let dq = ((4.0 * r[0] * k + 3.0 * r[1]) * k + 2.0 * r[2]) * k + r[3];
-            let ddq = (12.0 * r[0] * k + 6.0 * r[1]) * k + 2.0 * r[2];
-            d1 += q * dq;
-            d2 += dq * dq + q * ddq;
+        for (k, done) in k.iter_mut().zip(&mut done) {
+            if *done {
+                continue;
+            }
+            let (mut d1, mut d2) = (0.0, 0.0);
+            for r in rows {
+                let q = (((r[0] * *k + r[1]) * *k + r[2]) * *k + r[3]) * *k + r[4];
+                let dq = ((4.0 * r[0] * *k + 3.0 * r[1]) * *k + 2.0 * r[2]) * *k + r[3];
+                let ddq = (12.0 * r[0] * *k + 6.0 * r[1]) * *k + 2.0 * r[2];
+                d1 += q * dq;
+                d2 += dq * dq + q * ddq;
+            }
+            if !(d2 > 0.0) {
+                *done = true;
+                continue;
+            }
+            let step = d1 / d2;
+            *k -= step;
+            // Newton converges quadratically: after a step of 1e-12 the next is at
+            // rounding (the bound was 1e-15, which rounding kept most steps from
+            // reaching)
+            *done = step.abs() < 1e-12 * (1.0 + k.abs());
         }
-        if !(d2 > 0.0) {
-            break;
-        }
-        let step = d1 / d2;
-        k -= step;
-        // Newton converges quadratically: after a step of 1e-12 the next is at rounding
-        // (the bound was 1e-15, which rounding kept all eight steps from reaching, a
-        // fifth of the noisy frame's P4P)
-        if step.abs() < 1e-12 * (1.0 + k.abs()) {
+        if done == [true; 2] {
             break;
         }
     }
