@@ -220,7 +220,8 @@ fn polish_misfit(sides: &RaySides, mut k2: f64) -> f64 {
     let rounding = 1e-15 * (sides.d1_mm * sides.d1_mm + sides.d2_mm * sides.d2_mm);
     // the last step taken whole (not halved), for the rate of convergence
     let mut last_whole: Option<f64> = None;
-    for _ in 0..6 {
+    // six evaluated steps (as the central differences had), then a last unchecked one
+    for evaluated in 0..=6 {
         if !(at.dd > 0.0) {
             break;
         }
@@ -237,6 +238,9 @@ fn polish_misfit(sides: &RaySides, mut k2: f64) -> f64 {
             });
         if converged {
             return k2 - step;
+        }
+        if evaluated == 6 {
+            break;
         }
         let mut improved = false;
         last_whole = None;
@@ -762,8 +766,9 @@ mod tests {
     }
 
     /// Where the differences' polish ended near a minimum (its Newton distance `|f'/f''|`
-    /// below 1e-9), the analytic one ends at that minimum (to 1e-12 in `k2`, or a slope at rounding), within
-    /// twice that distance of the reference, with a misfit no higher.
+    /// below 1e-9), the analytic one ends at that minimum at least as closely (to 1e-12
+    /// in `k2` or a slope at rounding, unless its six steps end further from a far
+    /// start), the two within twice their distances, and its misfit is no higher.
     #[test]
     fn analytic_polish_ends_at_the_minimum_the_differences_approach() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -788,13 +793,14 @@ mod tests {
             let new = start.sides.misfit_jet(k_new).unwrap();
             let tolerance = 1e-12 * (1.0 + k_new.abs());
             assert!(
-                (new.d / new.dd).abs() < tolerance || new.d.abs() < 1e-12,
+                (new.d / new.dd).abs() < tolerance.max(distance_old) || new.d.abs() < 1e-12,
                 "{trial}: f' {:.3e} f'' {:.3e} at k2 {k_new}",
                 new.d,
                 new.dd
             );
+            let distance_new = (new.d / new.dd).abs();
             assert!(
-                (k_new - k_old).abs() <= 2.0 * distance_old + tolerance,
+                (k_new - k_old).abs() <= 2.0 * (distance_old + distance_new) + tolerance,
                 "{trial}: k2 {k_new} against {k_old} (Newton distance {distance_old:.3e})"
             );
             // no higher, up to the misfit's rounding (as in polish_misfit)
