@@ -128,7 +128,9 @@ pub fn solve_rectangle(
     // central differences (three evaluations per step, about two thirds of the
     // noisy frame's P4P: `cargo bench --bench pose`, `paper_p4p_core_noisy_240`); the
     // minimum found is the same to 1e-9 mm (`tests` below).
-    let k2 = start.k2.map(|k2| polish_misfit(&start.sides, k2));
+    let k2 = start
+        .best
+        .map(|(k2, at)| polish_misfit(&start.sides, k2, at));
     k2.and_then(|k2| points_of_k2(rays, start.cos_gamma, &start.co, k2, d1_mm))
         .ok_or_else(no_positive_root)
 }
@@ -145,8 +147,9 @@ struct PolishStart {
     /// `cos γ1..3` of (24)
     cos_gamma: [f64; 3],
     sides: RaySides,
-    /// the candidate root of (23) with the smallest misfit, if any has positive depths
-    k2: Option<f64>,
+    /// the candidate root of (23) with the smallest misfit, if any has positive depths,
+    /// and its misfit with derivatives
+    best: Option<(f64, Jet)>,
 }
 
 /// (23) and its candidate roots, each also polished on the quartics.
@@ -189,15 +192,22 @@ fn start_of_polish(rays: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Result<P
         rays[0].dot(&rays[3]),
     ];
     let sides = RaySides::new(rays, cos_gamma, &co, d1_mm, d2_mm);
-    let mut best: Option<(f64, f64)> = None;
+    // The roots' misfits (with the derivatives the polish starts from) are evaluated
+    // before the quartics' polish: they do not depend on it, and the processor overlaps
+    // them with its chain of dependent steps.
+    let at_roots = roots.map(|k2| sides.misfit_jet(k2));
     let polished = polish_common_roots(&rows, roots);
-    for (&root, &polished) in roots[..n_roots].iter().zip(&polished) {
-        for k2 in [root, polished] {
-            let Some(score) = sides.misfit(k2) else {
+    let mut best: Option<(f64, Jet)> = None;
+    for i in 0..n_roots {
+        for (k2, at) in [
+            (roots[i], at_roots[i]),
+            (polished[i], sides.misfit_jet(polished[i])),
+        ] {
+            let Some(at) = at else {
                 continue;
             };
-            if best.is_none_or(|(s, _)| score < s) {
-                best = Some((score, k2));
+            if best.is_none_or(|(_, b)| at.v < b.v) {
+                best = Some((k2, at));
             }
         }
     }
@@ -205,17 +215,14 @@ fn start_of_polish(rays: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Result<P
         co,
         cos_gamma,
         sides,
-        k2: best.map(|(_, k2)| k2),
+        best,
     })
 }
 
 /// Safeguarded Newton on the rectangle misfit from `k2`: a step is taken only if it
 /// lowers the misfit (halved up to four times), and the search stops when it no longer
 /// can or the step is at rounding level.
-fn polish_misfit(sides: &RaySides, mut k2: f64) -> f64 {
-    let Some(mut at) = sides.misfit_jet(k2) else {
-        return k2;
-    };
+fn polish_misfit(sides: &RaySides, mut k2: f64, mut at: Jet) -> f64 {
     // the misfit's rounding: sides of tens of mm from square roots of sums of squares
     let rounding = 1e-15 * (sides.d1_mm * sides.d1_mm + sides.d2_mm * sides.d2_mm);
     // the last step taken whole (not halved), for the rate of convergence
@@ -436,72 +443,6 @@ impl Jet {
     }
 }
 
-/// Arithmetic that both the plain misfit and its [`Jet`] run, so the two are one formula.
-trait Scalar: Copy {
-    fn lift(v: f64) -> Self;
-    fn value(self) -> f64;
-    fn plus(self, o: Self) -> Self;
-    fn minus(self, o: Self) -> Self;
-    fn times(self, o: Self) -> Self;
-    fn times_c(self, c: f64) -> Self;
-    fn over(self, o: Self) -> Self;
-    fn root(self) -> Self;
-}
-
-impl Scalar for f64 {
-    fn lift(v: f64) -> Self {
-        v
-    }
-    fn value(self) -> f64 {
-        self
-    }
-    fn plus(self, o: Self) -> Self {
-        self + o
-    }
-    fn minus(self, o: Self) -> Self {
-        self - o
-    }
-    fn times(self, o: Self) -> Self {
-        self * o
-    }
-    fn times_c(self, c: f64) -> Self {
-        self * c
-    }
-    fn over(self, o: Self) -> Self {
-        self / o
-    }
-    fn root(self) -> Self {
-        self.sqrt()
-    }
-}
-
-impl Scalar for Jet {
-    fn lift(v: f64) -> Self {
-        Self::constant(v)
-    }
-    fn value(self) -> f64 {
-        self.v
-    }
-    fn plus(self, o: Self) -> Self {
-        self.add(o)
-    }
-    fn minus(self, o: Self) -> Self {
-        self.sub(o)
-    }
-    fn times(self, o: Self) -> Self {
-        self.mul(o)
-    }
-    fn times_c(self, c: f64) -> Self {
-        self.scale(c)
-    }
-    fn over(self, o: Self) -> Self {
-        self.div(o)
-    }
-    fn root(self) -> Self {
-        self.sqrt()
-    }
-}
-
 /// What the rectangle misfit of one `k2` needs from the rays, computed once per frame:
 /// with unit rays, `|λ_j r_j − λ_i r_i|² = λ_i² + λ_j² − 2 λ_i λ_j (r_i·r_j)`, so the
 /// misfit is a function of the four depths of (24) and six ray dot products.
@@ -543,13 +484,8 @@ impl RaySides {
         }
     }
 
-    /// [`rectangle_misfit`] of the points of `k2` ([`points_of_k2`]), mm²; `None` where
-    /// those are `None`.
-    fn misfit(&self, k2: f64) -> Option<f64> {
-        self.misfit_of(k2)
-    }
-
-    /// [`Self::misfit`] with its derivatives by `k2`.
+    /// [`rectangle_misfit`] of the points of `k2` ([`points_of_k2`]), mm², with its
+    /// derivatives by `k2`; `None` where those points are `None`.
     fn misfit_jet(&self, k2: f64) -> Option<Jet> {
         self.misfit_of(Jet {
             v: k2,
@@ -558,54 +494,54 @@ impl RaySides {
         })
     }
 
-    fn misfit_of<T: Scalar>(&self, k2: T) -> Option<T> {
+    fn misfit_of(&self, k2: Jet) -> Option<Jet> {
         let [a1, b1, c1, d1, e1] = self.t1;
         let [a2, b2, c2, d2, e2] = self.t2;
         let [cg1, cg2, cg3] = self.cos_gamma;
-        let c = T::lift;
-        let den1 = k2.times_c(d1).plus(c(e1));
-        let den3 = k2.times_c(d2).plus(c(e2));
-        if den1.value().abs() < 1e-15 || den3.value().abs() < 1e-15 {
+        let c = Jet::constant;
+        let den1 = k2.scale(d1).add(c(e1));
+        let den3 = k2.scale(d2).add(c(e2));
+        if den1.v.abs() < 1e-15 || den3.v.abs() < 1e-15 {
             return None;
         }
-        let quadratic = |a: f64, b: f64, cc: f64| k2.times(k2.times_c(a).plus(c(b))).plus(c(cc));
-        let k1 = quadratic(a1, b1, c1).over(den1); // (17)
-        let k3 = quadratic(a2, b2, c2).over(den3); // (19)
-        let x = c(self.d1_mm).over(c(self.sin2_gamma1).plus(k1.times(k1)).root()); // (11)
+        let quadratic = |a: f64, b: f64, cc: f64| k2.mul(k2.scale(a).add(c(b))).add(c(cc));
+        let k1 = quadratic(a1, b1, c1).div(den1); // (17)
+        let k3 = quadratic(a2, b2, c2).div(den3); // (19)
+        let x = c(self.d1_mm).div(c(self.sin2_gamma1).add(k1.mul(k1)).sqrt()); // (11)
         // (24): depths along r1..r4
         let l0 = x;
-        let l1 = x.times(k1.plus(c(cg1)));
-        let l2 = x.times(k2.plus(c(cg2)));
-        let l3 = x.times(k3.plus(c(cg3)));
+        let l1 = x.mul(k1.add(c(cg1)));
+        let l2 = x.mul(k2.add(c(cg2)));
+        let l3 = x.mul(k3.add(c(cg3)));
         if ![l0, l1, l2, l3]
             .iter()
-            .all(|d| d.value().is_finite() && d.value() > 0.0)
+            .all(|d| d.v.is_finite() && d.v > 0.0)
         {
             return None;
         }
-        let side = |li: T, lj: T, dot: f64| {
-            li.times(li)
-                .plus(lj.times(lj))
-                .minus(li.times(lj).times_c(2.0 * dot))
-                .root()
+        let side = |li: Jet, lj: Jet, dot: f64| {
+            li.mul(li)
+                .add(lj.mul(lj))
+                .sub(li.mul(lj).scale(2.0 * dot))
+                .sqrt()
         };
-        let off = |s: T, d: f64| {
-            let e = s.minus(c(d));
-            e.times(e)
+        let off = |s: Jet, d: f64| {
+            let e = s.sub(c(d));
+            e.mul(e)
         };
         // (C2 − C1)·(C4 − C1) / D1, the right angle at C1
         let right_angle = l1
-            .times(l3)
-            .times_c(self.dot13)
-            .minus(l0.times(l1).times_c(cg1))
-            .minus(l0.times(l3).times_c(cg3))
-            .plus(l0.times(l0))
-            .times_c(self.inv_d1_mm);
+            .mul(l3)
+            .scale(self.dot13)
+            .sub(l0.mul(l1).scale(cg1))
+            .sub(l0.mul(l3).scale(cg3))
+            .add(l0.mul(l0))
+            .scale(self.inv_d1_mm);
         Some(
             off(side(l1, l2, self.dot12), self.d2_mm)
-                .plus(off(side(l2, l3, self.dot23), self.d1_mm))
-                .plus(off(side(l0, l3, cg3), self.d2_mm))
-                .plus(right_angle.times(right_angle)),
+                .add(off(side(l2, l3, self.dot23), self.d1_mm))
+                .add(off(side(l0, l3, cg3), self.d2_mm))
+                .add(right_angle.mul(right_angle)),
         )
     }
 }
@@ -780,7 +716,9 @@ mod tests {
             let Ok(start) = start_of_polish(&rays, d1, d2) else {
                 continue;
             };
-            let Some(k0) = start.k2 else { continue };
+            let Some((k0, at0)) = start.best else {
+                continue;
+            };
             trials += 1;
             let k_old = polish_by_differences(&start, &rays, d1, d2, k0);
             let old = start.sides.misfit_jet(k_old).unwrap();
@@ -789,7 +727,7 @@ mod tests {
                 continue;
             }
             near += 1;
-            let k_new = polish_misfit(&start.sides, k0);
+            let k_new = polish_misfit(&start.sides, k0, at0);
             let new = start.sides.misfit_jet(k_new).unwrap();
             let tolerance = 1e-12 * (1.0 + k_new.abs());
             assert!(
