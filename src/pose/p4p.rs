@@ -385,6 +385,19 @@ impl Jet {
         Self { v, d: 0.0, dd: 0.0 }
     }
 
+    /// `c / √a`: with `u = a'/a`, `g' = −½ g u`, `g'' = g (¾ u² − ½ a''/a)`; the square
+    /// root and `1/a` run side by side.
+    fn scaled_inverse_sqrt(self, c: f64) -> Self {
+        let (root, inv) = (self.v.sqrt(), 1.0 / self.v);
+        let v = c * root * inv;
+        let u = self.d * inv;
+        Self {
+            v,
+            d: -0.5 * v * u,
+            dd: v * (0.75 * u * u - 0.5 * self.dd * inv),
+        }
+    }
+
     fn add(self, o: Self) -> Self {
         Self {
             v: self.v + o.v,
@@ -432,8 +445,9 @@ impl Jet {
 
     /// From `s² = a`: `s' = a' / 2s`, `s'' = (a'' − 2 s'²) / 2s`.
     fn sqrt(self) -> Self {
+        // 1/2s as s/2a: the square root and the division run side by side
         let v = self.v.sqrt();
-        let half_over = 0.5 / v;
+        let half_over = 0.5 * v * (1.0 / self.v);
         let d = self.d * half_over;
         Self {
             v,
@@ -507,7 +521,9 @@ impl RaySides {
         let quadratic = |a: f64, b: f64, cc: f64| k2.mul(k2.scale(a).add(c(b))).add(c(cc));
         let k1 = quadratic(a1, b1, c1).div(den1); // (17)
         let k3 = quadratic(a2, b2, c2).div(den3); // (19)
-        let x = c(self.d1_mm).div(c(self.sin2_gamma1).add(k1.mul(k1)).sqrt()); // (11)
+        let x = c(self.sin2_gamma1)
+            .add(k1.mul(k1))
+            .scaled_inverse_sqrt(self.d1_mm); // (11)
         // (24): depths along r1..r4
         let l0 = x;
         let l1 = x.mul(k1.add(c(cg1)));
