@@ -125,9 +125,12 @@ pub fn solve_rectangle(
     // k2 would leave them within 0.1 mm. So k2 is finally polished on the rectangle
     // misfit itself, by safeguarded Newton steps with the misfit's first and second
     // derivatives carried through (17), (19), (11), (24) ([`Jet`]). They replaced
-    // central differences (three evaluations per step, about two thirds of the
-    // noisy frame's P4P: `cargo bench --bench pose`, `paper_p4p_core_noisy_240`); the
-    // minimum found is the same to 1e-9 mm (`tests` below).
+    // central differences (three misfit evaluations per step; perf put the polish at
+    // over a third of `paper_p4p_solve_noisy_240`'s 2.3 µs): one evaluation per step
+    // (three steps and a last unchecked one on the noisy bench frame). Where the
+    // differences' polish had reached the minimum, this one ends at the same one
+    // (`tests` below); where rounding of the misfit had stopped it short (on the noisy
+    // bench frame 2e-11 in k2, 2e-8° in pitch), this one goes on to the minimum.
     let k2 = start
         .best
         .map(|(k2, at)| polish_misfit(&start.sides, k2, at));
