@@ -215,6 +215,19 @@ fn subset_identifies_without_false_identities() {
     // shows (the acceptance target, every whole-pair marker on every preset, is
     // not met yet: see tests/detect_accuracy.md)
     let clean = &results[0].1;
+    // the centres against the projected control points, at the acceptance's
+    // bounds (0.05 px RMS on clean, 0.15 on bench, at 240²)
+    let bench = &results[1].1;
+    assert!(
+        clean.rms() <= 0.05,
+        "clean: centre RMS {:.3} px",
+        clean.rms()
+    );
+    assert!(
+        bench.rms() <= 0.15,
+        "bench: centre RMS {:.3} px",
+        bench.rms()
+    );
     // (measured: 65/132 identified on this subset)
     assert!(
         clean.missed_markers * 5 <= clean.required_markers * 3,

@@ -435,6 +435,16 @@ impl Detector {
             let (ui, vi) = (ui as usize, vi as usize);
             image.row_valid[vi] && vi >= FORCE_ROWS && self.circle[vi * w + ui]
         };
+        // the verification's template fits leave lost rows out themselves; a
+        // footprint need only be in view
+        let in_view = |u: f64, v: f64| -> bool {
+            let (ui, vi) = (u.round(), v.round());
+            if ui < 0.0 || vi < 0.0 || ui >= w as f64 || vi >= h as f64 {
+                return false;
+            }
+            let (ui, vi) = (ui as usize, vi as usize);
+            vi >= FORCE_ROWS && self.circle[vi * w + ui]
+        };
         let outcome = self.identifier.identify(&stage, &valid);
         let t2 = Instant::now();
         let (points, pose, margin, alternatives) = match outcome {
@@ -446,7 +456,7 @@ impl Detector {
                     let Some(v) = self.identifier.verify(
                         image,
                         &self.circle,
-                        &valid,
+                        &in_view,
                         stage.noise,
                         coarse,
                         &mut self.fit_scratch,

@@ -902,14 +902,20 @@ pub(crate) fn fit(
     // `reach`: how far off the footprint may be, px at 240²
     let pad = (reach + 0.5) * scale;
     gather(image, circle, window, pad, &mut scratch.samples);
-    // a marker cut by a lost row has no measurable shape: every row the
-    // footprint spans (and one either side, for the blur) must have arrived
+    // A lost row is left out of the window (its pixels are zeros, not image),
+    // and the rows that did arrive still hold the footprint's shape: a marker
+    // cut by one lost row is still measured. Measured on the simulated bench
+    // sweep: 37 of the 42 frames left without a pose had a lost row, through a
+    // marker; refusing every cut marker left too few. A footprint most of whose
+    // rows are lost has no shape left: at most a fifth of the rows it spans
+    // (and one either side, for the blur) may be lost.
     let b = bbox(poly);
     let (r0, r1) = (
         (b[1].floor() as i64 - 1).max(0),
         (b[3].ceil() as i64 + 1).min(image.height as i64 - 1),
     );
-    if (r0..=r1).any(|r| !image.row_valid[r as usize]) {
+    let lost = (r0..=r1).filter(|&r| !image.row_valid[r as usize]).count() as i64;
+    if 5 * lost > r1 - r0 + 1 {
         return None;
     }
     let n_all = scratch.samples.len();
@@ -1071,6 +1077,19 @@ pub(crate) fn fit(
     })
 }
 
+/// One pixel of [`refit_flattened`]'s window: `(x, y)` about the footprint, its
+/// value, `1 − Φ` of the first fit, that fit's residual, and whether only metal
+/// is seen there (beyond the edge's blur).
+struct WindowPixel {
+    x: f64,
+    y: f64,
+    value: f64,
+    out: f64,
+    r: f64,
+    metal: bool,
+    i: usize,
+}
+
 /// The fit again, with the metal's curvature round the marker taken out first.
 ///
 /// The fitted surface is a plane, but the metal's shading is not: the specular
@@ -1123,19 +1142,8 @@ pub(crate) fn refit_flattened(
     let s = (f.blur * f.blur + 1.0 / 12.0).sqrt();
     let [b0, bu, bv] = f.surface;
     let [au, av] = f.darkening_slope;
-    // the window's pixels: (x, y), value, 1 − Φ, the first fit's residual, and
-    // whether only metal is seen there (beyond the edge's blur)
-    struct Px {
-        x: f64,
-        y: f64,
-        value: f64,
-        out: f64,
-        r: f64,
-        metal: bool,
-        i: usize,
-    }
     let metal_at = 2.5 * s + 0.5;
-    let mut px: Vec<Px> = Vec::new();
+    let mut px: Vec<WindowPixel> = Vec::new();
     scratch.outline.set(&shifted);
     for v in lo_v..=hi_v {
         if !image.row_valid[v as usize] {
@@ -1151,7 +1159,7 @@ pub(crate) fn refit_flattened(
             let (x, y) = (u as f64 - centre.x, v as f64 - centre.y);
             let value = f64::from(image.data[i]);
             let model = b0 + bu * x + bv * y - (f.darkening + au * x + av * y) * cdf;
-            px.push(Px {
+            px.push(WindowPixel {
                 x,
                 y,
                 value,
@@ -1256,20 +1264,25 @@ fn bend_terms(x: f64, y: f64) -> [f64; BEND_TERMS] {
 const BIAS_SUBROWS: usize = 16;
 
 /// The fit's own bias at `f`: how far [`fit`] puts a footprint it is given drawn
-/// exactly as the fit found it.
+/// exactly as the image shows it.
 ///
 /// The model's edge, `Φ(−d/s)` of the distance to the *nearest* outline point, is
 /// exact for a straight edge only. Across a sliver narrower than a few blur
 /// widths both edges blur into each other, and at corners two edges do; the
-/// model reads such a marker too dark where it is narrow, and moves it. Measured
-/// on the simulator: 0.1–0.2 px (at 240²) of bias past 60° incidence, doubling
-/// with 0.6 px of defocus, against 0.03 px below 40°. So the footprint (its full
-/// outline, not the fit's decimated one) is drawn where the fit put it, over the
-/// same pixels: its area coverage per pixel (rows sampled, columns exact), blurred
-/// by the fitted Gaussian, on the fitted surface and darkening. The same fit of
-/// that drawing returns the shift plus the model's bias, which the caller takes
-/// off. Nothing is assumed of the image but a Gaussian blur, which is what the
-/// fit assumes already.
+/// model reads such a marker too dark where it is narrow, and moves it (and
+/// bends its darkening and blur to make up). Measured on the simulator: 0.1–0.2
+/// px (at 240²) of bias past 60° incidence, doubling with 0.6 px of defocus,
+/// against 0.03 px below 40°.
+///
+/// So the footprint (its full outline, not the fit's decimated one) is drawn
+/// over the same pixels: its area coverage per pixel (rows sampled, columns
+/// exact), blurred by a Gaussian, on a linear surface and darkening. The drawing's
+/// parameters are found by indirect inference: starting from the fit's own, each
+/// round draws, fits the drawing as the image was fitted, and moves every drawn
+/// parameter by what the image's fit and the drawing's fit differ in. Where they
+/// agree, the drawing is what the image shows as the fit sees it, and its shift
+/// is the footprint's (the fit's shift minus the returned bias). Nothing is
+/// assumed of the image but a Gaussian blur, which the fit assumes already.
 #[allow(clippy::too_many_arguments)] // the fit's inputs, and the fit
 pub(crate) fn model_bias(
     image: &GrayImage,
@@ -1298,6 +1311,81 @@ pub(crate) fn model_bias(
             row_valid: image.row_valid.clone(),
         });
     syn.row_valid.copy_from_slice(&image.row_valid);
+    // the drawing has no noise: the fit of it must drop what the fit of the
+    // image dropped, no more, so it is given the image fit's residual σ as
+    // its noise floor (a mismatch the image's noise hid must not be dropped
+    // from the drawing)
+    let image_sigma = (f.ssr / (f.pixels as f64 - NP as f64).max(1.0))
+        .sqrt()
+        .max(noise);
+    let mut drawn = *f;
+    let mut result = None;
+    for _ in 0..BIAS_ROUNDS {
+        if !draw_footprint(
+            &mut syn, outline, poly, window, reach, scale, &drawn, scratch,
+        ) {
+            break;
+        }
+        let Some(g) = fit(
+            &syn,
+            circle,
+            poly,
+            window,
+            reach,
+            scale,
+            image_sigma,
+            6,
+            Some(f),
+            scratch,
+        ) else {
+            break;
+        };
+        // every drawn parameter moved by the two fits' difference
+        drawn.shift += f.shift - g.shift;
+        drawn.blur = (drawn.blur + f.blur - g.blur).max(0.05 * scale);
+        drawn.darkening += f.darkening - g.darkening;
+        for k in 0..3 {
+            drawn.surface[k] += f.surface[k] - g.surface[k];
+        }
+        for k in 0..2 {
+            drawn.darkening_slope[k] += f.darkening_slope[k] - g.darkening_slope[k];
+        }
+        result = Some(f.shift - drawn.shift);
+        if (f.shift - g.shift).norm() < 0.005 * scale {
+            break;
+        }
+    }
+    scratch.synthetic = Some(syn);
+    result
+}
+
+/// Rounds of [`model_bias`]'s inference (each a drawing and a fit). Measured: on
+/// the simulator's sweeps a second and third round change the centres' RMS by
+/// under 0.001 px (bench 240², 0.132 px either way); the first takes off the
+/// decimated outline's bias and most of the edge model's on markers a few
+/// pixels wide. A sliver much longer than wide (20 × 2.4 px, 0.8 px of blur)
+/// converges slowly across its width, where the fit trades the shift for a
+/// slope of the darkening: 10 rounds take its 0.77 px error to 0.15. Such
+/// slivers are rare on the reference geometry and each round costs a drawing
+/// and a fit.
+const BIAS_ROUNDS: usize = 1;
+
+/// Draws the footprint `outline` shifted by `d.shift` into `syn` over the pixels
+/// [`fit`] gathers for `window`: area coverage, blurred by `d.blur`, on `d`'s
+/// surface and darkening (about `poly`'s vertex mean, as the fit takes them).
+/// `false` when the window holds no pixel.
+#[allow(clippy::too_many_arguments)] // the drawing's inputs
+fn draw_footprint(
+    syn: &mut GrayImage,
+    outline: &[Vector2<f64>],
+    poly: &[Vector2<f64>],
+    window: [f64; 4],
+    reach: f64,
+    scale: f64,
+    d: &TemplateFit,
+    scratch: &mut FitScratch,
+) -> bool {
+    let (w, h) = (syn.width, syn.height);
     // the pixels [`gather`] reads, and round them the blur's reach
     let pad = (reach + 0.5) * scale;
     let lo_u = ((window[0] - pad).floor() as i64).max(0);
@@ -1305,10 +1393,9 @@ pub(crate) fn model_bias(
     let hi_u = ((window[2] + pad).ceil() as i64).min(w as i64 - 1);
     let hi_v = ((window[3] + pad).ceil() as i64).min(h as i64 - 1);
     if hi_u < lo_u || hi_v < lo_v {
-        scratch.synthetic = Some(syn);
-        return None;
+        return false;
     }
-    let sigma = f.blur.max(1e-3);
+    let sigma = d.blur.max(1e-3);
     let r = (3.5 * sigma).ceil() as i64;
     let (ru0, rv0) = (lo_u - r, lo_v - r);
     let (cw, ch) = (
@@ -1328,7 +1415,7 @@ pub(crate) fn model_bias(
             let y = v - 0.5 + (k as f64 + 0.5) / sub;
             crossings.clear();
             for i in 0..n {
-                let (a, b) = (outline[i] + f.shift, outline[(i + 1) % n] + f.shift);
+                let (a, b) = (outline[i] + d.shift, outline[(i + 1) % n] + d.shift);
                 if (a.y <= y) != (b.y <= y) {
                     crossings.push(a.x + (y - a.y) * (b.x - a.x) / (b.y - a.y));
                 }
@@ -1347,7 +1434,7 @@ pub(crate) fn model_bias(
             }
         }
     }
-    // the fitted blur, separable, on the pixel grid
+    // the blur, separable, on the pixel grid
     let taps: Vec<f64> = {
         let t: Vec<f64> = (-r..=r)
             .map(|k| (-((k * k) as f64) / (2.0 * sigma * sigma)).exp())
@@ -1367,8 +1454,8 @@ pub(crate) fn model_bias(
         }
     }
     let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
-    let [b0, bu, bv] = f.surface;
-    let [au, av] = f.darkening_slope;
+    let [b0, bu, bv] = d.surface;
+    let [au, av] = d.darkening_slope;
     for v in lo_v..=hi_v {
         let row = (v - rv0) as usize;
         for u in lo_u..=hi_u {
@@ -1377,24 +1464,11 @@ pub(crate) fn model_bias(
                 .map(|k| taps[k] * tmp[(row + k - r) * cw + col])
                 .sum();
             let (x, y) = (u as f64 - centre.x, v as f64 - centre.y);
-            let value = b0 + bu * x + bv * y - (f.darkening + au * x + av * y) * c;
+            let value = b0 + bu * x + bv * y - (d.darkening + au * x + av * y) * c;
             syn.data[v as usize * w + u as usize] = value as f32;
         }
     }
-    let g = fit(
-        &syn,
-        circle,
-        poly,
-        window,
-        reach,
-        scale,
-        noise,
-        6,
-        Some(f),
-        scratch,
-    );
-    scratch.synthetic = Some(syn);
-    Some(g?.shift - f.shift)
+    true
 }
 
 /// What holds a fit's steps: the image scale, the largest shift, the blur's range.
@@ -1638,5 +1712,180 @@ mod tests {
         let own = fit_in_window(&sq);
         let other = fit_in_window(&disc);
         assert!(other.ssr > 5.0 * own.ssr, "{own:?} {other:?}");
+    }
+
+    /// A polygon drawn as the optics would: its area coverage per pixel
+    /// (8 × 8 samples), blurred by a Gaussian of `blur` px, the print `ink` on
+    /// the metal `metal(u, v)`; no noise.
+    fn draw(
+        poly: &[Vector2<f64>],
+        blur: f64,
+        metal: impl Fn(f64, f64) -> f64,
+        ink: f64,
+    ) -> GrayImage {
+        let n = 48usize;
+        let inside = |p: Vector2<f64>| signed_distance(poly, p).0 < 0.0;
+        let mut cover = vec![0.0; n * n];
+        for v in 0..n {
+            for u in 0..n {
+                for a in 0..8 {
+                    for b in 0..8 {
+                        let p = Vector2::new(
+                            u as f64 - 0.5 + (f64::from(a) + 0.5) / 8.0,
+                            v as f64 - 0.5 + (f64::from(b) + 0.5) / 8.0,
+                        );
+                        if inside(p) {
+                            cover[v * n + u] += 1.0 / 64.0;
+                        }
+                    }
+                }
+            }
+        }
+        let r = (4.0 * blur).ceil() as i64;
+        let taps: Vec<f64> = (-r..=r)
+            .map(|k| (-((k * k) as f64) / (2.0 * blur * blur)).exp())
+            .collect();
+        let sum: f64 = taps.iter().sum();
+        let blur_1d = |src: &[f64], along_rows: bool| -> Vec<f64> {
+            let mut out = vec![0.0; n * n];
+            for v in 0..n as i64 {
+                for u in 0..n as i64 {
+                    let mut acc = 0.0;
+                    for k in -r..=r {
+                        let (uu, vv) = if along_rows { (u + k, v) } else { (u, v + k) };
+                        let (uu, vv) = (uu.clamp(0, n as i64 - 1), vv.clamp(0, n as i64 - 1));
+                        acc += taps[(k + r) as usize] * src[(vv * n as i64 + uu) as usize];
+                    }
+                    out[(v * n as i64 + u) as usize] = acc / sum;
+                }
+            }
+            out
+        };
+        let cover = blur_1d(&blur_1d(&cover, true), false);
+        let data = (0..n * n)
+            .map(|i| {
+                let (u, v) = ((i % n) as f64, (i / n) as f64);
+                let c = cover[i];
+                (metal(u, v) * (1.0 - c) + ink * c) as f32
+            })
+            .collect();
+        GrayImage::new(n, n, data, vec![true; n]).unwrap()
+    }
+
+    /// The centre of `poly`'s fit from a footprint predicted `off` away, and
+    /// the fit.
+    fn fit_from(image: &GrayImage, poly: &[Vector2<f64>], off: Vector2<f64>) -> TemplateFit {
+        let predicted: Vec<_> = poly.iter().map(|q| q + off).collect();
+        let mut scratch = FitScratch::default();
+        let f = fit(
+            image,
+            &vec![true; 48 * 48],
+            &predicted,
+            bbox(&predicted),
+            2.5,
+            1.0,
+            0.01,
+            20,
+            None,
+            &mut scratch,
+        )
+        .unwrap();
+        TemplateFit {
+            shift: f.shift + off,
+            ..f
+        }
+    }
+
+    #[test]
+    fn the_bias_of_a_decimated_outline_is_taken_off() {
+        // a round marker seen obliquely (an ellipse 14 × 6 px), blurred by
+        // 0.6 px; the fit takes 16 of its 48 outline points, which cut inside
+        // the ellipse more where it curves more
+        let c = Vector2::new(24.2, 23.7);
+        let full: Vec<_> = (0..48)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 48.0;
+                c + Vector2::new(7.0 * a.cos(), 3.0 * a.sin() + 0.8 * a.cos().powi(2))
+            })
+            .collect();
+        let image = draw(&full, 0.6, |u, v| 0.5 + 0.002 * u - 0.001 * v, 0.1);
+        let off = Vector2::new(0.6, -0.4);
+        let outline: Vec<_> = full.iter().map(|q| q - off).collect();
+        let predicted = decimate(&outline, 16);
+        let circle = vec![true; 48 * 48];
+        let mut scratch = FitScratch::default();
+        let f = fit(
+            &image,
+            &circle,
+            &predicted,
+            bbox(&predicted),
+            2.5,
+            1.0,
+            0.002,
+            20,
+            None,
+            &mut scratch,
+        )
+        .unwrap();
+        let error = f.shift - off;
+        let bias = model_bias(
+            &image,
+            &circle,
+            &outline,
+            &predicted,
+            bbox(&predicted),
+            2.5,
+            1.0,
+            0.002,
+            &f,
+            &mut scratch,
+        )
+        .unwrap();
+        let corrected = error - bias;
+        assert!(
+            error.norm() > 0.03,
+            "the test needs a biased fit: {error:?}"
+        );
+        assert!(
+            corrected.norm() < 0.5 * error.norm(),
+            "{error:?} → {corrected:?} (bias {bias:?})"
+        );
+    }
+
+    #[test]
+    fn a_bent_surface_is_flattened_before_the_centre_is_taken() {
+        // a square on metal with a broad bright lobe to one side (a highlight):
+        // the plane the fit assumes leans, and the edge moves with it. What
+        // the lobe does is measured against the same square on even metal (the
+        // edge model's own error, the same in both, cancels).
+        let c = Vector2::new(24.3, 23.8);
+        let sq = square(c, 5.0);
+        let lobe = |u: f64, v: f64| {
+            0.4 + 0.35 * (-((u - 38.0).powi(2) + (v - 20.0).powi(2)) / (2.0 * 14.0 * 14.0)).exp()
+        };
+        let even = fit_from(&draw(&sq, 0.6, |_, _| 0.5, 0.08), &sq, Vector2::zeros());
+        let image = draw(&sq, 0.6, lobe, 0.08);
+        let f = fit_from(&image, &sq, Vector2::zeros());
+        let mut scratch = FitScratch::default();
+        let g = refit_flattened(
+            &image,
+            &vec![true; 48 * 48],
+            &sq,
+            bbox(&sq),
+            2.5,
+            1.0,
+            0.01,
+            &f,
+            6,
+            &mut scratch,
+        )
+        .unwrap();
+        let (lean, flattened) = ((f.shift - even.shift).norm(), (g.shift - even.shift).norm());
+        assert!(lean > 0.02, "the test needs a leaning fit: {lean}");
+        // measured: 0.030 px → 0.024 (what is left is not the bend: a wider
+        // ring to measure it over changes nothing); on the simulator's bench
+        // preset it takes the outward bias below 30° incidence from 0.09 px to
+        // 0.03
+        assert!(flattened < 0.85 * lean, "{lean} → {flattened}");
     }
 }

@@ -40,6 +40,10 @@ const MAX_SIGMA_PX: f64 = 0.25;
 /// quadratic too little metal to tell its own edges from a bend.
 const FLATTEN_WIDTH: f64 = 5.0;
 
+/// How many times the frame's median blur a marker's fit may have (see the
+/// blur check in [`Identifier::verify`]).
+const BLUR_SPREAD: f64 = 1.8;
+
 /// Narrowest footprint width (px at 240²) whose bend gets cubic terms too.
 const CUBIC_BEND_WIDTH: f64 = 9.0;
 
@@ -515,7 +519,7 @@ impl Identifier {
         mut f: TemplateFit,
         noise: f64,
         scratch: &mut FitScratch,
-    ) -> Option<(Vector2<f64>, f64)> {
+    ) -> Option<(Vector2<f64>, f64, f64)> {
         let (Some(poly), Some(outline)) = (&pl.polys[kind], &pl.outlines[kind]) else {
             return None;
         };
@@ -568,7 +572,11 @@ impl Identifier {
             let bias = template::model_bias(
                 image, mask_used, outline, poly, window, 2.5, scale, noise, &f, scratch,
             )?;
-            Some((pl.point + f.shift - bias, f.sigma_px.max(0.01 * scale)))
+            Some((
+                pl.point + f.shift - bias,
+                f.sigma_px.max(0.01 * scale),
+                f.blur,
+            ))
         })();
         for k in cleared {
             mask[k] = true;
@@ -780,6 +788,7 @@ impl Identifier {
         // full again when only a few steps were spent on it)
         let mut surface_mask = circle.to_vec();
         let mut points: Vec<IdentifiedPoint> = Vec::new();
+        let mut blurs: Vec<f64> = Vec::new();
         for pl in &places {
             let Ok(pair) = u8::try_from(pl.pair + k) else {
                 continue;
@@ -808,7 +817,7 @@ impl Identifier {
                     None => continue,
                 }
             }
-            let Some((uv, sigma_px)) = self.centre(
+            let Some((uv, sigma_px, blur)) = self.centre(
                 image,
                 circle,
                 &mut surface_mask,
@@ -829,6 +838,24 @@ impl Identifier {
                 uv,
                 sigma_px,
                 confidence,
+            });
+            blurs.push(blur);
+        }
+        // One lens, one focus: the markers' fitted blurs agree. A fit far
+        // blurrier than the others has fitted the marker blended with something
+        // dark next to it (the shell past the silhouette, a marker beyond it),
+        // and its centre is off with it. Measured: on bench 240² the one false
+        // identity (a square at 65°, 3.9 px off) had a blur of 1.37 px against
+        // 0.55–0.65 px for the frame's other markers.
+        if points.len() >= 3 {
+            let mut sorted = blurs.clone();
+            sorted.sort_by(f64::total_cmp);
+            let median = sorted[sorted.len() / 2];
+            let limit = (BLUR_SPREAD * median).max(median + 0.4 * self.scale);
+            let mut i = 0;
+            points.retain(|_| {
+                i += 1;
+                blurs[i - 1] <= limit
             });
         }
         // the identified centres must agree with one pose: refit, and leave out
