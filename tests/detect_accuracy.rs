@@ -50,6 +50,33 @@ impl Tally {
     }
 }
 
+/// The harness's seed for the `k`-th setting at `res`.
+fn seed_of(k: usize, res: u32) -> u64 {
+    0x5eed ^ (k as u64) << 8 ^ u64::from(res)
+}
+
+/// A frame of `pose` as the preset's camera and radio give it, from `seed`, and
+/// the rows the radio lost.
+fn frame(
+    renderer: &mut Renderer,
+    pose: &Pose,
+    seed: u64,
+    res: u32,
+    p_loss: f64,
+) -> (GrayImage, Vec<usize>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut img = renderer.render(pose, &mut rng);
+    let w = res as usize;
+    let lost: Vec<usize> = (4..w).filter(|_| rng.random::<f64>() < p_loss).collect();
+    for &r in &lost {
+        img.pixels[r * w * 2..(r + 1) * w * 2].fill(0);
+    }
+    (
+        GrayImage::from_rgb565(w, w, &img.pixels, &lost).unwrap(),
+        lost,
+    )
+}
+
 fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32) -> Tally {
     let camera = profile.camera(res, res).unwrap();
     let mut renderer = Renderer::new(profile, &camera, preset.appearance());
@@ -60,14 +87,9 @@ fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32
     let mut t = Tally::default();
     for (k, &(pitch, yaw, tx)) in settings.iter().enumerate() {
         let pose = Pose::from_setting(pitch, yaw, tx, profile.platform.seated_height_mm);
-        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed ^ (k as u64) << 8 ^ u64::from(res));
-        let mut img = renderer.render(&pose, &mut rng);
-        let w = res as usize;
-        let lost: Vec<usize> = (4..w).filter(|_| rng.random::<f64>() < p_loss).collect();
-        for &r in &lost {
-            img.pixels[r * w * 2..(r + 1) * w * 2].fill(0);
-        }
-        let gray = GrayImage::from_rgb565(w, w, &img.pixels, &lost).unwrap();
+        let (gray, lost) = frame(&mut renderer, &pose, seed_of(k, res), res, p_loss);
+        // each setting on its own: the frame's blobs alone, no previous frame
+        detector.forget_previous();
         let det = detector.detect(&gray).unwrap();
         t.detect_ms +=
             (det.timings.blobs + det.timings.identify + det.timings.refine).as_secs_f64() * 1e3;
@@ -255,6 +277,58 @@ fn frames_half_way_between_pairs_are_identified() {
     assert_eq!(t.frames_with_points, settings.len(), "{:?}", t.failures);
 }
 
+/// A live stream's continuity: a frame whose own blobs leave its identities open
+/// is identified from the previous frame's pose, and rightly.
+#[test]
+fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
+    let profile = Profile::reference();
+    let (preset, res) = (Preset::Bench, 240);
+    let camera = profile.camera(res, res).unwrap();
+    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
+    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let radio = preset.radio();
+    let p_loss = radio.loss_probability(radio.rssi_dbm);
+    // the sweep frame of p30 y15 t−15: two markers rejected as irregular, one
+    // merged with the shell across a lost row; one blob left
+    let setting = (30.0, 15.0, -15.0);
+    let k = profile
+        .sweep_grid()
+        .iter()
+        .position(|&s| s == setting)
+        .unwrap();
+    let pose = Pose::from_setting(
+        setting.0,
+        setting.1,
+        setting.2,
+        profile.platform.seated_height_mm,
+    );
+    let (hard, _) = frame(&mut renderer, &pose, seed_of(k, res), res, p_loss);
+    let alone = detector.detect(&hard).unwrap();
+    assert!(
+        alone.points.is_empty(),
+        "the premise: this frame alone is not identified ({} points)",
+        alone.points.len()
+    );
+    // the frame before it in a stream: the same setting, other noise and losses
+    let (before, _) = frame(&mut renderer, &pose, seed_of(k, res) ^ 0xbeef, res, p_loss);
+    assert!(!detector.detect(&before).unwrap().points.is_empty());
+    let det = detector.detect(&hard).unwrap();
+    assert!(det.points.len() >= 3, "{} points", det.points.len());
+    let truth = ground_truth(&profile, &camera, &pose);
+    for p in &det.points {
+        let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
+        assert!(
+            (own - p.uv).norm() < 1.0,
+            "{} off by {:.2} px",
+            p.id,
+            (own - p.uv).norm()
+        );
+    }
+    // and forgotten, the frame is on its own again
+    detector.forget_previous();
+    assert!(detector.detect(&hard).unwrap().points.is_empty());
+}
+
 #[test]
 #[ignore = "full sweep: run in release with --ignored"]
 fn full_sweep_table() {
@@ -314,18 +388,12 @@ fn diagnose_one() {
     let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
     let pose = Pose::from_setting(s[0], s[1], s[2], 37.0);
     // DETECT_K: the frame's index in the full sweep, to replay its noise and losses
-    let k: u64 = std::env::var("DETECT_K").map_or(0, |k| k.parse().unwrap());
-    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed ^ k << 8 ^ u64::from(res));
-    let mut img = renderer.render(&pose, &mut rng);
-    let w = res as usize;
+    let k: usize = std::env::var("DETECT_K").map_or(0, |k| k.parse().unwrap());
     let radio = preset.radio();
     let p_loss = radio.loss_probability(radio.rssi_dbm);
-    let lost: Vec<usize> = (4..w).filter(|_| rng.random::<f64>() < p_loss).collect();
-    for &r in &lost {
-        img.pixels[r * w * 2..(r + 1) * w * 2].fill(0);
-    }
+    let (gray, lost) = frame(&mut renderer, &pose, seed_of(k, res), res, p_loss);
     println!("lost rows {lost:?}");
-    let gray = GrayImage::from_rgb565(w, w, &img.pixels, &lost).unwrap();
+    let w = res as usize;
     let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
     let det = detector.detect(&gray).unwrap();
     if let Ok(path) = std::env::var("DETECT_PNG") {

@@ -320,6 +320,8 @@ pub struct Detector {
     identifier: identify::Identifier,
     scratch: blobs::Scratch,
     fit_scratch: template::FitScratch,
+    /// the pose of the last frame with identified points (see [`Detector::detect`])
+    previous: Option<Pose>,
 }
 
 impl Detector {
@@ -397,7 +399,15 @@ impl Detector {
             circle,
             scratch: blobs::Scratch::default(),
             fit_scratch: template::FitScratch::default(),
+            previous: None,
         })
+    }
+
+    /// Forgets the previous frames: the next frame is identified from its own
+    /// blobs alone (after a jump in a replay, or a new setting in a harness that
+    /// measures frames one by one).
+    pub fn forget_previous(&mut self) {
+        self.previous = None;
     }
 
     /// The camera it was built for.
@@ -485,6 +495,30 @@ impl Detector {
             }
             None => (Vec::new(), None, 0.0, Vec::new()),
         };
+        // Continuity with the previous frames (issue 4): a frame whose blobs
+        // leave its identities open (a lost row through a marker, a highlight
+        // over one) is verified from the last identified frame's pose, which a
+        // live stream at 8 fps hardly moves from. The verification is the same,
+        // margin and all, so a stale pose only costs its fits. Measured on the
+        // simulated bench sweep: most frames left without a pose were one of
+        // the four of a setting.
+        let (points, pose, margin) = match (points.is_empty(), self.previous) {
+            (true, Some(previous)) => match self.identifier.verify(
+                image,
+                &self.circle,
+                &in_view,
+                stage.noise,
+                &previous,
+                &mut self.fit_scratch,
+            ) {
+                Some(v) if v.margin >= self.config.min_margin => (v.points, Some(v.pose), v.margin),
+                _ => (points, pose, margin),
+            },
+            _ => (points, pose, margin),
+        };
+        if !points.is_empty() {
+            self.previous = pose;
+        }
         let t3 = Instant::now();
         Ok(Detection {
             noise: stage.noise,
