@@ -1229,7 +1229,7 @@ pub(crate) fn refit_flattened(
         reach,
         scale,
         noise,
-        6,
+        REFIT_ITERATIONS,
         Some(f),
         scratch,
     );
@@ -1258,6 +1258,13 @@ fn bend_terms(x: f64, y: f64) -> [f64; BEND_TERMS] {
         y * y * y,
     ]
 }
+
+/// Iterations of a fit that starts from a converged one (the refits of
+/// [`refit_flattened`], [`model_bias`] and the masked refit of a centre).
+/// Measured (`cargo bench --bench detect`, bench 240²): 3 instead of 6 saves
+/// nothing (17.9 against 18.1 ms, the fits stop early) and moves the centres'
+/// RMS from 0.132 to 0.134 px.
+pub(crate) const REFIT_ITERATIONS: usize = 6;
 
 /// Sub-rows per pixel of [`model_bias`]'s coverage (along a row the coverage is
 /// integrated exactly).
@@ -1334,7 +1341,7 @@ pub(crate) fn model_bias(
             reach,
             scale,
             image_sigma,
-            6,
+            REFIT_ITERATIONS,
             Some(f),
             scratch,
         ) else {

@@ -44,6 +44,15 @@ const FLATTEN_WIDTH: f64 = 5.0;
 /// blur check in [`Identifier::verify`]).
 const BLUR_SPREAD: f64 = 1.8;
 
+/// The centres' error the fits' σ does not hold, px at 240² (see
+/// [`Identifier::centre`]). Measured on the simulated bench sweep at 240², refined
+/// pose: floors of 0, 0.03, 0.045 and 0.06 px gave a max |pitch error| of 0.567°,
+/// 0.513°, 0.464° and 0.412°, and an RMS of (pitch error / reported σ) of 0.91,
+/// 0.77, 0.67 and 0.58. The pose's σ are not scaled down by a small χ², and
+/// the centres' errors are partly shared by a frame's markers (which the pose
+/// does not feel); 0.045 keeps the reported pitch σ within 1.5× of the errors.
+const SIGMA_FLOOR_PX: f64 = 0.045;
+
 /// Narrowest footprint width (px at 240²) whose bend gets cubic terms too.
 const CUBIC_BEND_WIDTH: f64 = 9.0;
 
@@ -542,7 +551,7 @@ impl Identifier {
                     2.5,
                     scale,
                     noise,
-                    6,
+                    template::REFIT_ITERATIONS,
                     Some(&f),
                     scratch,
                 ) {
@@ -572,9 +581,17 @@ impl Identifier {
             let bias = template::model_bias(
                 image, mask_used, outline, poly, window, 2.5, scale, noise, &f, scratch,
             )?;
+            // The fit's σ is its noise alone; what the models leave (the
+            // shading they do not follow, the edge's shape) adds an error of its
+            // own, about the same on every marker. Measured on the simulated
+            // bench sweep at 240²: below 50° incidence the errors were 2–4× the
+            // fit's σ of 0.025–0.04 px, past 50° 1.3–1.6× its 0.09–0.17 px. The
+            // floor ([`SIGMA_FLOOR_PX`]), in quadrature, keeps the pose from
+            // leaning on the broad markers more than their errors earn.
+            let floor = SIGMA_FLOOR_PX * scale;
             Some((
                 pl.point + f.shift - bias,
-                f.sigma_px.max(0.01 * scale),
+                f.sigma_px.hypot(floor).max(0.01 * scale),
                 f.blur,
             ))
         })();
