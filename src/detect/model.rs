@@ -268,7 +268,6 @@ impl Footprint {
 
     pub(crate) fn overlap(&self, pixels: &[(u16, u16)]) -> (usize, usize) {
         let pts = &self.outline;
-        let n = pts.len();
         let (vmin, vmax) = pts
             .iter()
             .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.y), a.1.max(p.y)));
@@ -278,15 +277,7 @@ impl Footprint {
         let mut k = 0;
         let (v0, v1) = (vmin.ceil().max(0.0) as i64, vmax.floor() as i64);
         for v in v0..=v1 {
-            let y = v as f64;
-            xs.clear();
-            for i in 0..n {
-                let (p, q) = (pts[i], pts[(i + 1) % n]);
-                if (p.y <= y && y < q.y) || (q.y <= y && y < p.y) {
-                    xs.push(p.x + (y - p.y) * (q.x - p.x) / (q.y - p.y));
-                }
-            }
-            xs.sort_by(f64::total_cmp);
+            row_crossings(pts, v as f64, &mut xs);
             for span in xs.chunks_exact(2) {
                 inside_pred += (span[1].ceil() - span[0].ceil()).max(0.0) as usize;
             }
@@ -308,6 +299,29 @@ impl Footprint {
 /// Gauss-Newton (Levenberg-damped) on the six pose parameters: a rotation increment
 /// `ω` applied as `R_CFᵀ ← exp([ω]×) R_CFᵀ` and the translation `t_CF`, minimising
 /// the weighted squared pixel residuals of `points_f` projected against `observed`.
+
+/// Where the horizontal line at `y` crosses the closed polygon `poly`, sorted by
+/// x, into `out`: the spans between pairs are inside (the even-odd rule; a vertex
+/// exactly on the line counts for the edge that leaves upwards).
+pub(crate) fn row_crossings(poly: &[Vector2<f64>], y: f64, out: &mut Vec<f64>) {
+    out.clear();
+    let n = poly.len();
+    for i in 0..n {
+        let (p, q) = (poly[i], poly[(i + 1) % n]);
+        if (p.y <= y) != (q.y <= y) {
+            out.push(p.x + (y - p.y) * (q.x - p.x) / (q.y - p.y));
+        }
+    }
+    out.sort_by(f64::total_cmp);
+}
+
+/// Whether `p` is inside the closed polygon `poly` (even-odd, as
+/// [`row_crossings`]); `buf` is scratch.
+pub(crate) fn contains(poly: &[Vector2<f64>], p: Vector2<f64>, buf: &mut Vec<f64>) -> bool {
+    row_crossings(poly, p.y, buf);
+    buf.iter().filter(|&&x| p.x < x).count() % 2 == 1
+}
+
 /// Returns the pose and the weighted RMS residual, px.
 pub(crate) fn fit_pose(
     camera: &Camera,

@@ -26,6 +26,7 @@
 use nalgebra::{SMatrix, SVector, Vector2};
 
 use super::GrayImage;
+use super::model::row_crossings;
 
 /// What one footprint fit found.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -742,14 +743,21 @@ pub(crate) fn bbox(points: &[Vector2<f64>]) -> [f64; 4] {
     b
 }
 
+/// The pixels within `pad` of the box `b`, inside a `w × h` image:
+/// `[lo_u, lo_v, hi_u, hi_v]`, inclusive (empty when `hi < lo`).
+fn window_box(b: [f64; 4], pad: f64, w: usize, h: usize) -> [i64; 4] {
+    [
+        ((b[0] - pad).floor() as i64).max(0),
+        ((b[1] - pad).floor() as i64).max(0),
+        ((b[2] + pad).ceil() as i64).min(w as i64 - 1),
+        ((b[3] + pad).ceil() as i64).min(h as i64 - 1),
+    ]
+}
+
 /// The fit window: valid pixels within `pad` of the box.
 fn gather(image: &GrayImage, circle: &[bool], b: [f64; 4], pad: f64, out: &mut Vec<Sample>) {
     out.clear();
-    let (w, h) = (image.width as i64, image.height as i64);
-    let lo_u = ((b[0] - pad).floor() as i64).max(0);
-    let lo_v = ((b[1] - pad).floor() as i64).max(0);
-    let hi_u = ((b[2] + pad).ceil() as i64).min(w - 1);
-    let hi_v = ((b[3] + pad).ceil() as i64).min(h - 1);
+    let [lo_u, lo_v, hi_u, hi_v] = window_box(b, pad, image.width, image.height);
     for v in lo_v..=hi_v {
         if !image.row_valid[v as usize] {
             continue;
@@ -1121,22 +1129,8 @@ pub(crate) fn refit_flattened(
     }
     let terms = terms.clamp(3, BEND_TERMS);
     let (w, h) = (image.width, image.height);
-    let mut syn = scratch
-        .synthetic
-        .take()
-        .filter(|g| g.width == w && g.height == h)
-        .unwrap_or_else(|| GrayImage {
-            width: w,
-            height: h,
-            data: vec![0.0; w * h],
-            row_valid: image.row_valid.clone(),
-        });
-    syn.row_valid.copy_from_slice(&image.row_valid);
-    let pad = (reach + 0.5) * scale;
-    let lo_u = ((window[0] - pad).floor() as i64).max(0);
-    let lo_v = ((window[1] - pad).floor() as i64).max(0);
-    let hi_u = ((window[2] + pad).ceil() as i64).min(w as i64 - 1);
-    let hi_v = ((window[3] + pad).ceil() as i64).min(h as i64 - 1);
+    let mut syn = synthetic_like(image, scratch);
+    let [lo_u, lo_v, hi_u, hi_v] = window_box(window, (reach + 0.5) * scale, w, h);
     let centre = poly.iter().sum::<Vector2<f64>>() / poly.len() as f64;
     let shifted: Vec<Vector2<f64>> = poly.iter().map(|q| q + f.shift).collect();
     let s = (f.blur * f.blur + 1.0 / 12.0).sqrt();
@@ -1266,6 +1260,24 @@ fn bend_terms(x: f64, y: f64) -> [f64; BEND_TERMS] {
 /// RMS from 0.132 to 0.134 px.
 pub(crate) const REFIT_ITERATIONS: usize = 6;
 
+/// The scratch's frame-sized buffer for a drawing (taken out of it: put it back),
+/// with `image`'s row validity.
+fn synthetic_like(image: &GrayImage, scratch: &mut FitScratch) -> GrayImage {
+    let (w, h) = (image.width, image.height);
+    let mut syn = scratch
+        .synthetic
+        .take()
+        .filter(|g| g.width == w && g.height == h)
+        .unwrap_or_else(|| GrayImage {
+            width: w,
+            height: h,
+            data: vec![0.0; w * h],
+            row_valid: image.row_valid.clone(),
+        });
+    syn.row_valid.copy_from_slice(&image.row_valid);
+    syn
+}
+
 /// Sub-rows per pixel of [`model_bias`]'s coverage (along a row the coverage is
 /// integrated exactly).
 const BIAS_SUBROWS: usize = 16;
@@ -1306,18 +1318,7 @@ pub(crate) fn model_bias(
     if outline.len() < 3 || poly.len() < 3 {
         return None;
     }
-    let (w, h) = (image.width, image.height);
-    let mut syn = scratch
-        .synthetic
-        .take()
-        .filter(|g| g.width == w && g.height == h)
-        .unwrap_or_else(|| GrayImage {
-            width: w,
-            height: h,
-            data: vec![0.0; w * h],
-            row_valid: image.row_valid.clone(),
-        });
-    syn.row_valid.copy_from_slice(&image.row_valid);
+    let mut syn = synthetic_like(image, scratch);
     // the drawing has no noise: the fit of it must drop what the fit of the
     // image dropped, no more, so it is given the image fit's residual σ as
     // its noise floor (a mismatch the image's noise hid must not be dropped
@@ -1394,11 +1395,7 @@ fn draw_footprint(
 ) -> bool {
     let (w, h) = (syn.width, syn.height);
     // the pixels [`gather`] reads, and round them the blur's reach
-    let pad = (reach + 0.5) * scale;
-    let lo_u = ((window[0] - pad).floor() as i64).max(0);
-    let lo_v = ((window[1] - pad).floor() as i64).max(0);
-    let hi_u = ((window[2] + pad).ceil() as i64).min(w as i64 - 1);
-    let hi_v = ((window[3] + pad).ceil() as i64).min(h as i64 - 1);
+    let [lo_u, lo_v, hi_u, hi_v] = window_box(window, (reach + 0.5) * scale, w, h);
     if hi_u < lo_u || hi_v < lo_v {
         return false;
     }
@@ -1412,7 +1409,6 @@ fn draw_footprint(
     let cov = &mut scratch.coverage;
     cov.clear();
     cov.resize(cw * ch, 0.0);
-    let n = outline.len();
     let mut crossings: Vec<f64> = Vec::with_capacity(8);
     let sub = BIAS_SUBROWS as f64;
     for row in 0..ch {
@@ -1420,16 +1416,10 @@ fn draw_footprint(
         for k in 0..BIAS_SUBROWS {
             // pixel (u, v) covers [u − ½, u + ½] × [v − ½, v + ½]
             let y = v - 0.5 + (k as f64 + 0.5) / sub;
-            crossings.clear();
-            for i in 0..n {
-                let (a, b) = (outline[i] + d.shift, outline[(i + 1) % n] + d.shift);
-                if (a.y <= y) != (b.y <= y) {
-                    crossings.push(a.x + (y - a.y) * (b.x - a.x) / (b.y - a.y));
-                }
-            }
-            crossings.sort_by(f64::total_cmp);
+            // the outline where the drawing puts it: shifted by `d.shift`
+            row_crossings(outline, y - d.shift.y, &mut crossings);
             for span in crossings.chunks_exact(2) {
-                let (x0, x1) = (span[0], span[1]);
+                let (x0, x1) = (span[0] + d.shift.x, span[1] + d.shift.x);
                 let c0 = ((x0 + 0.5).floor() as i64).max(ru0);
                 let c1 = ((x1 + 0.5).floor() as i64).min(ru0 + cw as i64 - 1);
                 for u in c0..=c1 {

@@ -20,7 +20,7 @@
 use nalgebra::{Rotation3, Vector2, Vector3};
 
 use super::identify::Identifier;
-use super::model::{Footprint, Visibility, fit_pose, footprint};
+use super::model::{Footprint, Visibility, contains, fit_pose, footprint};
 use super::template::{self, FitScratch, TemplateFit};
 use super::{GrayImage, IdentifiedPoint};
 use crate::geometry::Pose;
@@ -473,25 +473,13 @@ impl Identifier {
                 on[j * ew + i] = on_surface(eu0 + i as i64, ev0 + j as i64);
             }
         }
-        let inside = |p: Vector2<f64>| -> bool {
-            let n = poly.len();
-            let mut odd = false;
-            for i in 0..n {
-                let (a, b) = (poly[i], poly[(i + 1) % n]);
-                if (a.y <= p.y) != (b.y <= p.y)
-                    && p.x < a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y)
-                {
-                    odd = !odd;
-                }
-            }
-            odd
-        };
+        let mut crossings = Vec::with_capacity(8);
         let mut cleared = Vec::new();
         let r2 = reach * reach;
         for v in v0.max(0)..=v1.min(h - 1) {
             for u in u0.max(0)..=u1.min(w - 1) {
                 let k = (v * w + u) as usize;
-                if !mask[k] || inside(Vector2::new(u as f64, v as f64)) {
+                if !mask[k] || contains(poly, Vector2::new(u as f64, v as f64), &mut crossings) {
                     continue;
                 }
                 let near_edge = (-r..=r).any(|dv| {
