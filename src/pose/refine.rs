@@ -121,6 +121,62 @@ pub fn normal_equations_of_some(
     Some((h, g, chi2, sq_px))
 }
 
+/// The paper P4P's σ and residual in one pass: `H = JᵀJ` of the whitened residuals of
+/// the four `corners` only, and `χ²` and the unweighted squared pixel error over all
+/// observations; `None` if a point leaves the camera's domain.
+///
+/// The same numbers as [`normal_equations_of_some`] selecting `corners` (tested to
+/// 1e-12), written for the P4P's 2 µs budget (issue 5): no gradient, each point's
+/// 2×6 Jacobian row pair written out and only the upper triangle of `H` summed
+/// (nalgebra's generic `JᵀJ` and `Jᵀr` were a third of the normal equations' time in
+/// perf on `cargo bench --bench pose`, `paper_p4p_solve_noisy_240`).
+#[must_use]
+pub fn information_of_corners(
+    camera: &Camera,
+    obs: &[Observation],
+    q: &Params,
+    corners: [usize; 4],
+) -> Option<(Matrix6<f64>, f64, f64)> {
+    let [rt, dth, dps, dph] = rotation_and_derivatives(q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    // upper triangle of H, row-major
+    let mut h = [[0.0; 6]; 6];
+    let mut chi2 = 0.0;
+    let mut sq_px = 0.0;
+    for (i, o) in obs.iter().enumerate() {
+        let p = rt * o.position_f + t;
+        let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian_fused(&p)?;
+        let w = 1.0 / o.sigma_px;
+        let r = (uv - o.uv) * w;
+        chi2 += r.norm_squared();
+        sq_px += (uv - o.uv).norm_squared();
+        if !corners.contains(&i) {
+            continue;
+        }
+        let dq =
+            Matrix3::from_columns(&[dth * o.position_f, dps * o.position_f, dph * o.position_f]);
+        let ja = jp * dq * w;
+        let jt = jp * w;
+        let j: [[f64; 6]; 2] = std::array::from_fn(|row| {
+            [
+                ja[(row, 0)],
+                ja[(row, 1)],
+                ja[(row, 2)],
+                jt[(row, 0)],
+                jt[(row, 1)],
+                jt[(row, 2)],
+            ]
+        });
+        for a in 0..6 {
+            for b in a..6 {
+                h[a][b] += j[0][a] * j[0][b] + j[1][a] * j[1][b];
+            }
+        }
+    }
+    let information = Matrix6::from_fn(|a, b| if a <= b { h[a][b] } else { h[b][a] });
+    Some((information, chi2, sq_px))
+}
+
 /// A Gaussian prior on some pose parameters (a MAP term in the refinement): the residual
 /// `(q_k − mean_k) · weight_k` per parameter, `weight = 1/σ` (0 = free).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -321,4 +377,75 @@ pub fn covariance_diagonal(
     };
     let diag = Vector6::from_fn(|i, _| inv.column(i).norm_squared() * scale);
     diag.iter().all(|v| v.is_finite()).then_some(diag)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::profile::Profile;
+    use rand::{Rng, SeedableRng};
+
+    /// [`information_of_corners`] gives the σ, `χ²` and pixel error of
+    /// [`normal_equations_of_some`] on the same corners, on random poses and noise.
+    #[test]
+    fn information_of_corners_matches_the_normal_equations() {
+        let profile = Profile::reference();
+        let cps = profile.control_points();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut compared = 0;
+        for width in [240, 480] {
+            let camera = profile.camera(width, width).unwrap();
+            for _ in 0..200 {
+                let pose = Pose::from_setting(
+                    rng.random_range(-10.0..100.0),
+                    rng.random_range(-15.0..15.0),
+                    rng.random_range(-5.0..5.0),
+                    rng.random_range(30.0..45.0),
+                );
+                let obs: Vec<Observation> = cps
+                    .iter()
+                    .filter_map(|c| {
+                        let uv = camera.project(&pose.femoral_to_spacer(&c.position_f))?;
+                        let noise = Vector2::new(
+                            rng.random_range(-0.5..0.5),
+                            rng.random_range(-0.5..0.5),
+                        );
+                        Some(Observation {
+                            position_f: c.position_f,
+                            uv: uv + noise,
+                            sigma_px: rng.random_range(0.05..1.0),
+                        })
+                    })
+                    .collect();
+                if obs.len() < 4 {
+                    continue;
+                }
+                let mut corners = [0, 1, 2, 3];
+                for k in 0..4 {
+                    corners[k] = rng.random_range(0..obs.len());
+                    while corners[..k].contains(&corners[k]) {
+                        corners[k] = rng.random_range(0..obs.len());
+                    }
+                }
+                let q = params_of(&pose);
+                let (h_old, _, chi2_old, sq_old) =
+                    normal_equations_of_some(&camera, &obs, &q, |i| corners.contains(&i)).unwrap();
+                let (h, chi2, sq) = information_of_corners(&camera, &obs, &q, corners).unwrap();
+                let rel = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
+                assert!(rel(chi2, chi2_old) && rel(sq, sq_old), "{chi2} {chi2_old}");
+                let (v_old, v) = (
+                    covariance_diagonal(&h_old, 0.0, 4),
+                    covariance_diagonal(&h, 0.0, 4),
+                );
+                assert_eq!(v_old.is_some(), v.is_some());
+                if let (Some(v_old), Some(v)) = (v_old, v) {
+                    for k in 0..6 {
+                        assert!(rel(v[k], v_old[k]), "σ² {k}: {} vs {}", v[k], v_old[k]);
+                    }
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 100, "only {compared} frames had a σ");
+    }
 }
