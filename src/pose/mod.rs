@@ -364,59 +364,17 @@ struct Checked {
 fn check(input: &PoseInput<'_>) -> Result<Checked> {
     let cps = input.profile.control_points();
     let mut observations = Vec::with_capacity(input.points.len());
-    for (i, p) in input.points.iter().enumerate() {
-        if !(p.uv.x.is_finite() && p.uv.y.is_finite()) {
-            return Err(Error::NonFinite {
-                id: p.id,
-                u: p.uv.x,
-                v: p.uv.y,
-            });
-        }
-        if !(p.sigma_px.is_finite() && p.sigma_px > 0.0) {
-            return Err(Error::BadSigma {
-                id: p.id,
-                sigma: p.sigma_px,
-            });
-        }
-        if input.points[..i].iter().any(|o| o.id == p.id) {
-            return Err(Error::Duplicate { id: p.id });
-        }
-        let cp = cps
-            .iter()
-            .find(|c| c.id == p.id)
-            .ok_or_else(|| Error::UnknownPoint {
-                id: p.id,
-                profile: input.profile.name.clone(),
-            })?;
-        observations.push(refine::Observation {
-            position_f: cp.position_f,
-            uv: p.uv,
-            sigma_px: p.sigma_px,
-        });
+    for i in 0..input.points.len() {
+        observations.push(observation_of(input, &cps, i)?);
     }
     let mut rays = Vec::with_capacity(input.points.len());
     for p in input.points {
-        rays.push(
-            input
-                .camera
-                .unproject(p.uv.x, p.uv.y)
-                .ok_or(Error::OutsideLens {
-                    id: p.id,
-                    u: p.uv.x,
-                    v: p.uv.y,
-                })?,
-        );
+        rays.push(ray_of(input, p)?);
     }
     let mut whole_pairs = Vec::with_capacity(input.points.len() / 2);
-    for (i, p) in input.points.iter().enumerate() {
-        if !p.id.right {
-            if let Some(j) = input
-                .points
-                .iter()
-                .position(|o| o.id.pair == p.id.pair && o.id.right)
-            {
-                whole_pairs.push((p.id.pair, i, j));
-            }
+    for i in 0..input.points.len() {
+        if let Some(pair) = whole_pair_at(input.points, i) {
+            whole_pairs.push(pair);
         }
     }
     whole_pairs.sort_unstable();
@@ -425,6 +383,68 @@ fn check(input: &PoseInput<'_>) -> Result<Checked> {
         rays,
         whole_pairs,
     })
+}
+
+/// Input point `i` checked (finite, σ, not repeated, a control point of the profile
+/// `cps`) with its position in F.
+fn observation_of(
+    input: &PoseInput<'_>,
+    cps: &[crate::profile::ControlPoint],
+    i: usize,
+) -> Result<refine::Observation> {
+    let p = &input.points[i];
+    if !(p.uv.x.is_finite() && p.uv.y.is_finite()) {
+        return Err(Error::NonFinite {
+            id: p.id,
+            u: p.uv.x,
+            v: p.uv.y,
+        });
+    }
+    if !(p.sigma_px.is_finite() && p.sigma_px > 0.0) {
+        return Err(Error::BadSigma {
+            id: p.id,
+            sigma: p.sigma_px,
+        });
+    }
+    if input.points[..i].iter().any(|o| o.id == p.id) {
+        return Err(Error::Duplicate { id: p.id });
+    }
+    let cp = cps
+        .iter()
+        .find(|c| c.id == p.id)
+        .ok_or_else(|| Error::UnknownPoint {
+            id: p.id,
+            profile: input.profile.name.clone(),
+        })?;
+    Ok(refine::Observation {
+        position_f: cp.position_f,
+        uv: p.uv,
+        sigma_px: p.sigma_px,
+    })
+}
+
+/// The unit ray of `p`, or why it has none.
+fn ray_of(input: &PoseInput<'_>, p: &ImagePoint) -> Result<Vector3<f64>> {
+    input
+        .camera
+        .unproject(p.uv.x, p.uv.y)
+        .ok_or(Error::OutsideLens {
+            id: p.id,
+            u: p.uv.x,
+            v: p.uv.y,
+        })
+}
+
+/// `(pair, index of L, index of R)` when point `i` is the left point of a whole pair.
+fn whole_pair_at(points: &[ImagePoint], i: usize) -> Option<(u8, usize, usize)> {
+    let p = &points[i];
+    if p.id.right {
+        return None;
+    }
+    points
+        .iter()
+        .position(|o| o.id.pair == p.id.pair && o.id.right)
+        .map(|j| (p.id.pair, i, j))
 }
 
 /// The four input indices `C1 = iL, C2 = iR, C3 = jR, C4 = jL` of the two whole pairs
@@ -474,10 +494,14 @@ fn biggest_rectangle(
 }
 
 /// The paper's instant pose from the rectangle `idx` (equations 10–26).
-fn paper_p4p(checked: &Checked, idx: [usize; 4]) -> Result<Pose> {
+fn paper_p4p(
+    rays: &[Vector3<f64>],
+    observations: &[refine::Observation],
+    idx: [usize; 4],
+) -> Result<Pose> {
     // unit rays from Camera::unproject (checked in `check`)
-    let rays = idx.map(|i| checked.rays[i]);
-    let corners_f = idx.map(|i| checked.observations[i].position_f);
+    let rays = idx.map(|i| rays[i]);
+    let corners_f = idx.map(|i| observations[i].position_f);
     let side1 = corners_f[1] - corners_f[0];
     let side2 = corners_f[3] - corners_f[0];
     let diagonal = corners_f[2] - corners_f[0];
@@ -516,8 +540,12 @@ fn paper_p4p(checked: &Checked, idx: [usize; 4]) -> Result<Pose> {
 /// Every identified point must be in front of the camera and show it its printed side:
 /// the outward normal of the condylar cylinder (about `X_F`) within 100° of the line of
 /// sight (10° beyond grazing, for noise on the most oblique markers).
-fn physically_possible(input: &PoseInput<'_>, checked: &Checked, pose: &Pose) -> Result<()> {
-    for (p, o) in input.points.iter().zip(&checked.observations) {
+fn physically_possible(
+    input: &PoseInput<'_>,
+    observations: &[refine::Observation],
+    pose: &Pose,
+) -> Result<()> {
+    for (p, o) in input.points.iter().zip(observations) {
         let f = &o.position_f;
         let c = pose.femoral_to_spacer(f);
         if !(c.z > 0.0) {
@@ -621,44 +649,121 @@ pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution
 
 /// Solves one frame on all its points.
 fn solve_all(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
+    if input.method == Method::PaperP4p {
+        return solve_paper(input, limits);
+    }
     let checked = check(input)?;
-    let n = input.points.len();
     let observations = &checked.observations;
-    let rectangle = if checked.whole_pairs.len() >= 2
-        || input.method == Method::PaperP4p
-        || input.prior.is_none()
-    {
+    let rectangle = if checked.whole_pairs.len() >= 2 || input.prior.is_none() {
         Some(biggest_rectangle(input.points, &checked.whole_pairs)?)
     } else {
         None
     };
-    let p4p_pose = match (rectangle, input.method) {
-        (Some((_, idx)), Method::PaperP4p) => Some(paper_p4p(&checked, idx)?),
-        // the refinement has other starts when the paper's chain fails on noisy rays
-        (Some((_, idx)), Method::Refined) => paper_p4p(&checked, idx).ok(),
-        (None, _) => None,
-    };
+    // the refinement has other starts when the paper's chain fails on noisy rays
+    let p4p_pose =
+        rectangle.and_then(|(_, idx)| paper_p4p(&checked.rays, observations, idx).ok());
     let rect = Rect {
         rectangle,
         p4p_pose,
     };
-    let mut solution = match input.method {
-        Method::PaperP4p => paper_solution(input, observations, &rect)?,
-        Method::Refined => refined_solution(input, limits, &checked, observations, &rect)?,
-    };
-    physically_possible(input, &checked, &solution.pose)?;
+    let solution = refined_solution(input, limits, &checked, observations, &rect)?;
+    accept(input, limits, observations, solution)
+}
+
+/// The checks every solution passes (in front of the camera, printed side towards it,
+/// a plausible residual); infinite σ where not finite.
+fn accept(
+    input: &PoseInput<'_>,
+    limits: &Limits,
+    observations: &[refine::Observation],
+    mut solution: PoseSolution,
+) -> Result<PoseSolution> {
+    physically_possible(input, observations, &solution.pose)?;
     let limit_px = limits.max_rms_px_at_240 * f64::from(input.camera.width) / 240.0;
     if !(solution.rms_px <= limit_px) {
         return Err(Error::ImplausibleResidual {
             rms_px: solution.rms_px,
             limit_px,
-            points: n,
+            points: input.points.len(),
         });
     }
     solution.sigma = solution
         .sigma
         .map(|s| if s.is_finite() { s } else { f64::INFINITY });
     Ok(solution)
+}
+
+/// Frames with up to this many points take [`solve_paper`]'s path without heap
+/// allocations (a profile has ten control points).
+const PAPER_MAX_POINTS: usize = 16;
+
+/// [`Method::PaperP4p`] on one frame: the checks of `check` in the same order, into
+/// fixed arrays (the five `Vec`s of the general path were 5 % of the P4P's 2 µs, perf
+/// on `cargo bench --bench pose`, `paper_p4p_solve_noisy_240`).
+fn solve_paper(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
+    let n = input.points.len();
+    if n > PAPER_MAX_POINTS {
+        let checked = check(input)?;
+        return paper_on(
+            input,
+            limits,
+            &checked.observations,
+            &checked.rays,
+            &checked.whole_pairs,
+        );
+    }
+    let cps = input.profile.control_points();
+    let mut observations = [refine::Observation {
+        position_f: Vector3::zeros(),
+        uv: Vector2::zeros(),
+        sigma_px: 0.0,
+    }; PAPER_MAX_POINTS];
+    for (i, o) in observations[..n].iter_mut().enumerate() {
+        *o = observation_of(input, &cps, i)?;
+    }
+    let mut rays = [Vector3::zeros(); PAPER_MAX_POINTS];
+    for (r, p) in rays.iter_mut().zip(input.points) {
+        *r = ray_of(input, p)?;
+    }
+    // distinct ids: a whole pair takes two of the points
+    let mut whole = [(0, 0, 0); PAPER_MAX_POINTS / 2];
+    let mut n_whole = 0;
+    for i in 0..n {
+        if let Some(pair) = whole_pair_at(input.points, i) {
+            whole[n_whole] = pair;
+            n_whole += 1;
+        }
+    }
+    // by pair, as `check` (insertion: `sort_unstable` on these two or three was 2 % of
+    // the P4P in perf)
+    for k in 1..n_whole {
+        let mut j = k;
+        while j > 0 && whole[j - 1] > whole[j] {
+            whole.swap(j - 1, j);
+            j -= 1;
+        }
+    }
+    paper_on(
+        input,
+        limits,
+        &observations[..n],
+        &rays[..n],
+        &whole[..n_whole],
+    )
+}
+
+/// [`Method::PaperP4p`] on checked points: the biggest rectangle, its pose, σ, checks.
+fn paper_on(
+    input: &PoseInput<'_>,
+    limits: &Limits,
+    observations: &[refine::Observation],
+    rays: &[Vector3<f64>],
+    whole_pairs: &[(u8, usize, usize)],
+) -> Result<PoseSolution> {
+    let (pairs, idx) = biggest_rectangle(input.points, whole_pairs)?;
+    let pose = paper_p4p(rays, observations, idx)?;
+    let solution = paper_solution(input, observations, (pairs, idx), pose)?;
+    accept(input, limits, observations, solution)
 }
 
 /// The rectangle chosen and the paper's pose on it.
@@ -671,14 +776,10 @@ struct Rect {
 fn paper_solution(
     input: &PoseInput<'_>,
     observations: &[refine::Observation],
-    rect: &Rect,
+    (pairs, idx): ((u8, u8), [usize; 4]),
+    pose: Pose,
 ) -> Result<PoseSolution> {
     let n = input.points.len();
-    let rectangle = rect.rectangle;
-    let p4p_pose = rect.p4p_pose;
-
-    let (pairs, idx) = rectangle.expect("P4P always has a rectangle");
-    let pose = p4p_pose.expect("P4P pose");
     let euler = pose.euler();
     let t = pose.translation;
     // refine::params_of without computing the angles twice
@@ -690,14 +791,12 @@ fn paper_solution(
         t.y,
         t.z,
     );
-    let (information, _, chi2, sq) =
-        refine::normal_equations_of_some(input.camera, observations, &q, |i| idx.contains(&i))
-            .ok_or_else(|| Error::Degenerate {
-                reason: "the P4P pose puts a point outside the camera's domain".into(),
-            })?;
     // σ from the four points the pose used and their given σ, not rescaled: the P4P
     // fits them up to two redundant equations, too few to judge the given σ by.
-    let variance = refine::covariance_diagonal(&information, 0.0, 4);
+    let (variance, chi2, sq) = refine::p4p_variance(input.camera, observations, &q, idx)
+        .ok_or_else(|| Error::Degenerate {
+            reason: "the P4P pose puts a point outside the camera's domain".into(),
+        })?;
     Ok(build(
         input,
         (pose, euler),
@@ -811,7 +910,7 @@ fn refined_solution(
         if !(r.params.iter().all(|v| v.is_finite()) && r.chi2.is_finite()) {
             continue;
         }
-        match physically_possible(input, checked, &refine::pose_of(&r.params)) {
+        match physically_possible(input, &checked.observations, &refine::pose_of(&r.params)) {
             Ok(()) => candidates.push(r),
             Err(e) => {
                 first_reason.get_or_insert(e);

@@ -121,60 +121,112 @@ pub fn normal_equations_of_some(
     Some((h, g, chi2, sq_px))
 }
 
-/// The paper P4P's σ and residual in one pass: `H = JᵀJ` of the whitened residuals of
-/// the four `corners` only, and `χ²` and the unweighted squared pixel error over all
-/// observations; `None` if a point leaves the camera's domain.
+/// The paper P4P's σ and residual in one pass: the diagonal of `H⁻¹` (the variance of
+/// the parameters, as [`covariance_diagonal`] with `χ² = 0`; `None` when `H` is
+/// singular) for `H = JᵀJ` of the whitened residuals of the four `corners` only, and
+/// `χ²` and the unweighted squared pixel error over all observations; `None` if a
+/// point leaves the camera's domain.
 ///
-/// The same numbers as [`normal_equations_of_some`] selecting `corners` (tested to
-/// 1e-12), written for the P4P's 2 µs budget (issue 5): no gradient, each point's
-/// 2×6 Jacobian row pair written out and only the upper triangle of `H` summed
-/// (nalgebra's generic `JᵀJ` and `Jᵀr` were a third of the normal equations' time in
-/// perf on `cargo bench --bench pose`, `paper_p4p_solve_noisy_240`).
+/// The numbers of [`normal_equations_of_some`] selecting `corners` and then
+/// [`covariance_diagonal`] (tested to 1e-12), written for the P4P's 2 µs budget
+/// (issue 5): no gradient, each corner's 2×6 Jacobian written out and only the upper
+/// triangle of `H` summed, and the Cholesky factor's divisions as products with its
+/// diagonal's reciprocals (the general pair took 0.57 µs of the P4P's 1.95 µs, perf on
+/// `cargo bench --bench pose`, `paper_p4p_solve_noisy_240`).
 #[must_use]
-pub fn information_of_corners(
+pub fn p4p_variance(
     camera: &Camera,
     obs: &[Observation],
     q: &Params,
     corners: [usize; 4],
-) -> Option<(Matrix6<f64>, f64, f64)> {
+) -> Option<(Option<Vector6<f64>>, f64, f64)> {
     let [rt, dth, dps, dph] = rotation_and_derivatives(q);
     let t = Vector3::new(q[3], q[4], q[5]);
     // upper triangle of H, row-major
     let mut h = [[0.0; 6]; 6];
     let mut chi2 = 0.0;
     let mut sq_px = 0.0;
-    for (i, o) in obs.iter().enumerate() {
-        let p = rt * o.position_f + t;
-        let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian_fused(&p)?;
-        let w = 1.0 / o.sigma_px;
-        let r = (uv - o.uv) * w;
-        chi2 += r.norm_squared();
-        sq_px += (uv - o.uv).norm_squared();
-        if !corners.contains(&i) {
-            continue;
+    // all projections first, then the sums: back to back, the points' projections
+    // overlap in the CPU instead of each waiting for the previous point's sums
+    const CHUNK: usize = 16;
+    let mut projected = [(Vector2::zeros(), Matrix2x3::zeros()); CHUNK];
+    for (c, chunk) in obs.chunks(CHUNK).enumerate() {
+        for (pr, o) in projected.iter_mut().zip(chunk) {
+            *pr = camera.project_with_jacobian_fused(&(rt * o.position_f + t))?;
         }
-        let dq =
-            Matrix3::from_columns(&[dth * o.position_f, dps * o.position_f, dph * o.position_f]);
-        let ja = jp * dq * w;
-        let jt = jp * w;
-        let j: [[f64; 6]; 2] = std::array::from_fn(|row| {
-            [
-                ja[(row, 0)],
-                ja[(row, 1)],
-                ja[(row, 2)],
-                jt[(row, 0)],
-                jt[(row, 1)],
-                jt[(row, 2)],
-            ]
-        });
-        for a in 0..6 {
-            for b in a..6 {
-                h[a][b] += j[0][a] * j[0][b] + j[1][a] * j[1][b];
+        for (k, (o, &(uv, jp))) in chunk.iter().zip(&projected).enumerate() {
+            let w = 1.0 / o.sigma_px;
+            let r = (uv - o.uv) * w;
+            chi2 += r.norm_squared();
+            sq_px += (uv - o.uv).norm_squared();
+            if !corners.contains(&(c * CHUNK + k)) {
+                continue;
+            }
+            let dq = Matrix3::from_columns(&[
+                dth * o.position_f,
+                dps * o.position_f,
+                dph * o.position_f,
+            ]);
+            let ja = jp * dq * w;
+            let jt = jp * w;
+            let j: [[f64; 6]; 2] = std::array::from_fn(|row| {
+                [
+                    ja[(row, 0)],
+                    ja[(row, 1)],
+                    ja[(row, 2)],
+                    jt[(row, 0)],
+                    jt[(row, 1)],
+                    jt[(row, 2)],
+                ]
+            });
+            for a in 0..6 {
+                for b in a..6 {
+                    h[a][b] += j[0][a] * j[0][b] + j[1][a] * j[1][b];
+                }
             }
         }
     }
-    let information = Matrix6::from_fn(|a, b| if a <= b { h[a][b] } else { h[b][a] });
-    Some((information, chi2, sq_px))
+    Some((variance_of_upper(&h), chi2, sq_px))
+}
+
+/// `diag(H⁻¹)` from the upper triangle of `H` (row-major), by `H = L Lᵀ` and `L⁻¹` as in
+/// [`covariance_diagonal`]; `None` when `H` is not positive definite.
+fn variance_of_upper(h: &[[f64; 6]; 6]) -> Option<Vector6<f64>> {
+    let mut l = [[0.0f64; 6]; 6];
+    let mut reciprocal = [0.0f64; 6];
+    for j in 0..6 {
+        let mut d = h[j][j];
+        for k in 0..j {
+            d -= l[j][k] * l[j][k];
+        }
+        if !(d > 0.0) {
+            return None;
+        }
+        let ljj = d.sqrt();
+        l[j][j] = ljj;
+        reciprocal[j] = 1.0 / ljj;
+        for i in j + 1..6 {
+            let mut v = h[j][i];
+            for k in 0..j {
+                v -= l[i][k] * l[j][k];
+            }
+            l[i][j] = v * reciprocal[j];
+        }
+    }
+    // inv[c] is column c of L⁻¹
+    let mut inv = [[0.0f64; 6]; 6];
+    for c in 0..6 {
+        inv[c][c] = reciprocal[c];
+        for r in c + 1..6 {
+            let mut sum = 0.0;
+            for k in c..r {
+                sum += l[r][k] * inv[c][k];
+            }
+            inv[c][r] = -sum * reciprocal[r];
+        }
+    }
+    let diag = Vector6::from_fn(|i, _| inv[i].iter().map(|v| v * v).sum::<f64>());
+    diag.iter().all(|v| v.is_finite()).then_some(diag)
 }
 
 /// A Gaussian prior on some pose parameters (a MAP term in the refinement): the residual
@@ -385,10 +437,10 @@ mod tests {
     use crate::profile::Profile;
     use rand::{Rng, SeedableRng};
 
-    /// [`information_of_corners`] gives the σ, `χ²` and pixel error of
+    /// [`p4p_variance`] gives the σ, `χ²` and pixel error of
     /// [`normal_equations_of_some`] on the same corners, on random poses and noise.
     #[test]
-    fn information_of_corners_matches_the_normal_equations() {
+    fn p4p_variance_matches_the_normal_equations() {
         let profile = Profile::reference();
         let cps = profile.control_points();
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
@@ -430,13 +482,10 @@ mod tests {
                 let q = params_of(&pose);
                 let (h_old, _, chi2_old, sq_old) =
                     normal_equations_of_some(&camera, &obs, &q, |i| corners.contains(&i)).unwrap();
-                let (h, chi2, sq) = information_of_corners(&camera, &obs, &q, corners).unwrap();
+                let (v, chi2, sq) = p4p_variance(&camera, &obs, &q, corners).unwrap();
                 let rel = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
                 assert!(rel(chi2, chi2_old) && rel(sq, sq_old), "{chi2} {chi2_old}");
-                let (v_old, v) = (
-                    covariance_diagonal(&h_old, 0.0, 4),
-                    covariance_diagonal(&h, 0.0, 4),
-                );
+                let v_old = covariance_diagonal(&h_old, 0.0, 4);
                 assert_eq!(v_old.is_some(), v.is_some());
                 if let (Some(v_old), Some(v)) = (v_old, v) {
                     for k in 0..6 {

@@ -172,3 +172,42 @@ fn parts_control_points(bencher: Bencher) {
     let profile = Profile::reference();
     bencher.bench(|| black_box(&profile).control_points().len());
 }
+
+#[divan::bench]
+fn parts_p4p_sigma(bencher: Bencher) {
+    // the P4P's σ and residual: H over the rectangle's four points, χ² over all
+    let (profile, camera, points) = frame(240, 0.1);
+    let cps = profile.control_points();
+    let obs: Vec<pose::refine::Observation> = points
+        .iter()
+        .map(|p| pose::refine::Observation {
+            position_f: cps.iter().find(|c| c.id == p.id).unwrap().position_f,
+            uv: p.uv,
+            sigma_px: 0.3,
+        })
+        .collect();
+    let q = pose::refine::params_of(&Pose::from_setting(30.0, 5.0, 3.0, 37.0));
+    bencher.bench(|| {
+        pose::refine::p4p_variance(&camera, black_box(&obs), &q, [0, 1, 3, 2])
+            .unwrap()
+            .0
+            .unwrap()
+    });
+}
+
+#[divan::bench]
+fn parts_project_six_points(bencher: Bencher) {
+    let (profile, camera, points) = frame(240, 0.0);
+    let truth = Pose::from_setting(30.0, 5.0, 3.0, 37.0);
+    let cps = profile.control_points();
+    let pc: Vec<Vector3<f64>> = points
+        .iter()
+        .map(|p| truth.femoral_to_spacer(&cps.iter().find(|c| c.id == p.id).unwrap().position_f))
+        .collect();
+    bencher.bench(|| {
+        black_box(&pc)
+            .iter()
+            .map(|p| camera.project_with_jacobian_fused(p).unwrap().0.x)
+            .sum::<f64>()
+    });
+}
