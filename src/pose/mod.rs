@@ -387,6 +387,7 @@ fn check(input: &PoseInput<'_>) -> Result<Checked> {
 
 /// Input point `i` checked (finite, σ, not repeated, a control point of the profile
 /// `cps`) with its position in F.
+#[inline]
 fn observation_of(
     input: &PoseInput<'_>,
     cps: &[crate::profile::ControlPoint],
@@ -694,8 +695,9 @@ fn accept(
 }
 
 /// Frames with up to this many points take [`solve_paper`]'s path without heap
-/// allocations (a profile has ten control points).
-const PAPER_MAX_POINTS: usize = 16;
+/// allocations (the reference profile has ten control points; more points than the
+/// profile has are refused as repeated or unknown, on the general path).
+const PAPER_MAX_POINTS: usize = 10;
 
 /// [`Method::PaperP4p`] on one frame: the checks of `check` in the same order, into
 /// fixed arrays (the five `Vec`s of the general path were 5 % of the P4P's 2 µs, perf

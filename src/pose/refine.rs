@@ -130,8 +130,7 @@ pub fn normal_equations_of_some(
 /// The numbers of [`normal_equations_of_some`] selecting `corners` and then
 /// [`covariance_diagonal`] (tested to 1e-12), written for the P4P's 2 µs budget
 /// (issue 5): no gradient, each corner's 2×6 Jacobian written out and only the upper
-/// triangle of `H` summed, and the Cholesky factor's divisions as products with its
-/// diagonal's reciprocals (the general pair took 0.57 µs of the P4P's 1.95 µs, perf on
+/// triangle of `H` summed, and `diag(H⁻¹)` by `L D Lᵀ` (the general pair took 0.57 µs of the P4P's 1.95 µs, perf on
 /// `cargo bench --bench pose`, `paper_p4p_solve_noisy_240`).
 #[must_use]
 pub fn p4p_variance(
@@ -189,43 +188,52 @@ pub fn p4p_variance(
     Some((variance_of_upper(&h), chi2, sq_px))
 }
 
-/// `diag(H⁻¹)` from the upper triangle of `H` (row-major), by `H = L Lᵀ` and `L⁻¹` as in
-/// [`covariance_diagonal`]; `None` when `H` is not positive definite.
+/// `diag(H⁻¹)` from the upper triangle of `H` (row-major), by `H = L D Lᵀ` (`L` unit
+/// lower triangular): `H⁻¹ = L⁻ᵀ D⁻¹ L⁻¹`, so `diag(H⁻¹)_i = Σ_k (L⁻¹)_{ki}² / D_k`; `None`
+/// when `H` is not positive definite. Without the square roots of `H = L Lᵀ` (in
+/// [`covariance_diagonal`]) the chain from one column to the next is one division.
 fn variance_of_upper(h: &[[f64; 6]; 6]) -> Option<Vector6<f64>> {
+    // l[i][k] for i > k; e[i][k] = l[i][k] d_k
     let mut l = [[0.0f64; 6]; 6];
+    let mut e = [[0.0f64; 6]; 6];
     let mut reciprocal = [0.0f64; 6];
     for j in 0..6 {
         let mut d = h[j][j];
         for k in 0..j {
-            d -= l[j][k] * l[j][k];
+            d -= e[j][k] * l[j][k];
         }
         if !(d > 0.0) {
             return None;
         }
-        let ljj = d.sqrt();
-        l[j][j] = ljj;
-        reciprocal[j] = 1.0 / ljj;
+        reciprocal[j] = 1.0 / d;
         for i in j + 1..6 {
             let mut v = h[j][i];
             for k in 0..j {
-                v -= l[i][k] * l[j][k];
+                v -= e[i][k] * l[j][k];
             }
+            e[i][j] = v;
             l[i][j] = v * reciprocal[j];
         }
     }
-    // inv[c] is column c of L⁻¹
+    // inv[c] is column c of L⁻¹ (unit lower triangular)
     let mut inv = [[0.0f64; 6]; 6];
     for c in 0..6 {
-        inv[c][c] = reciprocal[c];
+        inv[c][c] = 1.0;
         for r in c + 1..6 {
             let mut sum = 0.0;
             for k in c..r {
                 sum += l[r][k] * inv[c][k];
             }
-            inv[c][r] = -sum * reciprocal[r];
+            inv[c][r] = -sum;
         }
     }
-    let diag = Vector6::from_fn(|i, _| inv[i].iter().map(|v| v * v).sum::<f64>());
+    let diag = Vector6::from_fn(|i, _| {
+        inv[i]
+            .iter()
+            .zip(&reciprocal)
+            .map(|(v, r)| v * v * r)
+            .sum::<f64>()
+    });
     diag.iter().all(|v| v.is_finite()).then_some(diag)
 }
 
