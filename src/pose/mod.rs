@@ -661,8 +661,7 @@ fn solve_all(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
         None
     };
     // the refinement has other starts when the paper's chain fails on noisy rays
-    let p4p_pose =
-        rectangle.and_then(|(_, idx)| paper_p4p(&checked.rays, observations, idx).ok());
+    let p4p_pose = rectangle.and_then(|(_, idx)| paper_p4p(&checked.rays, observations, idx).ok());
     let rect = Rect {
         rectangle,
         p4p_pose,

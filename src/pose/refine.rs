@@ -139,6 +139,7 @@ pub fn p4p_variance(
     q: &Params,
     corners: [usize; 4],
 ) -> Option<(Option<Vector6<f64>>, f64, f64)> {
+    const CHUNK: usize = 16;
     let [rt, dth, dps, dph] = rotation_and_derivatives(q);
     let t = Vector3::new(q[3], q[4], q[5]);
     // upper triangle of H, row-major
@@ -147,7 +148,6 @@ pub fn p4p_variance(
     let mut sq_px = 0.0;
     // all projections first, then the sums: back to back, the points' projections
     // overlap in the CPU instead of each waiting for the previous point's sums
-    const CHUNK: usize = 16;
     let mut projected = [(Vector2::zeros(), Matrix2x3::zeros()); CHUNK];
     for (c, chunk) in obs.chunks(CHUNK).enumerate() {
         for (pr, o) in projected.iter_mut().zip(chunk) {
@@ -217,14 +217,14 @@ fn variance_of_upper(h: &[[f64; 6]; 6]) -> Option<Vector6<f64>> {
     }
     // inv[c] is column c of L⁻¹ (unit lower triangular)
     let mut inv = [[0.0f64; 6]; 6];
-    for c in 0..6 {
-        inv[c][c] = 1.0;
+    for (c, column) in inv.iter_mut().enumerate() {
+        column[c] = 1.0;
         for r in c + 1..6 {
             let mut sum = 0.0;
             for k in c..r {
-                sum += l[r][k] * inv[c][k];
+                sum += l[r][k] * column[k];
             }
-            inv[c][r] = -sum;
+            column[r] = -sum;
         }
     }
     let diag = Vector6::from_fn(|i, _| {
@@ -466,10 +466,8 @@ mod tests {
                     .iter()
                     .filter_map(|c| {
                         let uv = camera.project(&pose.femoral_to_spacer(&c.position_f))?;
-                        let noise = Vector2::new(
-                            rng.random_range(-0.5..0.5),
-                            rng.random_range(-0.5..0.5),
-                        );
+                        let noise =
+                            Vector2::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
                         Some(Observation {
                             position_f: c.position_f,
                             uv: uv + noise,
