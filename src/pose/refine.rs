@@ -130,8 +130,9 @@ pub fn normal_equations_of_some(
 /// The numbers of [`normal_equations_of_some`] selecting `corners` and then
 /// [`covariance_diagonal`] (tested to 1e-12), written for the P4P's 2 µs budget
 /// (issue 5): no gradient, each corner's 2×6 Jacobian written out and only the upper
-/// triangle of `H` summed, and `diag(H⁻¹)` by `L D Lᵀ` (the general pair took 0.57 µs of the P4P's 1.95 µs, perf on
-/// `cargo bench --bench pose`, `paper_p4p_solve_noisy_240`).
+/// triangle of `H` summed, all projections before the sums, and `diag(H⁻¹)` by `L D Lᵀ`
+/// (`cargo bench --bench pose`, `parts_p4p_sigma`: the general pair 570 ns, this 386 ns;
+/// the paper's pose on a noisy 240² frame 1.96 → 1.81 µs with the P4P path's fixed arrays).
 #[must_use]
 pub fn p4p_variance(
     camera: &Camera,

@@ -197,6 +197,7 @@ fn parts_p4p_sigma(bencher: Bencher) {
 
 #[divan::bench]
 fn parts_project_six_points(bencher: Bencher) {
+    // the floor of parts_p4p_sigma: the residuals need every point's projection
     let (profile, camera, points) = frame(240, 0.0);
     let truth = Pose::from_setting(30.0, 5.0, 3.0, 37.0);
     let cps = profile.control_points();
