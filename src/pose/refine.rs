@@ -121,6 +121,123 @@ pub fn normal_equations_of_some(
     Some((h, g, chi2, sq_px))
 }
 
+/// The paper P4P's σ and residual in one pass: the diagonal of `H⁻¹` (the variance of
+/// the parameters, as [`covariance_diagonal`] with `χ² = 0`; `None` when `H` is
+/// singular) for `H = JᵀJ` of the whitened residuals of the four `corners` only, and
+/// `χ²` and the unweighted squared pixel error over all observations; `None` if a
+/// point leaves the camera's domain.
+///
+/// The numbers of [`normal_equations_of_some`] selecting `corners` and then
+/// [`covariance_diagonal`] (tested to 1e-12), written for the P4P's 2 µs budget
+/// (issue 5): no gradient, each corner's 2×6 Jacobian written out and only the upper
+/// triangle of `H` summed, all projections before the sums, and `diag(H⁻¹)` by `L D Lᵀ`
+/// (`cargo bench --bench pose`, `parts_p4p_sigma`: the general pair 570 ns, this 386 ns;
+/// the paper's pose on a noisy 240² frame 1.96 → 1.81 µs with the P4P path's fixed arrays).
+#[must_use]
+pub fn p4p_variance(
+    camera: &Camera,
+    obs: &[Observation],
+    q: &Params,
+    corners: [usize; 4],
+) -> Option<(Option<Vector6<f64>>, f64, f64)> {
+    const CHUNK: usize = 16;
+    let [rt, dth, dps, dph] = rotation_and_derivatives(q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    // upper triangle of H, row-major
+    let mut h = [[0.0; 6]; 6];
+    let mut chi2 = 0.0;
+    let mut sq_px = 0.0;
+    // all projections first, then the sums: back to back, the points' projections
+    // overlap in the CPU instead of each waiting for the previous point's sums
+    let mut projected = [(Vector2::zeros(), Matrix2x3::zeros()); CHUNK];
+    for (c, chunk) in obs.chunks(CHUNK).enumerate() {
+        for (pr, o) in projected.iter_mut().zip(chunk) {
+            *pr = camera.project_with_jacobian_fused(&(rt * o.position_f + t))?;
+        }
+        for (k, (o, &(uv, jp))) in chunk.iter().zip(&projected).enumerate() {
+            let w = 1.0 / o.sigma_px;
+            let r = (uv - o.uv) * w;
+            chi2 += r.norm_squared();
+            sq_px += (uv - o.uv).norm_squared();
+            if !corners.contains(&(c * CHUNK + k)) {
+                continue;
+            }
+            let dq = Matrix3::from_columns(&[
+                dth * o.position_f,
+                dps * o.position_f,
+                dph * o.position_f,
+            ]);
+            let ja = jp * dq * w;
+            let jt = jp * w;
+            let j: [[f64; 6]; 2] = std::array::from_fn(|row| {
+                [
+                    ja[(row, 0)],
+                    ja[(row, 1)],
+                    ja[(row, 2)],
+                    jt[(row, 0)],
+                    jt[(row, 1)],
+                    jt[(row, 2)],
+                ]
+            });
+            for a in 0..6 {
+                for b in a..6 {
+                    h[a][b] += j[0][a] * j[0][b] + j[1][a] * j[1][b];
+                }
+            }
+        }
+    }
+    Some((variance_of_upper(&h), chi2, sq_px))
+}
+
+/// `diag(H⁻¹)` from the upper triangle of `H` (row-major), by `H = L D Lᵀ` (`L` unit
+/// lower triangular): `H⁻¹ = L⁻ᵀ D⁻¹ L⁻¹`, so `diag(H⁻¹)_i = Σ_k (L⁻¹)_{ki}² / D_k`; `None`
+/// when `H` is not positive definite. Without the square roots of `H = L Lᵀ` (in
+/// [`covariance_diagonal`]) the chain from one column to the next is one division.
+fn variance_of_upper(h: &[[f64; 6]; 6]) -> Option<Vector6<f64>> {
+    // l[i][k] for i > k; e[i][k] = l[i][k] d_k
+    let mut l = [[0.0f64; 6]; 6];
+    let mut e = [[0.0f64; 6]; 6];
+    let mut reciprocal = [0.0f64; 6];
+    for j in 0..6 {
+        let mut d = h[j][j];
+        for k in 0..j {
+            d -= e[j][k] * l[j][k];
+        }
+        if !(d > 0.0) {
+            return None;
+        }
+        reciprocal[j] = 1.0 / d;
+        for i in j + 1..6 {
+            let mut v = h[j][i];
+            for k in 0..j {
+                v -= e[i][k] * l[j][k];
+            }
+            e[i][j] = v;
+            l[i][j] = v * reciprocal[j];
+        }
+    }
+    // inv[c] is column c of L⁻¹ (unit lower triangular)
+    let mut inv = [[0.0f64; 6]; 6];
+    for (c, column) in inv.iter_mut().enumerate() {
+        column[c] = 1.0;
+        for r in c + 1..6 {
+            let mut sum = 0.0;
+            for k in c..r {
+                sum += l[r][k] * column[k];
+            }
+            column[r] = -sum;
+        }
+    }
+    let diag = Vector6::from_fn(|i, _| {
+        inv[i]
+            .iter()
+            .zip(&reciprocal)
+            .map(|(v, r)| v * v * r)
+            .sum::<f64>()
+    });
+    diag.iter().all(|v| v.is_finite()).then_some(diag)
+}
+
 /// A Gaussian prior on some pose parameters (a MAP term in the refinement): the residual
 /// `(q_k − mean_k) · weight_k` per parameter, `weight = 1/σ` (0 = free).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -321,4 +438,70 @@ pub fn covariance_diagonal(
     };
     let diag = Vector6::from_fn(|i, _| inv.column(i).norm_squared() * scale);
     diag.iter().all(|v| v.is_finite()).then_some(diag)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::profile::Profile;
+    use rand::{Rng, SeedableRng};
+
+    /// [`p4p_variance`] gives the σ, `χ²` and pixel error of
+    /// [`normal_equations_of_some`] on the same corners, on random poses and noise.
+    #[test]
+    fn p4p_variance_matches_the_normal_equations() {
+        let profile = Profile::reference();
+        let cps = profile.control_points();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut compared = 0;
+        for width in [240, 480] {
+            let camera = profile.camera(width, width).unwrap();
+            for _ in 0..200 {
+                let pose = Pose::from_setting(
+                    rng.random_range(-10.0..100.0),
+                    rng.random_range(-15.0..15.0),
+                    rng.random_range(-5.0..5.0),
+                    rng.random_range(30.0..45.0),
+                );
+                let obs: Vec<Observation> = cps
+                    .iter()
+                    .filter_map(|c| {
+                        let uv = camera.project(&pose.femoral_to_spacer(&c.position_f))?;
+                        let noise =
+                            Vector2::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
+                        Some(Observation {
+                            position_f: c.position_f,
+                            uv: uv + noise,
+                            sigma_px: rng.random_range(0.05..1.0),
+                        })
+                    })
+                    .collect();
+                if obs.len() < 4 {
+                    continue;
+                }
+                let mut corners = [0, 1, 2, 3];
+                for k in 0..4 {
+                    corners[k] = rng.random_range(0..obs.len());
+                    while corners[..k].contains(&corners[k]) {
+                        corners[k] = rng.random_range(0..obs.len());
+                    }
+                }
+                let q = params_of(&pose);
+                let (h_old, _, chi2_old, sq_old) =
+                    normal_equations_of_some(&camera, &obs, &q, |i| corners.contains(&i)).unwrap();
+                let (v, chi2, sq) = p4p_variance(&camera, &obs, &q, corners).unwrap();
+                let rel = |a: f64, b: f64| (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
+                assert!(rel(chi2, chi2_old) && rel(sq, sq_old), "{chi2} {chi2_old}");
+                let v_old = covariance_diagonal(&h_old, 0.0, 4);
+                assert_eq!(v_old.is_some(), v.is_some());
+                if let (Some(v_old), Some(v)) = (v_old, v) {
+                    for k in 0..6 {
+                        assert!(rel(v[k], v_old[k]), "σ² {k}: {} vs {}", v[k], v_old[k]);
+                    }
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 100, "only {compared} frames had a σ");
+    }
 }
