@@ -296,10 +296,6 @@ impl Footprint {
     }
 }
 
-/// Gauss-Newton (Levenberg-damped) on the six pose parameters: a rotation increment
-/// `ω` applied as `R_CFᵀ ← exp([ω]×) R_CFᵀ` and the translation `t_CF`, minimising
-/// the weighted squared pixel residuals of `points_f` projected against `observed`.
-
 /// Where the horizontal line at `y` crosses the closed polygon `poly`, sorted by
 /// x, into `out`: the spans between pairs are inside (the even-odd rule; a vertex
 /// exactly on the line counts for the edge that leaves upwards).
@@ -322,6 +318,9 @@ pub(crate) fn contains(poly: &[Vector2<f64>], p: Vector2<f64>, buf: &mut Vec<f64
     buf.iter().filter(|&&x| p.x < x).count() % 2 == 1
 }
 
+/// Gauss-Newton (Levenberg-damped) on the six pose parameters: a rotation increment
+/// `ω` applied as `R_CFᵀ ← exp([ω]×) R_CFᵀ` and the translation `t_CF`, minimising
+/// the weighted squared pixel residuals of `points_f` projected against `observed`.
 /// Returns the pose and the weighted RMS residual, px.
 pub(crate) fn fit_pose(
     camera: &Camera,
