@@ -102,8 +102,11 @@ fn clean_frame_is_identified_and_bias_corrected() {
     }
 }
 
+/// A lost row through a marker cuts its blob (the blob stage refuses its shape),
+/// but the template fit leaves the lost row out and measures the marker on the rows
+/// that arrived.
 #[test]
-fn a_lost_row_through_a_marker_cuts_it() {
+fn a_lost_row_through_a_marker_cuts_its_blob_not_its_centre() {
     let profile = Profile::reference();
     let camera = profile.camera(240, 240).unwrap();
     let pose = Pose::from_setting(0.0, 0.0, 0.0, 37.0);
@@ -121,7 +124,10 @@ fn a_lost_row_through_a_marker_cuts_it() {
     let mut det = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
     let d = det.detect(&gray).unwrap();
     assert!(d.blobs.iter().any(|b| b.rejected == Some(Rejection::Cut)));
-    assert!(d.points.iter().all(|p| p.id != id.id), "{:?}", d.points);
+    let cut = d.points.iter().find(|p| p.id == id.id);
+    let cut = cut.unwrap_or_else(|| panic!("{} not measured: {:?}", id.id, d.points));
+    let off = (cut.uv - id.pixel.unwrap()).norm();
+    assert!(off < 0.2, "{} off by {off:.3} px", id.id);
     for p in &d.points {
         let t = truth.point(p.id).unwrap().pixel.unwrap();
         assert!((p.uv - t).norm() < 1.5, "{}", p.id);
