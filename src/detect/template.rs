@@ -1537,6 +1537,30 @@ fn descend(
 mod tests {
     use super::*;
 
+    /// [`fit`] over a 48 × 48 image all in view, 2.5 px of reach at scale 1, 20
+    /// iterations, no start.
+    fn fit_whole(
+        image: &GrayImage,
+        poly: &[Vector2<f64>],
+        window: [f64; 4],
+        noise: f64,
+        scratch: &mut FitScratch,
+    ) -> TemplateFit {
+        fit(
+            image,
+            &vec![true; 48 * 48],
+            poly,
+            window,
+            2.5,
+            1.0,
+            noise,
+            20,
+            None,
+            scratch,
+        )
+        .unwrap()
+    }
+
     fn square(c: Vector2<f64>, h: f64) -> Vec<Vector2<f64>> {
         let mut v = Vec::new();
         for k in 0..40 {
@@ -1651,23 +1675,10 @@ mod tests {
     fn fit_finds_the_shift_of_a_displaced_square() {
         let truth = Vector2::new(23.7, 24.35);
         let image = render(truth, 6.0);
-        let circle = vec![true; 48 * 48];
         // the footprint predicted 1.2 px off
         let predicted = square(Vector2::new(22.9, 25.1), 6.0);
         let mut scratch = FitScratch::default();
-        let f = fit(
-            &image,
-            &circle,
-            &predicted,
-            bbox(&predicted),
-            2.5,
-            1.0,
-            0.002,
-            20,
-            None,
-            &mut scratch,
-        )
-        .unwrap();
+        let f = fit_whole(&image, &predicted, bbox(&predicted), 0.002, &mut scratch);
         let found = Vector2::new(22.9, 25.1) + f.shift;
         // measured: 0.10 px off along the background's slope on this hard-edged
         // (unblurred) square: the Gaussian edge model is not a box edge. Open
@@ -1681,7 +1692,6 @@ mod tests {
     #[test]
     fn the_wrong_shape_fits_worse() {
         let image = render(Vector2::new(24.0, 24.0), 6.0);
-        let circle = vec![true; 48 * 48];
         let sq = square(Vector2::new(24.0, 24.0), 6.0);
         let disc: Vec<_> = (0..48)
             .map(|k| {
@@ -1691,21 +1701,8 @@ mod tests {
             .collect();
         let mut scratch = FitScratch::default();
         let win = bbox(&disc);
-        let mut fit_in_window = |poly: &[Vector2<f64>]| {
-            fit(
-                &image,
-                &circle,
-                poly,
-                win,
-                2.5,
-                1.0,
-                0.002,
-                20,
-                None,
-                &mut scratch,
-            )
-            .unwrap()
-        };
+        let mut fit_in_window =
+            |poly: &[Vector2<f64>]| fit_whole(&image, poly, win, 0.002, &mut scratch);
         let own = fit_in_window(&sq);
         let other = fit_in_window(&disc);
         assert!(other.ssr > 5.0 * own.ssr, "{own:?} {other:?}");
@@ -1774,19 +1771,7 @@ mod tests {
     fn fit_from(image: &GrayImage, poly: &[Vector2<f64>], off: Vector2<f64>) -> TemplateFit {
         let predicted: Vec<_> = poly.iter().map(|q| q + off).collect();
         let mut scratch = FitScratch::default();
-        let f = fit(
-            image,
-            &vec![true; 48 * 48],
-            &predicted,
-            bbox(&predicted),
-            2.5,
-            1.0,
-            0.01,
-            20,
-            None,
-            &mut scratch,
-        )
-        .unwrap();
+        let f = fit_whole(image, &predicted, bbox(&predicted), 0.01, &mut scratch);
         TemplateFit {
             shift: f.shift + off,
             ..f
@@ -1811,19 +1796,7 @@ mod tests {
         let predicted = decimate(&outline, 16);
         let circle = vec![true; 48 * 48];
         let mut scratch = FitScratch::default();
-        let f = fit(
-            &image,
-            &circle,
-            &predicted,
-            bbox(&predicted),
-            2.5,
-            1.0,
-            0.002,
-            20,
-            None,
-            &mut scratch,
-        )
-        .unwrap();
+        let f = fit_whole(&image, &predicted, bbox(&predicted), 0.002, &mut scratch);
         let error = f.shift - off;
         let bias = model_bias(
             &image,
