@@ -147,18 +147,23 @@ fn parts_unproject_six_points(bencher: Bencher) {
     });
 }
 
-#[divan::bench]
-fn parts_normal_equations_six_points(bencher: Bencher) {
-    let (profile, camera, points) = frame(240, 0.0);
+/// The points as the refinement takes them (σ 0.3 px each).
+fn observations(profile: &Profile, points: &[ImagePoint]) -> Vec<pose::refine::Observation> {
     let cps = profile.control_points();
-    let obs: Vec<pose::refine::Observation> = points
+    points
         .iter()
         .map(|p| pose::refine::Observation {
             position_f: cps.iter().find(|c| c.id == p.id).unwrap().position_f,
             uv: p.uv,
             sigma_px: 0.3,
         })
-        .collect();
+        .collect()
+}
+
+#[divan::bench]
+fn parts_normal_equations_six_points(bencher: Bencher) {
+    let (profile, camera, points) = frame(240, 0.0);
+    let obs = observations(&profile, &points);
     let q = pose::refine::params_of(&Pose::from_setting(30.0, 5.0, 3.0, 37.0));
     bencher.bench(|| {
         pose::refine::normal_equations(&camera, black_box(&obs), &q)
@@ -177,15 +182,7 @@ fn parts_control_points(bencher: Bencher) {
 fn parts_p4p_sigma(bencher: Bencher) {
     // the P4P's σ and residual: H over the rectangle's four points, χ² over all
     let (profile, camera, points) = frame(240, 0.1);
-    let cps = profile.control_points();
-    let obs: Vec<pose::refine::Observation> = points
-        .iter()
-        .map(|p| pose::refine::Observation {
-            position_f: cps.iter().find(|c| c.id == p.id).unwrap().position_f,
-            uv: p.uv,
-            sigma_px: 0.3,
-        })
-        .collect();
+    let obs = observations(&profile, &points);
     let q = pose::refine::params_of(&Pose::from_setting(30.0, 5.0, 3.0, 37.0));
     bencher.bench(|| {
         pose::refine::p4p_variance(&camera, black_box(&obs), &q, [0, 1, 3, 2])
