@@ -329,6 +329,63 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     assert!(detector.detect(&hard).unwrap().points.is_empty());
 }
 
+/// Centres measured from footprints drawn at the pose the centres give, and a
+/// centre the others' pose disowns left out (bench, 480²). Before either: in the
+/// sweep frame of p10 y0 t−15 the square 3R at 41° came 0.15–0.27 px (at 240²)
+/// off on three of four noise draws, its footprint drawn at a pose 0.9 px off
+/// there; in that of p10 y−15 t15 a sliver at 75° (4L) fitted 2.3 px off, and the
+/// pose it pulled put 3L (30°) 0.21–0.26 px off.
+#[test]
+fn centres_are_fitted_at_the_pose_the_centres_give() {
+    let profile = Profile::reference();
+    let (preset, res) = (Preset::Bench, 480);
+    let scale = f64::from(res) / 240.0;
+    let camera = profile.camera(res, res).unwrap();
+    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
+    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let radio = preset.radio();
+    let p_loss = radio.loss_probability(radio.rssi_dbm);
+    let grid = profile.sweep_grid();
+    let mut errors = |setting: (f64, f64, f64), draws: u64| {
+        let k = grid.iter().position(|&s| s == setting).unwrap();
+        let pose = Pose::from_setting(
+            setting.0,
+            setting.1,
+            setting.2,
+            profile.platform.seated_height_mm,
+        );
+        let truth = ground_truth(&profile, &camera, &pose);
+        let mut out = Vec::new();
+        for draw in 0..draws {
+            let seed = seed_of(k, res) ^ draw << 40;
+            let (image, _) = frame(&mut renderer, &pose, seed, res, p_loss);
+            detector.forget_previous();
+            for p in detector.detect(&image).unwrap().points {
+                let q = truth.point(p.id).unwrap();
+                let err = (q.pixel.unwrap() - p.uv).norm() / scale;
+                out.push((draw, p.id, q.obliquity_deg, err));
+            }
+        }
+        out
+    };
+    // (draw 2 loses row 228 across the right condyle and is not identified)
+    let square = errors((10.0, 0.0, -15.0), 6);
+    let found: Vec<_> = square.iter().filter(|e| e.1.to_string() == "3R").collect();
+    assert!(found.len() >= 5, "3R on five draws of six: {square:?}");
+    for e in found {
+        assert!(e.3 < 0.1, "3R off by {:.3} px on draw {}", e.3, e.0);
+    }
+    for (draw, id, obliquity, err) in errors((10.0, -15.0, 15.0), 4) {
+        assert!(err < 1.0, "{id} off by {err:.2} px on draw {draw}");
+        if obliquity < 45.0 {
+            assert!(
+                err < 0.12,
+                "{id} at {obliquity:.0}° off by {err:.3} px on draw {draw}"
+            );
+        }
+    }
+}
+
 #[test]
 #[ignore = "full sweep: run in release with --ignored"]
 fn full_sweep_table() {

@@ -56,6 +56,13 @@ const SIGMA_FLOOR_PX: f64 = 0.045;
 /// Narrowest footprint width (px at 240²) whose bend gets cubic terms too.
 const CUBIC_BEND_WIDTH: f64 = 9.0;
 
+/// How far (px at 240²) a marker's projection may move between the pose its
+/// footprint was drawn at and the pose the centres give before it is fitted again
+/// from the new footprint ([`Identifier::recentre`]).
+const RECENTRE_PX: f64 = 0.1;
+/// How much a centre must add to its frame's χ² (over the pose of the others)
+/// to be left out by [`Identifier::off_the_others`]: a five-σ centre.
+const OFF_THE_OTHERS_CHI2: f64 = 25.0;
 /// Largest internal-external rotation (yaw) and varus-valgus tilt (roll) of
 /// an identified pose, degrees: far beyond a knee's (and the bench's ±15°), so
 /// only the component turned round or on its side is refused.
@@ -93,6 +100,15 @@ struct Place {
     fits: Vec<Option<TemplateFit>>,
     /// narrowest width of the footprint, px
     width: f64,
+}
+
+/// `v` without its `i`-th element.
+fn without<T: Copy>(v: &[T], i: usize) -> Vec<T> {
+    v.iter()
+        .enumerate()
+        .filter(|&(j, _)| j != i)
+        .map(|(_, x)| *x)
+        .collect()
 }
 
 impl Identifier {
@@ -589,6 +605,163 @@ impl Identifier {
         result
     }
 
+    /// The one centre whose leaving out explains its frame, when it does
+    /// (five or more centres): the index of the centre that, left out, drops the
+    /// χ² of the others' own pose the most, if by more than
+    /// [`OFF_THE_OTHERS_CHI2`] and the others' pose puts it over a pixel (at
+    /// 240²) off.
+    ///
+    /// One bad centre among few pulls the pose its way, and what it leaves as its
+    /// own residual can pass the check against the pose of all. Measured on the
+    /// simulated bench sweep at 480²: a sliver at 75° fitted 2.3 px off (its σ
+    /// 0.19 px), the frame's other four centres about the pose it pulled (one
+    /// 0.22 px off, 5σ); χ² was 36 with all five, 0.1 without the sliver and
+    /// 4–33 without any other. Ranking by the others' prediction in units of the
+    /// centre's own σ instead picked the sharpest good centre (σ 0.05 px, 4.8 px
+    /// off the pose the sliver pulled): the pose of the others is loose in ways
+    /// a centre's σ does not show, and χ² weighs that in.
+    fn off_the_others(&self, pose: &Pose, points: &[IdentifiedPoint]) -> Option<usize> {
+        if points.len() < 5 {
+            return None;
+        }
+        let (pts, obs, w) = self.fit_inputs(points);
+        let chi2 = |p: &Pose, skip: Option<usize>| -> f64 {
+            (0..pts.len())
+                .filter(|&j| Some(j) != skip)
+                .map(|j| {
+                    self.camera
+                        .project(&p.femoral_to_spacer(&pts[j]))
+                        .map_or(f64::INFINITY, |pr| w[j] * (pr - obs[j]).norm_squared())
+                })
+                .sum()
+        };
+        let all = chi2(pose, None);
+        let mut best: Option<(usize, f64, f64)> = None;
+        for i in 0..points.len() {
+            let Some((others, _)) = fit_pose(
+                &self.camera,
+                pose,
+                &without(&pts, i),
+                &without(&obs, i),
+                &without(&w, i),
+                10,
+            ) else {
+                continue;
+            };
+            let Some(pr) = self.camera.project(&others.femoral_to_spacer(&pts[i])) else {
+                continue;
+            };
+            let rest = chi2(&others, Some(i));
+            if best.is_none_or(|(_, c, _)| rest < c) {
+                best = Some((i, rest, (pr - obs[i]).norm()));
+            }
+        }
+        let (i, rest, r) = best?;
+        (all - rest > OFF_THE_OTHERS_CHI2 && r > self.scale).then_some(i)
+    }
+
+    /// The centres again, each from its footprint at the pose the centres give.
+    ///
+    /// A footprint fit measures where the predicted outline sits best; drawn at a
+    /// pose a pixel off, the outline's shape is off too, and the fit trades the
+    /// shape's error for shift and blur. Measured on the simulated bench sweep at
+    /// 480²: a square at 41° incidence, its footprint drawn at the first rounds'
+    /// pose (0.9 px off there), fitted 0.2–0.3 px (at 240²) off on most noise
+    /// draws, ten times its σ; the same fit from the footprint at the pose its
+    /// frame's centres gave landed within 0.05 px. So once the centres have given
+    /// a pose, a marker whose projection moved is fitted again from its
+    /// footprint there, and the pose refitted (the seated pose when `seated`).
+    #[allow(clippy::too_many_arguments)] // the frame's inputs and the centres' sources
+    fn recentre(
+        &self,
+        image: &GrayImage,
+        circle: &[bool],
+        surface_mask: &mut [bool],
+        places: &[Place],
+        sources: &[(usize, usize, TemplateFit)],
+        points: &mut [IdentifiedPoint],
+        pose: Pose,
+        seated: bool,
+        noise: f64,
+        scratch: &mut FitScratch,
+    ) -> Pose {
+        let vis = Visibility::new(&pose, self.radius);
+        let mut moved = false;
+        for (q, &(place, kind, f)) in points.iter_mut().zip(sources) {
+            let pl = &places[place];
+            let Some(model) = self.models.iter().find(|m| m.id == q.id) else {
+                continue;
+            };
+            let Some(fp) = footprint(&self.camera, &pose, &vis, model) else {
+                continue;
+            };
+            if (fp.point - pl.point).norm() < RECENTRE_PX * self.scale {
+                continue;
+            }
+            let poly = template::decimate(&fp.outline, 16);
+            let window = template::bbox(&poly);
+            // from where the first fit put the marker
+            let start = TemplateFit {
+                shift: pl.point + f.shift - fp.point,
+                ..f
+            };
+            let Some(g) = template::fit(
+                image,
+                circle,
+                &poly,
+                window,
+                2.5,
+                self.scale,
+                noise,
+                6,
+                Some(&start),
+                scratch,
+            ) else {
+                continue;
+            };
+            let mut polys = vec![None; pl.polys.len()];
+            let mut outlines = vec![None; pl.polys.len()];
+            polys[kind] = Some(poly);
+            outlines[kind] = Some(fp.outline.clone());
+            let here = Place {
+                pair: pl.pair,
+                right: pl.right,
+                point: fp.point,
+                polys,
+                outlines,
+                window,
+                own: Some(kind),
+                fits: Vec::new(),
+                width: fp.minor_width(),
+            };
+            if let Some((uv, sigma_px, _)) = self.centre(
+                image,
+                circle,
+                surface_mask,
+                &pose,
+                &here,
+                kind,
+                g,
+                noise,
+                scratch,
+            ) {
+                q.uv = uv;
+                q.sigma_px = sigma_px;
+                moved = true;
+            }
+        }
+        if !moved {
+            return pose;
+        }
+        let (pts, obs, w) = self.fit_inputs(points);
+        let refit = if seated {
+            self.fit_seated(&pose, &pts, &obs).map(|(p, _)| p)
+        } else {
+            fit_pose(&self.camera, &pose, &pts, &obs, &w, 10).map(|(p, _)| p)
+        };
+        refit.unwrap_or(pose)
+    }
+
     /// One verification from `coarse`. `decided` receives the shifted pose and
     /// its shift once the shift is decided (even when the points are refused
     /// later).
@@ -794,7 +967,9 @@ impl Identifier {
         let mut surface_mask = circle.to_vec();
         let mut points: Vec<IdentifiedPoint> = Vec::new();
         let mut blurs: Vec<f64> = Vec::new();
-        for pl in &places {
+        // per point: its place, its kind and the fit its centre started from
+        let mut sources: Vec<(usize, usize, TemplateFit)> = Vec::new();
+        for (place, pl) in places.iter().enumerate() {
             let Ok(pair) = u8::try_from(pl.pair + k) else {
                 continue;
             };
@@ -845,6 +1020,7 @@ impl Identifier {
                 confidence,
             });
             blurs.push(blur);
+            sources.push((place, kind, f));
         }
         // One lens, one focus: the markers' fitted blurs agree. A fit far
         // blurrier than the others has fitted the marker blended with something
@@ -857,10 +1033,16 @@ impl Identifier {
             sorted.sort_by(f64::total_cmp);
             let median = sorted[sorted.len() / 2];
             let limit = (BLUR_SPREAD * median).max(median + 0.4 * self.scale);
+            let keep: Vec<bool> = blurs.iter().map(|&b| b <= limit).collect();
             let mut i = 0;
             points.retain(|_| {
                 i += 1;
-                blurs[i - 1] <= limit
+                keep[i - 1]
+            });
+            let mut i = 0;
+            sources.retain(|_| {
+                i += 1;
+                keep[i - 1]
             });
         }
         // the identified centres must agree with one pose: refit, and leave out
@@ -892,12 +1074,27 @@ impl Identifier {
                     Some((i, r, r / q.sigma_px))
                 })
                 .max_by(|a, b| a.2.total_cmp(&b.2));
-            match worst {
-                Some((i, r, z)) if r > max_r || (z > 5.0 && r > 0.5 * self.scale) => {
-                    points.remove(i);
-                }
-                _ => break,
-            }
+            let off = match worst {
+                Some((i, r, z)) if r > max_r || (z > 5.0 && r > 0.5 * self.scale) => Some(i),
+                _ => self.off_the_others(&pose, &points),
+            };
+            let Some(i) = off else { break };
+            points.remove(i);
+            sources.remove(i);
+        }
+        if points.len() >= 4 {
+            pose = self.recentre(
+                image,
+                circle,
+                &mut surface_mask,
+                &places,
+                &sources,
+                &mut points,
+                pose,
+                false,
+                noise,
+                scratch,
+            );
         }
         // fewer than four cannot be checked against a rigid pose: against the
         // seated one, then (three parameters, at least two points)
@@ -913,7 +1110,18 @@ impl Identifier {
             }
             let (pts, obs, _) = self.fit_inputs(&points);
             let (p, _) = self.fit_seated(&pose, &pts, &obs)?;
-            pose = p;
+            pose = self.recentre(
+                image,
+                circle,
+                &mut surface_mask,
+                &places,
+                &sources,
+                &mut points,
+                p,
+                true,
+                noise,
+                scratch,
+            );
             // two or three points and three parameters leave little
             // redundancy: each must sit on the seated pose within four of its
             // σ (and a pixel)
