@@ -49,6 +49,7 @@ pub fn image_points(detection: &Detection) -> Vec<ImagePoint> {
             id: p.id,
             uv: p.uv,
             sigma_px: p.sigma_px,
+            cov_px: Some(p.cov_px),
         })
         .collect()
 }

@@ -85,6 +85,21 @@ fn non_finite_and_bad_sigma() {
                 Error::BadSigma { .. }
             ));
         }
+        // a covariance that is no covariance (negative, or |c_uv| beyond the axes')
+        for cov in [
+            [-0.01, 0.0, 0.01],
+            [0.01, 0.02, 0.01],
+            [f64::NAN, 0.0, 0.01],
+        ] {
+            let mut p = points.clone();
+            p[3].cov_px = Some(cov);
+            let e = solve(&p, m, None).unwrap_err();
+            assert!(
+                matches!(e, Error::BadCovariance { id, .. } if id == points[3].id),
+                "{m:?}: {e}"
+            );
+            assert!(e.to_string().contains("covariance-px"), "{e}");
+        }
         let mut p = points.clone();
         p[2].sigma_px = 0.0;
         assert_eq!(

@@ -75,6 +75,58 @@ fn reported_sigma_is_calibrated_for_the_refined_pose() {
     }
 }
 
+/// Under the bench platform's constraint (`φ = 0`, `t_y = 0`, `t_z` seated, as a
+/// setting is defined) over the reference sweep: the free parameters' σ are
+/// calibrated too. Counting the constraint's σ as an error of its own (`H⁻¹`)
+/// gave 0.87, 0.94 and 0.73.
+#[test]
+fn reported_sigma_is_calibrated_under_the_bench_constraint() {
+    let profile = Profile::reference();
+    let constraint = kneebench::pipeline::bench_prior(&profile);
+    let camera = profile.camera(240, 240).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (mut sum, mut n) = ([0.0; 3], 0);
+    for &(pitch, yaw, tx) in &profile.sweep_grid() {
+        let truth = kneebench::geometry::Pose::from_setting(
+            pitch,
+            yaw,
+            tx,
+            profile.platform.seated_height_mm,
+        );
+        let exact = visible_points(&profile, &camera, &truth, 0.05);
+        if whole_pairs(&exact) < 2 {
+            continue;
+        }
+        let points = with_noise(&exact, 0.05, &mut rng);
+        let input = PoseInput {
+            points: &points,
+            camera: &camera,
+            profile: &profile,
+            method: Method::Refined,
+            prior: None,
+            constraint: Some(&constraint),
+        };
+        let s = pose::solve(&input).unwrap_or_else(|e| panic!("p{pitch} y{yaw} t{tx}: {e}"));
+        let err = [
+            s.euler.pitch - pitch,
+            s.euler.yaw - yaw,
+            s.pose.translation.x - tx,
+        ];
+        for (k, sd) in [s.sigma[0], s.sigma[1], s.sigma[3]].into_iter().enumerate() {
+            sum[k] += (err[k] / sd).powi(2);
+        }
+        n += 1;
+    }
+    assert!(n > 400, "{n} settings with two whole pairs");
+    for (k, name) in ["pitch", "yaw", "t_x"].into_iter().enumerate() {
+        let r = (sum[k] / f64::from(n)).sqrt();
+        assert!(
+            (0.85..=1.15).contains(&r),
+            "{name}: rms(error/σ) = {r:.3} over {n}"
+        );
+    }
+}
+
 /// Two whole pairs only: four coplanar points, where a plane's two-fold ambiguity lives.
 fn two_pairs_only(points: &[ImagePoint]) -> Option<Vec<ImagePoint>> {
     let mut pairs: Vec<u8> = (1..=5)

@@ -266,8 +266,11 @@ pub struct IdentifiedPoint {
     pub id: ControlPointId,
     /// its image, raw (distorted) pixel coordinates, full frame, bias-corrected
     pub uv: Vector2<f64>,
-    /// standard error of `uv` (noise and model), px
+    /// standard error of `uv` (noise and model), px: the RMS of the two axes'
     pub sigma_px: f64,
+    /// the covariance of `uv`, `[c_uu, c_uv, c_vv]`, px²: a marker seen obliquely
+    /// is measured far better across its foreshortened sliver than along it
+    pub cov_px: [f64; 3],
     /// 0–1: how clearly the identity beats the best conflicting one
     pub confidence: f64,
 }

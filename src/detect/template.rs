@@ -35,6 +35,9 @@ pub(crate) struct TemplateFit {
     pub(crate) shift: Vector2<f64>,
     /// standard error of the shift (RMS of the two axes), px
     pub(crate) sigma_px: f64,
+    /// the shift's covariance `[c_uu, c_uv, c_vv]`, px² (a sliver's centre is
+    /// known far better across it than along it)
+    pub(crate) shift_cov: [f64; 3],
     /// the marker's darkening `A`, intensity units
     pub(crate) darkening: f64,
     /// `A` over its standard error
@@ -1074,6 +1077,7 @@ pub(crate) fn fit(
     Some(TemplateFit {
         shift: Vector2::new(p[4], p[5]),
         sigma_px: (0.5 * (cov[(4, 4)] + cov[(5, 5)])).max(0.0).sqrt(),
+        shift_cov: [cov[(4, 4)], cov[(4, 5)], cov[(5, 5)]],
         darkening: p[3],
         snr: if sigma_a > 0.0 { p[3] / sigma_a } else { 0.0 },
         relative: if p[0] > 0.0 { p[3] / p[0] } else { 0.0 },

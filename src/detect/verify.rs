@@ -102,6 +102,17 @@ struct Place {
     width: f64,
 }
 
+/// A marker's measured centre.
+struct Centre {
+    uv: Vector2<f64>,
+    /// RMS of the two axes' standard errors, px
+    sigma_px: f64,
+    /// `[c_uu, c_uv, c_vv]`, px²
+    cov_px: [f64; 3],
+    /// the fitted blur, px
+    blur: f64,
+}
+
 /// `v` without its `i`-th element.
 fn without<T: Copy>(v: &[T], i: usize) -> Vec<T> {
     v.iter()
@@ -532,7 +543,7 @@ impl Identifier {
         mut f: TemplateFit,
         noise: f64,
         scratch: &mut FitScratch,
-    ) -> Option<(Vector2<f64>, f64, f64)> {
+    ) -> Option<Centre> {
         let (Some(poly), Some(outline)) = (&pl.polys[kind], &pl.outlines[kind]) else {
             return None;
         };
@@ -541,9 +552,18 @@ impl Identifier {
         let cleared = self.mask_surface_edges(pose, pl.window, reach, &shifted, mask);
         let mask_used: &[bool] = if cleared.is_empty() { circle } else { mask };
         let result = (|| {
-            let keep_sigma = |f: &TemplateFit, g: TemplateFit| TemplateFit {
-                sigma_px: f.sigma_px.max(g.sigma_px),
-                ..g
+            let keep_sigma = |f: &TemplateFit, g: TemplateFit| {
+                let sigma_px = f.sigma_px.max(g.sigma_px);
+                let k = if g.sigma_px > 0.0 {
+                    (sigma_px / g.sigma_px).powi(2)
+                } else {
+                    1.0
+                };
+                TemplateFit {
+                    sigma_px,
+                    shift_cov: g.shift_cov.map(|c| c * k),
+                    ..g
+                }
             };
             let (window, scale) = (pl.window, self.scale);
             if !cleared.is_empty() {
@@ -593,11 +613,16 @@ impl Identifier {
             // floor ([`SIGMA_FLOOR_PX`]), in quadrature, keeps the pose from
             // leaning on the broad markers more than their errors earn.
             let floor = SIGMA_FLOOR_PX * scale;
-            Some((
-                pl.point + f.shift - bias,
-                f.sigma_px.hypot(floor).max(0.01 * scale),
-                f.blur,
-            ))
+            let sigma_px = f.sigma_px.hypot(floor).max(0.01 * scale);
+            // the floor (and the least σ) on each axis, the fit's own shape kept
+            let [cuu, cuv, cvv] = f.shift_cov;
+            let add = sigma_px * sigma_px - f.sigma_px * f.sigma_px;
+            Some(Centre {
+                uv: pl.point + f.shift - bias,
+                sigma_px,
+                cov_px: [cuu + add, cuv, cvv + add],
+                blur: f.blur,
+            })
         })();
         for k in cleared {
             mask[k] = true;
@@ -734,7 +759,7 @@ impl Identifier {
                 fits: Vec::new(),
                 width: fp.minor_width(),
             };
-            if let Some((uv, sigma_px, _)) = self.centre(
+            if let Some(c) = self.centre(
                 image,
                 circle,
                 surface_mask,
@@ -745,8 +770,9 @@ impl Identifier {
                 noise,
                 scratch,
             ) {
-                q.uv = uv;
-                q.sigma_px = sigma_px;
+                q.uv = c.uv;
+                q.sigma_px = c.sigma_px;
+                q.cov_px = c.cov_px;
                 moved = true;
             }
         }
@@ -997,7 +1023,7 @@ impl Identifier {
                     None => continue,
                 }
             }
-            let Some((uv, sigma_px, blur)) = self.centre(
+            let Some(c) = self.centre(
                 image,
                 circle,
                 &mut surface_mask,
@@ -1015,11 +1041,12 @@ impl Identifier {
                     pair,
                     right: pl.right,
                 },
-                uv,
-                sigma_px,
+                uv: c.uv,
+                sigma_px: c.sigma_px,
+                cov_px: c.cov_px,
                 confidence,
             });
-            blurs.push(blur);
+            blurs.push(c.blur);
             sources.push((place, kind, f));
         }
         // One lens, one focus: the markers' fitted blurs agree. A fit far

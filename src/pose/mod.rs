@@ -17,7 +17,7 @@
 //!     .iter()
 //!     .filter_map(|c| {
 //!         let uv = camera.project(&truth.femoral_to_spacer(&c.position_f))?;
-//!         Some(ImagePoint { id: c.id, uv, sigma_px: 0.3 })
+//!         Some(ImagePoint { id: c.id, uv, sigma_px: 0.3, cov_px: None })
 //!     })
 //!     .collect();
 //! let input = PoseInput { points: &points, camera: &camera, profile: &profile, method: Method::Refined, prior: None, constraint: None };
@@ -115,6 +115,14 @@ pub enum Error {
         /// given σ
         sigma: f64,
     },
+    /// A point's covariance is not positive definite.
+    #[error("pose: point {id} has covariance-px '{cov:?}', needs a positive definite one")]
+    BadCovariance {
+        /// the point
+        id: ControlPointId,
+        /// given `[c_uu, c_uv, c_vv]`
+        cov: [f64; 3],
+    },
     /// The id is not a control point of the profile.
     #[error("pose: point {id} is not a control point of profile '{profile}'")]
     UnknownPoint {
@@ -210,8 +218,12 @@ pub struct ImagePoint {
     pub id: ControlPointId,
     /// its centre, raw (distorted) full-frame pixel coordinates
     pub uv: Vector2<f64>,
-    /// 1σ of each coordinate, px
+    /// 1σ of each coordinate, px (the RMS of the two axes' when `cov_px` is given)
     pub sigma_px: f64,
+    /// the centre's covariance `[c_uu, c_uv, c_vv]`, px², when known: the
+    /// refinement then weighs each axis by it (the paper's P4P and the residual
+    /// checks use `sigma_px`)
+    pub cov_px: Option<[f64; 3]>,
 }
 
 /// Everything one frame's pose needs.
@@ -417,11 +429,15 @@ fn observation_of(
             id: p.id,
             profile: input.profile.name.clone(),
         })?;
-    Ok(refine::Observation {
-        position_f: cp.position_f,
-        uv: p.uv,
-        sigma_px: p.sigma_px,
-    })
+    match p.cov_px {
+        None => Ok(refine::Observation::isotropic(
+            cp.position_f,
+            p.uv,
+            p.sigma_px,
+        )),
+        Some(cov) => refine::Observation::with_covariance(cp.position_f, p.uv, cov)
+            .ok_or(Error::BadCovariance { id: p.id, cov }),
+    }
 }
 
 /// The unit ray of `p`, or why it has none.
@@ -714,11 +730,8 @@ fn solve_paper(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
         );
     }
     let cps = input.profile.control_points();
-    let mut observations = [refine::Observation {
-        position_f: Vector3::zeros(),
-        uv: Vector2::zeros(),
-        sigma_px: 0.0,
-    }; PAPER_MAX_POINTS];
+    let mut observations =
+        [refine::Observation::isotropic(Vector3::zeros(), Vector2::zeros(), 1.0); PAPER_MAX_POINTS];
     for (i, o) in observations[..n].iter_mut().enumerate() {
         *o = observation_of(input, &cps, i)?;
     }
@@ -946,7 +959,13 @@ fn refined_solution(
                 rms_px: c.rms_px,
             }
         });
-    let variance = refine::covariance_diagonal(&best.information, best.chi2, n);
+    let equations = 2 * n + constraint.as_ref().map_or(0, refine::ParamPrior::terms);
+    let variance = match &constraint {
+        Some(c) => {
+            refine::constrained_covariance_diagonal(&best.information, c, best.chi2, equations)
+        }
+        None => refine::covariance_diagonal(&best.information, best.chi2, equations),
+    };
     let mut pairs: Vec<u8> = input.points.iter().map(|p| p.id.pair).collect();
     pairs.sort_unstable();
     pairs.dedup();

@@ -37,6 +37,7 @@ fn frame(width: u32, noise_px: f64) -> (Profile, kneebench::camera::Camera, Vec<
                 id: c.id,
                 uv,
                 sigma_px: 0.3,
+                cov_px: None,
             })
         })
         .collect();
@@ -152,10 +153,12 @@ fn observations(profile: &Profile, points: &[ImagePoint]) -> Vec<pose::refine::O
     let cps = profile.control_points();
     points
         .iter()
-        .map(|p| pose::refine::Observation {
-            position_f: cps.iter().find(|c| c.id == p.id).unwrap().position_f,
-            uv: p.uv,
-            sigma_px: 0.3,
+        .map(|p| {
+            pose::refine::Observation::isotropic(
+                cps.iter().find(|c| c.id == p.id).unwrap().position_f,
+                p.uv,
+                0.3,
+            )
         })
         .collect()
 }

@@ -37,6 +37,7 @@ pub fn visible_points(
                 id: c.id,
                 uv,
                 sigma_px,
+                cov_px: None,
             })
         })
         .collect()
@@ -72,6 +73,7 @@ pub fn with_noise(points: &[ImagePoint], sigma: f64, rng: &mut impl Rng) -> Vec<
         .map(|p| ImagePoint {
             uv: p.uv + Vector2::new(rng.sample(normal), rng.sample(normal)),
             sigma_px: sigma,
+            cov_px: None,
             ..*p
         })
         .collect()
