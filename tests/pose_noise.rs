@@ -127,6 +127,67 @@ fn reported_sigma_is_calibrated_under_the_bench_constraint() {
     }
 }
 
+/// Centres of unequal σ (0.02–0.2 px, as a frame's frontal and oblique markers),
+/// under the bench constraint: the refinement weighs them with its weight floor
+/// (`Limits::weight_floor_px_at_240`) and its σ, propagated from the centres' own
+/// σ (the sandwich), stay calibrated.
+#[test]
+fn reported_sigma_is_calibrated_with_the_weight_floor() {
+    use rand::Rng;
+    let profile = Profile::reference();
+    let constraint = kneebench::pipeline::bench_prior(&profile);
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    for width in [240, 480] {
+        let camera = profile.camera(width, width).unwrap();
+        let scale = f64::from(width) / 240.0;
+        let (mut sum, mut n) = ([0.0; 3], 0);
+        for &(pitch, yaw, tx) in &profile.sweep_grid() {
+            let truth = kneebench::geometry::Pose::from_setting(
+                pitch,
+                yaw,
+                tx,
+                profile.platform.seated_height_mm,
+            );
+            let exact = visible_points(&profile, &camera, &truth, 1.0);
+            if whole_pairs(&exact) < 2 {
+                continue;
+            }
+            let points: Vec<ImagePoint> = exact
+                .iter()
+                .map(|p| {
+                    let sigma = rng.random_range(0.02..0.2) * scale;
+                    with_noise(std::slice::from_ref(p), sigma, &mut rng)[0]
+                })
+                .collect();
+            let input = PoseInput {
+                points: &points,
+                camera: &camera,
+                profile: &profile,
+                method: Method::Refined,
+                prior: None,
+                constraint: Some(&constraint),
+            };
+            let s = pose::solve(&input).unwrap_or_else(|e| panic!("p{pitch} y{yaw} t{tx}: {e}"));
+            let err = [
+                s.euler.pitch - pitch,
+                s.euler.yaw - yaw,
+                s.pose.translation.x - tx,
+            ];
+            for (k, sd) in [s.sigma[0], s.sigma[1], s.sigma[3]].into_iter().enumerate() {
+                sum[k] += (err[k] / sd).powi(2);
+            }
+            n += 1;
+        }
+        for (k, name) in ["pitch", "yaw", "t_x"].into_iter().enumerate() {
+            let r = (sum[k] / f64::from(n)).sqrt();
+            assert!(
+                (0.85..=1.15).contains(&r),
+                "{width}: {name}: rms(error/σ) = {r:.3} over {n}"
+            );
+        }
+    }
+}
+
 /// Two whole pairs only: four coplanar points, where a plane's two-fold ambiguity lives.
 fn two_pairs_only(points: &[ImagePoint]) -> Option<Vec<ImagePoint>> {
     let mut pairs: Vec<u8> = (1..=5)

@@ -44,13 +44,19 @@ const FLATTEN_WIDTH: f64 = 5.0;
 /// blur check in [`Identifier::verify`]).
 const BLUR_SPREAD: f64 = 1.8;
 
-/// The centres' error the fits' σ does not hold, px at 240² (see
-/// [`Identifier::centre`]). Measured on the simulated bench sweep at 240², refined
-/// pose: floors of 0, 0.03, 0.045 and 0.06 px gave a max |pitch error| of 0.567°,
-/// 0.513°, 0.464° and 0.412°, and an RMS of (pitch error / reported σ) of 0.91,
-/// 0.77, 0.67 and 0.58. The pose's σ are not scaled down by a small χ², and
-/// the centres' errors are partly shared by a frame's markers (which the pose
-/// does not feel); 0.045 keeps the reported pitch σ within 1.5× of the errors.
+/// The centres' error the fits' σ does not hold, px at 240², times the square
+/// root of the resolution's scale (see [`Identifier::centre`]).
+///
+/// Measured on the simulated bench sweep, markers below 50° incidence (the fit's
+/// own σ 0.01–0.02 px there): errors of 0.04–0.065 px at 240² and 0.024–0.046 px
+/// at 480² (in 240² pixels), neither fixed in pixels nor in angle; the square root
+/// sits between. The refined pose's RMS of (error / reported σ) for pitch, yaw
+/// and t_x at 480²: 0.82, 0.64, 0.70 with the floor fixed in 240² pixels, 1.21,
+/// 0.80, 1.03 fixed in 480² pixels, 1.01, 0.72, 0.88 with the square root. How
+/// much the pose leans on the sharpest centres is the pose's own choice
+/// ([`crate::pose::WEIGHT_FLOOR_PX_AT_240`]); at 240² the floor alone weighed
+/// them before, and floors of 0, 0.03, 0.045 and 0.06 px gave a max pitch error
+/// of 0.567°, 0.513°, 0.464° and 0.412° then.
 const SIGMA_FLOOR_PX: f64 = 0.045;
 
 /// Narrowest footprint width (px at 240²) whose bend gets cubic terms too.
@@ -610,9 +616,8 @@ impl Identifier {
             // own, about the same on every marker. Measured on the simulated
             // bench sweep at 240²: below 50° incidence the errors were 2–4× the
             // fit's σ of 0.025–0.04 px, past 50° 1.3–1.6× its 0.09–0.17 px. The
-            // floor ([`SIGMA_FLOOR_PX`]), in quadrature, keeps the pose from
-            // leaning on the broad markers more than their errors earn.
-            let floor = SIGMA_FLOOR_PX * scale;
+            // floor ([`SIGMA_FLOOR_PX`]) goes in quadrature on each axis.
+            let floor = SIGMA_FLOOR_PX * scale.sqrt();
             let sigma_px = f.sigma_px.hypot(floor).max(0.01 * scale);
             // the floor (and the least σ) on each axis, the fit's own shape kept
             let [cuu, cuv, cvv] = f.shift_cov;

@@ -294,6 +294,19 @@ impl PosePrior {
     }
 }
 
+/// The refinement's weight floor ([`Limits::weight_floor_px_at_240`]).
+///
+/// The centres' errors are not independent: the vision stage's models leave
+/// errors shared by neighbouring markers (the shading, the pose the footprints are
+/// drawn at), which a centre's own covariance cannot say. Weighing the sharpest
+/// centres as if they were somewhat less sharp keeps the pose from leaning on
+/// them more than they earn. Measured on the simulated bench sweep at 480²
+/// (`kneebench accuracy`, 1960 frames), weighing by the centres' own covariance:
+/// max pitch error 0.34°, RMS 0.064°; with the floor 0.032 px (0.09 px per axis on
+/// the sharpest markers there) 0.31° and 0.059°; with the floor at the centres
+/// themselves, as before, their σ over-reported by 1.5× (yaw).
+pub const WEIGHT_FLOOR_PX_AT_240: f64 = 0.032;
+
 /// Acceptance limits of a solution.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
@@ -304,6 +317,10 @@ pub struct Limits {
     pub ambiguity_delta_chi2: f64,
     /// iterations of the refinement per start
     pub max_iterations: usize,
+    /// px at 240² (scaled with the width), added in quadrature on each axis to
+    /// every point's covariance where the refinement weighs the points (not
+    /// where its σ are propagated)
+    pub weight_floor_px_at_240: f64,
 }
 
 impl Default for Limits {
@@ -315,6 +332,7 @@ impl Default for Limits {
             max_rms_px_at_240: 3.0,
             ambiguity_delta_chi2: 9.0,
             max_iterations: 30,
+            weight_floor_px_at_240: WEIGHT_FLOOR_PX_AT_240,
         }
     }
 }
@@ -907,6 +925,14 @@ fn refined_solution(
     }
     let starts = refinement_starts(input, checked, observations, rect);
     let constraint = input.constraint.map(|c| c.to_params());
+    // every point weighed as if its σ had the weight floor more (in quadrature);
+    // the pose's σ still propagates the points' own (the sandwich below)
+    let floor = limits.weight_floor_px_at_240 * f64::from(input.camera.width) / 240.0;
+    let weighted: Vec<refine::Observation> = observations
+        .iter()
+        .map(|o| o.with_weight_floor(floor))
+        .collect();
+    let observations = &weighted[..];
     // Results that are not physically possible are dropped, keeping the first reason to
     // report when nothing is left.
     let mut first_reason: Option<Error> = None;
@@ -959,13 +985,14 @@ fn refined_solution(
                 rms_px: c.rms_px,
             }
         });
-    let equations = 2 * n + constraint.as_ref().map_or(0, refine::ParamPrior::terms);
-    let variance = match &constraint {
-        Some(c) => {
-            refine::constrained_covariance_diagonal(&best.information, c, best.chi2, equations)
-        }
-        None => refine::covariance_diagonal(&best.information, best.chi2, equations),
-    };
+    let free = 6 - constraint.as_ref().map_or(0, refine::ParamPrior::terms);
+    let variance = refine::weighted_covariance_diagonal(
+        input.camera,
+        observations,
+        &best.params,
+        &best.information,
+        free,
+    );
     let mut pairs: Vec<u8> = input.points.iter().map(|p| p.id.pair).collect();
     pairs.sort_unstable();
     pairs.dedup();

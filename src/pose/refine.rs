@@ -26,10 +26,29 @@ pub struct Observation {
     /// 1σ of each pixel coordinate, px (the RMS of the two axes' when
     /// [`Self::whiten`] is anisotropic); the P4P's σ weighs by it
     pub sigma_px: f64,
-    /// `[l_uu, l_uv, l_vv]`: the upper-triangular `L` with `LᵀL = C⁻¹` of the
-    /// pixel's covariance `C`, which whitens its residual (`L r`) for the
-    /// refinement; `[1/σ, 0, 1/σ]` for an isotropic σ
+    /// the pixel's covariance `C` = `[c_uu, c_uv, c_vv]`, px²
+    pub cov: [f64; 3],
+    /// `[l_uu, l_uv, l_vv]`: the upper-triangular `L` with `LᵀL = C_w⁻¹` of the
+    /// covariance the refinement weighs by, `C_w` (`C` itself, or `C` with a floor:
+    /// [`Self::with_weight_floor`]), which whitens its residual (`L r`);
+    /// `[1/σ, 0, 1/σ]` for an isotropic σ
     pub whiten: [f64; 3],
+}
+
+/// The upper-triangular `L` with `LᵀL = C⁻¹`; `None` unless `C` is finite and
+/// positive definite.
+fn whitening_of(cov: [f64; 3]) -> Option<[f64; 3]> {
+    let [a, b, c] = cov;
+    let det = a * c - b * b;
+    if !(cov.iter().all(|v| v.is_finite()) && a > 0.0 && det > 0.0) {
+        return None;
+    }
+    // C⁻¹ = [c, −b; −b, a] / det, and its Cholesky factor, upper
+    let (p11, p12, p22) = (c / det, -b / det, a / det);
+    let l11 = p11.sqrt();
+    let l12 = p12 / l11;
+    let l22 = (p22 - l12 * l12).sqrt();
+    Some([l11, l12, l22])
 }
 
 impl Observation {
@@ -40,6 +59,7 @@ impl Observation {
             position_f,
             uv,
             sigma_px,
+            cov: [sigma_px * sigma_px, 0.0, sigma_px * sigma_px],
             whiten: [1.0 / sigma_px, 0.0, 1.0 / sigma_px],
         }
     }
@@ -52,22 +72,25 @@ impl Observation {
         uv: Vector2<f64>,
         cov: [f64; 3],
     ) -> Option<Self> {
-        let [a, b, c] = cov;
-        let det = a * c - b * b;
-        if !(cov.iter().all(|v| v.is_finite()) && a > 0.0 && det > 0.0) {
-            return None;
-        }
-        // C⁻¹ = [c, −b; −b, a] / det, and its Cholesky factor, upper
-        let (p11, p12, p22) = (c / det, -b / det, a / det);
-        let l11 = p11.sqrt();
-        let l12 = p12 / l11;
-        let l22 = (p22 - l12 * l12).sqrt();
         Some(Self {
             position_f,
             uv,
-            sigma_px: (0.5 * (a + c)).sqrt(),
-            whiten: [l11, l12, l22],
+            sigma_px: (0.5 * (cov[0] + cov[2])).sqrt(),
+            cov,
+            whiten: whitening_of(cov)?,
         })
+    }
+
+    /// The same observation weighed as if its covariance had `floor_px`² more on
+    /// each axis (its own covariance, what the pose's σ propagates, kept).
+    #[must_use]
+    pub fn with_weight_floor(self, floor_px: f64) -> Self {
+        let f2 = floor_px * floor_px;
+        let [a, b, c] = self.cov;
+        Self {
+            whiten: whitening_of([a + f2, b, c + f2]).unwrap_or(self.whiten),
+            ..self
+        }
     }
 
     /// `L v`.
@@ -471,6 +494,58 @@ pub fn constrained_covariance_diagonal(
     diag.iter().all(|v| v.is_finite()).then_some(diag)
 }
 
+/// The covariance of the parameters fitted with each point weighed by its `C_w`
+/// when its error is `C` ([`Observation`]): the sandwich `A⁻¹ B A⁻¹`, `A` the
+/// information the fit used (`H`, with the constraint's `P` if any), `B = Σ J̃ᵀ
+/// (L C Lᵀ) J̃` the spread the points' own errors give the fit's gradient. A
+/// constraint's mean is the platform's, not a measurement, and adds nothing to `B`
+/// (see [`constrained_covariance_diagonal`]). Scaled by the reduced `χ²` of the
+/// residuals whitened by `C`, when that exceeds 1. With `C_w = C` and no
+/// constraint it is `H⁻¹`, [`covariance_diagonal`].
+#[must_use]
+pub fn weighted_covariance_diagonal(
+    camera: &Camera,
+    obs: &[Observation],
+    q: &Params,
+    information: &Matrix6<f64>,
+    free: usize,
+) -> Option<Vector6<f64>> {
+    let [rt, dth, dps, dph] = rotation_and_derivatives(q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    let mut b = Matrix6::zeros();
+    let mut chi2 = 0.0;
+    for o in obs {
+        let p = rt * o.position_f + t;
+        let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian_fused(&p)?;
+        let own = Observation {
+            whiten: whitening_of(o.cov)?,
+            ..*o
+        };
+        chi2 += own.whitened(uv - o.uv).norm_squared();
+        let dq =
+            Matrix3::from_columns(&[dth * o.position_f, dps * o.position_f, dph * o.position_f]);
+        let jw = o.whitened_rows(&jp);
+        let mut j = SMatrix::<f64, 2, 6>::zeros();
+        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jw * dq));
+        j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jw);
+        // L C Lᵀ: the whitened residual's own covariance (I when C_w = C)
+        let [l11, l12, l22] = o.whiten;
+        let l = nalgebra::Matrix2::new(l11, l12, 0.0, l22);
+        let [a, bc, c] = o.cov;
+        let s = l * nalgebra::Matrix2::new(a, bc, bc, c) * l.transpose();
+        b += j.transpose() * s * j;
+    }
+    let inv = information.cholesky()?.inverse();
+    let dof = (2 * obs.len()).saturating_sub(free);
+    let scale = if dof > 0 {
+        (chi2 / dof as f64).max(1.0)
+    } else {
+        1.0
+    };
+    let diag = (inv * b * inv).diagonal().map(|v| (v * scale).max(0.0));
+    diag.iter().all(|v| v.is_finite()).then_some(diag)
+}
+
 /// `max(1, χ² / (equations − 6))`, 1 without degrees of freedom.
 ///
 /// The prior's terms count: they are in `χ²`. Counting two per point alone (as
@@ -570,6 +645,50 @@ mod tests {
             assert!(
                 Observation::with_covariance(Vector3::zeros(), Vector2::zeros(), bad).is_none()
             );
+        }
+    }
+
+    /// Weighed by the points' own covariance and unconstrained, the sandwich is
+    /// `H⁻¹` (scaled alike); with a weight floor it stays at or above the σ of the
+    /// best weights' fit, `H⁻¹` of the own covariance.
+    #[test]
+    fn the_sandwich_is_the_inverse_information_when_weighed_by_the_own_covariance() {
+        let profile = Profile::reference();
+        let camera = profile.camera(240, 240).unwrap();
+        let pose = Pose::from_setting(30.0, 5.0, 2.0, profile.platform.seated_height_mm);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let obs: Vec<Observation> = profile
+            .control_points()
+            .iter()
+            .filter_map(|c| {
+                let uv = camera.project(&pose.femoral_to_spacer(&c.position_f))?;
+                let s: f64 = rng.random_range(0.05..0.3);
+                let noise = Vector2::new(rng.random_range(-s..s), rng.random_range(-s..s));
+                Observation::with_covariance(
+                    c.position_f,
+                    uv + noise,
+                    [s * s, 0.3 * s * s, 2.0 * s * s],
+                )
+            })
+            .collect();
+        assert!(obs.len() >= 6);
+        let r = levenberg_marquardt(&camera, &obs, &params_of(&pose), 30, None).unwrap();
+        let sandwich =
+            weighted_covariance_diagonal(&camera, &obs, &r.params, &r.information, 6).unwrap();
+        let plain = covariance_diagonal(&r.information, r.chi2, 2 * obs.len()).unwrap();
+        for k in 0..6 {
+            assert!(
+                (sandwich[k] / plain[k] - 1.0).abs() < 1e-9,
+                "{k}: {sandwich} {plain}"
+            );
+        }
+        let floored: Vec<Observation> = obs.iter().map(|o| o.with_weight_floor(0.2)).collect();
+        let r2 = levenberg_marquardt(&camera, &floored, &r.params, 30, None).unwrap();
+        let wide = weighted_covariance_diagonal(&camera, &floored, &r2.params, &r2.information, 6)
+            .unwrap();
+        let best = covariance_diagonal(&r.information, 0.0, 2 * obs.len()).unwrap();
+        for k in 0..6 {
+            assert!(wide[k] >= best[k] * (1.0 - 1e-9), "{k}: {wide} {best}");
         }
     }
 
