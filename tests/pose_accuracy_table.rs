@@ -106,6 +106,39 @@ fn table_has_both_methods_and_equals_the_frames_statistics() {
             )),
             "{method}: no-pose row in\n{md}"
         );
+        // the σ calibration row: RMS of (error / reported σ) over frames.csv
+        let line = md
+            .lines()
+            .rfind(|l| l.starts_with(&format!("| 240² | {method} |")))
+            .unwrap();
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        for (cell, (q, gt, sd)) in cells[3..6].iter().zip([
+            ("pitch_deg", "gt_pitch_deg", "pitch_sd_deg"),
+            ("yaw_deg", "gt_yaw_deg", "yaw_sd_deg"),
+            ("tx_mm", "gt_tx_mm", "tx_sd_mm"),
+        ]) {
+            let z: Vec<f64> = frames
+                .iter()
+                .filter(|r| r["gt_kind"] == "setting" && r["status"] == "ok" && !r[sd].is_empty())
+                .map(|r| {
+                    let f = |c: &str| r[c].parse::<f64>().unwrap();
+                    (f(q) - f(gt)) / f(sd)
+                })
+                .collect();
+            if z.is_empty() {
+                assert_eq!(*cell, "–", "{method} {q}: {line}");
+                continue;
+            }
+            let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+            let shown: f64 = cell
+                .parse()
+                .unwrap_or_else(|_| panic!("{method} {q}: {line}"));
+            // frames.csv rounds σ to 6 significant digits
+            assert!(
+                (shown - rms).abs() <= 0.0051,
+                "{method} {q}: {shown} vs {rms:.4}: {line}"
+            );
+        }
         // the independent recomputation of summary.csv from frames.csv
         if Command::new("python3")
             .arg("--version")

@@ -91,6 +91,10 @@ pub struct SweepSummary {
     pub frames_moving: u64,
     /// whether any setting carried known loads
     pub settings_with_loads: bool,
+    /// per pose quantity (θ, ψ, φ, t_x, t_y, t_z): Σ (error / reported σ)² and how
+    /// many frames gave a σ, for [`SweepSummary::sigma_calibration`]
+    #[serde(skip)]
+    pub normalised: [(f64, u64); 6],
 }
 
 impl SweepSummary {
@@ -98,6 +102,15 @@ impl SweepSummary {
     #[must_use]
     pub fn get(&self, q: Quantity) -> &ErrorStats {
         &self.errors[q as usize]
+    }
+
+    /// How well the reported σ of a pose quantity describe its errors: the RMS over
+    /// the frames of (error / reported σ), 1 when calibrated; `None` for a force
+    /// quantity or when no frame reported a σ.
+    #[must_use]
+    pub fn sigma_calibration(&self, q: Quantity) -> Option<f64> {
+        let &(sum, n) = self.normalised.get(q as usize)?;
+        (n > 0).then(|| (sum / n as f64).sqrt())
     }
 
     /// Adds one frame (it counts only under a `setting`).
@@ -117,8 +130,20 @@ impl SweepSummary {
         if setting.medial_n.is_some() || setting.lateral_n.is_some() {
             self.settings_with_loads = true;
         }
+        let sigma = match &r.outcome {
+            PoseOutcome::Pose(p) => p.sigma,
+            _ => None,
+        };
         for (q, e) in frame_errors(r, setting, seated_height_mm) {
             self.errors[q as usize].push(e);
+            // the pose quantities come first, in the σ's order
+            if let Some(sd) = sigma.and_then(|s| s.get(q as usize).copied()) {
+                if sd.is_finite() && sd > 0.0 {
+                    let slot = &mut self.normalised[q as usize];
+                    slot.0 += (e / sd).powi(2);
+                    slot.1 += 1;
+                }
+            }
         }
     }
 }

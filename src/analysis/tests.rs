@@ -159,6 +159,7 @@ fn pose_errors_are_estimate_minus_setting() {
                 yaw_deg: -4.5,
                 roll_deg: 0.2,
                 t_mm: [9.0, 0.1, 37.5],
+                sigma: Some([0.5, 0.25, 0.1, 2.0, 0.1, 0.0]),
                 ..PoseRecord::default()
             })
         }
@@ -184,4 +185,11 @@ fn pose_errors_are_estimate_minus_setting() {
     assert!((get(Quantity::Tz) - 0.5).abs() < 1e-12);
     assert_eq!(a.summary.no_pose, 0);
     assert!(!a.summary.settings_with_loads);
+    // |error| / σ: 1 / 0.5, 0.5 / 0.25, 1 / 2; a σ of 0 says nothing
+    let z = |q| a.summary.sigma_calibration(q).unwrap();
+    assert!((z(Quantity::Pitch) - 2.0).abs() < 1e-12);
+    assert!((z(Quantity::Yaw) - 2.0).abs() < 1e-12);
+    assert!((z(Quantity::Tx) - 0.5).abs() < 1e-12);
+    assert_eq!(a.summary.sigma_calibration(Quantity::Tz), None);
+    assert_eq!(a.summary.sigma_calibration(Quantity::Medial), None);
 }

@@ -229,6 +229,23 @@ fn markdown(args: &AccuracyArgs, runs: &[(u32, PoseMethod, SweepSummary)]) -> St
             summary.no_pose
         );
     }
+    t.push_str(
+        "\nCalibration of the reported σ: RMS over the frames of (error / reported σ); \
+         1 is calibrated.\n\n| resolution | method | pitch | yaw | tx |\n| --- | --- | ---: | ---: | ---: |\n",
+    );
+    for (resolution, method, summary) in runs {
+        let _ = write!(t, "| {resolution}² | {} |", method.name());
+        for q in TABLE_QUANTITIES {
+            let _ = write!(
+                t,
+                " {} |",
+                summary
+                    .sigma_calibration(q)
+                    .map_or_else(|| "–".to_owned(), |v| format!("{v:.2}"))
+            );
+        }
+        t.push('\n');
+    }
     t
 }
 

@@ -108,6 +108,12 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
         "p_x_mm",
         "p_y_mm",
         "p_z_mm",
+        "pitch_sd_deg",
+        "yaw_sd_deg",
+        "roll_sd_deg",
+        "tx_sd_mm",
+        "ty_sd_mm",
+        "tz_sd_mm",
     ]
     .iter()
     .map(|n| col(n))
@@ -137,6 +143,11 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
                     f(18).unwrap_or(f64::NAN),
                     f(19).unwrap_or(f64::NAN),
                 ],
+                // the σ when the row has them all (the error summary's calibration)
+                sigma: (20..26)
+                    .map(f)
+                    .collect::<Option<Vec<f64>>>()
+                    .and_then(|v| <[f64; 6]>::try_from(v).ok()),
                 ..PoseRecord::default()
             })
         } else {
