@@ -823,12 +823,17 @@ fn paper_solution(
         t.y,
         t.z,
     );
-    // σ from the four points the pose used and their given σ, not rescaled: the P4P
-    // fits them up to two redundant equations, too few to judge the given σ by.
+    // σ from the four points the pose used and their given σ, scaled by the reduced
+    // χ² of all the points at the P4P pose when that exceeds 1. The analytic P4P is
+    // not the least-squares pose of its four points, and its error is far more than
+    // their information says where they are nearly degenerate; the other points
+    // see it. Measured on the simulated bench sweep (`kneebench accuracy`): unscaled,
+    // RMS of error/σ 3.9–8.2 for pitch, yaw and t_x at 240² and 480².
     let (variance, chi2, sq) = refine::p4p_variance(input.camera, observations, &q, idx)
         .ok_or_else(|| Error::Degenerate {
             reason: "the P4P pose puts a point outside the camera's domain".into(),
         })?;
+    let variance = variance.map(|v| v * refine::reduced_chi2_scale(chi2, 2 * n));
     Ok(build(
         input,
         (pose, euler),

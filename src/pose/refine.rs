@@ -553,7 +553,7 @@ pub fn weighted_covariance_diagonal(
 /// frame of four points had 2 degrees of freedom for its `χ²` of 5; measured on
 /// the simulated bench sweep at 480² that over-reported σ by 1.5–2.3× (RMS of
 /// error/σ 0.59 pitch, 0.66 yaw, 0.43 t_x).
-fn reduced_chi2_scale(chi2: f64, equations: usize) -> f64 {
+pub(crate) fn reduced_chi2_scale(chi2: f64, equations: usize) -> f64 {
     let dof = equations.saturating_sub(6);
     if dof > 0 {
         (chi2 / dof as f64).max(1.0)
