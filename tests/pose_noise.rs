@@ -75,16 +75,18 @@ fn reported_sigma_is_calibrated_for_the_refined_pose() {
     }
 }
 
-/// Under the bench platform's constraint (`φ = 0`, `t_y = 0`, `t_z` seated, as a
-/// setting is defined) over the reference sweep: the free parameters' σ are
-/// calibrated too. Counting the constraint's σ as an error of its own (`H⁻¹`)
-/// gave 0.87, 0.94 and 0.73.
-#[test]
-fn reported_sigma_is_calibrated_under_the_bench_constraint() {
+/// RMS of (error / reported σ) for pitch, yaw and t_x over the reference sweep's
+/// settings with two whole pairs, under the bench platform's constraint, each
+/// point's noise σ drawn by `sigma_of` (px at `width`), and how many settings.
+fn calibration_under_the_bench_constraint(
+    width: u32,
+    seed: u64,
+    mut sigma_of: impl FnMut(&mut ChaCha8Rng) -> f64,
+) -> ([f64; 3], u32) {
     let profile = Profile::reference();
     let constraint = kneebench::pipeline::bench_prior(&profile);
-    let camera = profile.camera(240, 240).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let camera = profile.camera(width, width).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut sum, mut n) = ([0.0; 3], 0);
     for &(pitch, yaw, tx) in &profile.sweep_grid() {
         let truth = kneebench::geometry::Pose::from_setting(
@@ -93,11 +95,17 @@ fn reported_sigma_is_calibrated_under_the_bench_constraint() {
             tx,
             profile.platform.seated_height_mm,
         );
-        let exact = visible_points(&profile, &camera, &truth, 0.05);
+        let exact = visible_points(&profile, &camera, &truth, 1.0);
         if whole_pairs(&exact) < 2 {
             continue;
         }
-        let points = with_noise(&exact, 0.05, &mut rng);
+        let points: Vec<ImagePoint> = exact
+            .iter()
+            .map(|p| {
+                let sigma = sigma_of(&mut rng);
+                with_noise(std::slice::from_ref(p), sigma, &mut rng)[0]
+            })
+            .collect();
         let input = PoseInput {
             points: &points,
             camera: &camera,
@@ -117,9 +125,18 @@ fn reported_sigma_is_calibrated_under_the_bench_constraint() {
         }
         n += 1;
     }
+    (sum.map(|v| (v / f64::from(n)).sqrt()), n)
+}
+
+/// Under the bench platform's constraint (`φ = 0`, `t_y = 0`, `t_z` seated, as a
+/// setting is defined) over the reference sweep: the free parameters' σ are
+/// calibrated too. Counting the constraint's σ as an error of its own (`H⁻¹`)
+/// gave 0.87, 0.94 and 0.73.
+#[test]
+fn reported_sigma_is_calibrated_under_the_bench_constraint() {
+    let (ratio, n) = calibration_under_the_bench_constraint(240, 5, |_| 0.05);
     assert!(n > 400, "{n} settings with two whole pairs");
-    for (k, name) in ["pitch", "yaw", "t_x"].into_iter().enumerate() {
-        let r = (sum[k] / f64::from(n)).sqrt();
+    for (r, name) in ratio.into_iter().zip(["pitch", "yaw", "t_x"]) {
         assert!(
             (0.85..=1.15).contains(&r),
             "{name}: rms(error/σ) = {r:.3} over {n}"
@@ -134,52 +151,12 @@ fn reported_sigma_is_calibrated_under_the_bench_constraint() {
 #[test]
 fn reported_sigma_is_calibrated_with_the_weight_floor() {
     use rand::Rng;
-    let profile = Profile::reference();
-    let constraint = kneebench::pipeline::bench_prior(&profile);
-    let mut rng = ChaCha8Rng::seed_from_u64(17);
     for width in [240, 480] {
-        let camera = profile.camera(width, width).unwrap();
         let scale = f64::from(width) / 240.0;
-        let (mut sum, mut n) = ([0.0; 3], 0);
-        for &(pitch, yaw, tx) in &profile.sweep_grid() {
-            let truth = kneebench::geometry::Pose::from_setting(
-                pitch,
-                yaw,
-                tx,
-                profile.platform.seated_height_mm,
-            );
-            let exact = visible_points(&profile, &camera, &truth, 1.0);
-            if whole_pairs(&exact) < 2 {
-                continue;
-            }
-            let points: Vec<ImagePoint> = exact
-                .iter()
-                .map(|p| {
-                    let sigma = rng.random_range(0.02..0.2) * scale;
-                    with_noise(std::slice::from_ref(p), sigma, &mut rng)[0]
-                })
-                .collect();
-            let input = PoseInput {
-                points: &points,
-                camera: &camera,
-                profile: &profile,
-                method: Method::Refined,
-                prior: None,
-                constraint: Some(&constraint),
-            };
-            let s = pose::solve(&input).unwrap_or_else(|e| panic!("p{pitch} y{yaw} t{tx}: {e}"));
-            let err = [
-                s.euler.pitch - pitch,
-                s.euler.yaw - yaw,
-                s.pose.translation.x - tx,
-            ];
-            for (k, sd) in [s.sigma[0], s.sigma[1], s.sigma[3]].into_iter().enumerate() {
-                sum[k] += (err[k] / sd).powi(2);
-            }
-            n += 1;
-        }
-        for (k, name) in ["pitch", "yaw", "t_x"].into_iter().enumerate() {
-            let r = (sum[k] / f64::from(n)).sqrt();
+        let (ratio, n) = calibration_under_the_bench_constraint(width, 17, |rng| {
+            rng.random_range(0.02..0.2) * scale
+        });
+        for (r, name) in ratio.into_iter().zip(["pitch", "yaw", "t_x"]) {
             assert!(
                 (0.85..=1.15).contains(&r),
                 "{width}: {name}: rms(error/σ) = {r:.3} over {n}"

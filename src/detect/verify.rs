@@ -1114,23 +1114,10 @@ impl Identifier {
             points.remove(i);
             sources.remove(i);
         }
-        if points.len() >= 4 {
-            pose = self.recentre(
-                image,
-                circle,
-                &mut surface_mask,
-                &places,
-                &sources,
-                &mut points,
-                pose,
-                false,
-                noise,
-                scratch,
-            );
-        }
         // fewer than four cannot be checked against a rigid pose: against the
         // seated one, then (three parameters, at least two points)
-        if points.len() < 4 {
+        let few = points.len() < 4;
+        if few {
             // Two points are never enough: two markers of different pairs fit
             // more than one seated pose exactly, and a whole pair alone says its
             // kind but not which of two pairs of that kind it is (2 and 3 are
@@ -1141,19 +1128,21 @@ impl Identifier {
                 return None;
             }
             let (pts, obs, _) = self.fit_inputs(&points);
-            let (p, _) = self.fit_seated(&pose, &pts, &obs)?;
-            pose = self.recentre(
-                image,
-                circle,
-                &mut surface_mask,
-                &places,
-                &sources,
-                &mut points,
-                p,
-                true,
-                noise,
-                scratch,
-            );
+            pose = self.fit_seated(&pose, &pts, &obs)?.0;
+        }
+        pose = self.recentre(
+            image,
+            circle,
+            &mut surface_mask,
+            &places,
+            &sources,
+            &mut points,
+            pose,
+            few,
+            noise,
+            scratch,
+        );
+        if few {
             // two or three points and three parameters leave little
             // redundancy: each must sit on the seated pose within four of its
             // σ (and a pixel)

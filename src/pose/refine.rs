@@ -104,6 +104,21 @@ impl Observation {
         let [l11, l12, l22] = self.whiten;
         Matrix2x3::from_rows(&[m.row(0) * l11 + m.row(1) * l12, m.row(1) * l22])
     }
+
+    /// The whitened residual's Jacobian by `q`, from the projection's `∂u/∂p_C`
+    /// (`jp`) and `∂R_CFᵀ/∂(θ, ψ, φ)`: `L [∂u/∂p_C · ∂p_C/∂angles, ∂u/∂p_C]`.
+    fn whitened_jacobian(&self, jp: &Matrix2x3<f64>, d: [&Matrix3<f64>; 3]) -> SMatrix<f64, 2, 6> {
+        let dq = Matrix3::from_columns(&[
+            d[0] * self.position_f,
+            d[1] * self.position_f,
+            d[2] * self.position_f,
+        ]);
+        let jw = self.whitened_rows(jp);
+        let mut j = SMatrix::<f64, 2, 6>::zeros();
+        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jw * dq));
+        j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jw);
+        j
+    }
 }
 
 /// Pose parameters `(θ, ψ, φ, t_x, t_y, t_z)`, radians and mm.
@@ -188,12 +203,7 @@ pub fn normal_equations_of_some(
         if !in_h(i) {
             continue;
         }
-        let dq =
-            Matrix3::from_columns(&[dth * o.position_f, dps * o.position_f, dph * o.position_f]);
-        let jw = o.whitened_rows(&jp);
-        let mut j = SMatrix::<f64, 2, 6>::zeros();
-        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jw * dq));
-        j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jw);
+        let j = o.whitened_jacobian(&jp, [&dth, &dps, &dph]);
         h += j.transpose() * j;
         g += j.transpose() * r;
     }
@@ -470,36 +480,15 @@ pub fn covariance(information: &Matrix6<f64>, chi2: f64, equations: usize) -> Op
     cov.iter().all(|v| v.is_finite()).then(|| cov * scale)
 }
 
-/// The diagonal of the covariance of a fit held by a known constraint: `H⁻¹ (H − P)
-/// H⁻¹`, `P` the constraint's own information (`diag(weight²)`), scaled as
-/// [`covariance`].
-///
-/// A constraint's mean is the platform's, not a measurement: it adds no error of
-/// its own, and `H⁻¹` alone counts its σ as one. Measured with exact projections
-/// plus independent noise of the σ given, under the bench platform's constraint
-/// (0.05° and 0.05 mm) over the reference sweep: `H⁻¹` over-reported σ, RMS of
-/// error/σ 0.87 pitch, 0.94 yaw and 0.73 `t_x`.
-#[must_use]
-pub fn constrained_covariance_diagonal(
-    information: &Matrix6<f64>,
-    constraint: &ParamPrior,
-    chi2: f64,
-    equations: usize,
-) -> Option<Vector6<f64>> {
-    let inv = information.cholesky()?.inverse();
-    let p = Matrix6::from_diagonal(&constraint.weight.component_mul(&constraint.weight));
-    let cov = (inv - inv * p * inv) * reduced_chi2_scale(chi2, equations);
-    // (a pinned parameter's variance is its rounding, which may be below zero)
-    let diag = cov.diagonal().map(|v| v.max(0.0));
-    diag.iter().all(|v| v.is_finite()).then_some(diag)
-}
-
 /// The covariance of the parameters fitted with each point weighed by its `C_w`
 /// when its error is `C` ([`Observation`]): the sandwich `A⁻¹ B A⁻¹`, `A` the
 /// information the fit used (`H`, with the constraint's `P` if any), `B = Σ J̃ᵀ
 /// (L C Lᵀ) J̃` the spread the points' own errors give the fit's gradient. A
-/// constraint's mean is the platform's, not a measurement, and adds nothing to `B`
-/// (see [`constrained_covariance_diagonal`]). Scaled by the reduced `χ²` of the
+/// constraint's mean is the platform's, not a measurement, and adds nothing to `B`:
+/// counted as one (`H⁻¹`), the bench platform's 0.05° and 0.05 mm over-reported σ
+/// even for exact projections with independent noise of the σ given (RMS of
+/// error/σ 0.87 pitch, 0.94 yaw, 0.73 `t_x` over the reference sweep; now 0.97,
+/// 0.95, 0.97, `tests/pose_noise.rs`). Scaled by the reduced `χ²` of the
 /// residuals whitened by `C`, when that exceeds 1. With `C_w = C` and no
 /// constraint it is `H⁻¹`, [`covariance_diagonal`].
 #[must_use]
@@ -522,12 +511,7 @@ pub fn weighted_covariance_diagonal(
             ..*o
         };
         chi2 += own.whitened(uv - o.uv).norm_squared();
-        let dq =
-            Matrix3::from_columns(&[dth * o.position_f, dps * o.position_f, dph * o.position_f]);
-        let jw = o.whitened_rows(&jp);
-        let mut j = SMatrix::<f64, 2, 6>::zeros();
-        j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jw * dq));
-        j.fixed_view_mut::<2, 3>(0, 3).copy_from(&jw);
+        let j = o.whitened_jacobian(&jp, [&dth, &dps, &dph]);
         // L C Lᵀ: the whitened residual's own covariance (I when C_w = C)
         let [l11, l12, l22] = o.whiten;
         let l = nalgebra::Matrix2::new(l11, l12, 0.0, l22);
