@@ -386,6 +386,103 @@ fn centres_are_fitted_at_the_pose_the_centres_give() {
     }
 }
 
+/// A clear verification with evidence against it does not settle the frame
+/// before the other coarse poses are verified (bench, 480²). The sweep frame of
+/// p80 y5 t5 on noise draw 2 loses rows 298 and 342, one through 5L, and its
+/// blobs leave only the seated fallback's poses; the first, at 22° of yaw,
+/// verified to the pairs one off (4L, 4R, 5R read as 3L, 3R, 4R), margin 30,
+/// cost 27, and was reported.
+#[test]
+fn a_clear_verification_with_evidence_against_it_is_weighed_against_the_others() {
+    let profile = Profile::reference();
+    let (preset, res) = (Preset::Bench, 480);
+    let camera = profile.camera(res, res).unwrap();
+    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
+    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let radio = preset.radio();
+    let p_loss = radio.loss_probability(radio.rssi_dbm);
+    let setting = (80.0, 5.0, 5.0);
+    let k = profile
+        .sweep_grid()
+        .iter()
+        .position(|&s| s == setting)
+        .unwrap();
+    let pose = Pose::from_setting(
+        setting.0,
+        setting.1,
+        setting.2,
+        profile.platform.seated_height_mm,
+    );
+    let (image, lost) = frame(&mut renderer, &pose, seed_of(k, res) ^ 2 << 40, res, p_loss);
+    assert_eq!(lost, vec![298, 342], "the premise: the draw's lost rows");
+    let det = detector.detect(&image).unwrap();
+    let truth = ground_truth(&profile, &camera, &pose);
+    let ids: Vec<String> = det.points.iter().map(|p| p.id.to_string()).collect();
+    for p in &det.points {
+        let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
+        assert!(
+            (own - p.uv).norm() < 2.0,
+            "{} is {:.1} px from its own control point ({ids:?})",
+            p.id,
+            (own - p.uv).norm()
+        );
+    }
+    assert_eq!(ids, ["4L", "4R", "5L", "5R"]);
+}
+
+/// A sliver fitted far off across its width does not bend the pose (bench,
+/// 480², the pose as `kneebench replay` solves a setting's frame). Before the
+/// pose left out a centre by the `χ²` its frame drops without it: in the sweep
+/// frame of p20 y15 t15 on noise draw 0, 4L at 78° came 1.6 px (at 240²) off
+/// with σ 0.2 px and the pitch 0.50° off; in that of p50 y−10 t−15 on draw 1,
+/// 5R at 76° 2.2 px off and the pitch 0.99° off.
+#[test]
+fn a_sliver_fitted_far_off_does_not_bend_the_pose() {
+    let profile = Profile::reference();
+    let (preset, res) = (Preset::Bench, 480);
+    let camera = profile.camera(res, res).unwrap();
+    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
+    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let radio = preset.radio();
+    let p_loss = radio.loss_probability(radio.rssi_dbm);
+    let constraint = kneebench::pipeline::bench_prior(&profile);
+    let grid = profile.sweep_grid();
+    for (setting, draw) in [((20.0, 15.0, 15.0), 0u64), ((50.0, -10.0, -15.0), 1)] {
+        let k = grid.iter().position(|&s| s == setting).unwrap();
+        let pose = Pose::from_setting(
+            setting.0,
+            setting.1,
+            setting.2,
+            profile.platform.seated_height_mm,
+        );
+        let (image, _) = frame(
+            &mut renderer,
+            &pose,
+            seed_of(k, res) ^ draw << 40,
+            res,
+            p_loss,
+        );
+        detector.forget_previous();
+        let det = detector.detect(&image).unwrap();
+        let points = kneebench::pipeline::image_points(&det);
+        let solution = kneebench::pose::solve(&kneebench::pose::PoseInput {
+            points: &points,
+            camera: &camera,
+            profile: &profile,
+            method: kneebench::pose::Method::Refined,
+            prior: det.pose.as_ref(),
+            constraint: Some(&constraint),
+        })
+        .unwrap();
+        let err = solution.euler.pitch - setting.0;
+        assert!(
+            err.abs() < 0.25,
+            "{setting:?} draw {draw}: pitch {err:+.3}° off over {} points",
+            points.len()
+        );
+    }
+}
+
 #[test]
 #[ignore = "full sweep: run in release with --ignored"]
 fn full_sweep_table() {

@@ -352,3 +352,67 @@ fn per_point_sigma_weights_the_refinement() {
         "σ 30 px: {distrusted}°, σ 0.3 px: {trusted}°"
     );
 }
+
+/// One centre of a frame far off, with a σ that does not own up to it, is left
+/// out under the bench constraint, also where it is one of a whole pair (the
+/// frame solved again without it once left the paper's rectangle undefined, and
+/// the bad centre stayed). Over the reference sweep at 240², the other centres
+/// at σ 0.05 px: the most oblique centre 1.8 px off along `v`, σ 0.2 px. Before:
+/// p40 y15 t−5 kept it, `χ²` 71 over 7 degrees of freedom, pitch 0.17° off.
+#[test]
+fn a_centre_far_off_is_left_out_under_the_bench_constraint() {
+    let profile = Profile::reference();
+    let constraint = kneebench::pipeline::bench_prior(&profile);
+    let camera = profile.camera(240, 240).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let mut frames = 0;
+    for &(pitch, yaw, tx) in profile.sweep_grid().iter().step_by(3) {
+        let truth = kneebench::geometry::Pose::from_setting(
+            pitch,
+            yaw,
+            tx,
+            profile.platform.seated_height_mm,
+        );
+        let exact = visible_points(&profile, &camera, &truth, 1.0);
+        if whole_pairs(&exact) < 2 || exact.len() < 5 {
+            continue;
+        }
+        let mut points = with_noise(&exact, 0.05, &mut rng);
+        // the most oblique: the farthest from the image centre
+        let centre = nalgebra::Vector2::new(camera.cx, camera.cy);
+        let bad = (0..points.len())
+            .max_by(|&a, &b| {
+                (points[a].uv - centre)
+                    .norm()
+                    .total_cmp(&(points[b].uv - centre).norm())
+            })
+            .unwrap();
+        points[bad].uv.y += 1.8;
+        points[bad].sigma_px = 0.2;
+        let input = PoseInput {
+            points: &points,
+            camera: &camera,
+            profile: &profile,
+            method: Method::Refined,
+            prior: None,
+            constraint: Some(&constraint),
+        };
+        let s = pose::solve(&input).unwrap_or_else(|e| panic!("p{pitch} y{yaw} t{tx}: {e}"));
+        // the others' χ² (three free parameters): the bad centre alone adds ~70
+        let dof = 2 * (points.len() - 1) - 3;
+        assert!(
+            s.chi2 < 3.0 * dof as f64,
+            "p{pitch} y{yaw} t{tx}: χ² {:.1} over {dof}: {} kept",
+            s.chi2,
+            points[bad].id
+        );
+        let err = (s.euler.pitch - pitch).abs();
+        assert!(
+            err < 4.0 * s.sigma[0],
+            "p{pitch} y{yaw} t{tx}: pitch {err:.3}° off, σ {:.3}°",
+            s.sigma[0]
+        );
+        frames += 1;
+    }
+    assert!(frames >= 100, "{frames} frames");
+}

@@ -314,6 +314,18 @@ pub struct Detection {
     pub timings: StageTimings,
 }
 
+/// Largest cost (shape evidence against it, markers expected and not found) of a
+/// clear verification that settles the frame without the other coarse poses'.
+///
+/// A coarse pose skewed by a large yaw can make the wrong shapes look right: at
+/// p80 y5 t5 (480², a lost row through 5L) the seated fallback's first pose
+/// (yaw 22°) verified to the pairs one off (4L, 4R, 5R read as 3L, 3R, 4R:
+/// the squares' footprints skewed by the wrong yaw fitted worse than the round
+/// ones), margin 30, cost 27, while the three other coarse poses verified to
+/// the right pairs at cost 0. Measured on the simulated bench sweep: 3 of 490
+/// winners at 240² and 4 at 480² cost over 20, none over 30, most under 10.
+const SETTLED_COST: f64 = 20.0;
+
 /// The detector for one camera and one profile; reuses its buffers between frames.
 #[derive(Debug, Clone)]
 pub struct Detector {
@@ -462,8 +474,20 @@ impl Detector {
         let t2 = Instant::now();
         let (points, pose, margin, alternatives) = match outcome {
             Some(o) => {
-                // the first coarse pose whose verification is clear wins; else
-                // the best-verified one, with no points
+                // the first coarse pose whose verification is clear and settled
+                // wins; a clear one with evidence against it is weighed against
+                // the other coarse poses' verifications, the lowest cost taking
+                // it; none clear: the best-verified one, with no points
+                let min_margin = self.config.min_margin;
+                let better = |v: &verify::Verified, c: &verify::Verified| match (
+                    v.margin >= min_margin,
+                    c.margin >= min_margin,
+                ) {
+                    (true, false) => true,
+                    (false, true) => false,
+                    (true, true) => v.cost < c.cost,
+                    (false, false) => v.margin > c.margin,
+                };
                 let mut chosen: Option<verify::Verified> = None;
                 for coarse in &o.coarse {
                     let Some(v) = self.identifier.verify(
@@ -476,11 +500,13 @@ impl Detector {
                     ) else {
                         continue;
                     };
-                    let clear = v.margin >= self.config.min_margin;
-                    if chosen.as_ref().is_none_or(|c| v.margin > c.margin) {
+                    if chosen.as_ref().is_none_or(|c| better(&v, c)) {
                         chosen = Some(v);
                     }
-                    if clear {
+                    if chosen
+                        .as_ref()
+                        .is_some_and(|c| c.margin >= min_margin && c.cost <= SETTLED_COST)
+                    {
                         break;
                     }
                 }

@@ -88,6 +88,9 @@ pub(crate) struct Verified {
     pub(crate) points: Vec<IdentifiedPoint>,
     /// cost of the next-best pair shift minus the chosen one's
     pub(crate) margin: f64,
+    /// the chosen shift's own cost: the shape evidence against it, and the
+    /// markers it expects and does not find (0 when every place agrees)
+    pub(crate) cost: f64,
 }
 
 /// The fits of one place for each marker kind.
@@ -1219,6 +1222,7 @@ impl Identifier {
             pose,
             points,
             margin,
+            cost: best,
         })
     }
 }

@@ -630,20 +630,53 @@ const OUTLIER_Z: f64 = 6.0;
 /// Smallest pixel offset (at 240²) taken for an outlier, whatever the σ.
 const OUTLIER_MIN_PX: f64 = 0.6;
 
+/// A frame whose weighted `χ²` exceeds this many times its degrees of freedom
+/// has each point left out in turn ([`solve_with`]).
+const OUTLIER_FRAME_CHI2_PER_DOF: f64 = 3.0;
+
+/// How much of its frame's `χ²` a point left out must explain (a five-σ point).
+const OUTLIER_CHI2_DROP: f64 = 25.0;
+
 /// Solves one frame.
 ///
-/// With [`Method::Refined`] a centre far off the refined pose (more than
-/// [`OUTLIER_Z`] of its σ) is left out and the frame solved again, while
-/// enough points remain (at most twice): one bad centre among four to six
-/// would otherwise bend the whole pose (a least-squares fit spreads it).
+/// With [`Method::Refined`] a centre the detector got wrong is left out and the
+/// frame solved again, while enough points remain (at most twice): one bad
+/// centre among four to six would otherwise bend the whole pose (a
+/// least-squares fit spreads it). A centre is taken for wrong when it lies
+/// more than [`OUTLIER_Z`] of its σ off the pose, or, in a frame whose `χ²` is
+/// implausible ([`OUTLIER_FRAME_CHI2_PER_DOF`]), when leaving it out drops the
+/// `χ²` by more than [`OUTLIER_CHI2_DROP`] and the pose of the others puts it
+/// over [`OUTLIER_MIN_PX`] off. The second test is the one a bad centre cannot
+/// hide from by pulling the pose its way: measured on the simulated bench sweep
+/// at 480², slivers at 73–78° incidence fitted 1.6–2.8 px (at 240²) off across
+/// their width, σ 0.2 px, kept only 4–5σ of residual at the pose they bent,
+/// and put the pitch 0.5–1.0° off.
 pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution> {
     let mut solution = solve_all(input, limits)?;
     if input.method != Method::Refined {
         return Ok(solution);
     }
     let need = if input.constraint.is_some() { 3 } else { 4 };
+    let free = 6 - input.constraint.map_or(0, |c| c.to_params().terms());
     let cps = input.profile.control_points();
     let min_px = OUTLIER_MIN_PX * f64::from(input.camera.width) / 240.0;
+    let residual_px = |pose: &Pose, p: &ImagePoint| -> Option<f64> {
+        let pf = cps.iter().find(|c| c.id == p.id)?.position_f;
+        let pr = input.camera.project(&pose.femoral_to_spacer(&pf))?;
+        Some((pr - p.uv).norm())
+    };
+    // the others solved again, started from the pose of all as well (without a
+    // prior, a point of a pair left out leaves the paper's rectangle undefined)
+    let without = |points: &[ImagePoint], i: usize, from: &Pose| {
+        let mut fewer = points.to_vec();
+        fewer.remove(i);
+        let again = PoseInput {
+            points: &fewer,
+            prior: input.prior.or(Some(from)),
+            ..*input
+        };
+        solve_all(&again, limits).ok().map(|s| (s, fewer))
+    };
     let mut points = input.points.to_vec();
     for _ in 0..2 {
         if points.len() <= need {
@@ -653,31 +686,29 @@ pub fn solve_with(input: &PoseInput<'_>, limits: &Limits) -> Result<PoseSolution
             .iter()
             .enumerate()
             .filter_map(|(i, p)| {
-                let pf = cps.iter().find(|c| c.id == p.id)?.position_f;
-                let pr = input
-                    .camera
-                    .project(&solution.pose.femoral_to_spacer(&pf))?;
-                let r = (pr - p.uv).norm();
+                let r = residual_px(&solution.pose, p)?;
                 Some((i, r, r / p.sigma_px))
             })
             .max_by(|a, b| a.2.total_cmp(&b.2));
         let Some((i, r, z)) = worst else { break };
-        if z <= OUTLIER_Z || r <= min_px {
-            break;
-        }
-        let mut fewer = points.clone();
-        fewer.remove(i);
-        let again = PoseInput {
-            points: &fewer,
-            ..*input
+        let dof = (2 * points.len()).saturating_sub(free).max(1);
+        let next = if z > OUTLIER_Z && r > min_px {
+            without(&points, i, &solution.pose).filter(|(s, _)| s.chi2 < solution.chi2)
+        } else if solution.chi2 > OUTLIER_FRAME_CHI2_PER_DOF * dof as f64 {
+            (0..points.len())
+                .filter_map(|i| {
+                    let (s, fewer) = without(&points, i, &solution.pose)?;
+                    let r = residual_px(&s.pose, &points[i])?;
+                    (r > min_px).then_some((s, fewer))
+                })
+                .max_by(|a, b| b.0.chi2.total_cmp(&a.0.chi2))
+                .filter(|(s, _)| solution.chi2 - s.chi2 > OUTLIER_CHI2_DROP)
+        } else {
+            None
         };
-        match solve_all(&again, limits) {
-            Ok(s) if s.chi2 < solution.chi2 => {
-                solution = s;
-                points = fewer;
-            }
-            _ => break,
-        }
+        let Some((s, fewer)) = next else { break };
+        solution = s;
+        points = fewer;
     }
     Ok(solution)
 }
