@@ -282,15 +282,17 @@ fn frames_half_way_between_pairs_are_identified() {
 #[test]
 fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let profile = Profile::reference();
-    let (preset, res) = (Preset::Bench, 240);
+    let (preset, res) = (Preset::Harsh, 240);
     let camera = profile.camera(res, res).unwrap();
     let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
     let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
     let radio = preset.radio();
     let p_loss = radio.loss_probability(radio.rssi_dbm);
-    // the sweep frame of p30 y15 t−15: two markers rejected as irregular, one
-    // merged with the shell across a lost row; one blob left
-    let setting = (30.0, 15.0, -15.0);
+    // the sweep frame of p30 y5 t−5 in the harsh preset: too dim and too cut by
+    // lost rows to be identified alone (the bench frame this test had, p30 y15
+    // t−15, is identified alone since the blob stage joins a marker across a
+    // lost row)
+    let setting = (30.0, 5.0, -5.0);
     let k = profile
         .sweep_grid()
         .iter()

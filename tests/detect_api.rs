@@ -1,8 +1,8 @@
-//! The detector's API: bad input gives clear errors, lost rows cut markers (never a
-//! biased or wrong point), and the centres are bias-corrected towards the projected
-//! control points.
+//! The detector's API: bad input gives clear errors, a lost row hides the rows of a
+//! marker it runs through (never a biased or wrong point), and the centres are
+//! bias-corrected towards the projected control points.
 
-use kneebench::detect::{DetectConfig, Detector, Error, GrayImage, Rejection};
+use kneebench::detect::{DetectConfig, Detector, Error, GrayImage};
 use kneebench::geometry::Pose;
 use kneebench::profile::Profile;
 use kneebench::sim::Preset;
@@ -102,11 +102,14 @@ fn clean_frame_is_identified_and_bias_corrected() {
     }
 }
 
-/// A lost row through a marker cuts its blob (the blob stage refuses its shape),
-/// but the template fit leaves the lost row out and measures the marker on the rows
-/// that arrived.
+/// A lost row through a marker hides one of its rows, not the marker: the blob
+/// stage joins the rows either side into one blob and keeps it (it once refused
+/// it as cut, and a lost row's zeros, smoothed into its neighbours, swallowed
+/// markers next to it: in the harsh preset at 240² that left 156 of 245 sweep
+/// frames with one blob or none, against 5 with no row lost), and the template
+/// fit leaves the lost row out and measures the marker on the rows that arrived.
 #[test]
-fn a_lost_row_through_a_marker_cuts_its_blob_not_its_centre() {
+fn a_lost_row_through_a_marker_hides_a_row_not_the_marker() {
     let profile = Profile::reference();
     let camera = profile.camera(240, 240).unwrap();
     let pose = Pose::from_setting(0.0, 0.0, 0.0, 37.0);
@@ -118,12 +121,28 @@ fn a_lost_row_through_a_marker_cuts_its_blob_not_its_centre() {
         .iter()
         .find(|p| p.id.pair == 2 && !p.id.right)
         .unwrap();
-    let row = id.pixel.unwrap().y.round() as usize;
+    let at = id.pixel.unwrap();
+    let row = at.y.round() as usize;
     img.pixels[row * 480..(row + 1) * 480].fill(0);
     let gray = GrayImage::from_rgb565(240, 240, &img.pixels, &[row]).unwrap();
     let mut det = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
     let d = det.detect(&gray).unwrap();
-    assert!(d.blobs.iter().any(|b| b.rejected == Some(Rejection::Cut)));
+    let blob = d
+        .blobs
+        .iter()
+        .min_by(|a, b| {
+            (a.centroid - at)
+                .norm()
+                .total_cmp(&(b.centroid - at).norm())
+        })
+        .unwrap();
+    assert_eq!(blob.rejected, None, "{blob:?}");
+    assert!(
+        blob.bbox[1] < row && blob.bbox[3] > row,
+        "one blob across row {row}: {:?}",
+        blob.bbox
+    );
+    assert!((blob.centroid - at).norm() < 1.0, "{:?}", blob.centroid);
     let cut = d.points.iter().find(|p| p.id == id.id);
     let cut = cut.unwrap_or_else(|| panic!("{} not measured: {:?}", id.id, d.points));
     let off = (cut.uv - id.pixel.unwrap()).norm();

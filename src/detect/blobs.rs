@@ -10,6 +10,7 @@
 use nalgebra::{Matrix2, Matrix6, Vector2, Vector6};
 
 use super::GrayImage;
+use crate::protocol::frame::FORCE_ROWS;
 
 /// Why a dark region is not taken as a marker.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,7 +19,8 @@ pub enum Rejection {
     TooSmall,
     /// too many pixels or too wide (the notch, the shell interior)
     TooLarge,
-    /// touches a lost row, the force rows, the image edge or the image circle
+    /// touches the force rows, the image edge or the image circle, or too many
+    /// of its rows are lost
     Cut,
     /// too little contrast with its surround (edge of a highlight, shading)
     Faint,
@@ -110,7 +112,14 @@ pub(crate) struct BlobStage {
 }
 
 /// Mean over a `(2r + 1)²` box (shrunk at the image edges), separable running sums.
-fn box_smooth(src: &[f32], dst: &mut [f32], tmp: &mut Vec<f32>, w: usize, h: usize, r: usize) {
+fn box_smooth(
+    src: &[f32],
+    dst: &mut [f32],
+    tmp: &mut Vec<f32>,
+    (w, h): (usize, usize),
+    rows: &[bool],
+    r: usize,
+) {
     tmp.clear();
     tmp.resize(w * h, 0.0);
     // rows: horizontal sums
@@ -132,19 +141,27 @@ fn box_smooth(src: &[f32], dst: &mut [f32], tmp: &mut Vec<f32>, w: usize, h: usi
             out[u] = acc / n as f32;
         }
     }
-    // columns: vertical sums of the row means, a whole row at a time
+    // columns: vertical sums of the row means, a whole row at a time, over the
+    // rows that arrived (a lost row is zeros: averaged in, it would darken its
+    // neighbours into a dark line that swallows every marker it passes near)
     for v in 0..h {
         let (v0, v1) = (v.saturating_sub(r), (v + r).min(h - 1));
         let out = &mut dst[v * w..(v + 1) * w];
-        out.copy_from_slice(&tmp[v0 * w..(v0 + 1) * w]);
-        for vv in v0 + 1..=v1 {
+        out.fill(0.0);
+        let mut n = 0usize;
+        for vv in (v0..=v1).filter(|&vv| rows[vv]) {
             for (o, &x) in out.iter_mut().zip(&tmp[vv * w..(vv + 1) * w]) {
                 *o += x;
             }
+            n += 1;
         }
-        let inv = 1.0 / (v1 - v0 + 1) as f32;
-        for o in out.iter_mut() {
-            *o *= inv;
+        if n == 0 {
+            out.copy_from_slice(&tmp[v * w..(v + 1) * w]);
+        } else {
+            let inv = 1.0 / n as f32;
+            for o in out.iter_mut() {
+                *o *= inv;
+            }
         }
     }
 }
@@ -283,6 +300,15 @@ fn find(parent: &mut [u32], mut x: u32) -> u32 {
     x
 }
 
+/// Lost rows a region is joined across (a marker a lost row runs through is
+/// labelled one region, not two).
+const BRIDGED_LOST_ROWS: usize = 2;
+
+/// A region keeps its place when it has this many arrived rows per lost row
+/// through it or next to it; fewer, and too much of its shape is missing (the
+/// template fits ask the same of a footprint, at most a fifth of its rows lost).
+const LOST_ROW_SHARE: f64 = 4.0;
+
 /// Accumulates a region during labelling.
 #[derive(Debug, Clone, Copy)]
 struct Region {
@@ -308,7 +334,7 @@ pub(crate) fn detect_blobs(
     // validity: rows that arrived, not the force rows, inside the image circle
     s.valid.clear();
     s.valid.resize(n, false);
-    for v in crate::protocol::frame::FORCE_ROWS..h {
+    for v in FORCE_ROWS..h {
         if image.row_valid[v] {
             s.valid[v * w..(v + 1) * w].copy_from_slice(&circle[v * w..(v + 1) * w]);
         }
@@ -317,12 +343,18 @@ pub(crate) fn detect_blobs(
 
     // a light smoothing (3×3 box at 240², 5×5 at 480²) for the threshold only, so
     // sensor noise of σ ≈ 8/255 does not speckle the mask. Separable running sums
-    // over the raw values: lost rows are zero, so their neighbours come out dark
-    // and touch invalid pixels, which cuts them anyway.
+    // over the raw values of the rows that arrived.
     let rs = (scale.round() as usize).max(1);
     s.smooth.resize(n, 0.0);
     s.background.resize(n, 0.0);
-    box_smooth(data, &mut s.smooth, &mut s.line, w, h, rs);
+    box_smooth(
+        data,
+        &mut s.smooth,
+        &mut s.line,
+        (w, h),
+        &image.row_valid,
+        rs,
+    );
     // background: a grey-level closing (dilation then erosion with a square of side
     // 2r + 1, r larger than the largest marker's half-width). It fills dark features
     // smaller than the square (the markers) and keeps what is larger (the shell, the
@@ -411,8 +443,17 @@ pub(crate) fn detect_blobs(
                 neigh[k] = s.labels[i - 1];
                 k += 1;
             }
-            if v > 0 {
-                let base = i - w;
+            // the row above, across up to [`BRIDGED_LOST_ROWS`] lost rows: a
+            // marker a lost row runs through is one region either side of it
+            let mut above = v.checked_sub(1);
+            for _ in 0..BRIDGED_LOST_ROWS {
+                match above {
+                    Some(r) if r > FORCE_ROWS && !image.row_valid[r] => above = Some(r - 1),
+                    _ => break,
+                }
+            }
+            if let Some(a) = above {
+                let base = a * w + u;
                 if u > 0 && s.labels[base - 1] != 0 {
                     neigh[k] = s.labels[base - 1];
                     k += 1;
@@ -480,16 +521,19 @@ pub(crate) fn detect_blobs(
             reg.bbox[3] = reg.bbox[3].max(v);
             reg.darkest = reg.darkest.min(s.smooth[i]);
             if !reg.touches_invalid {
+                // the image's edge, the force rows and the image circle cut a
+                // marker; a lost row only hides some of its rows (counted below)
+                let inside = |k: usize| k >= FORCE_ROWS * w && circle[k];
                 let edge = u == 0 || v == 0 || u + 1 == w || v + 1 == h;
                 reg.touches_invalid = edge
-                    || !valid[i - 1]
-                    || !valid[i + 1]
-                    || !valid[i - w]
-                    || !valid[i + w]
-                    || !valid[i - w - 1]
-                    || !valid[i - w + 1]
-                    || !valid[i + w - 1]
-                    || !valid[i + w + 1];
+                    || !inside(i - 1)
+                    || !inside(i + 1)
+                    || !inside(i - w)
+                    || !inside(i + w)
+                    || !inside(i - w - 1)
+                    || !inside(i - w + 1)
+                    || !inside(i + w - 1)
+                    || !inside(i + w + 1);
             }
         }
     }
@@ -505,15 +549,23 @@ pub(crate) fn detect_blobs(
     for (k, reg) in regions.iter().enumerate() {
         let label = k as u32 + 1;
         let extent = (reg.bbox[2] - reg.bbox[0]).max(reg.bbox[3] - reg.bbox[1]) as f64 + 1.0;
-        let mut rejected = if reg.touches_invalid {
-            Some(Rejection::Cut)
-        } else if (reg.pixels as f64) < min_px {
-            Some(Rejection::TooSmall)
-        } else if reg.pixels as f64 > max_px || extent > max_extent {
-            Some(Rejection::TooLarge)
-        } else {
-            None
-        };
+        // the lost rows through the region or next to it, against the rows of
+        // it that arrived
+        let (r0, r1) = (reg.bbox[1].saturating_sub(1), (reg.bbox[3] + 1).min(h - 1));
+        let lost = (r0..=r1).filter(|&r| !image.row_valid[r]).count();
+        let arrived = (reg.bbox[1]..=reg.bbox[3])
+            .filter(|&r| image.row_valid[r])
+            .count();
+        let mut rejected =
+            if reg.touches_invalid || (lost > 0 && LOST_ROW_SHARE * lost as f64 > arrived as f64) {
+                Some(Rejection::Cut)
+            } else if (reg.pixels as f64) < min_px {
+                Some(Rejection::TooSmall)
+            } else if reg.pixels as f64 > max_px || extent > max_extent {
+                Some(Rejection::TooLarge)
+            } else {
+                None
+            };
         let mut blob = Blob {
             pixels: reg.pixels,
             bbox: reg.bbox,
@@ -717,9 +769,14 @@ fn measure(
     // samples (x, y, I, B) over the support
     let mut samples: Vec<[f64; 4]> = Vec::with_capacity((u1 - u0 + 1) * (v1 - v0 + 1));
     let mut own: Vec<(f64, f64)> = Vec::with_capacity(reg.pixels);
+    // the support's pixels in lost rows: nothing of the marker can be told there
+    let mut lost: Vec<(u16, u16)> = Vec::new();
     for v in v0..=v1 {
         for u in u0..=u1 {
             let i = v * w + u;
+            if !image.row_valid[v] && dist[(v - v0) * ww + u - u0] <= m16 {
+                lost.push((u as u16, v as u16));
+            }
             if dist[(v - v0) * ww + u - u0] > m16
                 || !valid[i]
                 || (labels[i] != 0 && labels[i] != label)
@@ -781,6 +838,7 @@ fn measure(
     if s0 <= 0.0 {
         return None;
     }
+    unmeasurable.extend(lost);
     let (mx, my) = (su / s0, sv / s0);
     let (mut cxx, mut cyy, mut cxy) = (0.0, 0.0, 0.0);
     let mut m3 = [0.0; 4];
