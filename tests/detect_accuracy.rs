@@ -14,6 +14,7 @@
 //! `cargo test --release --test detect_accuracy -- --ignored --nocapture`.
 //! The normal suite runs a spread subset.
 
+use kneebench::camera::Camera;
 use kneebench::detect::{DetectConfig, Detector, GrayImage};
 use kneebench::geometry::Pose;
 use kneebench::profile::Profile;
@@ -75,6 +76,55 @@ fn frame(
         GrayImage::from_rgb565(w, w, &img.pixels, &lost).unwrap(),
         lost,
     )
+}
+
+/// One preset's camera, renderer, detector and radio at one resolution, to take
+/// the harness's frames of single sweep settings.
+struct Rig {
+    profile: Profile,
+    camera: Camera,
+    res: u32,
+    renderer: Renderer,
+    detector: Detector,
+    p_loss: f64,
+}
+
+impl Rig {
+    fn new(preset: Preset, res: u32) -> Self {
+        let profile = Profile::reference();
+        let camera = profile.camera(res, res).unwrap();
+        let renderer = Renderer::new(&profile, &camera, preset.appearance());
+        let detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+        let radio = preset.radio();
+        Self {
+            p_loss: radio.loss_probability(radio.rssi_dbm),
+            profile,
+            camera,
+            res,
+            renderer,
+            detector,
+        }
+    }
+
+    /// The pose of a sweep `setting` and the harness's frame of it, its seed
+    /// changed by `seed_xor` (`draw << 40` for noise draw `draw`), with its lost rows.
+    fn frame(&mut self, setting: (f64, f64, f64), seed_xor: u64) -> (Pose, GrayImage, Vec<usize>) {
+        let k = self
+            .profile
+            .sweep_grid()
+            .iter()
+            .position(|&s| s == setting)
+            .unwrap();
+        let pose = Pose::from_setting(
+            setting.0,
+            setting.1,
+            setting.2,
+            self.profile.platform.seated_height_mm,
+        );
+        let seed = seed_of(k, self.res) ^ seed_xor;
+        let (image, lost) = frame(&mut self.renderer, &pose, seed, self.res, self.p_loss);
+        (pose, image, lost)
+    }
 }
 
 fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32) -> Tally {
@@ -281,30 +331,14 @@ fn frames_half_way_between_pairs_are_identified() {
 /// is identified from the previous frame's pose, and rightly.
 #[test]
 fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
-    let profile = Profile::reference();
-    let (preset, res) = (Preset::Harsh, 240);
-    let camera = profile.camera(res, res).unwrap();
-    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
-    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
-    let radio = preset.radio();
-    let p_loss = radio.loss_probability(radio.rssi_dbm);
+    let mut rig = Rig::new(Preset::Harsh, 240);
     // the sweep frame of p30 y5 t−5 in the harsh preset: too dim and too cut by
     // lost rows to be identified alone (the bench frame this test had, p30 y15
     // t−15, is identified alone since the blob stage joins a marker across a
     // lost row)
     let setting = (30.0, 5.0, -5.0);
-    let k = profile
-        .sweep_grid()
-        .iter()
-        .position(|&s| s == setting)
-        .unwrap();
-    let pose = Pose::from_setting(
-        setting.0,
-        setting.1,
-        setting.2,
-        profile.platform.seated_height_mm,
-    );
-    let (hard, _) = frame(&mut renderer, &pose, seed_of(k, res), res, p_loss);
+    let (pose, hard, _) = rig.frame(setting, 0);
+    let detector = &mut rig.detector;
     let alone = detector.detect(&hard).unwrap();
     assert!(
         alone.points.is_empty(),
@@ -312,11 +346,12 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
         alone.points.len()
     );
     // the frame before it in a stream: the same setting, other noise and losses
-    let (before, _) = frame(&mut renderer, &pose, seed_of(k, res) ^ 0xbeef, res, p_loss);
+    let (_, before, _) = rig.frame(setting, 0xbeef);
+    let detector = &mut rig.detector;
     assert!(!detector.detect(&before).unwrap().points.is_empty());
     let det = detector.detect(&hard).unwrap();
     assert!(det.points.len() >= 3, "{} points", det.points.len());
-    let truth = ground_truth(&profile, &camera, &pose);
+    let truth = ground_truth(&rig.profile, &rig.camera, &pose);
     for p in &det.points {
         let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
         assert!(
@@ -339,30 +374,15 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
 /// pose it pulled put 3L (30°) 0.21–0.26 px off.
 #[test]
 fn centres_are_fitted_at_the_pose_the_centres_give() {
-    let profile = Profile::reference();
-    let (preset, res) = (Preset::Bench, 480);
-    let scale = f64::from(res) / 240.0;
-    let camera = profile.camera(res, res).unwrap();
-    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
-    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
-    let radio = preset.radio();
-    let p_loss = radio.loss_probability(radio.rssi_dbm);
-    let grid = profile.sweep_grid();
+    let mut rig = Rig::new(Preset::Bench, 480);
+    let scale = f64::from(rig.res) / 240.0;
     let mut errors = |setting: (f64, f64, f64), draws: u64| {
-        let k = grid.iter().position(|&s| s == setting).unwrap();
-        let pose = Pose::from_setting(
-            setting.0,
-            setting.1,
-            setting.2,
-            profile.platform.seated_height_mm,
-        );
-        let truth = ground_truth(&profile, &camera, &pose);
         let mut out = Vec::new();
         for draw in 0..draws {
-            let seed = seed_of(k, res) ^ draw << 40;
-            let (image, _) = frame(&mut renderer, &pose, seed, res, p_loss);
-            detector.forget_previous();
-            for p in detector.detect(&image).unwrap().points {
+            let (pose, image, _) = rig.frame(setting, draw << 40);
+            let truth = ground_truth(&rig.profile, &rig.camera, &pose);
+            rig.detector.forget_previous();
+            for p in rig.detector.detect(&image).unwrap().points {
                 let q = truth.point(p.id).unwrap();
                 let err = (q.pixel.unwrap() - p.uv).norm() / scale;
                 out.push((draw, p.id, q.obliquity_deg, err));
@@ -396,29 +416,11 @@ fn centres_are_fitted_at_the_pose_the_centres_give() {
 /// cost 27, and was reported.
 #[test]
 fn a_clear_verification_with_evidence_against_it_is_weighed_against_the_others() {
-    let profile = Profile::reference();
-    let (preset, res) = (Preset::Bench, 480);
-    let camera = profile.camera(res, res).unwrap();
-    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
-    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
-    let radio = preset.radio();
-    let p_loss = radio.loss_probability(radio.rssi_dbm);
-    let setting = (80.0, 5.0, 5.0);
-    let k = profile
-        .sweep_grid()
-        .iter()
-        .position(|&s| s == setting)
-        .unwrap();
-    let pose = Pose::from_setting(
-        setting.0,
-        setting.1,
-        setting.2,
-        profile.platform.seated_height_mm,
-    );
-    let (image, lost) = frame(&mut renderer, &pose, seed_of(k, res) ^ 2 << 40, res, p_loss);
+    let mut rig = Rig::new(Preset::Bench, 480);
+    let (pose, image, lost) = rig.frame((80.0, 5.0, 5.0), 2 << 40);
     assert_eq!(lost, vec![298, 342], "the premise: the draw's lost rows");
-    let det = detector.detect(&image).unwrap();
-    let truth = ground_truth(&profile, &camera, &pose);
+    let det = rig.detector.detect(&image).unwrap();
+    let truth = ground_truth(&rig.profile, &rig.camera, &pose);
     let ids: Vec<String> = det.points.iter().map(|p| p.id.to_string()).collect();
     for p in &det.points {
         let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
@@ -440,37 +442,17 @@ fn a_clear_verification_with_evidence_against_it_is_weighed_against_the_others()
 /// 5R at 76° 2.2 px off and the pitch 0.99° off.
 #[test]
 fn a_sliver_fitted_far_off_does_not_bend_the_pose() {
-    let profile = Profile::reference();
-    let (preset, res) = (Preset::Bench, 480);
-    let camera = profile.camera(res, res).unwrap();
-    let mut renderer = Renderer::new(&profile, &camera, preset.appearance());
-    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
-    let radio = preset.radio();
-    let p_loss = radio.loss_probability(radio.rssi_dbm);
-    let constraint = kneebench::pipeline::bench_prior(&profile);
-    let grid = profile.sweep_grid();
+    let mut rig = Rig::new(Preset::Bench, 480);
+    let constraint = kneebench::pipeline::bench_prior(&rig.profile);
     for (setting, draw) in [((20.0, 15.0, 15.0), 0u64), ((50.0, -10.0, -15.0), 1)] {
-        let k = grid.iter().position(|&s| s == setting).unwrap();
-        let pose = Pose::from_setting(
-            setting.0,
-            setting.1,
-            setting.2,
-            profile.platform.seated_height_mm,
-        );
-        let (image, _) = frame(
-            &mut renderer,
-            &pose,
-            seed_of(k, res) ^ draw << 40,
-            res,
-            p_loss,
-        );
-        detector.forget_previous();
-        let det = detector.detect(&image).unwrap();
+        let (_, image, _) = rig.frame(setting, draw << 40);
+        rig.detector.forget_previous();
+        let det = rig.detector.detect(&image).unwrap();
         let points = kneebench::pipeline::image_points(&det);
         let solution = kneebench::pose::solve(&kneebench::pose::PoseInput {
             points: &points,
-            camera: &camera,
-            profile: &profile,
+            camera: &rig.camera,
+            profile: &rig.profile,
             method: kneebench::pose::Method::Refined,
             prior: det.pose.as_ref(),
             constraint: Some(&constraint),

@@ -75,6 +75,50 @@ fn reported_sigma_is_calibrated_for_the_refined_pose() {
     }
 }
 
+/// Every `step`-th setting of the reference sweep with two whole pairs in view at
+/// `camera`, with its exact points.
+fn settings_with_two_pairs(
+    profile: &Profile,
+    camera: &kneebench::camera::Camera,
+    step: usize,
+) -> Vec<((f64, f64, f64), Vec<ImagePoint>)> {
+    profile
+        .sweep_grid()
+        .into_iter()
+        .step_by(step)
+        .filter_map(|(pitch, yaw, tx)| {
+            let truth = kneebench::geometry::Pose::from_setting(
+                pitch,
+                yaw,
+                tx,
+                profile.platform.seated_height_mm,
+            );
+            let exact = visible_points(profile, camera, &truth, 1.0);
+            (whole_pairs(&exact) >= 2).then_some(((pitch, yaw, tx), exact))
+        })
+        .collect()
+}
+
+/// The refined pose of `points` under the bench platform's constraint; a failure
+/// panics naming the setting.
+fn solve_on_the_bench(
+    profile: &Profile,
+    camera: &kneebench::camera::Camera,
+    points: &[ImagePoint],
+    (pitch, yaw, tx): (f64, f64, f64),
+) -> PoseSolution {
+    let constraint = kneebench::pipeline::bench_prior(profile);
+    let input = PoseInput {
+        points,
+        camera,
+        profile,
+        method: Method::Refined,
+        prior: None,
+        constraint: Some(&constraint),
+    };
+    pose::solve(&input).unwrap_or_else(|e| panic!("p{pitch} y{yaw} t{tx}: {e}"))
+}
+
 /// RMS of (error / reported σ) for pitch, yaw and t_x over the reference sweep's
 /// settings with two whole pairs, under the bench platform's constraint, each
 /// point's noise σ drawn by `sigma_of` (px at `width`), and how many settings.
@@ -84,21 +128,11 @@ fn calibration_under_the_bench_constraint(
     mut sigma_of: impl FnMut(&mut ChaCha8Rng) -> f64,
 ) -> ([f64; 3], u32) {
     let profile = Profile::reference();
-    let constraint = kneebench::pipeline::bench_prior(&profile);
     let camera = profile.camera(width, width).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut sum, mut n) = ([0.0; 3], 0);
-    for &(pitch, yaw, tx) in &profile.sweep_grid() {
-        let truth = kneebench::geometry::Pose::from_setting(
-            pitch,
-            yaw,
-            tx,
-            profile.platform.seated_height_mm,
-        );
-        let exact = visible_points(&profile, &camera, &truth, 1.0);
-        if whole_pairs(&exact) < 2 {
-            continue;
-        }
+    for (setting, exact) in settings_with_two_pairs(&profile, &camera, 1) {
+        let (pitch, yaw, tx) = setting;
         let points: Vec<ImagePoint> = exact
             .iter()
             .map(|p| {
@@ -106,15 +140,7 @@ fn calibration_under_the_bench_constraint(
                 with_noise(std::slice::from_ref(p), sigma, &mut rng)[0]
             })
             .collect();
-        let input = PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method: Method::Refined,
-            prior: None,
-            constraint: Some(&constraint),
-        };
-        let s = pose::solve(&input).unwrap_or_else(|e| panic!("p{pitch} y{yaw} t{tx}: {e}"));
+        let s = solve_on_the_bench(&profile, &camera, &points, setting);
         let err = [
             s.euler.pitch - pitch,
             s.euler.yaw - yaw,
@@ -362,19 +388,12 @@ fn per_point_sigma_weights_the_refinement() {
 #[test]
 fn a_centre_far_off_is_left_out_under_the_bench_constraint() {
     let profile = Profile::reference();
-    let constraint = kneebench::pipeline::bench_prior(&profile);
     let camera = profile.camera(240, 240).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     let mut frames = 0;
-    for &(pitch, yaw, tx) in profile.sweep_grid().iter().step_by(3) {
-        let truth = kneebench::geometry::Pose::from_setting(
-            pitch,
-            yaw,
-            tx,
-            profile.platform.seated_height_mm,
-        );
-        let exact = visible_points(&profile, &camera, &truth, 1.0);
-        if whole_pairs(&exact) < 2 || exact.len() < 5 {
+    for (setting, exact) in settings_with_two_pairs(&profile, &camera, 3) {
+        let (pitch, yaw, tx) = setting;
+        if exact.len() < 5 {
             continue;
         }
         let mut points = with_noise(&exact, 0.05, &mut rng);
@@ -389,15 +408,7 @@ fn a_centre_far_off_is_left_out_under_the_bench_constraint() {
             .unwrap();
         points[bad].uv.y += 1.8;
         points[bad].sigma_px = 0.2;
-        let input = PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method: Method::Refined,
-            prior: None,
-            constraint: Some(&constraint),
-        };
-        let s = pose::solve(&input).unwrap_or_else(|e| panic!("p{pitch} y{yaw} t{tx}: {e}"));
+        let s = solve_on_the_bench(&profile, &camera, &points, setting);
         // the others' χ² (three free parameters): the bad centre alone adds ~70
         let dof = 2 * (points.len() - 1) - 3;
         assert!(
