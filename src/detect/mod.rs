@@ -472,6 +472,8 @@ impl Detector {
         };
         let outcome = self.identifier.identify(&stage, &valid);
         let t2 = Instant::now();
+        // the poses verified from in this frame (see `Identifier::verify`)
+        let mut tried: Vec<Pose> = Vec::new();
         let (points, pose, margin, alternatives) = match outcome {
             Some(o) => {
                 // the first coarse pose whose verification is clear and settled
@@ -497,6 +499,7 @@ impl Detector {
                         stage.noise,
                         coarse,
                         &mut self.fit_scratch,
+                        &mut tried,
                     ) else {
                         continue;
                     };
@@ -539,6 +542,7 @@ impl Detector {
                 stage.noise,
                 &previous,
                 &mut self.fit_scratch,
+                &mut tried,
             ) {
                 Some(v) if v.margin >= self.config.min_margin => (v.points, Some(v.pose), v.margin),
                 _ => (points, pose, margin),

@@ -75,6 +75,16 @@ const OFF_THE_OTHERS_CHI2: f64 = 25.0;
 const MAX_YAW_DEG: f64 = 45.0;
 const MAX_ROLL_DEG: f64 = 30.0;
 
+/// Two starts of a verification this close (0.5° of rotation, 0.3 mm) give the
+/// same fits: measured on the simulated harsh sweep at 240², frames left without
+/// points verified 10 times on average (six coarse poses, most of them shifted to
+/// the same few labellings), 17 ms each.
+fn same_start(a: &Pose, b: &Pose) -> bool {
+    let turn = a.rotation.transpose() * b.rotation;
+    let cos = ((turn.trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
+    cos.acos() < 0.5f64.to_radians() && (a.translation - b.translation).norm() < 0.3
+}
+
 /// Whether a knee can take `pose`.
 pub(crate) fn plausible(pose: &Pose) -> bool {
     let e = pose.euler();
@@ -408,6 +418,11 @@ impl Identifier {
     /// labels are now the right ones; a decision is kept only when it confirms
     /// itself (shift zero from its own pose), else nothing is reported (also
     /// when the chain of shifts comes back to a labelling it left).
+    ///
+    /// `tried` holds the poses verified from before, in this frame: a chain that
+    /// reaches one of them again (another coarse pose verified to the same
+    /// labelling) would only repeat its fits, and stops.
+    #[allow(clippy::too_many_arguments)] // the frame, its masks, and the work done
     pub(crate) fn verify(
         &self,
         image: &GrayImage,
@@ -416,12 +431,17 @@ impl Identifier {
         noise: f64,
         coarse: &Pose,
         scratch: &mut FitScratch,
+        tried: &mut Vec<Pose>,
     ) -> Option<Verified> {
         let mut start = *coarse;
         // the labellings visited, as shifts from the coarse one: a chain that
         // comes back to one (A says B, B says A) cannot decide
         let mut visited = vec![0];
         for _ in 0..3 {
+            if tried.iter().any(|t| same_start(t, &start)) {
+                return None;
+            }
+            tried.push(start);
             let mut decided = None;
             let result =
                 self.verify_inner(image, circle, valid, noise, &start, scratch, &mut decided);
