@@ -467,6 +467,31 @@ fn a_sliver_fitted_far_off_does_not_bend_the_pose() {
     }
 }
 
+/// A place where every kind fits badly does not decide the labelling by its
+/// misfit (bench, 480²). The sweep frame of p10 y10 t−15 (a lost row at 209):
+/// the round 3L at 61° fitted the three kinds with residuals 5× the noise
+/// variance and within 1.4 % of each other, which counted 29.9 against the right
+/// pairs; the margin fell to 14 and the frame had no points.
+#[test]
+fn a_place_every_kind_misfits_does_not_decide_the_labelling() {
+    let mut rig = Rig::new(Preset::Bench, 480);
+    let (pose, image, lost) = rig.frame((10.0, 10.0, -15.0), 0);
+    assert_eq!(lost, vec![209], "the premise: the frame's lost row");
+    let det = rig.detector.detect(&image).unwrap();
+    assert!(det.margin >= 16.0, "margin {:.1}", det.margin);
+    assert!(det.points.len() >= 3, "{} points", det.points.len());
+    let truth = ground_truth(&rig.profile, &rig.camera, &pose);
+    for p in &det.points {
+        let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
+        assert!(
+            (own - p.uv).norm() < 2.0,
+            "{} off by {:.2} px",
+            p.id,
+            (own - p.uv).norm()
+        );
+    }
+}
+
 #[test]
 #[ignore = "full sweep: run in release with --ignored"]
 fn full_sweep_table() {

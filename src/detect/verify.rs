@@ -310,6 +310,20 @@ impl Identifier {
     /// The cost of each pair shift over the places (see the module doc): a fit
     /// counts as finding a marker when it lies within `found_reach` px (at
     /// 240²) of its prediction. Returns `(shift, cost, markers labelled)`.
+    ///
+    /// A kind's evidence at a place is its residual's excess over the best kind's,
+    /// in units of the best kind's residual variance, times the noise's share of
+    /// that variance: where the best kind fits badly, the residuals are the
+    /// model's misfit, alike over the window. Measured on the simulated bench
+    /// sweep at 480²: at p10 y10 t−15 (a lost row at 209) the round 3L at 61°
+    /// fitted all three kinds with residuals 5× the noise variance and within
+    /// 1.4 % of each other; over its 2000 pixels unweighed that counted 29.9
+    /// against the right labelling, the margin fell to 14 (under 16) and the
+    /// frame had no points (the only one of noise draw 0 once the blob stage
+    /// handled lost rows); weighed, the margin is 36. Over four noise draws of
+    /// that sweep, frames without points: 5, 2, 6 and 9 before this session's
+    /// detection work, 0, 0, 1 and 0 with it, no false identity; bench and harsh
+    /// 240² unchanged, harsh 480² (every second setting) 843 → 841 points.
     fn shift_costs(
         &self,
         places: &[Place],
@@ -348,7 +362,14 @@ impl Identifier {
                             // dark pixels than another), over the best's variance
                             let var = best_mse.max(noise * noise);
                             let n = f.pixels as f64;
-                            cost += ((f.ssr / n - best_mse) * n / var).clamp(0.0, SHAPE_CAP) * w;
+                            // where even the best kind leaves residuals far above
+                            // the noise, they are the model's misfit, alike over
+                            // the window, not n independent errors: the difference
+                            // is weighed by how much of the variance is noise
+                            let noise_share = (noise * noise / var).min(1.0);
+                            cost += ((f.ssr / n - best_mse) * n / var * noise_share)
+                                .clamp(0.0, SHAPE_CAP)
+                                * w;
                         }
                         None if any_found => cost += SHAPE_CAP * w,
                         None => {
