@@ -66,6 +66,17 @@ pub const FRAME_COLUMNS: &[&str] = &[
     "reason",
 ];
 
+/// The six ±1σ columns of `frames.csv` (`pitch_sd_deg` … `tz_sd_mm`), as
+/// [`FRAME_COLUMNS`] names them.
+#[must_use]
+pub fn sigma_columns() -> &'static [&'static str] {
+    let first = FRAME_COLUMNS
+        .iter()
+        .position(|c| *c == "pitch_sd_deg")
+        .unwrap_or(FRAME_COLUMNS.len());
+    &FRAME_COLUMNS[first..(first + 6).min(FRAME_COLUMNS.len())]
+}
+
 /// The columns of `summary.csv`.
 pub const SUMMARY_COLUMNS: &[&str] = &[
     "quantity", "unit", "n", "max_abs", "mean_abs", "mean", "std", "rms", "worst",
@@ -404,6 +415,17 @@ pub fn flush(w: &mut impl Write, path: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The resume reads the σ back by these names: the six ±1σ columns, in the
+    /// order of `PoseRecord::sigma`.
+    #[test]
+    fn sigma_columns_are_the_six_sd_columns_in_order() {
+        let names = sigma_columns();
+        assert_eq!(names.len(), 6, "{names:?}");
+        assert_eq!((names[0], names[5]), ("pitch_sd_deg", "tz_sd_mm"));
+        let axes: Vec<&str> = names.iter().map(|n| n.split('_').next().unwrap()).collect();
+        assert_eq!(axes, ["pitch", "yaw", "roll", "tx", "ty", "tz"]);
+    }
 
     #[test]
     fn numbers_are_plain_decimals() {

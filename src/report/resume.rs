@@ -108,14 +108,9 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
         "p_x_mm",
         "p_y_mm",
         "p_z_mm",
-        "pitch_sd_deg",
-        "yaw_sd_deg",
-        "roll_sd_deg",
-        "tx_sd_mm",
-        "ty_sd_mm",
-        "tz_sd_mm",
     ]
     .iter()
+    .chain(super::sigma_columns())
     .map(|n| col(n))
     .collect();
     if cols[1].is_none() || cols[2].is_none() {
