@@ -15,7 +15,7 @@
 //! The normal suite runs a spread subset.
 
 use kneebench::camera::Camera;
-use kneebench::detect::{DetectConfig, Detector, GrayImage};
+use kneebench::detect::{DetectConfig, Detector, GrayImage, IdentifiedPoint};
 use kneebench::geometry::Pose;
 use kneebench::profile::Profile;
 use kneebench::sim::Preset;
@@ -124,6 +124,22 @@ impl Rig {
         let seed = seed_of(k, self.res) ^ seed_xor;
         let (image, lost) = frame(&mut self.renderer, &pose, seed, self.res, self.p_loss);
         (pose, image, lost)
+    }
+
+    /// Asserts that every point of `points` lies within `bound` px of its own
+    /// control point's projection at `pose`.
+    fn assert_near_their_own(&self, pose: &Pose, points: &[IdentifiedPoint], bound: f64) {
+        let truth = ground_truth(&self.profile, &self.camera, pose);
+        let ids: Vec<String> = points.iter().map(|p| p.id.to_string()).collect();
+        for p in points {
+            let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
+            assert!(
+                (own - p.uv).norm() < bound,
+                "{} is {:.2} px from its own control point ({ids:?})",
+                p.id,
+                (own - p.uv).norm()
+            );
+        }
     }
 }
 
@@ -351,19 +367,10 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     assert!(!detector.detect(&before).unwrap().points.is_empty());
     let det = detector.detect(&hard).unwrap();
     assert!(det.points.len() >= 3, "{} points", det.points.len());
-    let truth = ground_truth(&rig.profile, &rig.camera, &pose);
-    for p in &det.points {
-        let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
-        assert!(
-            (own - p.uv).norm() < 1.0,
-            "{} off by {:.2} px",
-            p.id,
-            (own - p.uv).norm()
-        );
-    }
+    rig.assert_near_their_own(&pose, &det.points, 1.0);
     // and forgotten, the frame is on its own again
-    detector.forget_previous();
-    assert!(detector.detect(&hard).unwrap().points.is_empty());
+    rig.detector.forget_previous();
+    assert!(rig.detector.detect(&hard).unwrap().points.is_empty());
 }
 
 /// Centres measured from footprints drawn at the pose the centres give, and a
@@ -420,17 +427,8 @@ fn a_clear_verification_with_evidence_against_it_is_weighed_against_the_others()
     let (pose, image, lost) = rig.frame((80.0, 5.0, 5.0), 2 << 40);
     assert_eq!(lost, vec![298, 342], "the premise: the draw's lost rows");
     let det = rig.detector.detect(&image).unwrap();
-    let truth = ground_truth(&rig.profile, &rig.camera, &pose);
+    rig.assert_near_their_own(&pose, &det.points, 2.0);
     let ids: Vec<String> = det.points.iter().map(|p| p.id.to_string()).collect();
-    for p in &det.points {
-        let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
-        assert!(
-            (own - p.uv).norm() < 2.0,
-            "{} is {:.1} px from its own control point ({ids:?})",
-            p.id,
-            (own - p.uv).norm()
-        );
-    }
     assert_eq!(ids, ["4L", "4R", "5L", "5R"]);
 }
 
@@ -480,16 +478,7 @@ fn a_place_every_kind_misfits_does_not_decide_the_labelling() {
     let det = rig.detector.detect(&image).unwrap();
     assert!(det.margin >= 16.0, "margin {:.1}", det.margin);
     assert!(det.points.len() >= 3, "{} points", det.points.len());
-    let truth = ground_truth(&rig.profile, &rig.camera, &pose);
-    for p in &det.points {
-        let own = truth.point(p.id).and_then(|q| q.pixel).unwrap();
-        assert!(
-            (own - p.uv).norm() < 2.0,
-            "{} off by {:.2} px",
-            p.id,
-            (own - p.uv).norm()
-        );
-    }
+    rig.assert_near_their_own(&pose, &det.points, 2.0);
 }
 
 #[test]
