@@ -50,6 +50,7 @@ pub fn image_points(detection: &Detection) -> Vec<ImagePoint> {
             uv: p.uv,
             sigma_px: p.sigma_px,
             cov_px: Some(p.cov_px),
+            footprint_width_px: Some(p.footprint_width_px),
         })
         .collect()
 }

@@ -465,6 +465,42 @@ fn a_sliver_fitted_far_off_does_not_bend_the_pose() {
     }
 }
 
+/// A sliver fitted far off is left out, not the sharpest centre it pulls the
+/// identification's pose from (bench, 480²). The sweep frame of p20 y10 t15 on
+/// noise draw 1: 4L at 76° fitted 2.6 px (at 240²) off with σ 0.22 px, weighed
+/// by its σ alone, bent the pose until the face-on 3L (σ 0.034 px) was the
+/// worst in units of its σ; 3L went, 2L stayed 0.49 px off, yaw 0.30° off.
+#[test]
+fn a_sliver_far_off_is_left_out_not_the_sharpest_centre() {
+    let mut rig = Rig::new(Preset::Bench, 480);
+    let setting = (20.0, 10.0, 15.0);
+    let (pose, image, _) = rig.frame(setting, 1 << 40);
+    let det = rig.detector.detect(&image).unwrap();
+    let ids: Vec<String> = det.points.iter().map(|p| p.id.to_string()).collect();
+    assert!(ids.iter().any(|id| id == "3L"), "3L left out: {ids:?}");
+    // 0.3 px at 240²
+    rig.assert_near_their_own(&pose, &det.points, 0.6);
+    let points = kneebench::pipeline::image_points(&det);
+    let constraint = kneebench::pipeline::bench_prior(&rig.profile);
+    let solution = kneebench::pose::solve(&kneebench::pose::PoseInput {
+        points: &points,
+        camera: &rig.camera,
+        profile: &rig.profile,
+        method: kneebench::pose::Method::Refined,
+        prior: det.pose.as_ref(),
+        constraint: Some(&constraint),
+    })
+    .unwrap();
+    let (pitch, yaw) = (
+        solution.euler.pitch - setting.0,
+        solution.euler.yaw - setting.1,
+    );
+    assert!(
+        pitch.abs() < 0.1 && yaw.abs() < 0.1,
+        "pitch {pitch:+.3}°, yaw {yaw:+.3}° off over {ids:?}"
+    );
+}
+
 /// A place where every kind fits badly does not decide the labelling by its
 /// misfit (bench, 480²). The sweep frame of p10 y10 t−15 (a lost row at 209):
 /// the round 3L at 61° fitted the three kinds with residuals 5× the noise

@@ -427,3 +427,69 @@ fn a_centre_far_off_is_left_out_under_the_bench_constraint() {
     }
     assert!(frames >= 100, "{frames} frames");
 }
+
+/// A sliver is weighed by its width, not only by its σ (`Limits::sliver_weight`):
+/// a centre 5 px (at 240²) wide, fitted 0.3 px off with a σ of 0.06 px (what
+/// the footprint model leaves across so narrow a marker, which the fit's σ does
+/// not hold), bends the pose far less when the refinement is told its width;
+/// on exact points the width changes nothing.
+#[test]
+fn a_sliver_is_weighed_by_its_width() {
+    let profile = Profile::reference();
+    let camera = profile.camera(480, 480).unwrap();
+    let scale = 2.0;
+    let mut rng = ChaCha8Rng::seed_from_u64(47);
+    let centre = nalgebra::Vector2::new(camera.cx, camera.cy);
+    let (mut told, mut untold, mut frames) = (0.0, 0.0, 0);
+    for (setting, exact) in settings_with_two_pairs(&profile, &camera, 3) {
+        if exact.len() < 5 {
+            continue;
+        }
+        // the most oblique: the farthest from the image centre
+        let sliver = (0..exact.len())
+            .max_by(|&a, &b| {
+                (exact[a].uv - centre)
+                    .norm()
+                    .total_cmp(&(exact[b].uv - centre).norm())
+            })
+            .unwrap();
+        let widths = |points: &[ImagePoint], known: bool| -> Vec<ImagePoint> {
+            points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| ImagePoint {
+                    footprint_width_px: known
+                        .then_some(if i == sliver { 5.0 } else { 20.0 } * scale),
+                    ..*p
+                })
+                .collect()
+        };
+        let a = solve_on_the_bench(&profile, &camera, &widths(&exact, true), setting);
+        let b = solve_on_the_bench(&profile, &camera, &widths(&exact, false), setting);
+        assert!(
+            (a.euler.pitch - b.euler.pitch).abs() < 1e-6
+                && (a.euler.yaw - b.euler.yaw).abs() < 1e-6,
+            "{setting:?}: exact points, pitch {} against {}",
+            a.euler.pitch,
+            b.euler.pitch
+        );
+        let mut points = with_noise(&exact, 0.03 * scale, &mut rng);
+        let away = (points[sliver].uv - centre).normalize();
+        points[sliver].uv += away * 0.3 * scale;
+        points[sliver].sigma_px = 0.06 * scale;
+        let a = solve_on_the_bench(&profile, &camera, &widths(&points, true), setting);
+        let b = solve_on_the_bench(&profile, &camera, &widths(&points, false), setting);
+        told += (a.euler.pitch - setting.0).powi(2);
+        untold += (b.euler.pitch - setting.0).powi(2);
+        frames += 1;
+    }
+    assert!(frames >= 100, "{frames} frames");
+    let (told, untold) = (
+        (told / f64::from(frames)).sqrt(),
+        (untold / f64::from(frames)).sqrt(),
+    );
+    assert!(
+        told < 0.6 * untold,
+        "pitch RMS {told:.3}° told the sliver's width, {untold:.3}° not"
+    );
+}

@@ -273,6 +273,11 @@ pub struct IdentifiedPoint {
     pub cov_px: [f64; 3],
     /// 0–1: how clearly the identity beats the best conflicting one
     pub confidence: f64,
+    /// the narrowest width of the marker's footprint at the pose it was fitted
+    /// at, px: a marker seen at 70° incidence images as a sliver a few pixels
+    /// wide, whose centre the footprint model holds less well than its
+    /// covariance (the noise's) says (see [`crate::pose::Limits::sliver_weight`])
+    pub footprint_width_px: f64,
 }
 
 /// One identity assignment the identification stage scored.

@@ -130,6 +130,8 @@ struct Centre {
     cov_px: [f64; 3],
     /// the fitted blur, px
     blur: f64,
+    /// narrowest width of the footprint the centre was fitted with, px
+    width: f64,
 }
 
 /// `v` without its `i`-th element.
@@ -207,9 +209,27 @@ impl Identifier {
         let obs = points.iter().map(|p| p.uv).collect();
         let w = points
             .iter()
-            .map(|p| 1.0 / (p.sigma_px * p.sigma_px))
+            .map(|p| {
+                let s = self.weighed_sigma(p);
+                1.0 / (s * s)
+            })
             .collect();
         (pts, obs, w)
+    }
+
+    /// The σ a centre is weighed by in the identification's pose fits: its own
+    /// with the refinement's sliver weight in quadrature (see
+    /// [`crate::pose::SLIVER_WEIGHT`]). Weighed by its own σ alone, a sliver
+    /// fitted far off pulls the pose its way and the sharpest centre, not the
+    /// sliver, is left out: at p20 y10 t15 (bench 480², a noise draw of the
+    /// diagnosis) 4L at 76° fitted 2.6 px (at 240²) off with σ 0.22 px bent the
+    /// pose until the face-on 3L (σ 0.034 px) was the worst in units of its σ;
+    /// it went, 2L stayed 0.49 px off and yaw was 0.30° off. Weighed so, 4L goes
+    /// and the yaw is within 0.01°.
+    fn weighed_sigma(&self, p: &IdentifiedPoint) -> f64 {
+        let w240 = (p.footprint_width_px / self.scale).max(1.0);
+        p.sigma_px
+            .hypot(crate::pose::SLIVER_WEIGHT / (w240 * w240) * self.scale)
     }
 
     fn position_f(&self, id: ControlPointId) -> Option<Vector3<f64>> {
@@ -671,6 +691,7 @@ impl Identifier {
                 sigma_px,
                 cov_px: [cuu + add, cuv, cvv + add],
                 blur: f.blur,
+                width: pl.width,
             })
         })();
         for k in cleared {
@@ -822,6 +843,7 @@ impl Identifier {
                 q.uv = c.uv;
                 q.sigma_px = c.sigma_px;
                 q.cov_px = c.cov_px;
+                q.footprint_width_px = c.width;
                 moved = true;
             }
         }
@@ -1094,6 +1116,7 @@ impl Identifier {
                 sigma_px: c.sigma_px,
                 cov_px: c.cov_px,
                 confidence,
+                footprint_width_px: c.width,
             });
             blurs.push(c.blur);
             sources.push((place, kind, f));

@@ -17,7 +17,7 @@
 //!     .iter()
 //!     .filter_map(|c| {
 //!         let uv = camera.project(&truth.femoral_to_spacer(&c.position_f))?;
-//!         Some(ImagePoint { id: c.id, uv, sigma_px: 0.3, cov_px: None })
+//!         Some(ImagePoint { id: c.id, uv, sigma_px: 0.3, cov_px: None, footprint_width_px: None })
 //!     })
 //!     .collect();
 //! let input = PoseInput { points: &points, camera: &camera, profile: &profile, method: Method::Refined, prior: None, constraint: None };
@@ -224,6 +224,10 @@ pub struct ImagePoint {
     /// refinement then weighs each axis by it (the paper's P4P and the residual
     /// checks use `sigma_px`)
     pub cov_px: Option<[f64; 3]>,
+    /// the narrowest width of the marker's image, px, when the vision stage
+    /// measured it: the refinement weighs a sliver less than its covariance
+    /// alone would ([`Limits::sliver_weight`])
+    pub footprint_width_px: Option<f64>,
 }
 
 /// Everything one frame's pose needs.
@@ -307,6 +311,26 @@ impl PosePrior {
 /// themselves, as before, their σ over-reported by 1.5× (yaw).
 pub const WEIGHT_FLOOR_PX_AT_240: f64 = 0.032;
 
+/// The refinement's sliver weight ([`Limits::sliver_weight`]), px³ at 240².
+///
+/// A marker seen at 70°–80° incidence images as a sliver 4–7 px (at 240²) wide,
+/// whose centre rests on its two long edges: the fit's covariance (the noise's)
+/// shrinks with the sliver's length, while what the footprint model leaves
+/// across so narrow a shape (the edge's profile, the shading over a few
+/// pixels) does not. On the simulated bench sweep at 480² (two noise draws of
+/// the diagnosis, 4876 centres, errors under 1 px), the centres 5–6 px wide
+/// with a fit σ under 0.08 px were off by 0.086 px RMS, 2.1× their variance,
+/// and the same width with σ over 0.2 px by 0.165 px, half of it; over 10 px
+/// wide the fit's σ held. So a point `w` px wide is weighed as if its σ had
+/// `K / w²` px more: 0.24 px at 5 px wide, 0.06 px at 10, 0.015 px at 20.
+/// Measured with `kneebench accuracy` (bench, seed 1, 1960 frames a
+/// resolution), K = 0 → 6: max pitch error 0.357° → 0.236° at 240², 0.307° →
+/// 0.206° at 480², RMS 0.058° → 0.043° at 480²; the diagnosis's two draws at
+/// 480² gave max pitch 0.29° / 0.25° with K = 0, 0.16° / 0.19° with 6 and
+/// 0.15° with 10, whose reported σ were then 2× the errors (weighing by `K`
+/// changes what the pose leans on; its σ still propagate the centres' own).
+pub const SLIVER_WEIGHT: f64 = 6.0;
+
 /// Acceptance limits of a solution.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
@@ -321,6 +345,10 @@ pub struct Limits {
     /// every point's covariance where the refinement weighs the points (not
     /// where its σ are propagated)
     pub weight_floor_px_at_240: f64,
+    /// `K`, px³ at 240²: a point whose footprint is `w` px (at 240²) wide is
+    /// weighed as if its σ had `K / w²` px (at 240², scaled with the width)
+    /// more on each axis, in quadrature with the floor ([`SLIVER_WEIGHT`])
+    pub sliver_weight: f64,
 }
 
 impl Default for Limits {
@@ -333,6 +361,7 @@ impl Default for Limits {
             ambiguity_delta_chi2: 9.0,
             max_iterations: 30,
             weight_floor_px_at_240: WEIGHT_FLOOR_PX_AT_240,
+            sliver_weight: SLIVER_WEIGHT,
         }
     }
 }
@@ -963,10 +992,18 @@ fn refined_solution(
     let constraint = input.constraint.map(|c| c.to_params());
     // every point weighed as if its σ had the weight floor more (in quadrature);
     // the pose's σ still propagates the points' own (the sandwich below)
-    let floor = limits.weight_floor_px_at_240 * f64::from(input.camera.width) / 240.0;
+    let scale = f64::from(input.camera.width) / 240.0;
+    let floor = limits.weight_floor_px_at_240 * scale;
     let weighted: Vec<refine::Observation> = observations
         .iter()
-        .map(|o| o.with_weight_floor(floor))
+        .zip(input.points)
+        .map(|(o, p)| {
+            let sliver = p.footprint_width_px.map_or(0.0, |w| {
+                let w240 = (w / scale).max(1.0);
+                limits.sliver_weight / (w240 * w240) * scale
+            });
+            o.with_weight_floor(floor.hypot(sliver))
+        })
         .collect();
     let observations = &weighted[..];
     // Results that are not physically possible are dropped, keeping the first reason to

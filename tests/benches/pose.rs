@@ -38,6 +38,7 @@ fn frame(width: u32, noise_px: f64) -> (Profile, kneebench::camera::Camera, Vec<
                 uv,
                 sigma_px: 0.3,
                 cov_px: None,
+                footprint_width_px: None,
             })
         })
         .collect();

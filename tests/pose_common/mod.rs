@@ -38,6 +38,7 @@ pub fn visible_points(
                 uv,
                 sigma_px,
                 cov_px: None,
+                footprint_width_px: None,
             })
         })
         .collect()
@@ -74,6 +75,7 @@ pub fn with_noise(points: &[ImagePoint], sigma: f64, rng: &mut impl Rng) -> Vec<
             uv: p.uv + Vector2::new(rng.sample(normal), rng.sample(normal)),
             sigma_px: sigma,
             cov_px: None,
+            footprint_width_px: None,
             ..*p
         })
         .collect()
