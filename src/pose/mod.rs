@@ -309,7 +309,18 @@ impl PosePrior {
 /// max pitch error 0.34°, RMS 0.064°; with the floor 0.032 px (0.09 px per axis on
 /// the sharpest markers there) 0.31° and 0.059°; with the floor at the centres
 /// themselves, as before, their σ over-reported by 1.5× (yaw).
-pub const WEIGHT_FLOOR_PX_AT_240: f64 = 0.032;
+///
+/// Raised to 0.07 px with the sliver weight ([`SLIVER_WEIGHT`]): the slivers
+/// weighed less, the pose leans on the markers that face the camera, whose
+/// centres share the shading's errors (at p20 y−15 t10, bench 480², the face-on
+/// 3L came 0.04–0.14 px off in v on five noise draws of six, all one way, and
+/// pitch 0.07–0.15° off). Diagnosis harness, bench sweep at 480², two noise
+/// draws, floor 0.032 / 0.05 / 0.07 / 0.1 px: max pitch error 0.156° / 0.138° /
+/// 0.127° / 0.115° (draw 1), 0.194° / 0.170° / 0.140° / 0.116° (draw 2), RMS
+/// pitch 0.044° / 0.040° / 0.036° / 0.031°, RMS yaw 0.021° / 0.023° / 0.024° /
+/// 0.026°; at 240² 0.1 px took RMS yaw from 0.039° to 0.046° (max 0.19° → 0.24°)
+/// for pitch 0.056° → 0.045°. 0.07 px gives most of the pitch for little yaw.
+pub const WEIGHT_FLOOR_PX_AT_240: f64 = 0.07;
 
 /// The refinement's sliver weight ([`Limits::sliver_weight`]), px³ at 240².
 ///
