@@ -227,9 +227,11 @@ impl Identifier {
     /// it went, 2L stayed 0.49 px off and yaw was 0.30° off. Weighed so, 4L goes
     /// and the yaw is within 0.01°.
     fn weighed_sigma(&self, p: &IdentifiedPoint) -> f64 {
-        let w240 = (p.footprint_width_px / self.scale).max(1.0);
-        p.sigma_px
-            .hypot(crate::pose::SLIVER_WEIGHT / (w240 * w240) * self.scale)
+        p.sigma_px.hypot(crate::pose::sliver_sigma_px(
+            crate::pose::SLIVER_WEIGHT,
+            p.footprint_width_px,
+            self.scale,
+        ))
     }
 
     fn position_f(&self, id: ControlPointId) -> Option<Vector3<f64>> {

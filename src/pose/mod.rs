@@ -342,6 +342,15 @@ pub const WEIGHT_FLOOR_PX_AT_240: f64 = 0.07;
 /// changes what the pose leans on; its σ still propagate the centres' own).
 pub const SLIVER_WEIGHT: f64 = 6.0;
 
+/// The σ, px, a sliver weight `k` (px³ at 240²) adds to a centre whose footprint
+/// is `width_px` wide, at `scale` = the image's width / 240: `k / w²` with `w`
+/// in px at 240² (at least 1).
+#[must_use]
+pub fn sliver_sigma_px(k: f64, width_px: f64, scale: f64) -> f64 {
+    let w240 = (width_px / scale).max(1.0);
+    k / (w240 * w240) * scale
+}
+
 /// Acceptance limits of a solution.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
@@ -1009,10 +1018,9 @@ fn refined_solution(
         .iter()
         .zip(input.points)
         .map(|(o, p)| {
-            let sliver = p.footprint_width_px.map_or(0.0, |w| {
-                let w240 = (w / scale).max(1.0);
-                limits.sliver_weight / (w240 * w240) * scale
-            });
+            let sliver = p
+                .footprint_width_px
+                .map_or(0.0, |w| sliver_sigma_px(limits.sliver_weight, w, scale));
             o.with_weight_floor(floor.hypot(sliver))
         })
         .collect();
