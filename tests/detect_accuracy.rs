@@ -15,7 +15,7 @@
 //! The normal suite runs a spread subset.
 
 use kneebench::camera::Camera;
-use kneebench::detect::{DetectConfig, Detector, GrayImage, IdentifiedPoint};
+use kneebench::detect::{DetectConfig, Detection, Detector, GrayImage, IdentifiedPoint};
 use kneebench::geometry::Pose;
 use kneebench::profile::Profile;
 use kneebench::sim::Preset;
@@ -124,6 +124,23 @@ impl Rig {
         let seed = seed_of(k, self.res) ^ seed_xor;
         let (image, lost) = frame(&mut self.renderer, &pose, seed, self.res, self.p_loss);
         (pose, image, lost)
+    }
+
+    /// The refined pose of a detection's points as `kneebench replay` solves a
+    /// setting's frame: under the bench platform's constraint, started from the
+    /// detector's own pose.
+    fn solve_on_the_bench(&self, det: &Detection) -> kneebench::pose::PoseSolution {
+        let points = kneebench::pipeline::image_points(det);
+        let constraint = kneebench::pipeline::bench_prior(&self.profile);
+        kneebench::pose::solve(&kneebench::pose::PoseInput {
+            points: &points,
+            camera: &self.camera,
+            profile: &self.profile,
+            method: kneebench::pose::Method::Refined,
+            prior: det.pose.as_ref(),
+            constraint: Some(&constraint),
+        })
+        .unwrap()
     }
 
     /// Asserts that every point of `points` lies within `bound` px of its own
@@ -441,26 +458,16 @@ fn a_clear_verification_with_evidence_against_it_is_weighed_against_the_others()
 #[test]
 fn a_sliver_fitted_far_off_does_not_bend_the_pose() {
     let mut rig = Rig::new(Preset::Bench, 480);
-    let constraint = kneebench::pipeline::bench_prior(&rig.profile);
     for (setting, draw) in [((20.0, 15.0, 15.0), 0u64), ((50.0, -10.0, -15.0), 1)] {
         let (_, image, _) = rig.frame(setting, draw << 40);
         rig.detector.forget_previous();
         let det = rig.detector.detect(&image).unwrap();
-        let points = kneebench::pipeline::image_points(&det);
-        let solution = kneebench::pose::solve(&kneebench::pose::PoseInput {
-            points: &points,
-            camera: &rig.camera,
-            profile: &rig.profile,
-            method: kneebench::pose::Method::Refined,
-            prior: det.pose.as_ref(),
-            constraint: Some(&constraint),
-        })
-        .unwrap();
+        let solution = rig.solve_on_the_bench(&det);
         let err = solution.euler.pitch - setting.0;
         assert!(
             err.abs() < 0.25,
             "{setting:?} draw {draw}: pitch {err:+.3}° off over {} points",
-            points.len()
+            det.points.len()
         );
     }
 }
@@ -480,17 +487,7 @@ fn a_sliver_far_off_is_left_out_not_the_sharpest_centre() {
     assert!(ids.iter().any(|id| id == "3L"), "3L left out: {ids:?}");
     // 0.3 px at 240²
     rig.assert_near_their_own(&pose, &det.points, 0.6);
-    let points = kneebench::pipeline::image_points(&det);
-    let constraint = kneebench::pipeline::bench_prior(&rig.profile);
-    let solution = kneebench::pose::solve(&kneebench::pose::PoseInput {
-        points: &points,
-        camera: &rig.camera,
-        profile: &rig.profile,
-        method: kneebench::pose::Method::Refined,
-        prior: det.pose.as_ref(),
-        constraint: Some(&constraint),
-    })
-    .unwrap();
+    let solution = rig.solve_on_the_bench(&det);
     let (pitch, yaw) = (
         solution.euler.pitch - setting.0,
         solution.euler.yaw - setting.1,

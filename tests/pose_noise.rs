@@ -99,6 +99,18 @@ fn settings_with_two_pairs(
         .collect()
 }
 
+/// The index of the most oblique of `points`: the farthest from the image centre.
+fn most_oblique(points: &[ImagePoint], camera: &kneebench::camera::Camera) -> usize {
+    let centre = nalgebra::Vector2::new(camera.cx, camera.cy);
+    (0..points.len())
+        .max_by(|&a, &b| {
+            (points[a].uv - centre)
+                .norm()
+                .total_cmp(&(points[b].uv - centre).norm())
+        })
+        .unwrap()
+}
+
 /// The refined pose of `points` under the bench platform's constraint; a failure
 /// panics naming the setting.
 fn solve_on_the_bench(
@@ -397,15 +409,7 @@ fn a_centre_far_off_is_left_out_under_the_bench_constraint() {
             continue;
         }
         let mut points = with_noise(&exact, 0.05, &mut rng);
-        // the most oblique: the farthest from the image centre
-        let centre = nalgebra::Vector2::new(camera.cx, camera.cy);
-        let bad = (0..points.len())
-            .max_by(|&a, &b| {
-                (points[a].uv - centre)
-                    .norm()
-                    .total_cmp(&(points[b].uv - centre).norm())
-            })
-            .unwrap();
+        let bad = most_oblique(&points, &camera);
         points[bad].uv.y += 1.8;
         points[bad].sigma_px = 0.2;
         let s = solve_on_the_bench(&profile, &camera, &points, setting);
@@ -445,14 +449,7 @@ fn a_sliver_is_weighed_by_its_width() {
         if exact.len() < 5 {
             continue;
         }
-        // the most oblique: the farthest from the image centre
-        let sliver = (0..exact.len())
-            .max_by(|&a, &b| {
-                (exact[a].uv - centre)
-                    .norm()
-                    .total_cmp(&(exact[b].uv - centre).norm())
-            })
-            .unwrap();
+        let sliver = most_oblique(&exact, &camera);
         let widths = |points: &[ImagePoint], known: bool| -> Vec<ImagePoint> {
             points
                 .iter()
