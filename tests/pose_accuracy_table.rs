@@ -259,3 +259,57 @@ fn replay_with_a_method_gives_the_sweeps_rows() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("needs --simulate"));
 }
+
+/// `--keep-capture` records each sweep's stream beside its frames.csv, and
+/// `kneebench replay` of that capture solves every frame to the same pose.
+#[test]
+fn a_kept_capture_replays_to_the_same_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.csv");
+    std::fs::write(&plan, "pitch_deg,yaw_deg,tx_mm\n20,5,5\n50,-5,-10\n").unwrap();
+    let out = dir.path().join("acc");
+    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
+        .args(["accuracy", "--out", out.to_str().unwrap(), "--plan"])
+        .arg(&plan)
+        .args([
+            "-k",
+            "2",
+            "--resolution",
+            "240",
+            "--method",
+            "refined",
+            "--keep-capture",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run_dir = out.join("240-refined");
+    let capture = run_dir.join("capture.kcap");
+    assert!(capture.is_file(), "no {capture:?}");
+    let again = dir.path().join("replay");
+    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
+        .arg("replay")
+        .arg(&capture)
+        .args(["--out", again.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let pose_of = |path: &Path| -> Vec<(String, String, String, String)> {
+        csv_rows(path)
+            .into_iter()
+            .map(|r| {
+                (
+                    r["frame_seq"].clone(),
+                    r["pitch_deg"].clone(),
+                    r["yaw_deg"].clone(),
+                    r["tx_mm"].clone(),
+                )
+            })
+            .collect()
+    };
+    let swept = pose_of(&run_dir.join("frames.csv"));
+    let replayed = pose_of(&again.join("frames.csv"));
+    let with_pose = swept.iter().filter(|r| !r.1.is_empty()).count();
+    assert!(with_pose >= 4, "{with_pose} frames with a pose");
+    assert_eq!(swept, replayed, "the sweep's poses against the replay's");
+}

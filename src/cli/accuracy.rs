@@ -55,6 +55,10 @@ pub struct AccuracyArgs {
     /// Sweeps run at the same time (each on one thread).
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
+    /// Also record each sweep's stream to DIR/RES-METHOD/capture.kcap, for
+    /// `kneebench replay` to look at a frame again (about 460 KB a 480² frame).
+    #[arg(long)]
+    pub keep_capture: bool,
 }
 
 /// The quantities of the paper's Table 2.
@@ -126,7 +130,9 @@ fn one_sweep(
         plan: args.plan.clone(),
         frames_per_setting: args.frames_per_setting,
         out: run_dir(&args.out, resolution, method),
-        capture: None,
+        capture: args
+            .keep_capture
+            .then(|| run_dir(&args.out, resolution, method).join("capture.kcap")),
         profile: args.profile.clone(),
         preset: args.preset.clone(),
         resolution,
