@@ -22,6 +22,16 @@ fn csv_rows(path: &Path) -> Vec<HashMap<String, String>> {
         .collect()
 }
 
+/// `kneebench accuracy --out OUT --plan PLAN` with `extra` arguments.
+fn accuracy(out: &Path, plan: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_kneebench"))
+        .args(["accuracy", "--out", out.to_str().unwrap(), "--plan"])
+        .arg(plan)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn table_has_both_methods_and_equals_the_frames_statistics() {
     let dir = tempfile::tempdir().unwrap();
@@ -33,10 +43,10 @@ fn table_has_both_methods_and_equals_the_frames_statistics() {
     .unwrap();
     let out = dir.path().join("acc");
     let run = || {
-        Command::new(env!("CARGO_BIN_EXE_kneebench"))
-            .args(["accuracy", "--out", out.to_str().unwrap(), "--plan"])
-            .arg(&plan)
-            .args([
+        accuracy(
+            &out,
+            &plan,
+            &[
                 "-k",
                 "2",
                 "--resolution",
@@ -45,9 +55,8 @@ fn table_has_both_methods_and_equals_the_frames_statistics() {
                 "3",
                 "--jobs",
                 "2",
-            ])
-            .output()
-            .unwrap()
+            ],
+        )
     };
     let o = run();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -185,12 +194,11 @@ fn table_has_both_methods_and_equals_the_frames_statistics() {
         std::fs::read_to_string(out.join("accuracy.md")).unwrap(),
         md
     );
-    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
-        .args(["accuracy", "--out", out.to_str().unwrap(), "--plan"])
-        .arg(&plan)
-        .args(["-k", "3", "--resolution", "240", "--seed", "3"])
-        .output()
-        .unwrap();
+    let o = accuracy(
+        &out,
+        &plan,
+        &["-k", "3", "--resolution", "240", "--seed", "3"],
+    );
     assert!(!o.status.success());
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("k=2"),
@@ -268,10 +276,10 @@ fn a_kept_capture_replays_to_the_same_poses() {
     let plan = dir.path().join("plan.csv");
     std::fs::write(&plan, "pitch_deg,yaw_deg,tx_mm\n20,5,5\n50,-5,-10\n").unwrap();
     let out = dir.path().join("acc");
-    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
-        .args(["accuracy", "--out", out.to_str().unwrap(), "--plan"])
-        .arg(&plan)
-        .args([
+    let o = accuracy(
+        &out,
+        &plan,
+        &[
             "-k",
             "2",
             "--resolution",
@@ -279,9 +287,8 @@ fn a_kept_capture_replays_to_the_same_poses() {
             "--method",
             "refined",
             "--keep-capture",
-        ])
-        .output()
-        .unwrap();
+        ],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let run_dir = out.join("240-refined");
     let capture = run_dir.join("capture.kcap");
