@@ -22,12 +22,13 @@ fn csv_rows(path: &Path) -> Vec<HashMap<String, String>> {
         .collect()
 }
 
-/// `kneebench accuracy --out OUT --plan PLAN` with `extra` arguments.
-fn accuracy(out: &Path, plan: &Path, extra: &[&str]) -> std::process::Output {
+/// `kneebench accuracy --out OUT --plan PLAN` with the whitespace-separated
+/// `extra` arguments.
+fn accuracy(out: &Path, plan: &Path, extra: &str) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_kneebench"))
         .args(["accuracy", "--out", out.to_str().unwrap(), "--plan"])
         .arg(plan)
-        .args(extra)
+        .args(extra.split_whitespace())
         .output()
         .unwrap()
 }
@@ -42,22 +43,7 @@ fn table_has_both_methods_and_equals_the_frames_statistics() {
     )
     .unwrap();
     let out = dir.path().join("acc");
-    let run = || {
-        accuracy(
-            &out,
-            &plan,
-            &[
-                "-k",
-                "2",
-                "--resolution",
-                "240",
-                "--seed",
-                "3",
-                "--jobs",
-                "2",
-            ],
-        )
-    };
+    let run = || accuracy(&out, &plan, "-k 2 --resolution 240 --seed 3 --jobs 2");
     let o = run();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8(o.stdout).unwrap();
@@ -194,11 +180,7 @@ fn table_has_both_methods_and_equals_the_frames_statistics() {
         std::fs::read_to_string(out.join("accuracy.md")).unwrap(),
         md
     );
-    let o = accuracy(
-        &out,
-        &plan,
-        &["-k", "3", "--resolution", "240", "--seed", "3"],
-    );
+    let o = accuracy(&out, &plan, "-k 3 --resolution 240 --seed 3");
     assert!(!o.status.success());
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("k=2"),
@@ -279,15 +261,7 @@ fn a_kept_capture_replays_to_the_same_poses() {
     let o = accuracy(
         &out,
         &plan,
-        &[
-            "-k",
-            "2",
-            "--resolution",
-            "240",
-            "--method",
-            "refined",
-            "--keep-capture",
-        ],
+        "-k 2 --resolution 240 --method refined --keep-capture",
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let run_dir = out.join("240-refined");

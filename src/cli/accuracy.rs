@@ -125,14 +125,13 @@ fn one_sweep(
     resolution: u32,
     method: PoseMethod,
 ) -> anyhow::Result<SweepSummary> {
+    let out = run_dir(&args.out, resolution, method);
     let sweep_args = SweepArgs {
         simulate: true,
         plan: args.plan.clone(),
         frames_per_setting: args.frames_per_setting,
-        out: run_dir(&args.out, resolution, method),
-        capture: args
-            .keep_capture
-            .then(|| run_dir(&args.out, resolution, method).join("capture.kcap")),
+        capture: args.keep_capture.then(|| out.join("capture.kcap")),
+        out,
         profile: args.profile.clone(),
         preset: args.preset.clone(),
         resolution,
