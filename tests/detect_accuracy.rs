@@ -390,6 +390,42 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     assert!(rig.detector.detect(&hard).unwrap().points.is_empty());
 }
 
+/// A dim condyle's centres, noisier than a frame needs when it has sharper ones,
+/// are reported when it has not: in the harsh sweep frame of p60 y0 t0 (240²,
+/// six lost rows) every centre's own σ was over 0.25 px, and the frame had no
+/// points (see `MAX_SIGMA_PX_NEEDED` in `src/detect/verify.rs`).
+#[test]
+fn a_frame_of_noisy_centres_only_is_identified_from_them() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    let (pose, image, _) = rig.frame((60.0, 0.0, 0.0), 0);
+    let det = rig.detector.detect(&image).unwrap();
+    assert!(det.points.len() >= 4, "{} points", det.points.len());
+    assert!(
+        det.points.iter().any(|p| p.sigma_px > 0.26),
+        "the premise: centres looser than the sharp limit ({:?})",
+        det.points.iter().map(|p| p.sigma_px).collect::<Vec<_>>()
+    );
+    rig.assert_near_their_own(&pose, &det.points, 1.5);
+}
+
+/// One condyle lit, the other too dim for its markers (harsh, 240², p10 y−15
+/// t−10): the lit condyle's markers are told from the other's by the notch
+/// beside them, which the labelling with the sides swapped puts on the lit
+/// condyle's far part. The notch against the condyle's outer part could not tell
+/// them apart there, and the frame had no points.
+#[test]
+fn a_lone_lit_condyle_is_told_from_the_other_by_the_notch() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    let (pose, image, _) = rig.frame((10.0, -15.0, -10.0), 0);
+    let det = rig.detector.detect(&image).unwrap();
+    assert!(det.points.len() >= 3, "{} points", det.points.len());
+    assert!(
+        det.points.iter().all(|p| p.id.right),
+        "the premise: the right condyle's markers alone"
+    );
+    rig.assert_near_their_own(&pose, &det.points, 1.0);
+}
+
 /// Centres measured from footprints drawn at the pose the centres give, and a
 /// centre the others' pose disowns left out (bench, 480²). Before either: in the
 /// sweep frame of p10 y0 t−15 the square 3R at 41° came 0.15–0.27 px (at 240²)

@@ -32,13 +32,35 @@ const BEYOND: i32 = 2;
 /// Cost cap of one place's shape evidence (a χ²-like difference).
 const SHAPE_CAP: f64 = 30.0;
 
-/// Largest standard error of a reported centre, px at 240².
+/// Largest standard error (the fit's own, px at 240²) of a reported centre when
+/// the frame has enough centres without it: four or more at most this loose.
 const MAX_SIGMA_PX: f64 = 0.25;
+
+/// Largest standard error of a centre a frame may need: with fewer than four
+/// centres within [`MAX_SIGMA_PX`], those up to this one are reported too.
+///
+/// Measured on the simulated harsh sweep at 240² (every second setting): of the
+/// fits accepted at the place of a marker and refused for their σ alone, the
+/// median σ was 0.37 px, the quartiles 0.29 and 0.46 px (noise σ 6/255 on a dim
+/// condyle). With the one limit of 0.25 px, 106 of 245 frames had no pose; with
+/// 0.5 px, 38, and no false identity (nor on the bench sweep at 240²). Reported
+/// always, the looser centres raised the bench sweep's centre RMS at 240² from
+/// 0.130 to 0.178 px (the 220 centres they added were 0.42 px RMS off, 1–1.7 of
+/// their σ), which a frame with four sharper centres does not need.
+const MAX_SIGMA_PX_NEEDED: f64 = 0.5;
 
 /// Narrowest footprint width (px at 240²) whose surroundings are flattened before
 /// its centre is taken ([`template::refit_flattened`]): a sliver leaves the
 /// quadratic too little metal to tell its own edges from a bend.
 const FLATTEN_WIDTH: f64 = 5.0;
+
+/// How much the notch must favour a labelling of one condyle's markers over the
+/// same markers given the other condyle, per marker, in the log ratio of
+/// [`Identifier::notch_evidence`]. Measured on the simulated harsh sweep at
+/// 240² (117 verifications of one condyle's markers): the mean per marker was
+/// −1.44 and −1.10 for the two labellings with the sides swapped and 0.69 to
+/// 1.51 (median 1.28) for the rest, and no false identity came of either.
+const NOTCH_MARGIN: f64 = 0.3;
 
 /// How many times the frame's median blur a marker's fit may have (see the
 /// blur check in [`Identifier::verify`]).
@@ -132,6 +154,14 @@ struct Centre {
     blur: f64,
     /// narrowest width of the footprint the centre was fitted with, px
     width: f64,
+    /// within [`MAX_SIGMA_PX`] (the fit's own σ, before the floor)
+    sharp: bool,
+}
+
+/// Keeps the elements of `v` whose flag in `keep` (one per element) is set.
+fn keep_where<T>(v: &mut Vec<T>, keep: &[bool]) {
+    let mut flags = keep.iter();
+    v.retain(|_| flags.next().copied().unwrap_or(false));
 }
 
 /// `v` without its `i`-th element.
@@ -144,17 +174,32 @@ fn without<T: Copy>(v: &[T], i: usize) -> Vec<T> {
 }
 
 impl Identifier {
-    /// Σ over the identified markers of (outer condyle − notch) intensity at the
-    /// marker's arc angle (3 × 3 means); negative when the labelling has the
+    /// Σ over the identified markers of how much brighter their condyle is than
+    /// the notch beside it, as a log ratio: the condyle sampled in the markers'
+    /// column half way to the next marker along the arc (either way), the notch
+    /// at three places across it (`x` = 0 and a quarter of its width either
+    /// side), the brightest of those taken. Negative when the labelling has the
     /// sides swapped.
+    ///
+    /// Why the brightest notch sample and a ratio: with the sides swapped, the
+    /// notch the labelling predicts lies on the far part of the markers' own
+    /// condyle, which the light leaves dimmer but not dark. Measured on the
+    /// simulated harsh sweep at 240², p10 y−15 t−10 (one condyle lit, three of
+    /// its markers found): the difference of the notch at `x` = 0 and the condyle
+    /// at 15 mm gave 0.586 (full-scale intensity, summed) for the right sides
+    /// and 0.580 for the swapped ones, too close to tell, so the frame had no
+    /// points: the swapped notch fell on the lit condyle at 24 mm, a fifth as
+    /// bright as at 9 mm. This evidence gives 5.52 and 2.93.
     fn notch_evidence(
         &self,
         image: &GrayImage,
         circle: &[bool],
         pose: &Pose,
         points: &[IdentifiedPoint],
+        noise: f64,
+        spacing: f64,
     ) -> f64 {
-        let (inner, outer) = self.condyle_x;
+        let (inner, _) = self.condyle_x;
         let sample = |pf: Vector3<f64>| -> Option<f64> {
             let p = self.camera.project(&pose.femoral_to_spacer(&pf))?;
             let (u, v) = (p.x.round() as i64, p.y.round() as i64);
@@ -176,21 +221,32 @@ impl Identifier {
             }
             (n >= 5).then(|| sum / f64::from(n))
         };
+        let on_arc = |x: f64, alpha: f64| {
+            Vector3::new(x, self.radius * alpha.sin(), -self.radius * alpha.cos())
+        };
+        // the ratio's floor: a notch at the noise level is as dark as any
+        let floor = 2.0 * noise;
         let mut evidence = 0.0;
         for q in points {
             let Some(m) = self.models.iter().find(|m| m.id == q.id) else {
                 continue;
             };
-            let side = if q.id.right { 1.0 } else { -1.0 };
-            let (y, z) = (m.position_f.y, m.position_f.z);
-            let notch = sample(Vector3::new(0.0, y, z));
-            let condyle = sample(Vector3::new(
-                side * 0.5 * (outer + inner + 12.0).min(outer - 2.0),
-                y,
-                z,
-            ));
+            let x = m.position_f.x;
+            let mut condyle: Option<f64> = None;
+            let mut notch: Option<f64> = None;
+            for da in [-0.5, 0.5] {
+                let a = m.alpha + da * spacing;
+                if let Some(c) = sample(on_arc(x, a)) {
+                    condyle = Some(condyle.map_or(c, |b: f64| b.max(c)));
+                }
+            }
+            for xn in [-0.5 * inner, 0.0, 0.5 * inner] {
+                if let Some(n) = sample(on_arc(xn, m.alpha)) {
+                    notch = Some(notch.map_or(n, |b: f64| b.max(n)));
+                }
+            }
             if let (Some(n), Some(c)) = (notch, condyle) {
-                evidence += c - n;
+                evidence += ((c.max(0.0) + floor) / (n.max(0.0) + floor)).ln();
             }
         }
         evidence
@@ -654,7 +710,7 @@ impl Identifier {
                     f = keep_sigma(&f, g);
                 }
             }
-            if !self.accepted(&f) || f.sigma_px.max(0.01 * scale) > MAX_SIGMA_PX * scale {
+            if !self.accepted(&f) || f.sigma_px.max(0.01 * scale) > MAX_SIGMA_PX_NEEDED * scale {
                 return None;
             }
             if pl.width >= FLATTEN_WIDTH * scale {
@@ -694,6 +750,7 @@ impl Identifier {
                 cov_px: [cuu + add, cuv, cvv + add],
                 blur: f.blur,
                 width: pl.width,
+                sharp: f.sigma_px <= MAX_SIGMA_PX * scale,
             })
         })();
         for k in cleared {
@@ -1066,6 +1123,7 @@ impl Identifier {
         let mut surface_mask = circle.to_vec();
         let mut points: Vec<IdentifiedPoint> = Vec::new();
         let mut blurs: Vec<f64> = Vec::new();
+        let mut sharp: Vec<bool> = Vec::new();
         // per point: its place, its kind and the fit its centre started from
         let mut sources: Vec<(usize, usize, TemplateFit)> = Vec::new();
         for (place, pl) in places.iter().enumerate() {
@@ -1121,7 +1179,15 @@ impl Identifier {
                 footprint_width_px: c.width,
             });
             blurs.push(c.blur);
+            sharp.push(c.sharp);
             sources.push((place, kind, f));
+        }
+        // the looser centres only where the frame needs them (see
+        // [`MAX_SIGMA_PX_NEEDED`])
+        if sharp.iter().filter(|&&s| s).count() >= 4 {
+            keep_where(&mut points, &sharp);
+            keep_where(&mut blurs, &sharp);
+            keep_where(&mut sources, &sharp);
         }
         // One lens, one focus: the markers' fitted blurs agree. A fit far
         // blurrier than the others has fitted the marker blended with something
@@ -1135,16 +1201,8 @@ impl Identifier {
             let median = sorted[sorted.len() / 2];
             let limit = (BLUR_SPREAD * median).max(median + 0.4 * self.scale);
             let keep: Vec<bool> = blurs.iter().map(|&b| b <= limit).collect();
-            let mut i = 0;
-            points.retain(|_| {
-                i += 1;
-                keep[i - 1]
-            });
-            let mut i = 0;
-            sources.retain(|_| {
-                i += 1;
-                keep[i - 1]
-            });
+            keep_where(&mut points, &keep);
+            keep_where(&mut sources, &keep);
         }
         // the identified centres must agree with one pose: refit, and leave out
         // any far off it (a fit that latched onto the wrong dark patch)
@@ -1230,10 +1288,10 @@ impl Identifier {
         // Left and right: a marker of one condyle, moved 24 mm along X_F, is the
         // other's, seen exactly alike; what tells them apart is the notch, dark,
         // on the inner side of each condyle. At each identified marker's arc
-        // angle the notch (x = 0) must be darker than the condyle's outer part.
+        // angle the notch must be darker than the condyle beside the markers.
         // The same centres are also labelled with the sides swapped and posed
         // again; the notch must say clearly which of the two it is.
-        let evidence = self.notch_evidence(image, circle, &pose, &points);
+        let evidence = self.notch_evidence(image, circle, &pose, &points, noise, spacing);
         let swapped: Vec<IdentifiedPoint> = points
             .iter()
             .map(|p| IdentifiedPoint {
@@ -1269,12 +1327,12 @@ impl Identifier {
             fit_pose(&self.camera, &start, &pts, &obs, &w, 10).map(|(p, _)| p)
         };
         let evidence_swapped = swapped_pose.map_or(f64::NEG_INFINITY, |sp| {
-            self.notch_evidence(image, circle, &sp, &swapped)
+            self.notch_evidence(image, circle, &sp, &swapped, noise, spacing)
         });
         // markers of both condyles fix the sides by the geometry (the rigid fit
         // above); markers of one alone leave it to the notch
         let one_side = points.iter().all(|p| p.id.right) || points.iter().all(|p| !p.id.right);
-        let threshold = 4.0 * noise * (points.len() as f64).sqrt();
+        let threshold = NOTCH_MARGIN * points.len() as f64;
         if evidence < 0.0 || (one_side && evidence < evidence_swapped + threshold) {
             return None;
         }
