@@ -55,6 +55,8 @@ fn bad_input_is_refused_with_the_value_quoted() {
     let small = GrayImage::new(10, 10, vec![0.5; 100], vec![true; 10]).unwrap();
     let e = det.detect(&small).unwrap_err();
     assert!(e.to_string().contains("10x10"), "{e}");
+    let e = det.blobs(&small).unwrap_err();
+    assert!(e.to_string().contains("10x10"), "{e}");
     // the force rows are never image
     assert!(!small.row_valid[..4].iter().any(|&v| v));
 }
@@ -100,6 +102,36 @@ fn clean_frame_is_identified_and_bias_corrected() {
         );
         assert!(p.confidence > 0.9 && p.sigma_px > 0.0);
     }
+}
+
+/// The detection stage alone gives the blobs the whole detection reports, the
+/// markers' among them.
+#[test]
+fn the_detection_stage_alone_gives_the_detections_blobs() {
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let pose = Pose::from_setting(30.0, 5.0, -5.0, 37.0);
+    let img = frame(&pose, Preset::Bench);
+    let gray = GrayImage::from_rgb565(240, 240, &img.pixels, &[]).unwrap();
+    let mut det = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let alone = det.blobs(&gray).unwrap();
+    let d = det.detect(&gray).unwrap();
+    // (a rejected blob's σ is NaN, so compare what the stage measured)
+    let key = |b: &kneebench::detect::Blob| (b.pixels, b.bbox, b.rejected, b.centroid, b.area);
+    assert_eq!(alone.len(), d.blobs.len());
+    assert!(alone.iter().zip(&d.blobs).all(|(a, b)| key(a) == key(b)));
+    // the identification starts from these blobs (the footprint fits find
+    // oblique markers the threshold missed besides)
+    let with_blob = d
+        .points
+        .iter()
+        .filter(|p| {
+            alone
+                .iter()
+                .any(|b| b.rejected.is_none() && (b.centroid - p.uv).norm() < 2.0)
+        })
+        .count();
+    assert!(with_blob >= 4, "{with_blob} of {} points", d.points.len());
 }
 
 /// A lost row through a marker hides one of its rows, not the marker: the blob

@@ -39,6 +39,10 @@ impl Stage {
         out
     }
 
+    fn push(&mut self, d: Duration) {
+        self.0.push(d);
+    }
+
     fn median_us(&self) -> Option<f64> {
         let mut v: Vec<f64> = self.0.iter().map(|d| d.as_secs_f64() * 1e6).collect();
         v.sort_by(f64::total_cmp);
@@ -88,8 +92,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        let (mut parse, mut gray, mut fast, mut bm3d, mut detect, mut p4p, mut refined) =
-            Default::default();
+        let (mut parse, mut gray, mut fast, mut bm3d, mut p4p, mut refined) = Default::default();
+        let (mut blobs, mut identify) = (Stage::default(), Stage::default());
         let mut detector = Detector::new(&profile, &camera, DetectConfig::default())?;
         let mut pre = Preprocessor::new(PreprocessConfig {
             denoiser: Denoiser::default(),
@@ -115,7 +119,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             if args.bm3d && k < 3 {
                 Stage::time(&mut bm3d, || bm3d_pre.run_frame(&view, None, &mut scratch))?;
             }
-            let detection = Stage::time(&mut detect, || detector.detect(&image))?;
+            // the detector's own split: the detection stage, then the
+            // identification with its footprint fits
+            let detection = detector.detect(&image)?;
+            blobs.push(detection.timings.blobs);
+            identify.push(detection.timings.identify + detection.timings.refine);
             let points = crate::pipeline::image_points(&detection);
             let input = |method| PoseInput {
                 points: &points,
@@ -128,13 +136,14 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             let _ = Stage::time(&mut p4p, || pose::solve(&input(Method::PaperP4p)));
             let _ = Stage::time(&mut refined, || pose::solve(&input(Method::Refined)));
         }
-        let stages: [(&str, &Stage); 8] = [
+        let stages: [(&str, &Stage); 9] = [
             ("simulator: render + encode", &render),
             ("parse (sync, CRC, views)", &parse),
             ("G channel + validity", &gray),
             ("denoise (fast) + retinex", &fast),
             ("denoise (BM3D) + retinex", &bm3d),
-            ("detect + identify", &detect),
+            ("detect (blobs, centroids)", &blobs),
+            ("identify + footprint fits", &identify),
             ("pose: paper P4P", &p4p),
             ("pose: refined", &refined),
         ];

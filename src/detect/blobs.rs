@@ -100,6 +100,10 @@ pub(crate) struct Scratch {
     line: Vec<f32>,
     line2: Vec<f32>,
     pooled: Vec<f32>,
+    /// pixels darker than their background by the threshold
+    dark: Vec<bool>,
+    /// per column of the frame, the background's two grid cells and weight
+    columns: Vec<(u32, u32, f32)>,
     labels: Vec<u32>,
     parent: Vec<u32>,
 }
@@ -111,7 +115,7 @@ pub(crate) struct BlobStage {
     pub(crate) noise: f64,
 }
 
-/// Mean over a `(2r + 1)²` box (shrunk at the image edges), separable running sums.
+/// Mean over a `(2r + 1)²` box (shrunk at the image edges), rows then columns.
 fn box_smooth(
     src: &[f32],
     dst: &mut [f32],
@@ -122,23 +126,20 @@ fn box_smooth(
 ) {
     tmp.clear();
     tmp.resize(w * h, 0.0);
-    // rows: horizontal sums
+    // rows: horizontal means, each a direct sum over its window (r is a pixel
+    // or two: a running sum carries one addition's latency per pixel from the
+    // last, and was the blob stage's largest single cost, measured)
     for v in 0..h {
         let row = &src[v * w..(v + 1) * w];
         let out = &mut tmp[v * w..(v + 1) * w];
-        let mut acc = 0.0f32;
-        for &x in &row[..r.min(w)] {
-            acc += x;
+        let inner = if w > 2 * r { r..w - r } else { 0..0 };
+        let full = (2 * r + 1) as f32;
+        for (u, o) in out.iter_mut().enumerate().take(inner.end).skip(inner.start) {
+            *o = row[u - r..=u + r].iter().sum::<f32>() / full;
         }
-        for u in 0..w {
-            if u + r < w {
-                acc += row[u + r];
-            }
-            if u > r {
-                acc -= row[u - r - 1];
-            }
-            let n = (u + r).min(w - 1) + 1 - u.saturating_sub(r);
-            out[u] = acc / n as f32;
+        for u in (0..inner.start.min(w)).chain(inner.end.max(inner.start)..w) {
+            let (a, b) = (u.saturating_sub(r), (u + r).min(w - 1));
+            out[u] = row[a..=b].iter().sum::<f32>() / (b - a + 1) as f32;
         }
     }
     // columns: vertical sums of the row means, a whole row at a time, over the
@@ -370,10 +371,11 @@ pub(crate) fn detect_blobs(
     for v in 0..h {
         let row = &s.smooth[v * w..(v + 1) * w];
         let out = &mut s.pooled[(v / p) * pw..(v / p + 1) * pw];
-        for (u, &x) in row.iter().enumerate() {
-            let o = &mut out[u / p];
-            if x > *o {
-                *o = x;
+        for (o, cell) in out.iter_mut().zip(row.chunks(p)) {
+            for &x in cell {
+                if x > *o {
+                    *o = x;
+                }
             }
         }
     }
@@ -385,6 +387,14 @@ pub(crate) fn detect_blobs(
     // staircase blobs out of every smooth shading gradient
     let inv = 1.0 / p as f32;
     let half = (p as f32 - 1.0) / 2.0;
+    // each column's two cells and weight, the same on every row (measured: the
+    // read-back was a fifth of the blob stage with them worked out per pixel)
+    s.columns.clear();
+    s.columns.extend((0..w).map(|u| {
+        let fx = ((u as f32 - half) * inv).clamp(0.0, (pw - 1) as f32);
+        let x0 = fx as usize;
+        (x0 as u32, (x0 + 1).min(pw - 1) as u32, fx - x0 as f32)
+    }));
     for v in 0..h {
         let fy = ((v as f32 - half) * inv).clamp(0.0, (ph - 1) as f32);
         let y0 = fy as usize;
@@ -394,11 +404,8 @@ pub(crate) fn detect_blobs(
             &s.pooled[y0 * pw..(y0 + 1) * pw],
             &s.pooled[y1 * pw..(y1 + 1) * pw],
         );
-        for (u, o) in s.background[v * w..(v + 1) * w].iter_mut().enumerate() {
-            let fx = ((u as f32 - half) * inv).clamp(0.0, (pw - 1) as f32);
-            let x0 = fx as usize;
-            let x1 = (x0 + 1).min(pw - 1);
-            let tx = fx - x0 as f32;
+        for (o, &(x0, x1, tx)) in s.background[v * w..(v + 1) * w].iter_mut().zip(&s.columns) {
+            let (x0, x1) = (x0 as usize, x1 as usize);
             let top = r0[x0] + tx * (r0[x1] - r0[x0]);
             let bottom = r1[x0] + tx * (r1[x1] - r1[x0]);
             *o = top + ty * (bottom - top);
@@ -424,7 +431,17 @@ pub(crate) fn detect_blobs(
     };
     let sigma_s = sigma_raw / (2 * rs + 1) as f32;
     let thr = cfg.threshold as f32;
-    let dark = |i: usize| valid[i] && s.smooth[i] < thr * s.background[i] - 3.0 * sigma_s;
+    // the mask in one pass of its own, which vectorises, ahead of the labelling's
+    // branches
+    s.dark.clear();
+    s.dark.extend(
+        valid
+            .iter()
+            .zip(&s.smooth)
+            .zip(&s.background)
+            .map(|((&ok, &x), &b)| ok && (x < thr * b - 3.0 * sigma_s)),
+    );
+    let dark = |i: usize| s.dark[i];
 
     // two-pass 8-connected labelling with union-find
     s.labels.clear();

@@ -72,7 +72,8 @@
 //!    corrected centre is off the final pose by more than
 //!    [`DetectConfig::max_residual`], are left out.
 //!
-//! No tracker state is kept between frames yet (each frame stands alone).
+//! Between frames the detector keeps the last identified pose: a frame whose own
+//! blobs leave its identities open is verified from it (see [`Detector::detect`]).
 
 mod blobs;
 mod identify;
@@ -436,8 +437,20 @@ impl Detector {
         &self.camera
     }
 
-    /// Detects and identifies the control points of one frame.
-    pub fn detect(&mut self, image: &GrayImage) -> Result<Detection> {
+    /// The detection stage alone: local background, adaptive threshold,
+    /// connected regions, rejection (noise, the notch and shell, highlights,
+    /// blobs cut by lost rows or the edge) and each blob's sub-pixel centroid,
+    /// without the identification and its footprint fits. What the speed budget
+    /// of "pre-processing + detection" is timed on (`cargo bench --bench
+    /// detect`), and what a view of the raw detections needs.
+    pub fn blobs(&mut self, image: &GrayImage) -> Result<Vec<Blob>> {
+        self.check(image)?;
+        Ok(blobs::detect_blobs(image, &self.circle, &self.config.blobs, &mut self.scratch).blobs)
+    }
+
+    /// Refuses an image of another size than the camera's, or whose buffers do
+    /// not match its size.
+    fn check(&self, image: &GrayImage) -> Result<()> {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         if image.width != w || image.height != h {
             return Err(Error::Size {
@@ -454,6 +467,13 @@ impl Detector {
                 need: w * h,
             });
         }
+        Ok(())
+    }
+
+    /// Detects and identifies the control points of one frame.
+    pub fn detect(&mut self, image: &GrayImage) -> Result<Detection> {
+        self.check(image)?;
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         let t0 = Instant::now();
         let stage = blobs::detect_blobs(image, &self.circle, &self.config.blobs, &mut self.scratch);
         let t1 = Instant::now();

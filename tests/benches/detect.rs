@@ -1,6 +1,12 @@
-//! Detection speed (issue 4): blobs + identification + bias correction for one
-//! frame, one thread, release. Targets: ≤ ~1 ms per 240² frame, ≤ 4 ms per 480²
-//! (pre-processing takes the rest of the 2 ms / 8 ms budget).
+//! Detection speed (issue 4), one thread, release:
+//! - `preprocess_and_detect`: pre-processing with the fast denoiser (Gaussian +
+//!   Multi-Scale Retinex) and the detection stage ([`Detector::blobs`]: background,
+//!   threshold, regions, rejection, sub-pixel centroids) of one frame, the budget
+//!   of ≤ 2 ms per 240² frame and ≤ 8 ms per 480²;
+//! - `detect_*_preset`: the whole of [`Detector::detect`], the identification and
+//!   its footprint fits included (no budget of its own; the 8 fps link leaves
+//!   125 ms a frame);
+//! - `stage_split`: the detector's own timings of its stages, printed once.
 //!
 //! `cargo bench --bench detect`
 
@@ -8,8 +14,10 @@ use divan::Bencher;
 use kneebench::detect::{DetectConfig, Detector, GrayImage};
 use kneebench::geometry::Pose;
 use kneebench::profile::Profile;
+use kneebench::protocol::frame::FORCE_ROWS;
 use kneebench::sim::Preset;
 use kneebench::sim::render::Renderer;
+use kneebench::vision::{PreprocessConfig, Preprocessed, Preprocessor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -38,6 +46,30 @@ fn frames(res: u32, preset: Preset) -> (Detector, Vec<GrayImage>) {
         Detector::new(&profile, &camera, DetectConfig::default()).unwrap(),
         images,
     )
+}
+
+#[divan::bench(args = [240, 480])]
+fn preprocess_and_detect(bencher: Bencher, res: u32) {
+    let (mut det, images) = frames(res, Preset::Bench);
+    // the pre-processing's own image type: the same frame's image rows
+    let rows: Vec<kneebench::vision::GrayImage> = images
+        .iter()
+        .map(|im| kneebench::vision::GrayImage {
+            width: im.width,
+            height: im.height - FORCE_ROWS,
+            origin_row: FORCE_ROWS,
+            data: im.data[FORCE_ROWS * im.width..].to_vec(),
+            row_valid: im.row_valid[FORCE_ROWS..].to_vec(),
+        })
+        .collect();
+    let mut pre = Preprocessor::new(PreprocessConfig::default()).unwrap();
+    let mut out = Preprocessed::default();
+    let mut k = 0;
+    bencher.bench_local(|| {
+        k = (k + 1) % images.len();
+        pre.run(divan::black_box(&rows[k]), None, &mut out).unwrap();
+        det.blobs(divan::black_box(&images[k])).unwrap().len()
+    });
 }
 
 #[divan::bench(args = [240, 480])]
