@@ -468,18 +468,6 @@ pub fn levenberg_marquardt(
     })
 }
 
-/// The covariance of the parameters: `(JᵀWJ)⁻¹`, scaled by the reduced `χ²` when that
-/// exceeds 1 (the given σ were then too optimistic); `None` when `JᵀWJ` is singular
-/// (too few points for six parameters). `equations`: the whitened residuals `χ²`
-/// sums, two per point and one per parameter a prior holds
-/// ([`ParamPrior::terms`]).
-#[must_use]
-pub fn covariance(information: &Matrix6<f64>, chi2: f64, equations: usize) -> Option<Matrix6<f64>> {
-    let cov = information.cholesky()?.inverse();
-    let scale = reduced_chi2_scale(chi2, equations);
-    cov.iter().all(|v| v.is_finite()).then(|| cov * scale)
-}
-
 /// The covariance of the parameters fitted with each point weighed by its `C_w`
 /// when its error is `C` ([`Observation`]): the sandwich `A⁻¹ B A⁻¹`, `A` the
 /// information the fit used (`H`, with the constraint's `P` if any), `B = Σ J̃ᵀ
@@ -546,7 +534,8 @@ pub(crate) fn reduced_chi2_scale(chi2: f64, equations: usize) -> f64 {
     }
 }
 
-/// The diagonal of [`covariance`] only, which is all the reported σ need: `diag(H⁻¹)_i =
+/// The diagonal of the parameters' covariance `H⁻¹` (scaled by the reduced `χ²` when
+/// that exceeds 1), which is all the reported σ need: `diag(H⁻¹)_i =
 /// Σ_k (L⁻¹)_{ki}²` from the Cholesky factor `H = L Lᵀ`, one triangular inverse
 /// instead of the full inverse (0.35 µs of the P4P's 3 µs, `cargo bench --bench pose`).
 #[must_use]
