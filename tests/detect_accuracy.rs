@@ -126,6 +126,30 @@ impl Rig {
         (pose, image, lost)
     }
 
+    /// The frame of `setting` (noise draw `seed_xor`, as [`Rig::frame`]) with
+    /// exactly the rows `lost` lost on the radio instead of random ones.
+    fn frame_losing(
+        &mut self,
+        setting: (f64, f64, f64),
+        seed_xor: u64,
+        lost: &[usize],
+    ) -> GrayImage {
+        let (pose, _, _) = self.frame(setting, seed_xor);
+        let k = self
+            .profile
+            .sweep_grid()
+            .iter()
+            .position(|&s| s == setting)
+            .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed_of(k, self.res) ^ seed_xor);
+        let mut img = self.renderer.render(&pose, &mut rng);
+        let w = self.res as usize;
+        for &r in lost {
+            img.pixels[r * w * 2..(r + 1) * w * 2].fill(0);
+        }
+        GrayImage::from_rgb565(w, w, &img.pixels, lost).unwrap()
+    }
+
     /// The refined pose of a detection's points as `kneebench replay` solves a
     /// setting's frame: under the bench platform's constraint, started from the
     /// detector's own pose.
@@ -388,6 +412,107 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     // and forgotten, the frame is on its own again
     rig.detector.forget_previous();
     assert!(rig.detector.detect(&hard).unwrap().points.is_empty());
+}
+
+/// A footprint cut by lost rows is measured like the smaller footprints of the
+/// other kinds at its place. In the harsh stream at 240² (`kneebench accuracy
+/// --preset harsh`, frame 2606, p70 y−5 t10) five lost rows crossed the square
+/// 4L and four the square 4R; the squares' fits were refused as cut while the
+/// rounds at the same places fitted, and the verification from the previous
+/// frame's (right) pose read "rounds where the squares must be": pairs 3-4 for
+/// 4-5, a pitch 30° off.
+#[test]
+fn a_square_cut_by_lost_rows_is_still_a_square() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    let setting = (70.0, -5.0, 10.0);
+    let pose = Pose::from_setting(70.0, -5.0, 10.0, rig.profile.platform.seated_height_mm);
+    let before = rig.frame_losing(setting, 0, &[]);
+    let first = rig.detector.detect(&before).unwrap();
+    rig.assert_near_their_own(&pose, &first.points, 1.5);
+    assert!(
+        first.points.iter().any(|p| p.id.to_string() == "4L"),
+        "the premise: the frame before identifies the square 4L ({:?})",
+        first
+            .points
+            .iter()
+            .map(|p| p.id.to_string())
+            .collect::<Vec<_>>()
+    );
+    // the capture's lost rows round the markers
+    let cut = rig.frame_losing(setting, 0, &[82, 85, 87, 90, 104, 105, 116, 117]);
+    let det = rig.detector.detect(&cut).unwrap();
+    rig.assert_near_their_own(&pose, &det.points, 1.5);
+    assert!(
+        det.points.iter().any(|p| p.id.to_string() == "4L"),
+        "the cut square 4L is identified ({:?})",
+        det.points
+            .iter()
+            .map(|p| p.id.to_string())
+            .collect::<Vec<_>>()
+    );
+}
+
+/// Frames of the harsh stream at 240² whose markers lost rows cut
+/// (`captures/harsh-cut-markers-240.kcap.zst`: frames of the stream `kneebench
+/// accuracy --preset harsh --resolution 240` records), each run after the frame
+/// before it as a live stream runs them. Before the template fit counted a
+/// footprint's lost rows as held and took the lost-row rule over the place's
+/// window, each was given the pairs one off (a pitch 30° off): 1794 (p50 y10 t5,
+/// the round 3R refused for lost rows the square beside it, one row shorter,
+/// was allowed), 2606 (p70 y−5 t10, the squares 4L and 4R refused for their
+/// area on lost rows, the rounds fitted), 3025 (p80 y10 t−10).
+#[test]
+fn markers_cut_by_lost_rows_in_a_captured_stream_keep_their_identity() {
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("captures/harsh-cut-markers-240.kcap.zst");
+    let mut frames: Vec<(u32, GrayImage)> = Vec::new();
+    kneebench::capture::CaptureReader::open(&path)
+        .unwrap()
+        .for_each(|raw| {
+            if raw.packet_type != kneebench::protocol::PacketType::Frame {
+                return;
+            }
+            let view = kneebench::protocol::FrameView::parse(raw.payload).unwrap();
+            frames.push((view.header.frame_seq, GrayImage::from_frame(&view).unwrap()));
+        })
+        .unwrap();
+    let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
+    assert_eq!(seqs, [1794, 2605, 2606, 3024, 3025]);
+    let setting_of = |seq: u32| match seq {
+        1794 => (50.0, 10.0, 5.0),
+        2605 | 2606 => (70.0, -5.0, 10.0),
+        _ => (80.0, 10.0, -10.0),
+    };
+    let (mut wrong, mut unidentified) = (Vec::new(), Vec::new());
+    let mut previous = None;
+    for (seq, image) in &frames {
+        // a gap in the sequence: another stretch of the stream
+        if previous.is_none_or(|p: u32| p + 1 != *seq) {
+            detector.forget_previous();
+        }
+        previous = Some(*seq);
+        let (p, y, t) = setting_of(*seq);
+        let pose = Pose::from_setting(p, y, t, profile.platform.seated_height_mm);
+        let det = detector.detect(image).unwrap();
+        let truth = ground_truth(&profile, &camera, &pose);
+        for q in &det.points {
+            let own = truth.point(q.id).and_then(|c| c.pixel).unwrap();
+            // an identity one pair off is 25 px or more away; the harsh
+            // preset's centres are up to 3 px off (the sweep's worst)
+            let off = (own - q.uv).norm();
+            if off >= 4.0 {
+                wrong.push(format!("frame {seq}: {} {off:.1} px off", q.id));
+            }
+        }
+        if [1794, 2606, 3025].contains(seq) && det.points.len() < 3 {
+            unidentified.push(format!("frame {seq}: {} points", det.points.len()));
+        }
+    }
+    assert!(wrong.is_empty(), "false identities: {wrong:?}");
+    assert!(unidentified.is_empty(), "{unidentified:?}");
 }
 
 /// A dim condyle's centres, noisier than a frame needs when it has sharper ones,

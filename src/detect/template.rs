@@ -919,11 +919,16 @@ pub(crate) fn fit(
     // sweep: 37 of the 42 frames left without a pose had a lost row, through a
     // marker; refusing every cut marker left too few. A footprint most of whose
     // rows are lost has no shape left: at most a fifth of the rows it spans
-    // (and one either side, for the blur) may be lost.
+    // (and one either side, for the blur) may be lost. The rows counted are the
+    // window's, which the footprints of every kind at one place share: a rule
+    // per footprint refused the one kind whose outline reached one row further
+    // into the lost rows and took the others, and the verification read "not
+    // this kind" where it could only not measure it (harsh stream at 240², frame
+    // 1794, p50 y10 t5: the round 3R refused, the square fitted, pairs 4-5 for 3-4).
     let b = bbox(poly);
     let (r0, r1) = (
-        (b[1].floor() as i64 - 1).max(0),
-        (b[3].ceil() as i64 + 1).min(image.height as i64 - 1),
+        (window[1].min(b[1]).floor() as i64 - 1).max(0),
+        (window[3].max(b[3]).ceil() as i64 + 1).min(image.height as i64 - 1),
     );
     let lost = (r0..=r1).filter(|&r| !image.row_valid[r as usize]).count() as i64;
     if 5 * lost > r1 - r0 + 1 {
@@ -964,8 +969,39 @@ pub(crate) fn fit(
         (smp.x, smp.y) = (smp.u - centre.x, smp.v - centre.y);
         scratch.pixels.push(*smp);
     }
-    // the window must hold the whole footprint: a marker cut by a lost row or the
-    // image circle has no measurable shape
+    // the window must hold the whole footprint: a marker cut by the image
+    // circle or edge has no measurable shape. The footprint's pixels on its lost
+    // rows (allowed above) are counted as held: they are not in the window, but
+    // the shape is measured without them, and a footprint of another kind at the
+    // same place (fitted over the same window and rows) must not be refused where
+    // this one is taken. Measured on the simulated harsh stream at 240² (p70 y−5
+    // t10, frame 2606): five lost rows through a square at 4L left 505 of its 637
+    // px, under the 80 %, while the smaller round fitted, so the verification
+    // read "a round where 4L's square must be" and shifted the pair (a false
+    // identity, 30° of pitch).
+    let held_lost = {
+        let (lo, hi) = (
+            b[1].ceil().max(0.0) as usize,
+            b[3].floor().max(0.0) as usize,
+        );
+        let (u0, u1) = (
+            b[0].ceil().max(0.0) as usize,
+            b[2].floor().max(0.0) as usize,
+        );
+        let mut n = 0usize;
+        for v in lo..=hi.min(image.height - 1) {
+            if image.row_valid[v] {
+                continue;
+            }
+            for u in u0..=u1.min(image.width - 1) {
+                let p = Vector2::new(u as f64, v as f64);
+                if circle[v * image.width + u] && scratch.outline.inside(p) {
+                    n += 1;
+                }
+            }
+        }
+        n
+    };
     let area_px = {
         let mut a = 0.0;
         for i in 0..poly.len() {
@@ -974,7 +1010,7 @@ pub(crate) fn fit(
         }
         a.abs() / 2.0
     };
-    let inside = scratch.pixels.iter().filter(|s| s.d0 < 0.0).count();
+    let inside = scratch.pixels.iter().filter(|s| s.d0 < 0.0).count() + held_lost;
     if (inside as f64) < 0.8 * area_px.max(1.0) - 2.0 {
         return None;
     }
@@ -1710,6 +1746,70 @@ mod tests {
         let own = fit_in_window(&sq);
         let other = fit_in_window(&disc);
         assert!(other.ssr > 5.0 * own.ssr, "{own:?} {other:?}");
+    }
+
+    /// A square cut by lost rows is measured as the smaller round at its place
+    /// is, over the same window: three rows lost of the twelve a 12 px square
+    /// spans leave 75 % of its area in the window, and the round of the same
+    /// place (fitted there) must not be the only kind measured (see the
+    /// coverage check in [`fit`]).
+    #[test]
+    fn a_square_cut_by_lost_rows_is_measured_like_the_round_beside_it() {
+        let mut image = render(Vector2::new(24.0, 24.0), 6.0);
+        let lost = [19usize, 23, 27];
+        for &r in &lost {
+            image.data[r * 48..(r + 1) * 48].fill(0.0);
+            image.row_valid[r] = false;
+        }
+        let sq = square(Vector2::new(24.0, 24.0), 6.0);
+        let disc: Vec<_> = (0..48)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 48.0;
+                Vector2::new(24.0 + 5.0 * a.cos(), 24.0 + 5.0 * a.sin())
+            })
+            .collect();
+        let mut scratch = FitScratch::default();
+        let win = bbox(&sq);
+        let circle = vec![true; 48 * 48];
+        let mut fit_in_window = |poly: &[Vector2<f64>]| {
+            fit(
+                &image,
+                &circle,
+                poly,
+                win,
+                2.5,
+                1.0,
+                0.002,
+                20,
+                None,
+                &mut scratch,
+            )
+        };
+        let own = fit_in_window(&sq).expect("the cut square is measured");
+        let round = fit_in_window(&disc).expect("the round is measured");
+        assert!(own.shift.norm() < 0.2, "{own:?}");
+        assert!(round.ssr > 3.0 * own.ssr, "{own:?} {round:?}");
+        // a footprint most of whose rows are lost is still refused
+        let mut worse = image.clone();
+        for r in [18usize, 20, 21, 25, 29] {
+            worse.data[r * 48..(r + 1) * 48].fill(0.0);
+            worse.row_valid[r] = false;
+        }
+        assert!(
+            fit(
+                &worse,
+                &circle,
+                &sq,
+                win,
+                2.5,
+                1.0,
+                0.002,
+                20,
+                None,
+                &mut scratch
+            )
+            .is_none()
+        );
     }
 
     /// A polygon drawn as the optics would: its area coverage per pixel

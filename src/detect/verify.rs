@@ -427,12 +427,24 @@ impl Identifier {
                     .map(|f| f.ssr / f.pixels as f64)
                     .fold(f64::INFINITY, f64::min);
                 let any_found = best_mse.is_finite();
+                // A kind that could not be measured here (its fit refused for
+                // lost rows or the image circle, or diverged) is no evidence
+                // against that kind, and a place where no kind was measured says
+                // nothing. Before, the first counted as "another kind found here"
+                // and the second as "a marker missing". Measured on the harsh
+                // stream at 240² (`captures/harsh-cut-markers-240.kcap.zst`):
+                // with the template fit's lost-row rules as they were, this alone
+                // left frames 1794, 2606 and 3025 without points where they had
+                // been given the pairs one off.
+                if !pl.fits.iter().any(Option::is_some) {
+                    continue;
+                }
                 // a sliver's outline is not the flat polygon the model draws:
                 // its shape says nothing under 3 px, all from 7 px
                 let w = ((pl.width / self.scale - 3.0) / 4.0).clamp(0.0, 1.0);
                 if let Some(kind) = kind_of(pl.pair + k, pl.right) {
-                    match pl.fits[kind].filter(|f| found(f)) {
-                        Some(f) => {
+                    match pl.fits[kind] {
+                        Some(f) if found(&f) => {
                             if self.accepted(&f) {
                                 labelled += 1;
                             }
@@ -449,8 +461,12 @@ impl Identifier {
                                 .clamp(0.0, SHAPE_CAP)
                                 * w;
                         }
-                        None if any_found => cost += SHAPE_CAP * w,
-                        None => {
+                        // measured, and latched onto something else or
+                        // nothing, where another kind fits: not this kind
+                        Some(_) if any_found => cost += SHAPE_CAP * w,
+                        // not measured: no evidence of the kind
+                        None if any_found => {}
+                        _ => {
                             // a marker that must be here is not: sure only when
                             // it would be seen broad
                             let wm = pl.width / self.scale;
