@@ -463,12 +463,45 @@ fn a_square_cut_by_lost_rows_is_still_a_square() {
 /// area on lost rows, the rounds fitted), 3025 (p80 y10 t−10).
 #[test]
 fn markers_cut_by_lost_rows_in_a_captured_stream_keep_their_identity() {
-    let profile = Profile::reference();
-    let camera = profile.camera(240, 240).unwrap();
-    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
+    let frames = captured_frames("harsh-cut-markers-240.kcap.zst");
+    let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
+    assert_eq!(seqs, [1794, 2605, 2606, 3024, 3025]);
+    let setting_of = |seq: u32| match seq {
+        1794 => (50.0, 10.0, 5.0),
+        2605 | 2606 => (70.0, -5.0, 10.0),
+        _ => (80.0, 10.0, -10.0),
+    };
+    check_captured_identities(&frames, setting_of, true, &[1794, 2606, 3025]);
+}
+
+/// Frames of the harsh streams at 240², seeds 2 and 3
+/// (`captures/harsh-one-pair-off-240.kcap.zst`), each identified alone. Each
+/// was given the pairs one off (margins 21–66) while the right kind fitted a
+/// broad place better than the chosen one, 2.3–2.5 px away, just out of the
+/// fits' reach: the coarse labelling's pose, refined on its own kinds, sat that
+/// far off. Now such a fit has the wide costs decide (`Identifier::outfitted`).
+#[test]
+fn a_kind_fitting_better_just_out_of_reach_is_heard() {
+    let frames = captured_frames("harsh-one-pair-off-240.kcap.zst");
+    let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
+    assert_eq!(seqs, [763, 1095, 1974, 380, 654, 759]);
+    let setting_of = |seq: u32| match seq {
+        763 => (20.0, -10.0, -5.0),
+        759 => (20.0, -10.0, 0.0),
+        1095 => (30.0, 10.0, -5.0),
+        1974 => (50.0, -10.0, -5.0),
+        380 => (10.0, 15.0, -10.0),
+        _ => (10.0, -15.0, 5.0),
+    };
+    check_captured_identities(&frames, setting_of, false, &seqs);
+}
+
+/// The frames of a capture under `captures/`, with their sequence numbers.
+fn captured_frames(name: &str) -> Vec<(u32, GrayImage)> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("captures/harsh-cut-markers-240.kcap.zst");
-    let mut frames: Vec<(u32, GrayImage)> = Vec::new();
+        .join("captures")
+        .join(name);
+    let mut frames = Vec::new();
     kneebench::capture::CaptureReader::open(&path)
         .unwrap()
         .for_each(|raw| {
@@ -479,18 +512,27 @@ fn markers_cut_by_lost_rows_in_a_captured_stream_keep_their_identity() {
             frames.push((view.header.frame_seq, GrayImage::from_frame(&view).unwrap()));
         })
         .unwrap();
-    let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
-    assert_eq!(seqs, [1794, 2605, 2606, 3024, 3025]);
-    let setting_of = |seq: u32| match seq {
-        1794 => (50.0, 10.0, 5.0),
-        2605 | 2606 => (70.0, -5.0, 10.0),
-        _ => (80.0, 10.0, -10.0),
-    };
+    frames
+}
+
+/// Detects `frames` (240², reference profile) in order, as a live stream when
+/// `stream` (the previous frame's pose kept across consecutive sequence
+/// numbers), each alone otherwise; asserts that no point lies off its own
+/// control point at the frame's setting as a wrong identity would, then that
+/// each frame of `identified` has three points or more.
+fn check_captured_identities(
+    frames: &[(u32, GrayImage)],
+    setting_of: impl Fn(u32) -> (f64, f64, f64),
+    stream: bool,
+    identified: &[u32],
+) {
+    let profile = Profile::reference();
+    let camera = profile.camera(240, 240).unwrap();
+    let mut detector = Detector::new(&profile, &camera, DetectConfig::default()).unwrap();
     let (mut wrong, mut unidentified) = (Vec::new(), Vec::new());
     let mut previous = None;
-    for (seq, image) in &frames {
-        // a gap in the sequence: another stretch of the stream
-        if previous.is_none_or(|p: u32| p + 1 != *seq) {
+    for (seq, image) in frames {
+        if !stream || previous.is_none_or(|p: u32| p + 1 != *seq) {
             detector.forget_previous();
         }
         previous = Some(*seq);
@@ -500,14 +542,15 @@ fn markers_cut_by_lost_rows_in_a_captured_stream_keep_their_identity() {
         let truth = ground_truth(&profile, &camera, &pose);
         for q in &det.points {
             let own = truth.point(q.id).and_then(|c| c.pixel).unwrap();
-            // an identity one pair off is 25 px or more away; the harsh
+            // an identity one pair off lies 14 px or more away (the nearest in
+            // these captures with the identification of session 8); the harsh
             // preset's centres are up to 3 px off (the sweep's worst)
             let off = (own - q.uv).norm();
             if off >= 4.0 {
                 wrong.push(format!("frame {seq}: {} {off:.1} px off", q.id));
             }
         }
-        if [1794, 2606, 3025].contains(seq) && det.points.len() < 3 {
+        if identified.contains(seq) && det.points.len() < 3 {
             unidentified.push(format!("frame {seq}: {} points", det.points.len()));
         }
     }

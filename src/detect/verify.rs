@@ -523,6 +523,39 @@ impl Identifier {
         })
     }
 
+    /// Whether a broad place's chosen kind (under shift `k`) fits worse than
+    /// another kind's fit pinned at its reach, by more than the margin in the
+    /// shape evidence of [`Identifier::shift_costs`].
+    fn outfitted(
+        &self,
+        places: &[Place],
+        k: i32,
+        kind_of: &dyn Fn(i32, bool) -> Option<usize>,
+        noise: f64,
+    ) -> bool {
+        places.iter().any(|pl| {
+            if pl.width < 7.0 * self.scale {
+                return false;
+            }
+            let Some(kind) = kind_of(pl.pair + k, pl.right) else {
+                return false;
+            };
+            let Some(chosen) = pl.fits[kind].filter(|f| self.accepted_within(f, 2.25)) else {
+                return false;
+            };
+            let mse = |f: &TemplateFit| f.ssr / f.pixels as f64;
+            pl.fits.iter().flatten().any(|f| {
+                if self.accepted_within(f, 2.25) || !self.accepted_within(f, f64::INFINITY) {
+                    return false;
+                }
+                let var = mse(f).max(noise * noise);
+                let noise_share = (noise * noise / var).min(1.0);
+                let evidence = (mse(&chosen) - mse(f)) * chosen.pixels as f64 / var * noise_share;
+                evidence >= self.cfg.min_margin
+            })
+        })
+    }
+
     /// Decides the pair shift of the coarse pose on the image and gives the
     /// identified points with their template-fit centres.
     ///
@@ -1097,23 +1130,49 @@ impl Identifier {
         // the pinned fits as evidence, and a different shift is handed back to
         // be verified from its own pose (see `verify`); the same shift again
         // cannot be trusted.
+        //
+        // The same, more mildly, when another kind fits a broad place better by
+        // more than the margin, pinned at its reach: the coarse labelling's pose,
+        // refined on its own kinds, can sit a few pixels off where the right
+        // kinds would put it, and the right kind's fit is then just out of
+        // reach. Measured on the harsh streams at 240², seeds 2 and 3: six frames
+        // given the pairs one off (margins 21–66), each with the right kind
+        // fitting a broad place better 2.3–2.5 px away (seed 2 frame 1095, p30
+        // y10 t−5: at 4R, 22 px wide, the round's residual 0.00164 against the
+        // square's 0.00321). The wide costs decide then too, but only for the
+        // neighbouring labellings, the ones a few pixels off: from a coarse pose
+        // two or three pairs off (p60 y5 t0 and p60 y10 t15 of the harsh sweep
+        // at 240², coarse poses at −30° and 0°) they handed back shifts of 3 and
+        // 2 pairs, whose verification settled on poses 2°–6° off, with centres
+        // 3–5 px off); and only when they are clear by the margin: in the six
+        // frames they were, by 25–60, while at clean 480² p10 y±10 t±15 a
+        // square's fit pinned at its reach on the metal beside a round 3R made
+        // them 30.0 against 32.9, and the chain that followed came back and left
+        // the frames without points. A shift they keep is kept.
         if let Some(&(k, _, _)) = costs.first() {
-            if self.contradicted(&places, k, &kind_of) {
+            let strict = self.contradicted(&places, k, &kind_of);
+            if strict || self.outfitted(&places, k, &kind_of, noise) {
                 let mut wide = self.shift_costs(&places, &shifts, &kind_of, noise, f64::INFINITY);
                 wide.sort_by(|a, b| a.1.total_cmp(&b.1));
                 let k2 = wide.first()?.0;
-                if k2 == k {
+                if k2 == k && strict {
                     return None;
                 }
-                let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), spacing * f64::from(k2));
-                *decided = Some((
-                    Pose {
-                        rotation: turn.matrix() * pose.rotation,
-                        translation: pose.translation,
-                    },
-                    k2,
-                ));
-                return None;
+                let clear = wide
+                    .get(1)
+                    .is_none_or(|w| w.1 - wide[0].1 >= self.cfg.min_margin);
+                if k2 != k && (strict || ((k2 - k).abs() == 1 && clear)) {
+                    let turn =
+                        Rotation3::from_axis_angle(&Vector3::x_axis(), spacing * f64::from(k2));
+                    *decided = Some((
+                        Pose {
+                            rotation: turn.matrix() * pose.rotation,
+                            translation: pose.translation,
+                        },
+                        k2,
+                    ));
+                    return None;
+                }
             }
         }
         // the best shift must label enough to be checked; every other shift is a
