@@ -106,9 +106,9 @@ impl Rig {
         }
     }
 
-    /// The pose of a sweep `setting` and the harness's frame of it, its seed
-    /// changed by `seed_xor` (`draw << 40` for noise draw `draw`), with its lost rows.
-    fn frame(&mut self, setting: (f64, f64, f64), seed_xor: u64) -> (Pose, GrayImage, Vec<usize>) {
+    /// The pose of a sweep `setting` and the seed of the harness's frame of it,
+    /// changed by `seed_xor` (`draw << 40` for noise draw `draw`).
+    fn setting(&self, setting: (f64, f64, f64), seed_xor: u64) -> (Pose, u64) {
         let k = self
             .profile
             .sweep_grid()
@@ -121,7 +121,13 @@ impl Rig {
             setting.2,
             self.profile.platform.seated_height_mm,
         );
-        let seed = seed_of(k, self.res) ^ seed_xor;
+        (pose, seed_of(k, self.res) ^ seed_xor)
+    }
+
+    /// The pose of a sweep `setting` and the harness's frame of it (seed as
+    /// [`Rig::setting`]), with its lost rows.
+    fn frame(&mut self, setting: (f64, f64, f64), seed_xor: u64) -> (Pose, GrayImage, Vec<usize>) {
+        let (pose, seed) = self.setting(setting, seed_xor);
         let (image, lost) = frame(&mut self.renderer, &pose, seed, self.res, self.p_loss);
         (pose, image, lost)
     }
@@ -134,14 +140,8 @@ impl Rig {
         seed_xor: u64,
         lost: &[usize],
     ) -> GrayImage {
-        let (pose, _, _) = self.frame(setting, seed_xor);
-        let k = self
-            .profile
-            .sweep_grid()
-            .iter()
-            .position(|&s| s == setting)
-            .unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed_of(k, self.res) ^ seed_xor);
+        let (pose, seed) = self.setting(setting, seed_xor);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut img = self.renderer.render(&pose, &mut rng);
         let w = self.res as usize;
         for &r in lost {
@@ -425,7 +425,7 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
 fn a_square_cut_by_lost_rows_is_still_a_square() {
     let mut rig = Rig::new(Preset::Harsh, 240);
     let setting = (70.0, -5.0, 10.0);
-    let pose = Pose::from_setting(70.0, -5.0, 10.0, rig.profile.platform.seated_height_mm);
+    let (pose, _) = rig.setting(setting, 0);
     let before = rig.frame_losing(setting, 0, &[]);
     let first = rig.detector.detect(&before).unwrap();
     rig.assert_near_their_own(&pose, &first.points, 1.5);

@@ -107,6 +107,11 @@ fn same_start(a: &Pose, b: &Pose) -> bool {
     cos.acos() < 0.5f64.to_radians() && (a.translation - b.translation).norm() < 0.3
 }
 
+/// A fit's residual per pixel.
+fn mse(f: &TemplateFit) -> f64 {
+    f.ssr / f.pixels as f64
+}
+
 /// Whether a knee can take `pose`.
 pub(crate) fn plausible(pose: &Pose) -> bool {
     let e = pose.euler();
@@ -495,13 +500,15 @@ impl Identifier {
         costs
     }
 
-    /// Whether a broad place's chosen kind (under shift `k`) is beaten by far by
-    /// another kind's fit pinned at its reach.
-    fn contradicted(
+    /// Whether at a broad place the chosen kind (under shift `k`, its fit within
+    /// reach) is beaten by another kind's fit pinned at its reach, by the test
+    /// `beats(pinned, chosen)`.
+    fn pinned_beats(
         &self,
         places: &[Place],
         k: i32,
         kind_of: &dyn Fn(i32, bool) -> Option<usize>,
+        beats: impl Fn(&TemplateFit, &TemplateFit) -> bool,
     ) -> bool {
         places.iter().any(|pl| {
             if pl.width < 7.0 * self.scale {
@@ -513,13 +520,24 @@ impl Identifier {
             let Some(chosen) = pl.fits[kind].filter(|f| self.accepted_within(f, 2.25)) else {
                 return false;
             };
-            let mse = |f: &TemplateFit| f.ssr / f.pixels as f64;
             pl.fits.iter().flatten().any(|f| {
                 !self.accepted_within(f, 2.25)
                     && self.accepted_within(f, f64::INFINITY)
-                    && f.snr >= 20.0
-                    && mse(f) < 0.5 * mse(&chosen)
+                    && beats(f, &chosen)
             })
+        })
+    }
+
+    /// Whether a broad place's chosen kind (under shift `k`) is beaten by far by
+    /// another kind's fit pinned at its reach.
+    fn contradicted(
+        &self,
+        places: &[Place],
+        k: i32,
+        kind_of: &dyn Fn(i32, bool) -> Option<usize>,
+    ) -> bool {
+        self.pinned_beats(places, k, kind_of, |f, chosen| {
+            f.snr >= 20.0 && mse(f) < 0.5 * mse(chosen)
         })
     }
 
@@ -533,26 +551,10 @@ impl Identifier {
         kind_of: &dyn Fn(i32, bool) -> Option<usize>,
         noise: f64,
     ) -> bool {
-        places.iter().any(|pl| {
-            if pl.width < 7.0 * self.scale {
-                return false;
-            }
-            let Some(kind) = kind_of(pl.pair + k, pl.right) else {
-                return false;
-            };
-            let Some(chosen) = pl.fits[kind].filter(|f| self.accepted_within(f, 2.25)) else {
-                return false;
-            };
-            let mse = |f: &TemplateFit| f.ssr / f.pixels as f64;
-            pl.fits.iter().flatten().any(|f| {
-                if self.accepted_within(f, 2.25) || !self.accepted_within(f, f64::INFINITY) {
-                    return false;
-                }
-                let var = mse(f).max(noise * noise);
-                let noise_share = (noise * noise / var).min(1.0);
-                let evidence = (mse(&chosen) - mse(f)) * chosen.pixels as f64 / var * noise_share;
-                evidence >= self.cfg.min_margin
-            })
+        self.pinned_beats(places, k, kind_of, |f, chosen| {
+            let var = mse(f).max(noise * noise);
+            let noise_share = (noise * noise / var).min(1.0);
+            (mse(chosen) - mse(f)) * chosen.pixels as f64 / var * noise_share >= self.cfg.min_margin
         })
     }
 
