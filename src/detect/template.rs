@@ -1616,6 +1616,16 @@ mod tests {
         v
     }
 
+    /// A round footprint of radius `r` about `c`, 48 vertices.
+    fn disc(c: Vector2<f64>, r: f64) -> Vec<Vector2<f64>> {
+        (0..48)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 48.0;
+                c + r * Vector2::new(a.cos(), a.sin())
+            })
+            .collect()
+    }
+
     /// A blurred square rendered by supersampling, on a sloped background.
     fn render(c: Vector2<f64>, h: f64) -> GrayImage {
         let (w, hh) = (48usize, 48usize);
@@ -1733,12 +1743,7 @@ mod tests {
     fn the_wrong_shape_fits_worse() {
         let image = render(Vector2::new(24.0, 24.0), 6.0);
         let sq = square(Vector2::new(24.0, 24.0), 6.0);
-        let disc: Vec<_> = (0..48)
-            .map(|k| {
-                let a = std::f64::consts::TAU * f64::from(k) / 48.0;
-                Vector2::new(24.0 + 6.77 * a.cos(), 24.0 + 6.77 * a.sin())
-            })
-            .collect();
+        let disc = disc(Vector2::new(24.0, 24.0), 6.77);
         let mut scratch = FitScratch::default();
         let win = bbox(&disc);
         let mut fit_in_window =
@@ -1762,31 +1767,17 @@ mod tests {
             image.row_valid[r] = false;
         }
         let sq = square(Vector2::new(24.0, 24.0), 6.0);
-        let disc: Vec<_> = (0..48)
-            .map(|k| {
-                let a = std::f64::consts::TAU * f64::from(k) / 48.0;
-                Vector2::new(24.0 + 5.0 * a.cos(), 24.0 + 5.0 * a.sin())
-            })
-            .collect();
+        let disc = disc(Vector2::new(24.0, 24.0), 5.0);
         let mut scratch = FitScratch::default();
         let win = bbox(&sq);
         let circle = vec![true; 48 * 48];
-        let mut fit_in_window = |poly: &[Vector2<f64>]| {
+        let fit_over = |image: &GrayImage, poly: &[Vector2<f64>], scratch: &mut FitScratch| {
             fit(
-                &image,
-                &circle,
-                poly,
-                win,
-                2.5,
-                1.0,
-                0.002,
-                20,
-                None,
-                &mut scratch,
+                image, &circle, poly, win, 2.5, 1.0, 0.002, 20, None, scratch,
             )
         };
-        let own = fit_in_window(&sq).expect("the cut square is measured");
-        let round = fit_in_window(&disc).expect("the round is measured");
+        let own = fit_over(&image, &sq, &mut scratch).expect("the cut square is measured");
+        let round = fit_over(&image, &disc, &mut scratch).expect("the round is measured");
         assert!(own.shift.norm() < 0.2, "{own:?}");
         assert!(round.ssr > 3.0 * own.ssr, "{own:?} {round:?}");
         // a footprint most of whose rows are lost is still refused
@@ -1795,21 +1786,7 @@ mod tests {
             worse.data[r * 48..(r + 1) * 48].fill(0.0);
             worse.row_valid[r] = false;
         }
-        assert!(
-            fit(
-                &worse,
-                &circle,
-                &sq,
-                win,
-                2.5,
-                1.0,
-                0.002,
-                20,
-                None,
-                &mut scratch
-            )
-            .is_none()
-        );
+        assert!(fit_over(&worse, &sq, &mut scratch).is_none());
     }
 
     /// A polygon drawn as the optics would: its area coverage per pixel
