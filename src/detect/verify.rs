@@ -429,7 +429,7 @@ impl Identifier {
                     .iter()
                     .flatten()
                     .filter(|f| found(f))
-                    .map(|f| f.ssr / f.pixels as f64)
+                    .map(mse)
                     .fold(f64::INFINITY, f64::min);
                 let any_found = best_mse.is_finite();
                 // A kind that could not be measured here (its fit refused for
@@ -1146,7 +1146,7 @@ impl Identifier {
         // two or three pairs off (p60 y5 t0 and p60 y10 t15 of the harsh sweep
         // at 240², coarse poses at −30° and 0°) they handed back shifts of 3 and
         // 2 pairs, whose verification settled on poses 2°–6° off, with centres
-        // 3–5 px off); and only when they are clear by the margin: in the six
+        // 3–5 px off; and only when they are clear by the margin: in the six
         // frames they were, by 25–60, while at clean 480² p10 y±10 t±15 a
         // square's fit pinned at its reach on the metal beside a round 3R made
         // them 30.0 against 32.9, and the chain that followed came back and left
