@@ -979,7 +979,9 @@ pub(crate) fn fit(
     // px, under the 80 %, while the smaller round fitted, so the verification
     // read "a round where 4L's square must be" and shifted the pair (a false
     // identity, 30° of pitch).
-    let held_lost = {
+    let held_lost = if lost == 0 {
+        0
+    } else {
         let (lo, hi) = (
             b[1].ceil().max(0.0) as usize,
             b[3].floor().max(0.0) as usize,

@@ -237,19 +237,14 @@ impl Identifier {
                 continue;
             };
             let x = m.position_f.x;
-            let mut condyle: Option<f64> = None;
-            let mut notch: Option<f64> = None;
-            for da in [-0.5, 0.5] {
-                let a = m.alpha + da * spacing;
-                if let Some(c) = sample(on_arc(x, a)) {
-                    condyle = Some(condyle.map_or(c, |b: f64| b.max(c)));
-                }
-            }
-            for xn in [-0.5 * inner, 0.0, 0.5 * inner] {
-                if let Some(n) = sample(on_arc(xn, m.alpha)) {
-                    notch = Some(notch.map_or(n, |b: f64| b.max(n)));
-                }
-            }
+            let condyle = [-0.5, 0.5]
+                .into_iter()
+                .filter_map(|da| sample(on_arc(x, m.alpha + da * spacing)))
+                .reduce(f64::max);
+            let notch = [-0.5 * inner, 0.0, 0.5 * inner]
+                .into_iter()
+                .filter_map(|xn| sample(on_arc(xn, m.alpha)))
+                .reduce(f64::max);
             if let (Some(n), Some(c)) = (notch, condyle) {
                 evidence += ((c.max(0.0) + floor) / (n.max(0.0) + floor)).ln();
             }
