@@ -15,7 +15,7 @@
 //! The normal suite runs a spread subset.
 
 use kneebench::camera::Camera;
-use kneebench::detect::{DetectConfig, Detection, Detector, GrayImage, IdentifiedPoint};
+use kneebench::detect::{DetectConfig, Detection, Detector, GrayImage, IdentifiedPoint, Rejection};
 use kneebench::geometry::Pose;
 use kneebench::profile::Profile;
 use kneebench::sim::Preset;
@@ -248,6 +248,13 @@ fn run(profile: &Profile, settings: &[(f64, f64, f64)], preset: Preset, res: u32
             t.frames_two_pairs += 1;
             if det.points.len() >= 2 {
                 t.frames_with_points += 1;
+            } else {
+                t.failures.push(format!(
+                    "{label}: no identification ({} blobs, {} points, pairs whole {:?})",
+                    det.blobs.len(),
+                    det.points.len(),
+                    truth.pairs_shown_whole
+                ));
             }
             let cov = renderer.marker_coverage(&pose);
             for c in &cov {
@@ -389,11 +396,13 @@ fn frames_half_way_between_pairs_are_identified() {
 #[test]
 fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let mut rig = Rig::new(Preset::Harsh, 240);
-    // the sweep frame of p30 y5 t−5 in the harsh preset: too dim and too cut by
-    // lost rows to be identified alone (the bench frame this test had, p30 y15
-    // t−15, is identified alone since the blob stage joins a marker across a
-    // lost row)
-    let setting = (30.0, 5.0, -5.0);
+    // the sweep frame of p10 y−5 t10 in the harsh preset: the right condyle at
+    // the noise floor, the left's two rounds found, and no verification of
+    // them clear alone (margin 9.8). The frames this test had before are
+    // identified alone now: bench p30 y15 t−15 since the blob stage joins a
+    // marker across a lost row, harsh p30 y5 t−5 since a blob of irregular
+    // spread seeds the coarse poses of a frame of one blob.
+    let setting = (10.0, -5.0, 10.0);
     let (pose, hard, _) = rig.frame(setting, 0);
     let detector = &mut rig.detector;
     let alone = detector.detect(&hard).unwrap();
@@ -407,7 +416,7 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let detector = &mut rig.detector;
     assert!(!detector.detect(&before).unwrap().points.is_empty());
     let det = detector.detect(&hard).unwrap();
-    assert!(det.points.len() >= 3, "{} points", det.points.len());
+    assert!(det.points.len() >= 2, "{} points", det.points.len());
     rig.assert_near_their_own(&pose, &det.points, 1.0);
     // and forgotten, the frame is on its own again
     rig.detector.forget_previous();
@@ -594,6 +603,55 @@ fn a_lone_lit_condyle_is_told_from_the_other_by_the_notch() {
     rig.assert_near_their_own(&pose, &det.points, 1.0);
 }
 
+/// Two markers of one condyle, of neighbouring pairs, are identified: the
+/// component shifted 15 mm to one side leaves the other condyle at the noise
+/// floor in the harsh preset, and the lit one shows two broad markers (the two
+/// rounds at p10, the two squares at p90). Their kinds in sequence say which
+/// pairs they are, the notch which condyle. Before, two points were never
+/// reported, and 62 of the 490 frames of the harsh sweep at 240² had none.
+#[test]
+fn two_markers_of_one_condyle_are_identified() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    for setting in [(10.0, 0.0, 15.0), (20.0, 0.0, -15.0), (90.0, 0.0, 15.0)] {
+        let (pose, image, _) = rig.frame(setting, 0);
+        rig.detector.forget_previous();
+        let det = rig.detector.detect(&image).unwrap();
+        assert_eq!(
+            det.points.len(),
+            2,
+            "{setting:?}: {} points",
+            det.points.len()
+        );
+        let (a, b) = (det.points[0].id, det.points[1].id);
+        assert!(
+            a.right == b.right && a.pair.abs_diff(b.pair) == 1,
+            "{setting:?}: {a} and {b}"
+        );
+        rig.assert_near_their_own(&pose, &det.points, 1.0);
+    }
+}
+
+/// A marker next to the silhouette whose blob's spread could not be measured
+/// (refused as irregular) still seeds a coarse pose when the frame has one blob
+/// besides: harsh, 240², p90 y−5 t15, the square 4L at 60° incidence beside the
+/// face-on 5L. Refused, it left the frame one blob and no identification.
+#[test]
+fn a_blob_of_irregular_spread_seeds_a_frame_of_one_blob() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    let (pose, image, _) = rig.frame((90.0, -5.0, 15.0), 0);
+    let det = rig.detector.detect(&image).unwrap();
+    let kept = det.blobs.iter().filter(|b| b.rejected.is_none()).count();
+    assert_eq!(kept, 1, "the premise: one blob kept");
+    assert!(
+        det.blobs
+            .iter()
+            .any(|b| b.rejected == Some(Rejection::Irregular) && b.pixels > 50),
+        "the premise: a blob of irregular spread"
+    );
+    assert_eq!(det.points.len(), 2, "{} points", det.points.len());
+    rig.assert_near_their_own(&pose, &det.points, 1.0);
+}
+
 /// Centres measured from footprints drawn at the pose the centres give, and a
 /// centre the others' pose disowns left out (bench, 480²). Before either: in the
 /// sweep frame of p10 y0 t−15 the square 3R at 41° came 0.15–0.27 px (at 240²)
@@ -749,6 +807,13 @@ fn full_sweep_table() {
                 right_over(12.0)
             );
             for f in t.failures.iter().filter(|f| f.contains("false")).take(30) {
+                println!("  {f}");
+            }
+            for f in t
+                .failures
+                .iter()
+                .filter(|f| f.contains("no identification"))
+            {
                 println!("  {f}");
             }
         }

@@ -12,7 +12,7 @@
 use nalgebra::{Rotation3, Vector2, Vector3};
 
 use super::DetectConfig;
-use super::blobs::{Blob, BlobStage};
+use super::blobs::{Blob, BlobStage, Rejection};
 use super::model::{Footprint, MarkerModel, Visibility, fit_pose, footprint, footprint_of_outline};
 use crate::camera::Camera;
 use crate::geometry::Pose;
@@ -86,6 +86,27 @@ pub(crate) struct Outcome {
     pub(crate) alternatives: Vec<super::Alternative>,
     /// coarse poses for the template verification to start from, best first
     pub(crate) coarse: Vec<Pose>,
+}
+
+/// The candidate blobs for the seated fallback's coarse poses: with fewer than
+/// two kept, the blobs refused for an irregular spread join them.
+///
+/// Why: a marker next to the silhouette, where the metal darkens into the
+/// shell, leaves its blob's background fit too little metal, and its spread
+/// comes out non-positive; refused, it left a frame one blob, and no
+/// identification. Measured on the simulated harsh sweep at 240²: at p90 y−5
+/// t15 the square 4L (231 px, 60° incidence) was such a blob, its centroid
+/// 3 px off, beside the face-on 5L. With them, frames without points went from
+/// 13 to 4 of 490 at 240² (eight of the nine at p90, the component 10–15 mm to
+/// one side) and from 13 to 3 at 480², with no false identity. The blob's
+/// centroid only seeds a coarse pose: the template fits verify it (their reach
+/// is 5 px in the first round) and measure the centres.
+fn with_irregular(blobs: &[Blob], cands: &[usize]) -> Vec<usize> {
+    let mut out = cands.to_vec();
+    if cands.len() < 2 {
+        out.extend((0..blobs.len()).filter(|&i| blobs[i].rejected == Some(Rejection::Irregular)));
+    }
+    out
 }
 
 /// From `(distance, blob, model)` candidates, nearest first, each blob and each
@@ -309,7 +330,7 @@ impl Identifier {
             // merged with the notch): the seated pose (three parameters) fitted to
             // the blobs nearest each of the best coarse poses, for the template
             // fits to verify
-            let coarse = self.seated_fallback(&scored, blobs, &cands);
+            let coarse = self.seated_fallback(&scored, blobs, &with_irregular(blobs, &cands));
             return (!coarse.is_empty()).then(|| Outcome {
                 alternatives: Vec::new(),
                 coarse,

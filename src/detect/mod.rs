@@ -512,7 +512,16 @@ impl Detector {
                 ) {
                     (true, false) => true,
                     (false, true) => false,
-                    (true, true) => v.cost < c.cost,
+                    // two points (one condyle's neighbours) only where no
+                    // verification gives more: measured on the simulated bench
+                    // sweep at 240², a clear two-point verification settling
+                    // the frame took 6 markers from frames the next coarse
+                    // pose identified with three or more
+                    (true, true) => match (v.points.len() < 3, c.points.len() < 3) {
+                        (false, true) => true,
+                        (true, false) => false,
+                        _ => v.cost < c.cost,
+                    },
                     (false, false) => v.margin > c.margin,
                 };
                 let mut chosen: Option<verify::Verified> = None;
@@ -531,10 +540,9 @@ impl Detector {
                     if chosen.as_ref().is_none_or(|c| better(&v, c)) {
                         chosen = Some(v);
                     }
-                    if chosen
-                        .as_ref()
-                        .is_some_and(|c| c.margin >= min_margin && c.cost <= SETTLED_COST)
-                    {
+                    if chosen.as_ref().is_some_and(|c| {
+                        c.margin >= min_margin && c.cost <= SETTLED_COST && c.points.len() >= 3
+                    }) {
                         break;
                     }
                 }

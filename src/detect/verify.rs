@@ -107,6 +107,14 @@ fn same_start(a: &Pose, b: &Pose) -> bool {
     cos.acos() < 0.5f64.to_radians() && (a.translation - b.translation).norm() < 0.3
 }
 
+/// Two markers of one condyle, of neighbouring pairs.
+fn lone_neighbours(points: &[IdentifiedPoint]) -> bool {
+    match points {
+        [a, b] => a.id.right == b.id.right && a.id.pair.abs_diff(b.id.pair) == 1,
+        _ => false,
+    }
+}
+
 /// A fit's residual per pixel.
 fn mse(f: &TemplateFit) -> f64 {
     f.ssr / f.pixels as f64
@@ -1317,13 +1325,23 @@ impl Identifier {
         // seated one, then (three parameters, at least two points)
         let few = points.len() < 4;
         if few {
-            // Two points are never enough: two markers of different pairs fit
-            // more than one seated pose exactly, and a whole pair alone says its
-            // kind but not which of two pairs of that kind it is (2 and 3 are
-            // round, 4 and 5 square), which only the neighbours found or
-            // missed decide. Measured: with twice the margin a lone pair was
-            // still mislabelled once in 1960 frames at 480² (a 90° pose).
-            if points.len() < 3 {
+            // Two points only as two markers of one condyle, of neighbouring
+            // pairs: their kinds in sequence (triangle-round, round-round,
+            // round-square, square-square) say which pairs they are, the shift
+            // costs above weigh exactly that, and the notch below says which
+            // condyle. A whole pair alone says its kind but not which of two
+            // pairs of that kind it is (2 and 3 are round, 4 and 5 square),
+            // which only the neighbours found or missed decide (measured: with
+            // twice the margin a lone pair was still mislabelled once in 1960
+            // frames at 480², a 90° pose), and markers of different pairs on
+            // the two condyles fit more than one seated pose exactly. Measured
+            // on the simulated harsh sweep: the component 10–15 mm to one side
+            // leaves the far condyle at the noise floor, and the near one shows
+            // two broad markers; frames without points went from 75 to 13 of
+            // 490 at 240² and from 16 to 13 at 480², with no false identity
+            // there or on clean and bench, whose counts are unchanged once two
+            // points do not settle a frame (see `Detector::detect`).
+            if points.len() < 3 && !lone_neighbours(&points) {
                 return None;
             }
             let (pts, obs, _) = self.fit_inputs(&points);
