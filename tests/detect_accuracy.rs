@@ -396,13 +396,13 @@ fn frames_half_way_between_pairs_are_identified() {
 #[test]
 fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let mut rig = Rig::new(Preset::Harsh, 240);
-    // the sweep frame of p10 y−5 t10 in the harsh preset: the right condyle at
-    // the noise floor, the left's two rounds found, and no verification of
-    // them clear alone (margin 9.8). The frames this test had before are
-    // identified alone now: bench p30 y15 t−15 since the blob stage joins a
-    // marker across a lost row, harsh p30 y5 t−5 since a blob of irregular
-    // spread seeds the coarse poses of a frame of one blob.
-    let setting = (10.0, -5.0, 10.0);
+    // the sweep frame of p20 y0 t−10 in the harsh preset: the left condyle at
+    // the noise floor, and no verification of the right's markers clear alone.
+    // The frames this test had before are identified alone now: bench p30 y15
+    // t−15 since the blob stage joins a marker across a lost row, harsh p30 y5
+    // t−5 since a blob of irregular spread seeds the coarse poses of a frame of
+    // one blob.
+    let setting = (20.0, 0.0, -10.0);
     let (pose, hard, _) = rig.frame(setting, 0);
     let detector = &mut rig.detector;
     let alone = detector.detect(&hard).unwrap();
@@ -416,8 +416,9 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let detector = &mut rig.detector;
     assert!(!detector.detect(&before).unwrap().points.is_empty());
     let det = detector.detect(&hard).unwrap();
-    assert!(det.points.len() >= 2, "{} points", det.points.len());
-    rig.assert_near_their_own(&pose, &det.points, 1.0);
+    assert!(det.points.len() >= 3, "{} points", det.points.len());
+    // (the dim 2L's centre, σ 0.3–0.5 px, lies 1.4 px off)
+    rig.assert_near_their_own(&pose, &det.points, 1.5);
     // and forgotten, the frame is on its own again
     rig.detector.forget_previous();
     assert!(rig.detector.detect(&hard).unwrap().points.is_empty());
@@ -503,6 +504,20 @@ fn a_kind_fitting_better_just_out_of_reach_is_heard() {
         _ => (10.0, -15.0, 5.0),
     };
     check_captured_identities(&frames, setting_of, false, &seqs);
+}
+
+/// Two points of one condyle whose labelling found a third marker it then left
+/// out need twice the margin: frame 337 of the harsh stream at 240², seed 2
+/// (`captures/harsh-two-rounds-a-pair-off-240.kcap.zst`, p0 y15 t15, 50 rows
+/// lost). The triangle 1L was taken for a round at one verification's pose, and
+/// with it the rounds 2L and 3L for 3L and 4L, margin 18.7; the triangle's
+/// centre was left out, and the two rounds were reported a pair off.
+#[test]
+fn two_points_beside_a_marker_left_out_need_twice_the_margin() {
+    let frames = captured_frames("harsh-two-rounds-a-pair-off-240.kcap.zst");
+    let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
+    assert_eq!(seqs, [337]);
+    check_captured_identities(&frames, |_| (0.0, 15.0, 15.0), false, &[]);
 }
 
 /// The frames of a capture under `captures/`, with their sequence numbers.
@@ -612,7 +627,7 @@ fn a_lone_lit_condyle_is_told_from_the_other_by_the_notch() {
 #[test]
 fn two_markers_of_one_condyle_are_identified() {
     let mut rig = Rig::new(Preset::Harsh, 240);
-    for setting in [(10.0, 0.0, 15.0), (20.0, 0.0, -15.0), (90.0, 0.0, 15.0)] {
+    for setting in [(10.0, 0.0, 15.0), (80.0, 0.0, 15.0), (90.0, 0.0, 15.0)] {
         let (pose, image, _) = rig.frame(setting, 0);
         rig.detector.forget_previous();
         let det = rig.detector.detect(&image).unwrap();
@@ -916,4 +931,99 @@ fn diagnose_one() {
         );
     }
     println!("{:?}", det.timings);
+}
+
+/// A captured stream's identities against the ground truth of its settings, as
+/// the console detects it (the previous frame's pose kept): no point of a frame
+/// under a `setting` annotation may lie nearer another projected control point
+/// than its own; points more than 3 px (at 240²) from their own (the sweep's
+/// other rule for a false identity) are listed and counted. What the harsh
+/// streams' pose errors cannot show: frames whose two points give no pose.
+/// `CAPTURE=DIR/240-refined/capture.kcap cargo test --release --test
+/// detect_accuracy stream_identities -- --ignored --nocapture`, on a capture of
+/// `kneebench accuracy --keep-capture`.
+#[test]
+#[ignore = "diagnosis: needs a capture"]
+fn stream_identities() {
+    use kneebench::protocol::{Annotation, FrameView, PacketType};
+    let path = std::env::var("CAPTURE").expect("CAPTURE=path of a capture");
+    let profile = Profile::reference();
+    let mut detector: Option<(Detector, Camera)> = None;
+    let mut setting: Option<Pose> = None;
+    let (mut frames, mut with_points, mut two, mut false_ids, mut off) = (0, 0, 0, 0, 0);
+    kneebench::capture::CaptureReader::open(std::path::Path::new(&path))
+        .unwrap()
+        .for_each(|raw| match raw.packet_type {
+            PacketType::Annotation => {
+                setting = match Annotation::decode(raw.payload) {
+                    Ok(Annotation::Setting(s)) => Some(Pose::from_setting(
+                        s.pitch_deg.unwrap_or(0.0),
+                        s.yaw_deg.unwrap_or(0.0),
+                        s.tx_mm.unwrap_or(0.0),
+                        profile.platform.seated_height_mm,
+                    )),
+                    _ => None,
+                };
+            }
+            PacketType::Frame => {
+                let Ok(view) = FrameView::parse(raw.payload) else {
+                    return;
+                };
+                let (w, h) = (u32::from(view.header.width), u32::from(view.header.height));
+                let (det, camera) = detector.get_or_insert_with(|| {
+                    let camera = profile.camera(w, h).unwrap();
+                    (
+                        Detector::new(&profile, &camera, DetectConfig::default()).unwrap(),
+                        camera,
+                    )
+                });
+                let image = GrayImage::from_frame(&view).unwrap();
+                let d = det.detect(&image).unwrap();
+                let Some(pose) = setting else { return };
+                frames += 1;
+                with_points += usize::from(!d.points.is_empty());
+                two += usize::from(d.points.len() == 2);
+                let truth = ground_truth(&profile, camera, &pose);
+                let scale = f64::from(w) / 240.0;
+                for p in &d.points {
+                    let err = truth
+                        .point(p.id)
+                        .and_then(|q| q.pixel)
+                        .map_or(f64::INFINITY, |o| (o - p.uv).norm());
+                    let nearest = truth
+                        .points
+                        .iter()
+                        .filter_map(|q| q.pixel.map(|px| ((px - p.uv).norm(), q.id)))
+                        .min_by(|a, b| a.0.total_cmp(&b.0));
+                    let wrong = nearest.is_none_or(|n| n.1 != p.id);
+                    if wrong || err > 3.0 * scale {
+                        if wrong {
+                            false_ids += 1;
+                        } else {
+                            off += 1;
+                        }
+                        let e = pose.euler();
+                        println!(
+                            "frame {} (p{:.0} y{:.0} t{:.0}): false {} err {err:.2}, nearest {:?}, σ {:.2}, width {:.1} ({} points)",
+                            view.header.frame_seq,
+                            e.pitch,
+                            e.yaw,
+                            pose.translation.x,
+                            p.id,
+                            nearest.map(|n| (n.1.to_string(), n.0)),
+                            p.sigma_px,
+                            p.footprint_width_px,
+                            d.points.len()
+                        );
+                    }
+                }
+            }
+            _ => {}
+        })
+        .unwrap();
+    println!(
+        "{frames} frames under settings, {with_points} with points ({two} with two), \
+         {false_ids} nearer another control point, {off} more than 3 px from their own"
+    );
+    assert_eq!(false_ids, 0);
 }

@@ -1344,6 +1344,20 @@ impl Identifier {
             if points.len() < 3 && !lone_neighbours(&points) {
                 return None;
             }
+            // Each of the two must be all the labelling found: a third
+            // marker it labelled whose centre was then left out (a kind fitted
+            // where another is, its centre off) asks twice the margin.
+            // Measured on the harsh stream at 240², seed 2, frame 337 (p0 y15
+            // t15, 50 rows lost): the triangle 1L was taken for a round at the
+            // verification's pose, and with it 2L and 3L for 3L and 4L, margin
+            // 18.7; the triangle's centre was left out and the two rounds were
+            // reported a pair off (the seated pose of two points fits any
+            // labelling a pair off as well, 31° of pitch away). On the harsh
+            // sweep at 240² this rule leaves 15 more frames without points
+            // (471 of 490), none of them wrong before.
+            if points.len() == 2 && labelled > 2 && margin < 2.0 * self.cfg.min_margin {
+                return None;
+            }
             let (pts, obs, _) = self.fit_inputs(&points);
             pose = self.fit_seated(&pose, &pts, &obs)?.0;
         }
