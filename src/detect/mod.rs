@@ -517,7 +517,7 @@ impl Detector {
                     // sweep at 240², a clear two-point verification settling
                     // the frame took 6 markers from frames the next coarse
                     // pose identified with three or more
-                    (true, true) => match (v.points.len() < 3, c.points.len() < 3) {
+                    (true, true) => match (v.two_points(), c.two_points()) {
                         (false, true) => true,
                         (true, false) => false,
                         _ => v.cost < c.cost,
@@ -541,7 +541,7 @@ impl Detector {
                         chosen = Some(v);
                     }
                     if chosen.as_ref().is_some_and(|c| {
-                        c.margin >= min_margin && c.cost <= SETTLED_COST && c.points.len() >= 3
+                        c.margin >= min_margin && c.cost <= SETTLED_COST && !c.two_points()
                     }) {
                         break;
                     }

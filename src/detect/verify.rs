@@ -138,6 +138,14 @@ pub(crate) struct Verified {
     pub(crate) cost: f64,
 }
 
+impl Verified {
+    /// Whether it rests on two points (two markers of one condyle, the fewest
+    /// a verification reports).
+    pub(crate) fn two_points(&self) -> bool {
+        self.points.len() < 3
+    }
+}
+
 /// The fits of one place for each marker kind.
 struct Place {
     pair: i32,
