@@ -623,7 +623,8 @@ fn a_lone_lit_condyle_is_told_from_the_other_by_the_notch() {
 /// floor in the harsh preset, and the lit one shows two broad markers (the two
 /// rounds at p10, the two squares at p90). Their kinds in sequence say which
 /// pairs they are, the notch which condyle. Before, two points were never
-/// reported, and 62 of the 490 frames of the harsh sweep at 240² had none.
+/// reported: 75 of the 490 frames of the harsh sweep at 240² had no points, 62
+/// of which the two-point rule alone identifies.
 #[test]
 fn two_markers_of_one_condyle_are_identified() {
     let mut rig = Rig::new(Preset::Harsh, 240);
