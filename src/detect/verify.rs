@@ -138,6 +138,30 @@ pub(crate) struct Verified {
     pub(crate) cost: f64,
 }
 
+/// The evidence against the kind fitted by `f` at a place where the best
+/// kind's residual per pixel is `best_mse` (see [`Identifier::shift_costs`]).
+///
+/// Per-pixel residuals (a kind may drop a few more dark pixels than another),
+/// over the best's variance. Where even the best kind leaves residuals far
+/// above the noise, they are the model's misfit, alike over the window, not
+/// independent errors: the difference is weighed by how much of the variance
+/// is noise.
+fn shape_evidence(f: &TemplateFit, best_mse: f64, noise: f64) -> f64 {
+    let var = best_mse.max(noise * noise);
+    let noise_share = (noise * noise / var).min(1.0);
+    (mse(f) - best_mse) * f.pixels as f64 / var * noise_share
+}
+
+/// The pose of the labelling shifted by `k` pairs: the same image, the femoral
+/// frame turned by `k` pairs about `X_F` (a point at α maps to α + kΔα).
+fn shifted(pose: &Pose, spacing: f64, k: i32) -> Pose {
+    let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), spacing * f64::from(k));
+    Pose {
+        rotation: turn.matrix() * pose.rotation,
+        translation: pose.translation,
+    }
+}
+
 impl Verified {
     /// Whether it rests on two points (two markers of one condyle, the fewest
     /// a verification reports).
@@ -464,18 +488,7 @@ impl Identifier {
                             if self.accepted(&f) {
                                 labelled += 1;
                             }
-                            // per-pixel residuals (a kind may drop a few more
-                            // dark pixels than another), over the best's variance
-                            let var = best_mse.max(noise * noise);
-                            let n = f.pixels as f64;
-                            // where even the best kind leaves residuals far above
-                            // the noise, they are the model's misfit, alike over
-                            // the window, not n independent errors: the difference
-                            // is weighed by how much of the variance is noise
-                            let noise_share = (noise * noise / var).min(1.0);
-                            cost += ((f.ssr / n - best_mse) * n / var * noise_share)
-                                .clamp(0.0, SHAPE_CAP)
-                                * w;
+                            cost += shape_evidence(&f, best_mse, noise).clamp(0.0, SHAPE_CAP) * w;
                         }
                         // measured, and latched onto something else or
                         // nothing, where another kind fits: not this kind
@@ -563,9 +576,7 @@ impl Identifier {
         noise: f64,
     ) -> bool {
         self.pinned_beats(places, k, kind_of, |f, chosen| {
-            let var = mse(f).max(noise * noise);
-            let noise_share = (noise * noise / var).min(1.0);
-            (mse(chosen) - mse(f)) * chosen.pixels as f64 / var * noise_share >= self.cfg.min_margin
+            shape_evidence(chosen, mse(f), noise) >= self.cfg.min_margin
         })
     }
 
@@ -1175,15 +1186,7 @@ impl Identifier {
                     .get(1)
                     .is_none_or(|w| w.1 - wide[0].1 >= self.cfg.min_margin);
                 if k2 != k && (strict || ((k2 - k).abs() == 1 && clear)) {
-                    let turn =
-                        Rotation3::from_axis_angle(&Vector3::x_axis(), spacing * f64::from(k2));
-                    *decided = Some((
-                        Pose {
-                            rotation: turn.matrix() * pose.rotation,
-                            translation: pose.translation,
-                        },
-                        k2,
-                    ));
+                    *decided = Some((shifted(&pose, spacing, k2), k2));
                     return None;
                 }
             }
@@ -1197,13 +1200,7 @@ impl Identifier {
         // too few for the rigid check: the seated one, as if found so from the start
         let seated = seated || labelled < 4;
         let margin = costs.get(1).map_or(f64::INFINITY, |c| c.1 - best);
-        // the pose of the shifted labelling: the same image, the femoral frame
-        // turned by k pairs about X_F (a point at α maps to α + kΔα)
-        let turn = Rotation3::from_axis_angle(&Vector3::x_axis(), spacing * f64::from(k));
-        let pose = Pose {
-            rotation: turn.matrix() * pose.rotation,
-            translation: pose.translation,
-        };
+        let pose = shifted(&pose, spacing, k);
         *decided = Some((pose, k));
         let confidence = 1.0 - (-margin / 2.0).exp();
         // the centres: each place's fit of the kind the shift gives it (fitted in
