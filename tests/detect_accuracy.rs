@@ -481,7 +481,7 @@ fn markers_cut_by_lost_rows_in_a_captured_stream_keep_their_identity() {
         2605 | 2606 => (70.0, -5.0, 10.0),
         _ => (80.0, 10.0, -10.0),
     };
-    check_captured_identities(&frames, setting_of, true, &[1794, 2606, 3025]);
+    check_captured_identities(&frames, setting_of, true, &[1794, 2606, 3025], 4.0);
 }
 
 /// Frames of the harsh streams at 240², seeds 2 and 3
@@ -503,7 +503,7 @@ fn a_kind_fitting_better_just_out_of_reach_is_heard() {
         380 => (10.0, 15.0, -10.0),
         _ => (10.0, -15.0, 5.0),
     };
-    check_captured_identities(&frames, setting_of, false, &seqs);
+    check_captured_identities(&frames, setting_of, false, &seqs, 4.0);
 }
 
 /// Two points of one condyle whose labelling found a third marker it then left
@@ -517,7 +517,34 @@ fn two_points_beside_a_marker_left_out_need_twice_the_margin() {
     let frames = captured_frames("harsh-two-rounds-a-pair-off-240.kcap.zst");
     let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
     assert_eq!(seqs, [337]);
-    check_captured_identities(&frames, |_| (0.0, 15.0, 15.0), false, &[]);
+    check_captured_identities(&frames, |_| (0.0, 15.0, 15.0), false, &[], 4.0);
+}
+
+/// Centres that the pose of the frame's other centres puts elsewhere are not
+/// reported: five frames of the harsh stream at 240², seed 1
+/// (`captures/harsh-centres-off-their-pose-240.kcap.zst`), each with a centre
+/// 3.0–4.7 px off its own control point (the right identity) that the detector
+/// reported with σ 0.3–0.6 px. In 119 (p0 y−5 t0, 3R), 750 (p20 y−10 t5, 2R)
+/// and 2703 (p70 y−15 t10, 5R) the refit from the footprint at the centres'
+/// pose moved it there, 3–4 px from its first fit (`Identifier::recentre`); in
+/// 259 (p0 y10 t5, 2R) and 969 (p20 y10 t−10, 2R, between lost rows 78 and 83)
+/// the first fit was off, in a frame of four centres that the rigid pose bent
+/// to fit (`Identifier::off_the_seated`).
+#[test]
+fn centres_the_others_put_elsewhere_are_not_reported() {
+    let frames = captured_frames("harsh-centres-off-their-pose-240.kcap.zst");
+    let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
+    assert_eq!(seqs, [119, 259, 750, 969, 2703]);
+    let setting_of = |seq: u32| match seq {
+        119 => (0.0, -5.0, 0.0),
+        259 => (0.0, 10.0, 5.0),
+        750 => (20.0, -10.0, 5.0),
+        969 => (20.0, 10.0, -10.0),
+        _ => (70.0, -15.0, 10.0),
+    };
+    // each keeps three points or more; none lies 3 px or more from its own
+    // control point (the sweep's rule for a false identity)
+    check_captured_identities(&frames, setting_of, false, &seqs, 3.0);
 }
 
 /// The frames of a capture under `captures/`, with their sequence numbers.
@@ -541,14 +568,15 @@ fn captured_frames(name: &str) -> Vec<(u32, GrayImage)> {
 
 /// Detects `frames` (240², reference profile) in order, as a live stream when
 /// `stream` (the previous frame's pose kept across consecutive sequence
-/// numbers), each alone otherwise; asserts that no point lies off its own
-/// control point at the frame's setting as a wrong identity would, then that
-/// each frame of `identified` has three points or more.
+/// numbers), each alone otherwise; asserts that no point lies `max_off_px` or
+/// more from its own control point at the frame's setting, then that each
+/// frame of `identified` has three points or more.
 fn check_captured_identities(
     frames: &[(u32, GrayImage)],
     setting_of: impl Fn(u32) -> (f64, f64, f64),
     stream: bool,
     identified: &[u32],
+    max_off_px: f64,
 ) {
     let profile = Profile::reference();
     let camera = profile.camera(240, 240).unwrap();
@@ -568,9 +596,10 @@ fn check_captured_identities(
             let own = truth.point(q.id).and_then(|c| c.pixel).unwrap();
             // an identity one pair off lies 14 px or more away (the nearest in
             // these captures with the identification of session 8); the harsh
-            // preset's centres are up to 3 px off (the sweep's worst)
+            // preset's centres are up to 3 px off (the sweep's worst), so 4 px
+            // asks the identity
             let off = (own - q.uv).norm();
-            if off >= 4.0 {
+            if off >= max_off_px {
                 wrong.push(format!("frame {seq}: {} {off:.1} px off", q.id));
             }
         }

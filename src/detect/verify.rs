@@ -88,9 +88,17 @@ const CUBIC_BEND_WIDTH: f64 = 9.0;
 /// footprint was drawn at and the pose the centres give before it is fitted again
 /// from the new footprint ([`Identifier::recentre`]).
 const RECENTRE_PX: f64 = 0.1;
+/// How far (px at 240²) the refit of [`Identifier::recentre`] may move a
+/// centre before the pose of the other centres must confirm the move.
+const RECENTRE_AGREE_PX: f64 = 1.0;
 /// How much a centre must add to its frame's χ² (over the pose of the others)
 /// to be left out by [`Identifier::off_the_others`]: a five-σ centre.
 const OFF_THE_OTHERS_CHI2: f64 = 25.0;
+/// How far (px at 240²) from the seated pose of the others a centre must sit
+/// to be left out by [`Identifier::off_the_seated`]: over the bench sweep's
+/// largest centre error (1.06 px at 240², 1.56 px at 480²) and under the
+/// 3.0–4.7 px of the centres it was written for.
+const SEATED_OFF_PX: f64 = 2.0;
 /// Largest internal-external rotation (yaw) and varus-valgus tilt (roll) of
 /// an identified pose, degrees: far beyond a knee's (and the bench's ±15°), so
 /// only the component turned round or on its side is refused.
@@ -887,6 +895,81 @@ impl Identifier {
         (all - rest > OFF_THE_OTHERS_CHI2 && r > self.scale).then_some(i)
     }
 
+    /// The rigid pose (six parameters) bends to fit a centre far off when the
+    /// frame has few others: with four it takes any one ([`Self::off_the_others`]
+    /// needs five), and with six it spread a centre 3 px off over the rest. The
+    /// bench seats the component (`reference-device.md` §5: three parameters),
+    /// so each centre in turn is predicted by the seated pose of the others.
+    /// The one whose leaving out lowers the χ² most goes when that is more than
+    /// a five-σ centre's and it sits over [`SEATED_OFF_PX`] from where the
+    /// others put it. Measured on the harsh streams at 240²: seed 1, frame 969
+    /// (p20 y10 t−10), the round 2R fitted between lost rows 78 and 83, 4.7 px
+    /// low with σ 0.27 px, and the rigid pose of the four took it with 5.5° of
+    /// pitch; seed 2, frame 70 (p0 y−10 t0), 1R 3.1 px off among six, the rigid
+    /// pose 2.8° off. On the simulated sweeps (clean, bench and harsh, 240² and
+    /// 480²) it leaves out one more marker on bench and harsh at 480² and one
+    /// on harsh at 240², and the largest centre error falls from 2.8–3.0 px to
+    /// 1.6–2.1 px.
+    fn off_the_seated(&self, pose: &Pose, points: &[IdentifiedPoint]) -> Option<usize> {
+        if points.len() < 4 {
+            return None;
+        }
+        let (pts, obs, w) = self.fit_inputs(points);
+        if pts.len() != points.len() {
+            return None;
+        }
+        let chi2 = |p: &Pose, skip: Option<usize>| -> f64 {
+            (0..pts.len())
+                .filter(|&j| Some(j) != skip)
+                .map(|j| {
+                    self.camera
+                        .project(&p.femoral_to_spacer(&pts[j]))
+                        .map_or(f64::INFINITY, |pr| w[j] * (pr - obs[j]).norm_squared())
+                })
+                .sum()
+        };
+        let all = chi2(&self.fit_seated(pose, &pts, &obs)?.0, None);
+        let mut best: Option<(usize, f64, f64)> = None;
+        for i in 0..points.len() {
+            let Some((others, _)) = self.fit_seated(pose, &without(&pts, i), &without(&obs, i))
+            else {
+                continue;
+            };
+            let Some(pr) = self.camera.project(&others.femoral_to_spacer(&pts[i])) else {
+                continue;
+            };
+            let rest = chi2(&others, Some(i));
+            if best.is_none_or(|(_, c, _)| rest < c) {
+                best = Some((i, rest, (pr - obs[i]).norm()));
+            }
+        }
+        let (i, rest, r) = best?;
+        (all - rest > OFF_THE_OTHERS_CHI2 && r > SEATED_OFF_PX * self.scale).then_some(i)
+    }
+
+    /// Where the pose of the centres other than `i` projects `points[i]`'s
+    /// control point: the rigid pose from `start` when four or more others
+    /// remain and `seated` is not asked, the seated one otherwise.
+    fn predicted_by_others(
+        &self,
+        start: &Pose,
+        points: &[IdentifiedPoint],
+        i: usize,
+        seated: bool,
+    ) -> Option<Vector2<f64>> {
+        let (pts, obs, w) = self.fit_inputs(points);
+        if pts.len() != points.len() || points.len() < 3 {
+            return None;
+        }
+        let (pts_o, obs_o, w_o) = (without(&pts, i), without(&obs, i), without(&w, i));
+        let pose = if seated || pts_o.len() < 4 {
+            self.fit_seated(start, &pts_o, &obs_o)?.0
+        } else {
+            fit_pose(&self.camera, start, &pts_o, &obs_o, &w_o, 10)?.0
+        };
+        self.camera.project(&pose.femoral_to_spacer(&pts[i]))
+    }
+
     /// The centres again, each from its footprint at the pose the centres give.
     ///
     /// A footprint fit measures where the predicted outline sits best; drawn at a
@@ -914,7 +997,9 @@ impl Identifier {
     ) -> Pose {
         let vis = Visibility::new(&pose, self.radius);
         let mut moved = false;
-        for (q, &(place, kind, f)) in points.iter_mut().zip(sources) {
+        let mut refits = Vec::with_capacity(points.len());
+        for (q, &(place, kind, f)) in points.iter().zip(sources) {
+            refits.push(None);
             let pl = &places[place];
             let Some(model) = self.models.iter().find(|m| m.id == q.id) else {
                 continue;
@@ -972,15 +1057,38 @@ impl Identifier {
                 noise,
                 scratch,
             ) {
-                q.uv = c.uv;
-                q.sigma_px = c.sigma_px;
-                q.cov_px = c.cov_px;
-                q.footprint_width_px = c.width;
+                if let Some(last) = refits.last_mut() {
+                    *last = Some(c);
+                }
                 moved = true;
             }
         }
         if !moved {
             return pose;
+        }
+        // A refit that lands more than a pixel from the first centre has found
+        // another dark patch, or the first had: the pose the other centres
+        // give says which is the marker. Measured on the harsh stream at 240²,
+        // seed 1: three of its five centres 3–4 px off their control points
+        // were moved there by this refit (frame 119, 3R moved 3.6 px, 3.8 px
+        // off; frames 750 and 2703 alike). Refits of 1–3 px occur on the bench
+        // sweep at 240² too (9 of 1266), and its numbers are unchanged with
+        // this rule: there the others' pose takes the move.
+        let firsts: Vec<IdentifiedPoint> = points.to_vec();
+        for (i, (q, refit)) in points.iter_mut().zip(refits).enumerate() {
+            let Some(c) = refit else { continue };
+            if (c.uv - q.uv).norm() > RECENTRE_AGREE_PX * self.scale {
+                let Some(at) = self.predicted_by_others(&pose, &firsts, i, seated) else {
+                    continue;
+                };
+                if (c.uv - at).norm() >= (q.uv - at).norm() {
+                    continue;
+                }
+            }
+            q.uv = c.uv;
+            q.sigma_px = c.sigma_px;
+            q.cov_px = c.cov_px;
+            q.footprint_width_px = c.width;
         }
         let (pts, obs, w) = self.fit_inputs(points);
         let refit = if seated {
@@ -1320,7 +1428,9 @@ impl Identifier {
                 .max_by(|a, b| a.2.total_cmp(&b.2));
             let off = match worst {
                 Some((i, r, z)) if r > max_r || (z > 5.0 && r > 0.5 * self.scale) => Some(i),
-                _ => self.off_the_others(&pose, &points),
+                _ => self
+                    .off_the_others(&pose, &points)
+                    .or_else(|| self.off_the_seated(&pose, &points)),
             };
             let Some(i) = off else { break };
             points.remove(i);
