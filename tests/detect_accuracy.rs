@@ -396,13 +396,14 @@ fn frames_half_way_between_pairs_are_identified() {
 #[test]
 fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let mut rig = Rig::new(Preset::Harsh, 240);
-    // the sweep frame of p20 y0 t−10 in the harsh preset: the left condyle at
-    // the noise floor, and no verification of the right's markers clear alone.
-    // The frames this test had before are identified alone now: bench p30 y15
-    // t−15 since the blob stage joins a marker across a lost row, harsh p30 y5
-    // t−5 since a blob of irregular spread seeds the coarse poses of a frame of
-    // one blob.
-    let setting = (20.0, 0.0, -10.0);
+    // the sweep frame of p10 y−5 t10 in the harsh preset: the left condyle at
+    // the noise floor, and the right's two rounds alone not clear by the
+    // margin (9.8). The frames this test had before are identified alone now:
+    // bench p30 y15 t−15 since the blob stage joins a marker across a lost row,
+    // harsh p30 y5 t−5 since a blob of irregular spread seeds the coarse poses
+    // of a frame of one blob, harsh p20 y0 t−10 since two points may stand on
+    // their own evidence.
+    let setting = (10.0, -5.0, 10.0);
     let (pose, hard, _) = rig.frame(setting, 0);
     let detector = &mut rig.detector;
     let alone = detector.detect(&hard).unwrap();
@@ -416,8 +417,7 @@ fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let detector = &mut rig.detector;
     assert!(!detector.detect(&before).unwrap().points.is_empty());
     let det = detector.detect(&hard).unwrap();
-    assert!(det.points.len() >= 3, "{} points", det.points.len());
-    // (the dim 2L's centre, σ 0.3–0.5 px, lies 1.4 px off)
+    assert!(det.points.len() >= 2, "{} points", det.points.len());
     rig.assert_near_their_own(&pose, &det.points, 1.5);
     // and forgotten, the frame is on its own again
     rig.detector.forget_previous();
@@ -673,6 +673,31 @@ fn two_markers_of_one_condyle_are_identified() {
             "{setting:?}: {a} and {b}"
         );
         rig.assert_near_their_own(&pose, &det.points, 1.0);
+    }
+}
+
+/// Two points whose labelling read a third marker and then left its centre out
+/// stand on their own evidence: the labelling must still be clear by the margin
+/// with that place out of the costs. Harsh, 240²: at p70 y0 t15 the round 3L,
+/// a 6 px sliver at 71° incidence, fitted as a round and its centre was then
+/// left out; the squares 4L and 5L had margin 30, under the 32 that twice the
+/// margin asked, and the frame had no points (as 15 of the harsh sweep's frames
+/// at 240², p20 y0 t−10 and p40 y5 t−15 among them). Frame 337 of the harsh
+/// stream, seed 2, whose two rounds the left-out marker put a pair off, stays
+/// refused (`two_points_beside_a_marker_left_out_need_twice_the_margin`).
+#[test]
+fn two_points_stand_on_their_own_evidence() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    for setting in [(70.0, 0.0, 15.0), (20.0, 0.0, -10.0), (40.0, 5.0, -15.0)] {
+        let (pose, image, _) = rig.frame(setting, 0);
+        rig.detector.forget_previous();
+        let det = rig.detector.detect(&image).unwrap();
+        assert!(
+            det.points.len() >= 2,
+            "{setting:?}: {} points",
+            det.points.len()
+        );
+        rig.assert_near_their_own(&pose, &det.points, 1.5);
     }
 }
 

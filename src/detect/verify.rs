@@ -179,6 +179,7 @@ impl Verified {
 }
 
 /// The fits of one place for each marker kind.
+#[derive(Clone)]
 struct Place {
     pair: i32,
     right: bool,
@@ -530,6 +531,40 @@ impl Identifier {
             costs.push((k, cost, labelled));
         }
         costs
+    }
+
+    /// Whether shift `k` is still the best, by the margin, when the places it
+    /// labelled whose centres are not among `points` are left out of the
+    /// costs: two points then stand on their own evidence and not on a kind
+    /// read where the labelling later found no sound centre.
+    fn clear_without_left_out(
+        &self,
+        places: &[Place],
+        shifts: &[i32],
+        kind_of: &dyn Fn(i32, bool) -> Option<usize>,
+        noise: f64,
+        k: i32,
+        points: &[IdentifiedPoint],
+    ) -> bool {
+        let kept: Vec<Place> = places
+            .iter()
+            .filter(|pl| {
+                let labelled_here = kind_of(pl.pair + k, pl.right)
+                    .and_then(|kind| pl.fits[kind])
+                    .is_some_and(|f| self.accepted(&f));
+                let reported = points
+                    .iter()
+                    .any(|q| i32::from(q.id.pair) == pl.pair + k && q.id.right == pl.right);
+                !labelled_here || reported
+            })
+            .cloned()
+            .collect();
+        let mut costs = self.shift_costs(&kept, shifts, kind_of, noise, 2.25);
+        costs.sort_by(|a, b| a.1.total_cmp(&b.1));
+        costs.first().is_some_and(|c| c.0 == k)
+            && costs
+                .get(1)
+                .is_none_or(|c| c.1 - costs[0].1 >= self.cfg.min_margin)
     }
 
     /// Whether at a broad place the chosen kind (under shift `k`, its fit within
@@ -1467,10 +1502,20 @@ impl Identifier {
             // verification's pose, and with it 2L and 3L for 3L and 4L, margin
             // 18.7; the triangle's centre was left out and the two rounds were
             // reported a pair off (the seated pose of two points fits any
-            // labelling a pair off as well, 31° of pitch away). On the harsh
-            // sweep at 240² this rule leaves 15 more frames without points
-            // (471 of 490), none of them wrong before.
-            if points.len() == 2 && labelled > 2 && margin < 2.0 * self.cfg.min_margin {
+            // labelling a pair off as well, 31° of pitch away). Twice the
+            // margin alone left 15 more frames of the harsh sweep at 240²
+            // without points (471 of 490), none of them wrong before: a sliver
+            // read as its own kind and then left out (p70 y0 t15, the round
+            // 3L at 71°) cost as much as a kind misread. So the two may also
+            // stand on their own evidence, the labelling clear by the margin
+            // with the places left out out of the costs; in frame 337 it is
+            // not. Measured: 486 of 490 harsh frames at 240² with points, no
+            // false identity in the sweeps or the three harsh streams.
+            if points.len() == 2
+                && labelled > 2
+                && margin < 2.0 * self.cfg.min_margin
+                && !self.clear_without_left_out(&places, &shifts, &kind_of, noise, k, &points)
+            {
                 return None;
             }
             let (pts, obs, _) = self.fit_inputs(&points);
