@@ -588,6 +588,61 @@ impl Identifier {
         Some((Pose::from_setting(x[0], x[1], x[2], seated), rms))
     }
 
+    /// The covariance (px²) of where the seated pose `pose`, fitted to
+    /// `points_f` weighed by `weights` (1/σ², px⁻²), projects `target`: the
+    /// fit's parameter covariance `(JᵀWJ)⁻¹` carried through the projection's
+    /// Jacobian. Three points of one condyle fix the seated pose loosely
+    /// across the arc; this says how loosely, where a centre is judged by it.
+    pub(super) fn seated_spread(
+        &self,
+        pose: &Pose,
+        points_f: &[Vector3<f64>],
+        weights: &[f64],
+        target: &Vector3<f64>,
+    ) -> Option<nalgebra::Matrix2<f64>> {
+        let seated = pose.translation.z;
+        let e = pose.euler();
+        let x = [e.pitch, e.yaw, pose.translation.x];
+        let project = |x: &[f64; 3], pf: &Vector3<f64>| {
+            self.camera
+                .project(&Pose::from_setting(x[0], x[1], x[2], seated).femoral_to_spacer(pf))
+        };
+        let steps = [0.05, 0.05, 0.02];
+        let mut jtj = nalgebra::Matrix3::<f64>::zeros();
+        let mut g = nalgebra::Matrix2x3::<f64>::zeros();
+        let base: Vec<Vector2<f64>> = points_f
+            .iter()
+            .map(|pf| project(&x, pf))
+            .collect::<Option<_>>()?;
+        let base_t = project(&x, target)?;
+        let mut cols: Vec<Vec<Vector2<f64>>> = Vec::with_capacity(3);
+        for (i, h) in steps.iter().enumerate() {
+            let mut xh = x;
+            xh[i] += h;
+            let col: Vec<Vector2<f64>> = points_f
+                .iter()
+                .zip(&base)
+                .map(|(pf, b)| project(&xh, pf).map(|p| (p - b) / *h))
+                .collect::<Option<_>>()?;
+            let dt = (project(&xh, target)? - base_t) / *h;
+            g[(0, i)] = dt.x;
+            g[(1, i)] = dt.y;
+            cols.push(col);
+        }
+        for a in 0..3 {
+            for b in 0..3 {
+                jtj[(a, b)] = cols[a]
+                    .iter()
+                    .zip(&cols[b])
+                    .zip(weights)
+                    .map(|((u, v), w)| w * u.dot(v))
+                    .sum();
+            }
+        }
+        let cov = jtj.try_inverse()?;
+        Some(g * cov * g.transpose())
+    }
+
     /// Nearest-blob assignment and pose fit, alternated until the assignment settles.
     fn icp(
         &self,

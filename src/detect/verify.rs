@@ -89,7 +89,7 @@ const CUBIC_BEND_WIDTH: f64 = 9.0;
 /// from the new footprint ([`Identifier::recentre`]).
 const RECENTRE_PX: f64 = 0.1;
 /// How far (px at 240²) the refit of [`Identifier::recentre`] may move a
-/// centre before the pose of the other centres must confirm the move.
+/// centre before the seated pose of the other centres judges the move.
 const RECENTRE_AGREE_PX: f64 = 1.0;
 /// How much a centre must add to its frame's χ² (over the pose of the others)
 /// to be left out by [`Identifier::off_the_others`]: a five-σ centre.
@@ -99,6 +99,14 @@ const OFF_THE_OTHERS_CHI2: f64 = 25.0;
 /// largest centre error (1.06 px at 240², 1.56 px at 480²) and under the
 /// 3.0–4.7 px of the centres it was written for.
 const SEATED_OFF_PX: f64 = 2.0;
+/// How far off that centre must also be, squared in units of its spread (its
+/// own σ and the spread of the others' seated pose there,
+/// [`Identifier::seated_z2`]): five σ. Measured on the harsh streams at 240²:
+/// seed 1 frame 1043 (p30 y15 t5), a sound 3R 2.0 px off the seated pose of
+/// 2L, 3L and 4L, at 24; left out without it, the frame's pitch error went from
+/// 0.04° to 0.58°. The centres left out with it: 36 (seed 1 frame 259), 41
+/// (seed 2 frame 70), 399 (seed 1 frame 969).
+const SEATED_OFF_Z2: f64 = 25.0;
 /// Largest internal-external rotation (yaw) and varus-valgus tilt (roll) of
 /// an identified pose, degrees: far beyond a knee's (and the bench's ±15°), so
 /// only the component turned round or on its side is refused.
@@ -894,7 +902,25 @@ impl Identifier {
         if points.len() < 5 {
             return None;
         }
+        let (i, drop, _, off) = self.most_off(pose, points, false)?;
+        (drop > OFF_THE_OTHERS_CHI2 && off.norm() > self.scale).then_some(i)
+    }
+
+    /// The centre whose leaving out lowers the χ² most, as `(index, the fall,
+    /// the others' pose, the centre's offset in px from where that pose puts
+    /// it)`. The χ² of all
+    /// is taken at `pose` (the rigid pose of all) or, when `seated`, at the
+    /// seated pose of all; each rest at its own pose of the same kind.
+    fn most_off(
+        &self,
+        pose: &Pose,
+        points: &[IdentifiedPoint],
+        seated: bool,
+    ) -> Option<(usize, f64, Pose, Vector2<f64>)> {
         let (pts, obs, w) = self.fit_inputs(points);
+        if pts.len() != points.len() {
+            return None;
+        }
         let chi2 = |p: &Pose, skip: Option<usize>| -> f64 {
             (0..pts.len())
                 .filter(|&j| Some(j) != skip)
@@ -905,29 +931,44 @@ impl Identifier {
                 })
                 .sum()
         };
-        let all = chi2(pose, None);
-        let mut best: Option<(usize, f64, f64)> = None;
+        let all = if seated {
+            chi2(&self.fit_seated(pose, &pts, &obs)?.0, None)
+        } else {
+            chi2(pose, None)
+        };
+        let mut best: Option<(usize, f64, Pose, Vector2<f64>)> = None;
         for i in 0..points.len() {
-            let Some((others, _)) = fit_pose(
-                &self.camera,
-                pose,
-                &without(&pts, i),
-                &without(&obs, i),
-                &without(&w, i),
-                10,
-            ) else {
+            let Some(others) = self.pose_without(pose, &pts, &obs, &w, i, seated) else {
                 continue;
             };
             let Some(pr) = self.camera.project(&others.femoral_to_spacer(&pts[i])) else {
                 continue;
             };
             let rest = chi2(&others, Some(i));
-            if best.is_none_or(|(_, c, _)| rest < c) {
-                best = Some((i, rest, (pr - obs[i]).norm()));
+            if best.is_none_or(|(_, c, _, _)| rest < c) {
+                best = Some((i, rest, others, obs[i] - pr));
             }
         }
-        let (i, rest, r) = best?;
-        (all - rest > OFF_THE_OTHERS_CHI2 && r > self.scale).then_some(i)
+        best.map(|(i, rest, others, off)| (i, all - rest, others, off))
+    }
+
+    /// The pose of the centres other than `i`: the seated one when `seated` or
+    /// fewer than four remain, the rigid one from `start` otherwise.
+    fn pose_without(
+        &self,
+        start: &Pose,
+        pts: &[Vector3<f64>],
+        obs: &[Vector2<f64>],
+        w: &[f64],
+        i: usize,
+        seated: bool,
+    ) -> Option<Pose> {
+        let (pts, obs, w) = (without(pts, i), without(obs, i), without(w, i));
+        if seated || pts.len() < 4 {
+            self.fit_seated(start, &pts, &obs).map(|(p, _)| p)
+        } else {
+            fit_pose(&self.camera, start, &pts, &obs, &w, 10).map(|(p, _)| p)
+        }
     }
 
     /// The rigid pose (six parameters) bends to fit a centre far off when the
@@ -949,60 +990,50 @@ impl Identifier {
         if points.len() < 4 {
             return None;
         }
-        let (pts, obs, w) = self.fit_inputs(points);
-        if pts.len() != points.len() {
-            return None;
-        }
-        let chi2 = |p: &Pose, skip: Option<usize>| -> f64 {
-            (0..pts.len())
-                .filter(|&j| Some(j) != skip)
-                .map(|j| {
-                    self.camera
-                        .project(&p.femoral_to_spacer(&pts[j]))
-                        .map_or(f64::INFINITY, |pr| w[j] * (pr - obs[j]).norm_squared())
-                })
-                .sum()
-        };
-        let all = chi2(&self.fit_seated(pose, &pts, &obs)?.0, None);
-        let mut best: Option<(usize, f64, f64)> = None;
-        for i in 0..points.len() {
-            let Some((others, _)) = self.fit_seated(pose, &without(&pts, i), &without(&obs, i))
-            else {
-                continue;
-            };
-            let Some(pr) = self.camera.project(&others.femoral_to_spacer(&pts[i])) else {
-                continue;
-            };
-            let rest = chi2(&others, Some(i));
-            if best.is_none_or(|(_, c, _)| rest < c) {
-                best = Some((i, rest, (pr - obs[i]).norm()));
-            }
-        }
-        let (i, rest, r) = best?;
-        (all - rest > OFF_THE_OTHERS_CHI2 && r > SEATED_OFF_PX * self.scale).then_some(i)
+        let (i, drop, others, off) = self.most_off(pose, points, true)?;
+        let z2 = self.seated_z2(&others, points, i, off, &points[i])?;
+        (drop > OFF_THE_OTHERS_CHI2
+            && z2 > SEATED_OFF_Z2
+            && off.norm() > SEATED_OFF_PX * self.scale)
+            .then_some(i)
     }
 
-    /// Where the pose of the centres other than `i` projects `points[i]`'s
-    /// control point: the rigid pose from `start` when four or more others
-    /// remain and `seated` is not asked, the seated one otherwise.
-    fn predicted_by_others(
+    /// `off`, the offset of centre `q` (of `points[i]`'s control point) from
+    /// where the seated pose `others` of the other centres puts it, squared in
+    /// units of its spread: `q`'s own σ and the spread of that prediction
+    /// ([`Identifier::seated_spread`]).
+    fn seated_z2(
+        &self,
+        others: &Pose,
+        points: &[IdentifiedPoint],
+        i: usize,
+        off: Vector2<f64>,
+        q: &IdentifiedPoint,
+    ) -> Option<f64> {
+        let (pts, _, w) = self.fit_inputs(points);
+        let spread = self.seated_spread(others, &without(&pts, i), &without(&w, i), &pts[i])?;
+        let s = self.weighed_sigma(q);
+        let cov = spread + nalgebra::Matrix2::identity() * (s * s);
+        Some((off.transpose() * cov.try_inverse()? * off)[(0, 0)])
+    }
+
+    /// Where the seated pose of the centres other than `i` projects
+    /// `points[i]`'s control point, with that pose.
+    fn others_judge(
         &self,
         start: &Pose,
         points: &[IdentifiedPoint],
         i: usize,
-        seated: bool,
-    ) -> Option<Vector2<f64>> {
+    ) -> Option<(Vector2<f64>, Pose)> {
         let (pts, obs, w) = self.fit_inputs(points);
         if pts.len() != points.len() || points.len() < 3 {
             return None;
         }
-        let (pts_o, obs_o, w_o) = (without(&pts, i), without(&obs, i), without(&w, i));
-        let pose = if seated || pts_o.len() < 4 {
-            self.fit_seated(start, &pts_o, &obs_o)?.0
-        } else {
-            fit_pose(&self.camera, start, &pts_o, &obs_o, &w_o, 10)?.0
-        };
-        self.camera.project(&pose.femoral_to_spacer(&pts[i]))
+        let others = self.pose_without(start, &pts, &obs, &w, i, true)?;
+        Some((
+            self.camera.project(&others.femoral_to_spacer(&pts[i]))?,
+            others,
+        ))
     }
 
     /// The centres again, each from its footprint at the pose the centres give.
@@ -1102,21 +1133,36 @@ impl Identifier {
             return pose;
         }
         // A refit that lands more than a pixel from the first centre has found
-        // another dark patch, or the first had: the pose the other centres
-        // give says which is the marker. Measured on the harsh stream at 240²,
-        // seed 1: three of its five centres 3–4 px off their control points
-        // were moved there by this refit (frame 119, 3R moved 3.6 px, 3.8 px
-        // off; frames 750 and 2703 alike). Refits of 1–3 px occur on the bench
-        // sweep at 240² too (9 of 1266), and its numbers are unchanged with
-        // this rule: there the others' pose takes the move.
+        // another dark patch, or the first had: the seated pose of the other
+        // centres says which is the marker, when it can. The refit is refused
+        // when it lies over five σ off that pose (its own σ and the pose's
+        // spread there, `seated_z2`) and the first fit is nearer. Measured on
+        // the harsh stream at 240², seed 1: three of its five centres 3–4 px
+        // off their control points were moved there by this refit (frame 119,
+        // 3R moved 3.6 px, 3.8 px off, z² 59 against the first's 1.4; frames
+        // 750 and 2703 alike). Refusing every refit the others' pose put
+        // farther than the first, their spread not weighed, took good refits
+        // of 1.3–2.6 px too (seed 2 frames 374 and 3110, z² 2–4 for both
+        // fits), and those frames' yaw errors went from 0.07° and 0.16° to
+        // 0.57° and 1.56°.
         let firsts: Vec<IdentifiedPoint> = points.to_vec();
         for (i, (q, refit)) in points.iter_mut().zip(refits).enumerate() {
             let Some(c) = refit else { continue };
             if (c.uv - q.uv).norm() > RECENTRE_AGREE_PX * self.scale {
-                let Some(at) = self.predicted_by_others(&pose, &firsts, i, seated) else {
-                    continue;
+                let refitted = IdentifiedPoint {
+                    uv: c.uv,
+                    sigma_px: c.sigma_px,
+                    footprint_width_px: c.width,
+                    ..firsts[i]
                 };
-                if (c.uv - at).norm() >= (q.uv - at).norm() {
+                let judged = self
+                    .others_judge(&pose, &firsts, i)
+                    .and_then(|(at, others)| {
+                        let z2 =
+                            |q: &IdentifiedPoint| self.seated_z2(&others, &firsts, i, q.uv - at, q);
+                        Some((z2(&firsts[i])?, z2(&refitted)?))
+                    });
+                if judged.is_some_and(|(first, refit)| refit > SEATED_OFF_Z2 && first < refit) {
                     continue;
                 }
             }
