@@ -843,3 +843,69 @@ impl Identifier {
         s + extra as f64 * cfg.extra_cost
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::StandardNormal;
+
+    /// The spread of a seated prediction is the scatter of the predictions that
+    /// refits of noisy centres give: three centres of one condyle, σ 0.3 px,
+    /// predicting the other condyle's marker of the middle pair, 400 noise draws.
+    #[test]
+    fn the_seated_spread_is_the_scatter_of_refitted_predictions() {
+        let profile = Profile::reference();
+        let camera = profile.camera(240, 240).unwrap();
+        let id = Identifier::new(&profile, &camera, &DetectConfig::default());
+        let pose = Pose::from_setting(30.0, 5.0, 2.0, profile.platform.seated_height_mm);
+        let project = |p: &Pose, pf: &Vector3<f64>| camera.project(&p.femoral_to_spacer(pf));
+        let seen = |pair: u8, right: bool| {
+            id.models
+                .iter()
+                .find(|m| m.id.pair == pair && m.id.right == right)
+                .map(|m| m.position_f)
+                .filter(|pf| project(&pose, pf).is_some())
+                .unwrap()
+        };
+        let points_f = [seen(1, false), seen(2, false), seen(3, false)];
+        let target = seen(2, true);
+        let sigma = 0.3;
+        let truth: Vec<Vector2<f64>> = points_f
+            .iter()
+            .map(|pf| project(&pose, pf).unwrap())
+            .collect();
+        let spread = id
+            .seated_spread(&pose, &points_f, &[1.0 / (sigma * sigma); 3], &target)
+            .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut predictions = Vec::new();
+        for _ in 0..400 {
+            let noisy: Vec<Vector2<f64>> = truth
+                .iter()
+                .map(|t| {
+                    t + Vector2::new(
+                        rng.sample::<f64, _>(StandardNormal),
+                        rng.sample::<f64, _>(StandardNormal),
+                    ) * sigma
+                })
+                .collect();
+            let (fitted, _) = id.fit_seated(&pose, &points_f, &noisy).unwrap();
+            predictions.push(project(&fitted, &target).unwrap());
+        }
+        let mean = predictions.iter().sum::<Vector2<f64>>() / predictions.len() as f64;
+        let scatter = predictions
+            .iter()
+            .map(|p| (p - mean) * (p - mean).transpose())
+            .sum::<nalgebra::Matrix2<f64>>()
+            / (predictions.len() - 1) as f64;
+        let ratio = spread.trace() / scatter.trace();
+        assert!(
+            (0.8..1.25).contains(&ratio),
+            "spread {spread:?} against scatter {scatter:?} (ratio {ratio:.2})"
+        );
+        // and it is no small number next to the centres' own σ: three
+        // centres of one condyle fix the far condyle loosely
+        assert!(spread.trace().sqrt() > sigma, "{spread:?}");
+    }
+}
