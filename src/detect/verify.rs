@@ -977,15 +977,16 @@ impl Identifier {
     /// bench seats the component (`reference-device.md` §5: three parameters),
     /// so each centre in turn is predicted by the seated pose of the others.
     /// The one whose leaving out lowers the χ² most goes when that is more than
-    /// a five-σ centre's and it sits over [`SEATED_OFF_PX`] from where the
+    /// a five-σ centre's, and it sits over five σ ([`SEATED_OFF_Z2`], the
+    /// prediction's spread weighed in) and [`SEATED_OFF_PX`] from where the
     /// others put it. Measured on the harsh streams at 240²: seed 1, frame 969
     /// (p20 y10 t−10), the round 2R fitted between lost rows 78 and 83, 4.7 px
     /// low with σ 0.27 px, and the rigid pose of the four took it with 5.5° of
     /// pitch; seed 2, frame 70 (p0 y−10 t0), 1R 3.1 px off among six, the rigid
-    /// pose 2.8° off. On the simulated sweeps (clean, bench and harsh, 240² and
-    /// 480²) it leaves out one more marker on bench and harsh at 480² and one
-    /// on harsh at 240², and the largest centre error falls from 2.8–3.0 px to
-    /// 1.6–2.1 px.
+    /// pose 2.8° off. With this and the refit's judge in `recentre`, the
+    /// simulated sweeps at 480² lose one marker each on bench and harsh, and
+    /// their largest centre errors (px at 240²) fall from 2.86 to 1.56 (bench)
+    /// and from 2.83 to 1.94 (harsh).
     fn off_the_seated(&self, pose: &Pose, points: &[IdentifiedPoint]) -> Option<usize> {
         if points.len() < 4 {
             return None;
