@@ -539,31 +539,8 @@ impl Identifier {
         let seated = self.grid.first().map_or(37.0, |g| g.pose.translation.z);
         let e = start.euler();
         let mut x = [e.pitch, e.yaw, start.translation.x];
-        let resid = |x: &[f64; 3]| -> Option<Vec<f64>> {
-            let pose = Pose::from_setting(x[0], x[1], x[2], seated);
-            let mut r = Vec::with_capacity(2 * points_f.len());
-            for (pf, o) in points_f.iter().zip(observed) {
-                let d = self.camera.project(&pose.femoral_to_spacer(pf))? - o;
-                r.push(d.x);
-                r.push(d.y);
-            }
-            Some(r)
-        };
         for _ in 0..10 {
-            let r0 = resid(&x)?;
-            let steps = [0.05, 0.05, 0.02];
-            let mut cols = Vec::with_capacity(3);
-            for (i, h) in steps.iter().enumerate() {
-                let mut xh = x;
-                xh[i] += h;
-                let rh = resid(&xh)?;
-                cols.push(
-                    rh.iter()
-                        .zip(&r0)
-                        .map(|(a, b)| (a - b) / h)
-                        .collect::<Vec<_>>(),
-                );
-            }
+            let (r0, cols) = self.seated_jacobian(&x, seated, points_f, observed)?;
             let mut jtj = nalgebra::Matrix3::<f64>::zeros();
             let mut jtr = Vector3::zeros();
             for i in 0..3 {
@@ -583,9 +560,55 @@ impl Identifier {
                 break;
             }
         }
-        let r = resid(&x)?;
+        let r = self.seated_residuals(&x, seated, points_f, observed)?;
         let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt();
         Some((Pose::from_setting(x[0], x[1], x[2], seated), rms))
+    }
+
+    /// The residuals (px; u and v of each point in turn) of the seated pose
+    /// `x` = (pitch°, yaw°, t_x mm) at height `seated` projecting `points_f`
+    /// onto `observed`.
+    fn seated_residuals(
+        &self,
+        x: &[f64; 3],
+        seated: f64,
+        points_f: &[Vector3<f64>],
+        observed: &[Vector2<f64>],
+    ) -> Option<Vec<f64>> {
+        let pose = Pose::from_setting(x[0], x[1], x[2], seated);
+        let mut r = Vec::with_capacity(2 * points_f.len());
+        for (pf, o) in points_f.iter().zip(observed) {
+            let d = self.camera.project(&pose.femoral_to_spacer(pf))? - o;
+            r.push(d.x);
+            r.push(d.y);
+        }
+        Some(r)
+    }
+
+    /// [`Self::seated_residuals`] at `x`, and their forward differences in
+    /// each of the three parameters: the seated fit's numeric Jacobian.
+    fn seated_jacobian(
+        &self,
+        x: &[f64; 3],
+        seated: f64,
+        points_f: &[Vector3<f64>],
+        observed: &[Vector2<f64>],
+    ) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
+        let r0 = self.seated_residuals(x, seated, points_f, observed)?;
+        let steps = [0.05, 0.05, 0.02];
+        let mut cols = Vec::with_capacity(3);
+        for (i, h) in steps.iter().enumerate() {
+            let mut xh = *x;
+            xh[i] += h;
+            let rh = self.seated_residuals(&xh, seated, points_f, observed)?;
+            cols.push(
+                rh.iter()
+                    .zip(&r0)
+                    .map(|(a, b)| (a - b) / h)
+                    .collect::<Vec<_>>(),
+            );
+        }
+        Some((r0, cols))
     }
 
     /// The covariance (px²) of where the seated pose `pose`, fitted to
@@ -603,39 +626,24 @@ impl Identifier {
         let seated = pose.translation.z;
         let e = pose.euler();
         let x = [e.pitch, e.yaw, pose.translation.x];
-        let project = |x: &[f64; 3], pf: &Vector3<f64>| {
-            self.camera
-                .project(&Pose::from_setting(x[0], x[1], x[2], seated).femoral_to_spacer(pf))
-        };
-        let steps = [0.05, 0.05, 0.02];
+        // against zero observations the residuals' derivatives are the
+        // projections'
+        let zeros = vec![Vector2::zeros(); points_f.len()];
+        let (_, cols) = self.seated_jacobian(&x, seated, points_f, &zeros)?;
+        let (_, at) = self.seated_jacobian(&x, seated, &[*target], &[Vector2::zeros()])?;
         let mut jtj = nalgebra::Matrix3::<f64>::zeros();
         let mut g = nalgebra::Matrix2x3::<f64>::zeros();
-        let base: Vec<Vector2<f64>> = points_f
-            .iter()
-            .map(|pf| project(&x, pf))
-            .collect::<Option<_>>()?;
-        let base_t = project(&x, target)?;
-        let mut cols: Vec<Vec<Vector2<f64>>> = Vec::with_capacity(3);
-        for (i, h) in steps.iter().enumerate() {
-            let mut xh = x;
-            xh[i] += h;
-            let col: Vec<Vector2<f64>> = points_f
-                .iter()
-                .zip(&base)
-                .map(|(pf, b)| project(&xh, pf).map(|p| (p - b) / *h))
-                .collect::<Option<_>>()?;
-            let dt = (project(&xh, target)? - base_t) / *h;
-            g[(0, i)] = dt.x;
-            g[(1, i)] = dt.y;
-            cols.push(col);
-        }
         for a in 0..3 {
+            g[(0, a)] = at[a][0];
+            g[(1, a)] = at[a][1];
             for b in 0..3 {
-                jtj[(a, b)] = cols[a]
+                jtj[(a, b)] = weights
                     .iter()
-                    .zip(&cols[b])
-                    .zip(weights)
-                    .map(|((u, v), w)| w * u.dot(v))
+                    .enumerate()
+                    .map(|(k, w)| {
+                        let (u, v) = (2 * k, 2 * k + 1);
+                        w * (cols[a][u] * cols[b][u] + cols[a][v] * cols[b][v])
+                    })
                     .sum();
             }
         }
