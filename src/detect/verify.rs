@@ -992,27 +992,35 @@ impl Identifier {
             return None;
         }
         let (i, drop, others, off) = self.most_off(pose, points, true)?;
-        let z2 = self.seated_z2(&others, points, i, off, &points[i])?;
+        let spread = self.others_spread(&others, points, i)?;
+        let z2 = self.seated_z2(off, &spread, &points[i])?;
         (drop > OFF_THE_OTHERS_CHI2
             && z2 > SEATED_OFF_Z2
             && off.norm() > SEATED_OFF_PX * self.scale)
             .then_some(i)
     }
 
-    /// `off`, the offset of centre `q` (of `points[i]`'s control point) from
-    /// where the seated pose `others` of the other centres puts it, squared in
-    /// units of its spread: `q`'s own σ and the spread of that prediction
+    /// The spread (px²) of where the seated pose `others` of the centres
+    /// other than `i` puts `points[i]`'s control point
     /// ([`Identifier::seated_spread`]).
-    fn seated_z2(
+    fn others_spread(
         &self,
         others: &Pose,
         points: &[IdentifiedPoint],
         i: usize,
+    ) -> Option<nalgebra::Matrix2<f64>> {
+        let (pts, _, w) = self.fit_inputs(points);
+        self.seated_spread(others, &without(&pts, i), &without(&w, i), &pts[i])
+    }
+
+    /// `off`, centre `q`'s offset from a prediction of spread `spread`,
+    /// squared in units of `q`'s own σ and that spread together.
+    fn seated_z2(
+        &self,
         off: Vector2<f64>,
+        spread: &nalgebra::Matrix2<f64>,
         q: &IdentifiedPoint,
     ) -> Option<f64> {
-        let (pts, _, w) = self.fit_inputs(points);
-        let spread = self.seated_spread(others, &without(&pts, i), &without(&w, i), &pts[i])?;
         let s = self.weighed_sigma(q);
         let cov = spread + nalgebra::Matrix2::identity() * (s * s);
         Some((off.transpose() * cov.try_inverse()? * off)[(0, 0)])
@@ -1159,8 +1167,8 @@ impl Identifier {
                 let judged = self
                     .others_judge(&pose, &firsts, i)
                     .and_then(|(at, others)| {
-                        let z2 =
-                            |q: &IdentifiedPoint| self.seated_z2(&others, &firsts, i, q.uv - at, q);
+                        let spread = self.others_spread(&others, &firsts, i)?;
+                        let z2 = |q: &IdentifiedPoint| self.seated_z2(q.uv - at, &spread, q);
                         Some((z2(&firsts[i])?, z2(&refitted)?))
                     });
                 if judged.is_some_and(|(first, refit)| refit > SEATED_OFF_Z2 && first < refit) {
