@@ -396,15 +396,15 @@ fn frames_half_way_between_pairs_are_identified() {
 #[test]
 fn a_frame_its_blobs_leave_open_is_identified_from_the_previous_one() {
     let mut rig = Rig::new(Preset::Harsh, 240);
-    // the sweep frame of p10 y−5 t10 in the harsh preset: the left condyle at
-    // the noise floor, and the right's two rounds alone not clear by the
-    // margin (9.8). The frames this test had before are identified alone now:
-    // bench p30 y15 t−15 since the blob stage joins a marker across a lost row,
-    // harsh p30 y5 t−5 since a blob of irregular spread seeds the coarse poses
-    // of a frame of one blob, harsh p20 y0 t−10 since two points may stand on
-    // their own evidence.
-    let setting = (10.0, -5.0, 10.0);
-    let (pose, hard, _) = rig.frame(setting, 0);
+    // harsh p70 y−5 t0, the second noise draw of the sweep's frame: alone, its
+    // blobs leave the identities open. The frames this test had before are
+    // identified alone now: bench p30 y15 t−15 since the blob stage joins a
+    // marker across a lost row, harsh p30 y5 t−5 since a blob of irregular
+    // spread seeds the coarse poses of a frame of one blob, harsh p20 y0 t−10
+    // since two points may stand on their own evidence, harsh p10 y−5 t10 since
+    // a faint find of another kind is little evidence.
+    let setting = (70.0, -5.0, 0.0);
+    let (pose, hard, _) = rig.frame(setting, 1 << 40);
     let detector = &mut rig.detector;
     let alone = detector.detect(&hard).unwrap();
     assert!(
@@ -719,6 +719,56 @@ fn a_blob_of_irregular_spread_seeds_a_frame_of_one_blob() {
         "the premise: a blob of irregular spread"
     );
     assert_eq!(det.points.len(), 2, "{} points", det.points.len());
+    rig.assert_near_their_own(&pose, &det.points, 1.0);
+}
+
+/// A frame of one clean blob seeds coarse poses from that blob alone: harsh,
+/// 240², p90 with the component 15 mm to one side and yawed, the face-on square
+/// of one condyle is the only blob kept. The other condyle lies in the dim
+/// crescent by the shell, the neighbouring square is cut by a lost row or
+/// merges with the shell, and the blobs refused for an irregular spread are no
+/// markers, so no two blobs fit one pose. The verification from a pose that
+/// puts a square on the blob finds the neighbour itself. Before, these frames
+/// (and at 480² p90 y−15 t15, y−10 t15, y15 t−15) had no points.
+#[test]
+fn one_clean_blob_seeds_the_verification() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    for setting in [
+        (90.0, -15.0, 15.0),
+        (90.0, 10.0, -15.0),
+        (90.0, 15.0, -15.0),
+    ] {
+        let (pose, image, _) = rig.frame(setting, 0);
+        rig.detector.forget_previous();
+        let det = rig.detector.detect(&image).unwrap();
+        let kept = det.blobs.iter().filter(|b| b.rejected.is_none()).count();
+        assert_eq!(kept, 1, "{setting:?}: the premise, one blob kept");
+        assert!(
+            det.points.len() >= 2,
+            "{setting:?}: {} points",
+            det.points.len()
+        );
+        rig.assert_near_their_own(&pose, &det.points, 1.0);
+    }
+}
+
+/// A kind that must be at a place and did not fit there, where another kind
+/// fitted barely above the noise, is weak evidence against the labelling: it
+/// costs what a marker expected and not seen costs, and the full shape cap only
+/// as the other find is clear (the clearness that weighs a marker where the
+/// layout has none). Harsh, 240², p10 y−5 t10: the lit condyle's two rounds 2L
+/// and 3L, and the other condyle in the dim crescent, where at 2R a triangle and
+/// a square fitted at SNR 9–10 and the round did not. Charged the full cap for
+/// it, the right labelling cost 45.8 and the one a pair off (the round 2L, SNR
+/// 114, read as a triangle: the cap) 46.4, and the frame had no points.
+#[test]
+fn a_faint_find_of_another_kind_is_little_evidence() {
+    let mut rig = Rig::new(Preset::Harsh, 240);
+    let setting = (10.0, -5.0, 10.0);
+    let (pose, image, _) = rig.frame(setting, 0);
+    rig.detector.forget_previous();
+    let det = rig.detector.detect(&image).unwrap();
+    assert!(det.points.len() >= 2, "{} points", det.points.len());
     rig.assert_near_their_own(&pose, &det.points, 1.0);
 }
 

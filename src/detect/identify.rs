@@ -499,7 +499,78 @@ impl Identifier {
                 break;
             }
         }
+        // one clean blob: the pairs above are with blobs refused as irregular
+        // (see `with_irregular`), which may be no marker at all
+        if cands
+            .iter()
+            .filter(|&&c| blobs[c].rejected.is_none())
+            .count()
+            == 1
+        {
+            for pose in self.one_blob_poses(&explaining, blobs, cands, gate) {
+                out.push(pose);
+            }
+        }
         out
+    }
+
+    /// Seated poses that put one control point on one blob, for the template
+    /// fits to verify, when no two blobs fit together.
+    ///
+    /// Why: at p90 and a large yaw and offset under the harsh preset, the
+    /// face-on square 5L is the frame's only clean blob: the other condyle lies
+    /// in the dim crescent at the shell's edge (its markers a few levels darker
+    /// than metal at noise σ ≈ 8/255), and a lost row runs through 4L. Verified
+    /// from the true pose, the template fits find 4L and 5L (5R too at 480²),
+    /// but no coarse pose reached it. Each blob's nearest control point at each
+    /// of the best grid poses labels it; one seated fit per label (one point
+    /// leaves a line of poses: the fit moves least from the grid pose), the
+    /// label's poses ranked by how well the marker's footprint there covers the
+    /// blob, and the labels by their best pose's footprint.
+    fn one_blob_poses(
+        &self,
+        explaining: &[(f64, usize)],
+        blobs: &[Blob],
+        cands: &[usize],
+        gate: f64,
+    ) -> Vec<Pose> {
+        let mut best: Vec<((usize, usize), f64, Pose)> = Vec::new();
+        for &(_, k) in explaining {
+            let g = &self.grid[k];
+            for &c in cands {
+                if blobs[c].rejected.is_some() {
+                    continue;
+                }
+                let nearest = g
+                    .points
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(m, p)| p.map(|p| ((p - blobs[c].centroid).norm(), m)))
+                    .filter(|&(d, _)| d < gate)
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                let Some((_, m)) = nearest else { continue };
+                let Some((pose, rms)) =
+                    self.fit_seated(&g.pose, &[self.models[m].position_f], &[blobs[c].centroid])
+                else {
+                    continue;
+                };
+                if rms > self.scale || !super::verify::plausible(&pose) {
+                    continue;
+                }
+                let vis = Visibility::new(&pose, self.radius);
+                let Some(fp) = footprint(&self.camera, &pose, &vis, &self.models[m]) else {
+                    continue;
+                };
+                let err = shape_error(&fp, &blobs[c]);
+                match best.iter_mut().find(|x| x.0 == (c, m)) {
+                    Some(x) if x.1 <= err => {}
+                    Some(x) => *x = ((c, m), err, pose),
+                    None => best.push(((c, m), err, pose)),
+                }
+            }
+        }
+        best.sort_by(|a, b| a.1.total_cmp(&b.1));
+        best.into_iter().take(4).map(|x| x.2).collect()
     }
 
     /// The blobs nearest grid pose `k`'s projections (each blob and marker used

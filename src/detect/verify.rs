@@ -484,6 +484,15 @@ impl Identifier {
                     .map(mse)
                     .fold(f64::INFINITY, f64::min);
                 let any_found = best_mse.is_finite();
+                // how surely something is there: a find barely above the noise
+                // (a dim condyle's sliver, a shading edge) is little evidence
+                let clear = pl
+                    .fits
+                    .iter()
+                    .flatten()
+                    .filter(|f| found(f))
+                    .map(|f| ((f.snr - 8.0) / 20.0).clamp(0.0, 1.0))
+                    .fold(0.0, f64::max);
                 // A kind that could not be measured here (its fit refused for
                 // lost rows or the image circle, or diverged) is no evidence
                 // against that kind, and a place where no kind was measured says
@@ -499,6 +508,10 @@ impl Identifier {
                 // a sliver's outline is not the flat polygon the model draws:
                 // its shape says nothing under 3 px, all from 7 px
                 let w = ((pl.width / self.scale - 3.0) / 4.0).clamp(0.0, 1.0);
+                // a marker that must be here and is not seen: sure only when it
+                // would be seen broad
+                let unseen =
+                    self.cfg.missing_cost * ((pl.width / self.scale - 3.0) / 5.0).clamp(0.0, 1.0);
                 if let Some(kind) = kind_of(pl.pair + k, pl.right) {
                     match pl.fits[kind] {
                         Some(f) if found(&f) => {
@@ -508,32 +521,26 @@ impl Identifier {
                             cost += shape_evidence(&f, best_mse, noise).clamp(0.0, SHAPE_CAP) * w;
                         }
                         // measured, and latched onto something else or
-                        // nothing, where another kind fits: not this kind
-                        Some(_) if any_found => cost += SHAPE_CAP * w,
+                        // nothing, where another kind fits: not this kind, as
+                        // surely as the other find is clear, and never less
+                        // than the marker unseen. Charged the full cap for a
+                        // find barely above the noise, a dim condyle's slivers
+                        // outweighed the clearest shape: at harsh p10 y−5 t10
+                        // (240²) a triangle and a square at SNR 9–10 where the
+                        // round 2R must be cost the right labelling as much as
+                        // the pair-off one's triangle for the round 2L at SNR
+                        // 114 (45.8 against 46.4), and the frame had no points.
+                        Some(_) if any_found => {
+                            cost += unseen + (SHAPE_CAP * w - unseen).max(0.0) * clear;
+                        }
                         // not measured: no evidence of the kind
                         None if any_found => {}
-                        _ => {
-                            // a marker that must be here is not: sure only when
-                            // it would be seen broad
-                            let wm = pl.width / self.scale;
-                            cost += self.cfg.missing_cost * ((wm - 3.0) / 5.0).clamp(0.0, 1.0);
-                        }
+                        _ => cost += unseen,
                     }
-                } else {
-                    {
-                        // a marker where the layout has none: the clearer and
-                        // broader it is, the surer
-                        let clear = pl
-                            .fits
-                            .iter()
-                            .flatten()
-                            .filter(|f| found(f))
-                            .map(|f| ((f.snr - 8.0) / 20.0).clamp(0.0, 1.0))
-                            .fold(0.0, f64::max);
-                        if any_found {
-                            cost += self.cfg.missing_cost + SHAPE_CAP * w * clear;
-                        }
-                    }
+                } else if any_found {
+                    // a marker where the layout has none: the clearer and
+                    // broader it is, the surer
+                    cost += self.cfg.missing_cost + SHAPE_CAP * w * clear;
                 }
             }
             costs.push((k, cost, labelled));
