@@ -7,6 +7,7 @@ mod accuracy;
 mod bench;
 mod calibrate;
 mod console;
+mod cut;
 mod devices;
 mod info;
 mod link_args;
@@ -42,6 +43,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Summarise a capture: packets, frames, time span, settings, damage.
     Info(info::InfoArgs),
+    /// Cut frames out of a capture into a capture of their own (test fixtures).
+    Cut(cut::CutArgs),
     /// Record a receiver's stream headless to a capture (and frames.csv with --log).
     Record(record::RecordArgs),
     /// List receivers (serial and vendor bulk) and other serial ports.
@@ -74,6 +77,7 @@ pub fn main() -> ExitCode {
         Some(Command::Profile(c)) => profile::run(c),
         Some(Command::Replay(a)) => replay::run(&a),
         Some(Command::Info(a)) => info::run(&a),
+        Some(Command::Cut(a)) => cut::run(&a),
         Some(Command::Record(a)) => record::run(&a),
         Some(Command::Devices(a)) => devices::run(&a),
         Some(Command::Report(a)) => report::run(&a),
