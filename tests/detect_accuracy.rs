@@ -520,6 +520,22 @@ fn two_points_beside_a_marker_left_out_need_twice_the_margin() {
     check_captured_identities(&frames, |_| (0.0, 15.0, 15.0), false, &[], 4.0);
 }
 
+/// A pose no knee takes is refused however well its few points verify: frame
+/// 52 of the harsh stream at 240², seed 1
+/// (`captures/harsh-one-blob-pitch-beyond-a-knee-240.kcap.zst`, p0 y−10 t15, 46
+/// rows lost). Its one clean blob, the round 3L, seeded a seated pose with 2L
+/// on it at pitch −37°; there the round 2L, cut by six lost rows, fitted as the
+/// triangle 1L, and the two rounds were reported as 1L and 2L (margin 27).
+/// `PITCH_RANGE_DEG` in `src/detect/verify.rs` bounds the flexion of an
+/// identified pose.
+#[test]
+fn a_pose_beyond_a_knee_is_not_identified() {
+    let frames = captured_frames("harsh-one-blob-pitch-beyond-a-knee-240.kcap.zst");
+    let seqs: Vec<u32> = frames.iter().map(|f| f.0).collect();
+    assert_eq!(seqs, [52]);
+    check_captured_identities(&frames, |_| (0.0, -10.0, 15.0), false, &[], 3.0);
+}
+
 /// Centres that the pose of the frame's other centres puts elsewhere are not
 /// reported: five frames of the harsh stream at 240², seed 1
 /// (`captures/harsh-centres-off-their-pose-240.kcap.zst`), each with a centre

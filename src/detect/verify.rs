@@ -112,6 +112,14 @@ const SEATED_OFF_Z2: f64 = 25.0;
 /// only the component turned round or on its side is refused.
 const MAX_YAW_DEG: f64 = 45.0;
 const MAX_ROLL_DEG: f64 = 30.0;
+/// The flexion (pitch) an identified pose may have, degrees: far beyond a
+/// knee's hyperextension (rarely past 10°) and its flexion with an implant
+/// (about 140°), and the bench's 0–90°. Measured on the harsh stream at 240²
+/// (seed 1, frame 52, p0 y−10 t15, 46 rows lost): a seated pose put 2L on the
+/// one clean blob, the round 3L, at pitch −37°; the round 2L, cut by six lost
+/// rows, fitted there as the triangle 1L with residuals 15× the noise variance,
+/// and the verification reported 1L and 2L a pair off, margin 27.
+const PITCH_RANGE_DEG: (f64, f64) = (-20.0, 150.0);
 
 /// Two starts of a verification this close (0.5° of rotation, 0.3 mm) give the
 /// same fits: measured on the simulated harsh sweep at 240², frames left without
@@ -139,7 +147,9 @@ fn mse(f: &TemplateFit) -> f64 {
 /// Whether a knee can take `pose`.
 pub(crate) fn plausible(pose: &Pose) -> bool {
     let e = pose.euler();
-    e.yaw.abs() <= MAX_YAW_DEG && e.roll.abs() <= MAX_ROLL_DEG
+    e.yaw.abs() <= MAX_YAW_DEG
+        && e.roll.abs() <= MAX_ROLL_DEG
+        && (PITCH_RANGE_DEG.0..=PITCH_RANGE_DEG.1).contains(&e.pitch)
 }
 
 /// What verification decided.
