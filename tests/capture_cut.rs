@@ -25,6 +25,17 @@ fn packets(path: &Path) -> Vec<(PacketType, Option<u32>, Vec<u8>)> {
     out
 }
 
+/// `kneebench cut` of the fixture's `frames` into `out`.
+fn cut_fixture(frames: &str, annotations: bool, out: &Path) -> std::process::Output {
+    let fixture = fixture();
+    let mut args = vec![fixture.to_str().unwrap(), "--frames", frames];
+    if annotations {
+        args.push("--annotations");
+    }
+    args.extend(["--out", out.to_str().unwrap()]);
+    cut(&args)
+}
+
 fn cut(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_kneebench"))
         .arg("cut")
@@ -42,13 +53,7 @@ fn cut_frames_are_the_source_packets_byte_for_byte() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cut.kcap.zst");
     let list = format!("{a},{b}-{c}");
-    let o = cut(&[
-        fixture().to_str().unwrap(),
-        "--frames",
-        &list,
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = cut_fixture(&list, false, &out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let got = packets(&out);
     let want: Vec<_> = source
@@ -59,13 +64,7 @@ fn cut_frames_are_the_source_packets_byte_for_byte() {
     assert_eq!(got.len(), 1 + (c - b + 1) as usize);
     assert_eq!(got, want, "frames only, as they came");
     // an existing output is not overwritten
-    let o = cut(&[
-        fixture().to_str().unwrap(),
-        "--frames",
-        &list,
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = cut_fixture(&list, false, &out);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
@@ -80,14 +79,7 @@ fn cut_with_annotations_keeps_the_setting_and_clock_of_its_frames() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cut.kcap");
     let list = format!("{b}-{c}");
-    let o = cut(&[
-        fixture().to_str().unwrap(),
-        "--frames",
-        &list,
-        "--annotations",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = cut_fixture(&list, true, &out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let got = packets(&out);
     // from the first kept frame to the last, every packet as it came
@@ -115,23 +107,12 @@ fn cut_with_annotations_keeps_the_setting_and_clock_of_its_frames() {
 fn a_frame_list_without_frames_of_the_capture_is_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("none.kcap");
-    let o = cut(&[
-        fixture().to_str().unwrap(),
-        "--frames",
-        "4000000000",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = cut_fixture("4000000000", false, &out);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("no frame"), "{err}");
-    let o = cut(&[
-        fixture().to_str().unwrap(),
-        "--frames",
-        "7-3",
-        "--out",
-        "x.kcap",
-    ]);
+    assert!(!out.exists(), "no empty capture left behind");
+    let o = cut_fixture("7-3", false, Path::new("x.kcap"));
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("\"7-3\""));
 }

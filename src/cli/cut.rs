@@ -140,16 +140,18 @@ pub fn run(args: &CutArgs) -> anyhow::Result<ExitCode> {
             args.capture.display()
         );
     }
-    println!(
-        "{}: {frames} frames and {others} other packets, {bytes} bytes",
-        args.out.display()
-    );
     if frames == 0 {
+        std::fs::remove_file(&args.out)
+            .with_context(|| format!("removing the empty \"{}\"", args.out.display()))?;
         bail!(
             "no frame of \"{}\" has a sequence number in the list",
             args.capture.display()
         );
     }
+    println!(
+        "{}: {frames} frames and {others} other packets, {bytes} bytes",
+        args.out.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
 

@@ -507,9 +507,7 @@ impl Identifier {
             .count()
             == 1
         {
-            for pose in self.one_blob_poses(&explaining, blobs, cands, gate) {
-                out.push(pose);
-            }
+            out.extend(self.one_blob_poses(&explaining, blobs, cands, gate));
         }
         out
     }

@@ -477,15 +477,19 @@ impl Identifier {
         noise: f64,
         found_reach: f64,
     ) -> Vec<(i32, f64, usize)> {
-        let mut costs: Vec<(i32, f64, usize)> = Vec::new();
-        for &k in shifts {
-            let mut cost = 0.0;
-            let mut labelled = 0;
-            for pl in places {
-                // something dark of a marker's size is there; the kinds are
-                // compared on their residuals (a fit pinned at the edge of its
-                // reach has latched onto something else: no evidence of a kind)
-                let found = |f: &TemplateFit| self.accepted_within(f, found_reach);
+        // something dark of a marker's size is there; the kinds are compared
+        // on their residuals (a fit pinned at the edge of its reach has latched
+        // onto something else: no evidence of a kind)
+        let found = |f: &TemplateFit| self.accepted_within(f, found_reach);
+        // what a place says whatever the shift: the best found kind's residual,
+        // how surely something is there (a find barely above the noise, a dim
+        // condyle's sliver or a shading edge, is little evidence), how much its
+        // shape says (a sliver's outline is not the flat polygon the model
+        // draws: nothing under 3 px, all from 7 px) and what a marker that must
+        // be here and is not seen costs (sure only when it would be seen broad)
+        let evidence: Vec<(f64, f64, f64, f64)> = places
+            .iter()
+            .map(|pl| {
                 let best_mse = pl
                     .fits
                     .iter()
@@ -493,9 +497,6 @@ impl Identifier {
                     .filter(|f| found(f))
                     .map(mse)
                     .fold(f64::INFINITY, f64::min);
-                let any_found = best_mse.is_finite();
-                // how surely something is there: a find barely above the noise
-                // (a dim condyle's sliver, a shading edge) is little evidence
                 let clear = pl
                     .fits
                     .iter()
@@ -503,6 +504,18 @@ impl Identifier {
                     .filter(|f| found(f))
                     .map(|f| ((f.snr - 8.0) / 20.0).clamp(0.0, 1.0))
                     .fold(0.0, f64::max);
+                let width = pl.width / self.scale;
+                let w = ((width - 3.0) / 4.0).clamp(0.0, 1.0);
+                let unseen = self.cfg.missing_cost * ((width - 3.0) / 5.0).clamp(0.0, 1.0);
+                (best_mse, clear, w, unseen)
+            })
+            .collect();
+        let mut costs: Vec<(i32, f64, usize)> = Vec::new();
+        for &k in shifts {
+            let mut cost = 0.0;
+            let mut labelled = 0;
+            for (pl, &(best_mse, clear, w, unseen)) in places.iter().zip(&evidence) {
+                let any_found = best_mse.is_finite();
                 // A kind that could not be measured here (its fit refused for
                 // lost rows or the image circle, or diverged) is no evidence
                 // against that kind, and a place where no kind was measured says
@@ -515,13 +528,6 @@ impl Identifier {
                 if !pl.fits.iter().any(Option::is_some) {
                     continue;
                 }
-                // a sliver's outline is not the flat polygon the model draws:
-                // its shape says nothing under 3 px, all from 7 px
-                let w = ((pl.width / self.scale - 3.0) / 4.0).clamp(0.0, 1.0);
-                // a marker that must be here and is not seen: sure only when it
-                // would be seen broad
-                let unseen =
-                    self.cfg.missing_cost * ((pl.width / self.scale - 3.0) / 5.0).clamp(0.0, 1.0);
                 if let Some(kind) = kind_of(pl.pair + k, pl.right) {
                     match pl.fits[kind] {
                         Some(f) if found(&f) => {
