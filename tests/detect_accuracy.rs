@@ -132,6 +132,14 @@ impl Rig {
         (pose, image, lost)
     }
 
+    /// The harness's frame of a sweep `setting` (noise draw 0) detected alone,
+    /// the previous frames forgotten, with the setting's pose.
+    fn detect_alone(&mut self, setting: (f64, f64, f64)) -> (Pose, Detection) {
+        let (pose, image, _) = self.frame(setting, 0);
+        self.detector.forget_previous();
+        (pose, self.detector.detect(&image).unwrap())
+    }
+
     /// The frame of `setting` (noise draw `seed_xor`, as [`Rig::frame`]) with
     /// exactly the rows `lost` lost on the radio instead of random ones.
     fn frame_losing(
@@ -674,9 +682,7 @@ fn a_lone_lit_condyle_is_told_from_the_other_by_the_notch() {
 fn two_markers_of_one_condyle_are_identified() {
     let mut rig = Rig::new(Preset::Harsh, 240);
     for setting in [(10.0, 0.0, 15.0), (80.0, 0.0, 15.0), (90.0, 0.0, 15.0)] {
-        let (pose, image, _) = rig.frame(setting, 0);
-        rig.detector.forget_previous();
-        let det = rig.detector.detect(&image).unwrap();
+        let (pose, det) = rig.detect_alone(setting);
         assert_eq!(
             det.points.len(),
             2,
@@ -705,9 +711,7 @@ fn two_markers_of_one_condyle_are_identified() {
 fn two_points_stand_on_their_own_evidence() {
     let mut rig = Rig::new(Preset::Harsh, 240);
     for setting in [(70.0, 0.0, 15.0), (20.0, 0.0, -10.0), (40.0, 5.0, -15.0)] {
-        let (pose, image, _) = rig.frame(setting, 0);
-        rig.detector.forget_previous();
-        let det = rig.detector.detect(&image).unwrap();
+        let (pose, det) = rig.detect_alone(setting);
         assert!(
             det.points.len() >= 2,
             "{setting:?}: {} points",
@@ -754,9 +758,7 @@ fn one_clean_blob_seeds_the_verification() {
         (90.0, 10.0, -15.0),
         (90.0, 15.0, -15.0),
     ] {
-        let (pose, image, _) = rig.frame(setting, 0);
-        rig.detector.forget_previous();
-        let det = rig.detector.detect(&image).unwrap();
+        let (pose, det) = rig.detect_alone(setting);
         let kept = det.blobs.iter().filter(|b| b.rejected.is_none()).count();
         assert_eq!(kept, 1, "{setting:?}: the premise, one blob kept");
         assert!(
@@ -781,9 +783,7 @@ fn one_clean_blob_seeds_the_verification() {
 fn a_faint_find_of_another_kind_is_little_evidence() {
     let mut rig = Rig::new(Preset::Harsh, 240);
     let setting = (10.0, -5.0, 10.0);
-    let (pose, image, _) = rig.frame(setting, 0);
-    rig.detector.forget_previous();
-    let det = rig.detector.detect(&image).unwrap();
+    let (pose, det) = rig.detect_alone(setting);
     assert!(det.points.len() >= 2, "{} points", det.points.len());
     rig.assert_near_their_own(&pose, &det.points, 1.0);
 }
