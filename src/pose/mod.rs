@@ -281,7 +281,7 @@ impl PosePrior {
         }
     }
 
-    fn to_params(self) -> refine::ParamPrior {
+    pub(crate) fn to_params(self) -> refine::ParamPrior {
         let mut weight = refine::Params::zeros();
         for (k, s) in self.sigma.iter().enumerate() {
             let s = if k < 3 { s.to_radians() } else { *s };

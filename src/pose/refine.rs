@@ -149,7 +149,7 @@ pub fn pose_of(q: &Params) -> Pose {
 }
 
 /// `R_CFᵀ` and its derivatives by `θ, ψ, φ`, all transposed.
-fn rotation_and_derivatives(q: &Params) -> [Matrix3<f64>; 4] {
+pub(crate) fn rotation_and_derivatives(q: &Params) -> [Matrix3<f64>; 4] {
     let (st, ct) = q[0].sin_cos();
     let (ss, cs) = q[1].sin_cos();
     let (sp, cp) = q[2].sin_cos();

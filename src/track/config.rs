@@ -1,0 +1,139 @@
+//! Every threshold of the tracker in one place, with its unit and why.
+//!
+//! Lengths are in pixels at 240² and scale with the image width (a 480² frame
+//! sees everything twice as large and twice as blurred).
+
+use super::edges::Kernel;
+
+/// The tracker's tuning.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackConfig {
+    /// half-angle of the usable field, degrees off the optical axis: the lens's
+    /// image circle (87.5°–88° on the reference camera) less room for the edge
+    /// searches, which must not reach the circle's own edge
+    pub field_deg: f64,
+    /// contour samples are this far apart along every contour, px: edges a
+    /// sample apart share few pixels (the search reads three along the contour)
+    pub sample_spacing_px: f64,
+    /// markers and ends are sampled where the surface faces the lens by at least
+    /// this cosine (78° incidence): beyond it a marker is a sliver whose two
+    /// edges a search cannot tell apart
+    pub min_facing: f64,
+    /// reads per profile step along the contour, one pixel apart
+    pub kernel_reads: usize,
+    /// the profile's derivative spans this many steps each side
+    pub kernel_span: usize,
+    /// an edge must be this many σ of the derivative's noise strong: weaker
+    /// ones are found in noise alone too often
+    pub edge_sigmas: f64,
+    /// and at least this strong, intensity per px, on a noise-free image
+    pub min_edge_strength: f64,
+    /// the residuals' robust scale never falls below this, px: an edge is not
+    /// placed better than a fifth of a pixel, whatever the residuals say
+    pub scale_floor_px: f64,
+    /// a sample supports a fit when its edge lies this close at the end, px
+    pub support_px: f64,
+    /// search reaches, px, round by round, of a fit from the predicted pose: the
+    /// first covers a frame's motion the prediction misses (an 8 fps frame of a
+    /// knee flexing at 30°/s moves a marker about 7 px; the prediction takes most)
+    pub track_reaches: Vec<usize>,
+    /// of a fit from a coarse pose of the global search
+    pub acquire_reaches: Vec<usize>,
+    /// of the full fit after the pitch scan
+    pub refine_reaches: Vec<usize>,
+    /// Gauss-Newton steps per round
+    pub steps_per_round: usize,
+    /// a fit passes its own test with at least this share of its outline samples
+    /// supporting it
+    pub min_outline_support: f64,
+    /// and this share of its marker samples
+    pub min_marker_support: f64,
+    /// and a robust residual scale of at most this, px
+    pub max_scale_px: f64,
+    /// the identity check's footprint blur σ, px
+    pub identity_blur_px: f64,
+    /// pixels round the footprints the identity check reads, px
+    pub identity_margin_px: f64,
+    /// a place is classified where all its footprint faces the lens by this cosine
+    pub identity_min_facing: f64,
+    /// a labelling is clear when it beats every other by this much (χ², the sum
+    /// over the places of the kinds' misfits in units of their residual
+    /// variance): measured margins of the right labelling are in the hundreds
+    pub identity_margin: f64,
+    /// a marker counts as seen when its darkening is this many σ
+    pub marker_significance: f64,
+    /// a pose needs this many markers seen (pitch rests on them)
+    pub min_markers: usize,
+    /// the outline search's grid: `t_x` from, to, step, mm
+    pub grid_tx_mm: (f64, f64, f64),
+    /// and yaw, degrees
+    pub grid_yaw_deg: (f64, f64, f64),
+    /// and the `t_z` of its poses, mm: between the seat (37) and a lift-off of 2
+    pub grid_tz_mm: f64,
+    /// the outline search's contours are sampled this far apart, px
+    pub grid_spacing_px: f64,
+    /// and read this far each side of a contour, px
+    pub grid_offset_px: f64,
+    /// grid poses refined by the outline
+    pub grid_keep: usize,
+    /// the pitch scan: from, to, step, degrees
+    pub pitch_scan_deg: (f64, f64, f64),
+    /// peaks of the pitch scan refined in full
+    pub pitch_keep: usize,
+    /// pitches a knee takes, degrees: a pose outside is refused
+    pub pitch_range_deg: (f64, f64),
+    /// a frame this much later than the last pose is predicted without velocity, s
+    pub max_velocity_gap_s: f64,
+    /// the pose's reported σ are those of the fit's information times this: the
+    /// edges a sample apart are not independent
+    pub sigma_inflation: f64,
+}
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        Self {
+            field_deg: 84.0,
+            sample_spacing_px: 2.0,
+            min_facing: 0.2,
+            kernel_reads: 3,
+            kernel_span: 1,
+            edge_sigmas: 4.0,
+            min_edge_strength: 0.004,
+            scale_floor_px: 0.2,
+            support_px: 1.0,
+            track_reaches: vec![5, 3, 2],
+            acquire_reaches: vec![8, 5, 3, 2],
+            refine_reaches: vec![4, 3, 2],
+            steps_per_round: 4,
+            min_outline_support: 0.3,
+            min_marker_support: 0.3,
+            max_scale_px: 0.8,
+            identity_blur_px: 1.0,
+            identity_margin_px: 2.0,
+            identity_min_facing: 0.25,
+            identity_margin: 25.0,
+            marker_significance: 5.0,
+            min_markers: 3,
+            grid_tx_mm: (-22.0, 22.0, 2.0),
+            grid_yaw_deg: (-30.0, 30.0, 3.0),
+            grid_tz_mm: 38.0,
+            grid_spacing_px: 5.0,
+            grid_offset_px: 2.0,
+            grid_keep: 4,
+            pitch_scan_deg: (-30.0, 150.0, 2.0),
+            pitch_keep: 3,
+            pitch_range_deg: (-20.0, 150.0),
+            max_velocity_gap_s: 0.5,
+            sigma_inflation: 1.0,
+        }
+    }
+}
+
+impl TrackConfig {
+    pub(crate) fn kernel(&self) -> Kernel {
+        Kernel {
+            reads: self.kernel_reads,
+            span: self.kernel_span,
+        }
+    }
+}

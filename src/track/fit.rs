@@ -1,0 +1,311 @@
+//! The pose fit of the moving-edge tracker: contour samples projected at the
+//! current pose, their edges searched along the normals, and Gauss-Newton on the
+//! normal distances with Tukey's biweight (scale from the residuals' median), in
+//! rounds of shrinking reach. A Gaussian prior on some pose parameters (the bench
+//! platform's) adds its own terms; parameters can also be held fixed (the
+//! outline alone says nothing of pitch).
+
+use nalgebra::{Matrix6, SMatrix, SVector, Vector2, Vector3};
+
+use super::edges::{self, Kernel, Pixels};
+use super::model::{ContourModel, Feature, Sample, View, Which, normal_jacobian};
+use crate::camera::Camera;
+use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives, wrap_angle};
+
+/// Tukey's biweight constant, in units of the residuals' scale (95 % efficiency
+/// on Gaussian residuals).
+const TUKEY_C: f64 = 4.685;
+
+/// Parameters of a fit: the pose `q`, then the limbs' and the outer ends' edge
+/// offsets (see [`offset_index`]).
+pub(crate) const NP: usize = 8;
+type FitParams = SVector<f64, NP>;
+type FitMatrix = SMatrix<f64, NP, NP>;
+
+/// One edge found for one sample: the contour point and where its edge is along
+/// the normal fixed at the search.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Observation {
+    pub(crate) feature: Feature,
+    pub(crate) p_f: Vector3<f64>,
+    pub(crate) normal: Vector2<f64>,
+    /// `νᵀ e` of the edge point `e`, px
+    pub(crate) target: f64,
+}
+
+/// How one fit runs.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FitPlan<'a> {
+    /// the search reach of each round, px
+    pub(crate) reaches: &'a [usize],
+    /// Gauss-Newton steps per round
+    pub(crate) steps: usize,
+    /// contour sample spacing, px
+    pub(crate) spacing_px: f64,
+    /// samples on the component need at least this facing cosine
+    pub(crate) min_facing: f64,
+    pub(crate) which: Which,
+    /// `false` holds a parameter at its start: the pose's six, then the limbs'
+    /// and the outer ends' edge offsets
+    pub(crate) free: [bool; NP],
+    pub(crate) prior: Option<&'a ParamPrior>,
+    /// how the profiles are read
+    pub(crate) kernel: Kernel,
+    /// an edge must be at least this strong, intensity per px
+    pub(crate) min_strength: f64,
+    /// the residual scale never falls below this, px
+    pub(crate) scale_floor_px: f64,
+    /// a sample supports the fit when its edge is this close at the end, px
+    pub(crate) support_px: f64,
+}
+
+/// What a fit ended with.
+#[derive(Debug, Clone)]
+pub(crate) struct FitResult {
+    pub(crate) q: Params,
+    /// the limbs' and the outer ends' edge offsets, px
+    pub(crate) offsets: [f64; 2],
+    /// `Σ w JᵀJ` of the pose's parameters at the last step (px⁻² for a unit
+    /// scale), with the prior's
+    pub(crate) information: Matrix6<f64>,
+    /// the robust scale of the residuals, px
+    pub(crate) scale_px: f64,
+    /// of the samples the last round searched, the share whose edge lies within
+    /// the plan's support distance at `q`: outline, markers
+    pub(crate) support: [f64; 2],
+    /// samples the last round searched: outline, markers
+    pub(crate) searched: [usize; 2],
+}
+
+/// Scratch buffers reused between fits.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct FitScratch {
+    pub(crate) samples: Vec<Sample>,
+    observations: Vec<Observation>,
+    residuals: Vec<f64>,
+    abs: Vec<f64>,
+}
+
+/// Searches every sample's edge.
+fn observe(
+    px: &Pixels<'_>,
+    samples: &[Sample],
+    reach: usize,
+    kernel: Kernel,
+    min_strength: f64,
+    out: &mut Vec<Observation>,
+) {
+    out.clear();
+    for s in samples {
+        if let Some(e) = edges::search(px, s.uv, s.normal, reach, kernel, min_strength) {
+            out.push(Observation {
+                feature: s.feature,
+                p_f: s.p_f,
+                normal: s.normal,
+                target: s.normal.dot(&s.uv) + e.offset,
+            });
+        }
+    }
+}
+
+/// The median of `|r|`, reusing `buf`.
+fn median_abs(r: &[f64], buf: &mut Vec<f64>) -> f64 {
+    buf.clear();
+    buf.extend(r.iter().map(|x| x.abs()));
+    if buf.is_empty() {
+        return 0.0;
+    }
+    let mid = buf.len() / 2;
+    let (_, m, _) = buf.select_nth_unstable_by(mid, f64::total_cmp);
+    *m
+}
+
+/// Which edge offset, if any, an observation of `feature` carries: the limbs'
+/// (index 6) and the outer ends' (index 7). A limb's edge is found inside the
+/// silhouette by a distance that grows with the blur (the metal darkens towards
+/// the limb like the square root of the distance from it, so the steepest slope
+/// of the blurred profile lies inwards); an outer end's, on shading that falls
+/// towards the lens's edge, a little inwards too. One offset per class, fitted
+/// with the pose, takes what the class's edges share off the pose: their common
+/// displacement still places the axis, while how wide the silhouette is, is left
+/// to the markers and the notch.
+fn offset_index(feature: Feature) -> Option<usize> {
+    match feature {
+        Feature::Limb(..) => Some(6),
+        Feature::End(_) => Some(7),
+        _ => None,
+    }
+}
+
+/// The residuals of the observations at `p`, px; `None` if one leaves the camera.
+fn residuals(
+    camera: &Camera,
+    obs: &[Observation],
+    p: &FitParams,
+    out: &mut Vec<f64>,
+) -> Option<()> {
+    let q: Params = p.fixed_rows::<6>(0).into();
+    let d = rotation_and_derivatives(&q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    out.clear();
+    for o in obs {
+        let uv = camera.project(&(d[0] * o.p_f + t))?;
+        let b = offset_index(o.feature).map_or(0.0, |k| p[k]);
+        out.push(o.normal.dot(&uv) + b - o.target);
+    }
+    Some(())
+}
+
+/// One Gauss-Newton step on fixed observations; returns the new parameters and
+/// the information `Σ w JᵀJ` (plus the prior's) at `p`.
+fn step(
+    camera: &Camera,
+    obs: &[Observation],
+    p: &FitParams,
+    scale: f64,
+    plan: &FitPlan<'_>,
+) -> Option<(FitParams, FitMatrix)> {
+    let q: Params = p.fixed_rows::<6>(0).into();
+    let d = rotation_and_derivatives(&q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    let c = TUKEY_C * scale;
+    let mut h = FitMatrix::zeros();
+    let mut g = FitParams::zeros();
+    for o in obs {
+        let (uv, j6) = normal_jacobian(camera, &d, &t, &o.p_f, &o.normal)?;
+        let k = offset_index(o.feature);
+        let r = o.normal.dot(&uv) + k.map_or(0.0, |k| p[k]) - o.target;
+        if r.abs() >= c {
+            continue;
+        }
+        let u = r / c;
+        let w = (1.0 - u * u).powi(2);
+        let mut j = FitParams::zeros();
+        j.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
+        if let Some(k) = k {
+            j[k] = 1.0;
+        }
+        h += j * j.transpose() * w;
+        g += j * (w * r);
+    }
+    // the prior's terms are in units of its σ, the residuals in px of the
+    // scale's σ: scaled by the scale², they weigh as their σ says
+    if let Some(pr) = plan.prior {
+        let s2 = scale * scale;
+        for k in 0..6 {
+            let w = pr.weight[k];
+            if w > 0.0 {
+                let mut dq = q[k] - pr.mean[k];
+                if k < 3 {
+                    dq = wrap_angle(dq);
+                }
+                h[(k, k)] += w * w * s2;
+                g[k] += w * w * s2 * dq;
+            }
+        }
+    }
+    let info = h;
+    for k in 0..NP {
+        if !plan.free[k] || h[(k, k)] <= 0.0 {
+            for i in 0..NP {
+                h[(k, i)] = 0.0;
+                h[(i, k)] = 0.0;
+            }
+            h[(k, k)] = 1.0;
+            g[k] = 0.0;
+        }
+    }
+    // a little Levenberg damping keeps a poorly seen parameter from running off
+    for k in 0..NP {
+        h[(k, k)] += 1e-6 * h[(k, k)].max(1e-9);
+    }
+    let delta = h.cholesky()?.solve(&(-g));
+    if !delta.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some((p + delta, info))
+}
+
+/// Fits the pose from `start`, round by round; `None` when too few edges are
+/// found or a sample leaves the camera.
+pub(crate) fn fit(
+    camera: &Camera,
+    view: &View,
+    model: &ContourModel,
+    px: &Pixels<'_>,
+    start: &Params,
+    plan: &FitPlan<'_>,
+    scratch: &mut FitScratch,
+) -> Option<FitResult> {
+    let mut p = FitParams::zeros();
+    p.fixed_rows_mut::<6>(0).copy_from(start);
+    let mut info = FitMatrix::zeros();
+    let mut searched = [0, 0];
+    for &reach in plan.reaches {
+        let q: Params = p.fixed_rows::<6>(0).into();
+        model.samples(
+            camera,
+            view,
+            &q,
+            plan.spacing_px,
+            plan.min_facing,
+            plan.which,
+            &mut scratch.samples,
+        );
+        searched = [0, 0];
+        for s in &scratch.samples {
+            searched[usize::from(!s.feature.is_outline())] += 1;
+        }
+        observe(
+            px,
+            &scratch.samples,
+            reach,
+            plan.kernel,
+            plan.min_strength,
+            &mut scratch.observations,
+        );
+        if scratch.observations.len() < 8 {
+            return None;
+        }
+        for _ in 0..plan.steps {
+            residuals(camera, &scratch.observations, &p, &mut scratch.residuals)?;
+            // the scale of a round is at most half its reach: the first, long
+            // searches find many far edges, whose median must not let them all in
+            let scale = (1.4826 * median_abs(&scratch.residuals, &mut scratch.abs)).clamp(
+                plan.scale_floor_px,
+                (reach as f64 / 2.0).max(plan.scale_floor_px),
+            );
+            let (next, h) = step(camera, &scratch.observations, &p, scale, plan)?;
+            info = h;
+            let moved = (next - p).abs();
+            p = next;
+            if moved.fixed_rows::<3>(0).amax() < 1e-6 && moved.fixed_rows::<3>(3).amax() < 1e-4 {
+                break;
+            }
+        }
+    }
+    residuals(camera, &scratch.observations, &p, &mut scratch.residuals)?;
+    let scale =
+        (1.4826 * median_abs(&scratch.residuals, &mut scratch.abs)).max(plan.scale_floor_px);
+    let mut found = [0usize, 0];
+    for (o, r) in scratch.observations.iter().zip(&scratch.residuals) {
+        if r.abs() <= plan.support_px {
+            found[usize::from(!o.feature.is_outline())] += 1;
+        }
+    }
+    let share = |k: usize| {
+        if searched[k] == 0 {
+            0.0
+        } else {
+            found[k] as f64 / searched[k] as f64
+        }
+    };
+    Some(FitResult {
+        q: p.fixed_rows::<6>(0).into(),
+        offsets: [p[6], p[7]],
+        information: info.fixed_view::<6, 6>(0, 0).into_owned(),
+        scale_px: scale,
+        support: [share(0), share(1)],
+        searched,
+    })
+}

@@ -1,0 +1,583 @@
+//! Which pair is which: the layout of the pairs repeats every 30° of arc (on the
+//! reference device), so a pose turned about `X_F` by a pair spacing puts markers
+//! on markers, and only their shapes and the layout's ends tell the labellings
+//! apart (`reference-device.md` §3). Each labelling is a hypothesis — the fitted
+//! pose turned by one of [`Component::pair_shifts`] — and all are scored on the
+//! same pixels.
+//!
+//! The *places* are every spot of the surface where the layout or one of its
+//! relabellings has a marker. At the fitted pose each place that faces the lens
+//! is classified by least squares: its pixels are modelled as an affine surface
+//! `B₀ + B_u x + B_v y` darkened by `A` (≥ 0) over the footprint of one marker
+//! kind (the layout's shapes and sizes), its edge blurred, or by no marker at all.
+//! Pixels far darker than the fit (the notch or the shell where a window reaches
+//! past a condyle) are dropped and the fit repeated. The sums of squared
+//! residuals over one window, divided by the noise variance, are log-likelihoods
+//! (× −2) of the kinds there. A hypothesis costs the sum over the places of what
+//! it puts there, less the best kind's; the lowest cost wins, and its margin over
+//! the next is a χ²-like measure of how clear it is.
+//!
+//! [`Component::pair_shifts`]: crate::femoral::Component::pair_shifts
+
+use nalgebra::{Matrix4, Vector2, Vector3, Vector4};
+
+use super::edges::Pixels;
+use super::model::{Lens, View};
+use crate::camera::Camera;
+use crate::femoral::{Component, Marker};
+use crate::pose::refine::{Params, rotation_and_derivatives};
+use crate::profile::MarkerShape;
+
+/// One place: a spot of the surface, and the marker kind the layout has there.
+#[derive(Debug, Clone)]
+struct Place {
+    x: f64,
+    alpha: f64,
+    /// index into [`Identity::kinds`], `None` for bare metal
+    kind: Option<usize>,
+    /// the layout's marker here (index into the component's markers)
+    marker: Option<usize>,
+    /// each kind's outline centred here, in F
+    outlines: Vec<Vec<Vector3<f64>>>,
+    /// the largest kind's arc half-extent here, rad
+    half_arc: f64,
+}
+
+/// The places and kinds of a component, precomputed.
+#[derive(Debug, Clone)]
+pub(crate) struct Identity {
+    kinds: Vec<(MarkerShape, f64)>,
+    places: Vec<Place>,
+    shifts: Vec<f64>,
+    radius: f64,
+}
+
+/// One labelling's score.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Hypothesis {
+    /// the turn about `X_F` from the fitted pose, rad (0: the fitted labelling)
+    pub(crate) shift: f64,
+    /// its cost over the places seen (χ²-like, 0 for the best at every place)
+    pub(crate) cost: f64,
+}
+
+/// What the identity check found at a pose.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Verdict {
+    /// every hypothesis, the fitted one first
+    pub(crate) hypotheses: Vec<Hypothesis>,
+    /// places classified
+    pub(crate) places_seen: usize,
+    /// the layout's markers (indices into the component's) seen, each with the
+    /// darkening's significance `A / σ_A` of its own kind there
+    pub(crate) markers_seen: Vec<(usize, f64)>,
+}
+
+impl Verdict {
+    /// The best hypothesis and its margin over the next best (∞ when alone).
+    pub(crate) fn best(&self) -> (Hypothesis, f64) {
+        let mut sorted = self.hypotheses.clone();
+        sorted.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+        let margin = sorted
+            .get(1)
+            .map_or(f64::INFINITY, |h| h.cost - sorted[0].cost);
+        (sorted[0], margin)
+    }
+}
+
+/// How the places are scored.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct IdentityPlan {
+    /// the blur σ of a footprint's edge, px
+    pub(crate) blur_px: f64,
+    /// pixels around the footprints, px
+    pub(crate) margin_px: f64,
+    /// a place is classified only where its whole footprint faces the lens by
+    /// at least this cosine
+    pub(crate) min_facing: f64,
+    /// image noise σ (a floor is applied), intensity units
+    pub(crate) noise: f64,
+}
+
+impl Identity {
+    /// The places of `component`: its markers' and, for every pair shift, the
+    /// spots a relabelled marker would take where the layout has none.
+    pub(crate) fn new(component: &Component, step_mm: f64) -> Self {
+        let mut kinds: Vec<(MarkerShape, f64)> = Vec::new();
+        for m in &component.markers {
+            if !kinds.contains(&(m.shape, m.size)) {
+                kinds.push((m.shape, m.size));
+            }
+        }
+        let shifts = component.pair_shifts();
+        let mut spots: Vec<(f64, f64, Option<usize>)> = component
+            .markers
+            .iter()
+            .enumerate()
+            .map(|(i, m)| (m.x, m.alpha, Some(i)))
+            .collect();
+        for m in &component.markers {
+            for d in &shifts {
+                let alpha = m.alpha - d;
+                if alpha.abs() < std::f64::consts::PI
+                    && !spots
+                        .iter()
+                        .any(|s| (s.0 - m.x).abs() < 1e-9 && (s.1 - alpha).abs() < 1e-6)
+                {
+                    spots.push((m.x, alpha, None));
+                }
+            }
+        }
+        let r = component.radius;
+        let places = spots
+            .into_iter()
+            .map(|(x, alpha, marker)| {
+                let outlines = kinds
+                    .iter()
+                    .map(|&(shape, size)| {
+                        let probe = Marker {
+                            id: component.markers[0].id,
+                            x,
+                            s: r * alpha,
+                            alpha,
+                            shape,
+                            size,
+                            bound: 0.0,
+                        };
+                        probe
+                            .outline(step_mm)
+                            .iter()
+                            .map(|p| component.point(p.at.0, p.at.1))
+                            .collect()
+                    })
+                    .collect::<Vec<Vec<Vector3<f64>>>>();
+                let half_arc = outlines
+                    .iter()
+                    .flatten()
+                    .map(|p| (p.y.atan2(-p.z) - alpha).abs())
+                    .fold(0.0, f64::max);
+                Place {
+                    x,
+                    alpha,
+                    kind: marker.map(|i| {
+                        let m = &component.markers[i];
+                        kinds
+                            .iter()
+                            .position(|&k| k == (m.shape, m.size))
+                            .unwrap_or(0)
+                    }),
+                    marker,
+                    outlines,
+                    half_arc,
+                }
+            })
+            .collect();
+        Self {
+            kinds,
+            places,
+            shifts,
+            radius: r,
+        }
+    }
+
+    /// Scores the fitted labelling at `q` and every pair shift.
+    pub(crate) fn check(
+        &self,
+        camera: &Camera,
+        view: &View,
+        px: &Pixels<'_>,
+        q: &Params,
+        plan: &IdentityPlan,
+        scratch: &mut Scratch,
+    ) -> Verdict {
+        let [rt, ..] = rotation_and_derivatives(q);
+        let t = Vector3::new(q[3], q[4], q[5]);
+        let lens = Lens::new(&rt.transpose(), &t, self.radius);
+        let sigma2 = plan.noise.max(NOISE_FLOOR).powi(2);
+        // per place seen: its kinds' χ² (the last entry bare metal)
+        let mut seen: Vec<(usize, Vec<f64>)> = Vec::new();
+        let mut markers_seen = Vec::new();
+        for (pi, place) in self.places.iter().enumerate() {
+            if !faces(
+                &lens,
+                self.radius,
+                place.x,
+                place.alpha,
+                place.half_arc,
+                plan.min_facing,
+            ) {
+                if std::env::var("IDDBG").is_ok() {
+                    eprintln!(
+                        "place {pi} x {:.0} a {:.0} half {:.1}: not facing",
+                        place.x,
+                        place.alpha.to_degrees(),
+                        place.half_arc.to_degrees()
+                    );
+                }
+                continue;
+            }
+            let mut polys = Vec::with_capacity(place.outlines.len());
+            let mut ok = true;
+            for o in &place.outlines {
+                let mut poly = Vec::with_capacity(o.len());
+                for p in o {
+                    let p_c = rt * p + t;
+                    match camera.project(&p_c) {
+                        Some(uv) if view.contains(&uv, &p_c) => poly.push(uv),
+                        _ => {
+                            ok = false;
+                            break;
+                        }
+                    }
+                }
+                if !ok {
+                    break;
+                }
+                polys.push(poly);
+            }
+            if !ok {
+                continue;
+            }
+            let Some(fits) = classify(px, &polys, plan, scratch) else {
+                if std::env::var("IDDBG").is_ok() {
+                    eprintln!(
+                        "place {pi} x {:.0} a {:.0}: classify none",
+                        place.x,
+                        place.alpha.to_degrees()
+                    );
+                }
+                continue;
+            };
+            if std::env::var("IDDBG").is_ok() {
+                eprintln!(
+                    "place {pi} x {:.0} a {:.0} kind {:?}: {:?}",
+                    place.x,
+                    place.alpha.to_degrees(),
+                    place.kind,
+                    fits.iter()
+                        .map(|f| (f.ssr / sigma2, f.significance))
+                        .collect::<Vec<_>>()
+                );
+            }
+            // the kinds' misfit in units of the best one's residual variance (or the
+            // noise's, if larger): the footprint model's own error (shading beyond
+            // affine, the blur's shape) is common to the kinds and must not pass for
+            // evidence
+            let best = fits.iter().map(|f| f.ssr).fold(f64::INFINITY, f64::min);
+            let var = (best / (scratch.pixels.len() as f64 - 4.0).max(1.0)).max(sigma2);
+            let chi: Vec<f64> = fits.iter().map(|f| f.ssr / var).collect();
+            if let (Some(m), Some(k)) = (place.marker, place.kind) {
+                markers_seen.push((m, fits[k].significance));
+            }
+            seen.push((pi, chi));
+        }
+        let hypotheses = std::iter::once(0.0)
+            .chain(self.shifts.iter().copied())
+            .map(|shift| {
+                let mut cost = 0.0;
+                for (pi, chi) in &seen {
+                    let place = &self.places[*pi];
+                    let best = chi.iter().copied().fold(f64::INFINITY, f64::min);
+                    // under a turn `shift` the model's marker at α + shift sits here
+                    let kind = self.kind_at(place.x, place.alpha + shift);
+                    let k = kind.unwrap_or(self.kinds.len());
+                    cost += chi[k] - best;
+                }
+                Hypothesis { shift, cost }
+            })
+            .collect();
+        Verdict {
+            hypotheses,
+            places_seen: seen.len(),
+            markers_seen,
+        }
+    }
+
+    /// The layout's marker kind at `(x, α)`, if it has one there.
+    fn kind_at(&self, x: f64, alpha: f64) -> Option<usize> {
+        self.places
+            .iter()
+            .find(|p| {
+                p.marker.is_some() && (p.x - x).abs() < 1e-9 && angle_diff(p.alpha, alpha) < 1e-6
+            })
+            .and_then(|p| p.kind)
+    }
+}
+
+/// The smallest noise σ the χ² divide by (the G channel's quantisation,
+/// 1/63/√12).
+const NOISE_FLOOR: f64 = 0.0046;
+
+fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    d.min(std::f64::consts::TAU - d)
+}
+
+/// Whether the surface at `x` over the arc `alpha ± half` faces the lens with
+/// at least `min_facing` (the cosine between the surface normal and the line of
+/// sight, checked at both ends of the arc and in the middle).
+fn faces(lens: &Lens, radius: f64, x: f64, alpha: f64, half: f64, min_facing: f64) -> bool {
+    [alpha - half, alpha, alpha + half].iter().all(|&a| {
+        let (sa, ca) = a.sin_cos();
+        let p = Vector3::new(x, radius * sa, -radius * ca);
+        let n = Vector3::new(0.0, sa, -ca);
+        let sight = lens.o_f - p;
+        n.dot(&sight) >= min_facing * sight.norm()
+    })
+}
+
+/// Reused buffers of [`classify`].
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Scratch {
+    pixels: Vec<(f64, f64, f64)>,
+    sides: Vec<(Vector2<f64>, f64)>,
+    covers: Vec<f64>,
+    keep: Vec<bool>,
+}
+
+/// One kind's least-squares fit at a place.
+#[derive(Debug, Clone, Copy)]
+struct KindFit {
+    ssr: f64,
+    /// `A / σ_A`, 0 for bare metal
+    significance: f64,
+}
+
+/// Fits every kind (each polygon, then bare metal) to the pixels around the
+/// polygons.
+fn classify(
+    px: &Pixels<'_>,
+    polys: &[Vec<Vector2<f64>>],
+    plan: &IdentityPlan,
+    s: &mut Scratch,
+) -> Option<Vec<KindFit>> {
+    let img = px.image();
+    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for p in polys.iter().flatten() {
+        u0 = u0.min(p.x);
+        v0 = v0.min(p.y);
+        u1 = u1.max(p.x);
+        v1 = v1.max(p.y);
+    }
+    let m = plan.margin_px + 2.0 * plan.blur_px;
+    let (iu0, iv0) = (
+        (u0 - m).floor().max(0.0) as usize,
+        (v0 - m).floor().max(0.0) as usize,
+    );
+    let iu1 = ((u1 + m).ceil() as usize).min(img.width - 1);
+    let iv1 = ((v1 + m).ceil() as usize).min(img.height - 1);
+    s.pixels.clear();
+    let (cu, cv) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
+    for v in iv0..=iv1 {
+        if !img.row_valid[v] {
+            continue;
+        }
+        for u in iu0..=iu1 {
+            let value = f64::from(img.data[v * img.width + u]);
+            if value <= 0.0 {
+                // outside the image circle, or a pixel the radio zeroed
+                continue;
+            }
+            s.pixels.push((u as f64 - cu, v as f64 - cv, value));
+        }
+    }
+    let n = s.pixels.len();
+    if n < 12 {
+        return None;
+    }
+    // each kind's blurred coverage per pixel
+    s.covers.clear();
+    for poly in polys {
+        convex_sides(poly, Vector2::new(cu, cv), &mut s.sides);
+        let reach = 4.0 * plan.blur_px;
+        for &(x, y, _) in &s.pixels {
+            let d = s
+                .sides
+                .iter()
+                .map(|&(n, c)| n.x * x + n.y * y - c)
+                .fold(f64::NEG_INFINITY, f64::max);
+            s.covers.push(if d >= reach {
+                0.0
+            } else if d <= -reach {
+                1.0
+            } else {
+                normal_cdf(-d / plan.blur_px)
+            });
+        }
+    }
+    let kinds = polys.len();
+    let mut out = Vec::with_capacity(kinds + 1);
+    for k in 0..=kinds {
+        s.keep.clear();
+        s.keep.resize(n, true);
+        let mut fit = None;
+        for _round in 0..2 {
+            let cover = |i: usize| if k < kinds { s.covers[k * n + i] } else { 0.0 };
+            let f = linear_fit(&s.pixels, &s.keep, cover, k < kinds)?;
+            // drop pixels far darker than the fit (notch, shell), once
+            let mut dropped = false;
+            if fit.is_none() {
+                let cut = -4.0 * f.rms.max(plan.noise);
+                for i in 0..n {
+                    let (x, y, val) = s.pixels[i];
+                    let pred = f.beta[0] + f.beta[1] * x + f.beta[2] * y - f.beta[3] * cover(i);
+                    if val - pred < cut {
+                        s.keep[i] = false;
+                        dropped = true;
+                    }
+                }
+            }
+            fit = Some(f);
+            if !dropped {
+                break;
+            }
+        }
+        let f = fit?;
+        out.push(KindFit {
+            ssr: f.ssr,
+            significance: f.significance,
+        });
+    }
+    // the kinds are compared on the same pixels: refit each on the pixels every
+    // kind kept is not worth the time; the drop removes the same dark pixels for
+    // each, as they are dark against any of them
+    Some(out)
+}
+
+struct Linear {
+    beta: [f64; 4],
+    ssr: f64,
+    rms: f64,
+    significance: f64,
+}
+
+/// The least darkening a marker has against the metal around it, as a fraction
+/// of the metal's level: the markers are matt black on polished metal
+/// (`reference-device.md` §3), far darker than a quarter below it.
+const MIN_RELATIVE_DARKENING: f64 = 0.25;
+
+/// Least squares of `B₀ + B_u x + B_v y − A c` on the kept pixels; with
+/// `darkening` false, `A = 0`. A marker is darker than the metal by at least
+/// [`MIN_RELATIVE_DARKENING`] of it: a fit with less is refitted with `A` held at
+/// that bound (so "a marker here" cannot pass for "nothing here").
+fn linear_fit(
+    pixels: &[(f64, f64, f64)],
+    keep: &[bool],
+    cover: impl Fn(usize) -> f64,
+    darkening: bool,
+) -> Option<Linear> {
+    let mut h = Matrix4::<f64>::zeros();
+    let mut g = Vector4::<f64>::zeros();
+    let mut yy = 0.0;
+    let mut count = 0;
+    let add = |h: &mut Matrix4<f64>, g: &mut Vector4<f64>, row: Vector4<f64>, val: f64| {
+        *h += row * row.transpose();
+        *g += row * val;
+    };
+    for (i, &(x, y, val)) in pixels.iter().enumerate() {
+        if keep[i] {
+            add(&mut h, &mut g, Vector4::new(1.0, x, y, -cover(i)), val);
+            yy += val * val;
+            count += 1;
+        }
+    }
+    if count < 8 {
+        return None;
+    }
+    let solve =
+        |h: &Matrix4<f64>, g: &Vector4<f64>, dims: usize| -> Option<(Vector4<f64>, f64, f64)> {
+            let hs = h.view((0, 0), (dims, dims)).into_owned();
+            let gs = g.rows(0, dims).into_owned();
+            let chol = hs.cholesky()?;
+            let b = chol.solve(&gs);
+            let mut beta = Vector4::zeros();
+            beta.rows_mut(0, dims).copy_from(&b);
+            // SSR = yᵀy − bᵀ g at the least-squares solution
+            let ssr = (yy - b.dot(&gs)).max(0.0);
+            let var_last = chol.inverse()[(dims - 1, dims - 1)];
+            Some((beta, ssr, var_last))
+        };
+    if !darkening {
+        let (beta, ssr, _) = solve(&h, &g, 3)?;
+        let rms = (ssr / (count as f64 - 3.0).max(1.0)).sqrt();
+        return Some(Linear {
+            beta: [beta[0], beta[1], beta[2], 0.0],
+            ssr,
+            rms,
+            significance: 0.0,
+        });
+    }
+    let (beta, ssr, var_a) = solve(&h, &g, 4)?;
+    if beta[3] >= MIN_RELATIVE_DARKENING * beta[0] {
+        let rms = (ssr / (count as f64 - 4.0).max(1.0)).sqrt();
+        let significance = beta[3] / (var_a.sqrt() * rms).max(1e-12);
+        return Some(Linear {
+            beta: [beta[0], beta[1], beta[2], beta[3]],
+            ssr,
+            rms,
+            significance,
+        });
+    }
+    // A held at ρ B₀: the model B₀ (1 − ρ c) + B_u x + B_v y
+    let mut h3 = Matrix4::<f64>::zeros();
+    let mut g3 = Vector4::<f64>::zeros();
+    for (i, &(x, y, val)) in pixels.iter().enumerate() {
+        if keep[i] {
+            add(
+                &mut h3,
+                &mut g3,
+                Vector4::new(1.0 - MIN_RELATIVE_DARKENING * cover(i), x, y, 0.0),
+                val,
+            );
+        }
+    }
+    let (beta, ssr, _) = solve(&h3, &g3, 3)?;
+    let rms = (ssr / (count as f64 - 3.0).max(1.0)).sqrt();
+    Some(Linear {
+        beta: [beta[0], beta[1], beta[2], MIN_RELATIVE_DARKENING * beta[0]],
+        ssr,
+        rms,
+        significance: 0.0,
+    })
+}
+
+/// The sides of a convex polygon as lines `n·p = c` with unit outward normals,
+/// about `origin`: the largest of `n·p − c` is the signed distance from `p`
+/// (negative inside; outside it is the distance to the nearest side's line,
+/// which near a corner is a little short of the corner's — what a footprint's
+/// blurred edge needs). A marker's footprint is convex: a convex shape on the
+/// surface seen through the lens stays convex as far as a pixel can tell.
+fn convex_sides(poly: &[Vector2<f64>], origin: Vector2<f64>, out: &mut Vec<(Vector2<f64>, f64)>) {
+    out.clear();
+    let n = poly.len();
+    let area2: f64 = (0..n)
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            a.x * b.y - b.x * a.y
+        })
+        .sum();
+    let orient = if area2 >= 0.0 { 1.0 } else { -1.0 };
+    for i in 0..n {
+        let (a, b) = (poly[i] - origin, poly[(i + 1) % n] - origin);
+        let e = b - a;
+        let len = e.norm();
+        if len < 1e-9 {
+            continue;
+        }
+        // counter-clockwise: outward is the edge turned clockwise
+        let normal = Vector2::new(e.y, -e.x) * (orient / len);
+        out.push((normal, normal.dot(&a)));
+    }
+}
+
+/// The standard normal CDF (Abramowitz & Stegun 26.2.17, |error| < 7.5e-8).
+fn normal_cdf(x: f64) -> f64 {
+    let t = 1.0 / (1.0 + 0.231_641_9 * x.abs());
+    let pdf = (-0.5 * x * x).exp() * 0.398_942_280_401_432_7;
+    let tail = pdf
+        * t
+        * (0.319_381_530
+            + t * (-0.356_563_782
+                + t * (1.781_477_937 + t * (-1.821_255_978 + t * 1.330_274_429))));
+    if x >= 0.0 { 1.0 - tail } else { tail }
+}

@@ -1,0 +1,746 @@
+//! Free-motion tracking of the femoral component in six degrees of freedom: the
+//! component's predicted contours fitted to the frame's edges, frame after frame.
+//!
+//! # What pins what
+//!
+//! The condylar surface is a cylinder about `X_F` (`reference-device.md` §3), so a
+//! pitch turn leaves its *outline* where it was: the occluding contours (limbs),
+//! the condyles' ends at the notch (`|x| = 6 mm`) and outside (`|x| = 32 mm`)
+//! depend on the axis line alone (yaw, roll, `t_y`, `t_z`) and, for the ends, on
+//! `t_x`. The printed markers pin pitch. Fitted together they leave no weak
+//! direction, which with two pairs of markers alone is a pitch turn mistaken for
+//! a shift of the axis (what the bench platform's prior hides on the bench).
+//!
+//! # Per frame
+//!
+//! 1. **Predict** the pose from the last two (constant velocity over the frame
+//!    interval), or take the last one.
+//! 2. **Fit** ([`fit`]): sample every visible contour ([`model`]) at the predicted
+//!    pose, search each sample's edge along its normal for the predicted
+//!    polarity ([`edges`]), and solve Gauss-Newton on the normal distances with
+//!    Tukey's biweight, in rounds of shrinking reach. Under a setting the bench
+//!    platform's prior adds its terms. The fit passes its own test when enough of
+//!    its outline and marker samples find their edge and the residuals are small.
+//! 3. **Identify** ([`identity`]): the layout repeats every pair spacing, so
+//!    every relabelling by a pair shift is a hypothesis scored on the same
+//!    pixels, by classifying each place's footprint (which marker kind, or none).
+//!    A frame whose labellings do not separate is *ambiguous*: it keeps the
+//!    tracked labelling when the track's last frame was identified, and gets no
+//!    pose otherwise — a pair is never guessed.
+//! 4. **Acquire** ([`acquire`]) when there is nothing to track from or the
+//!    tracked fit fails its test: the outline is found first by a coarse search
+//!    and outline-only fits, then pitch by a scan of the markers' darkness, and
+//!    the scan's best peaks are fitted in full and identified.
+//!
+//! Every threshold is in [`TrackConfig`].
+
+mod acquire;
+mod config;
+mod edges;
+mod fit;
+mod identity;
+mod model;
+
+use std::time::{Duration, Instant};
+
+use nalgebra::{Vector2, Vector3};
+
+pub use config::TrackConfig;
+
+use crate::camera::Camera;
+use crate::detect::GrayImage;
+use crate::femoral::Component;
+use crate::geometry::Pose;
+use crate::pose::PosePrior;
+use crate::pose::refine::{ParamPrior, Params, params_of, pose_of, wrap_angle};
+use crate::profile::{ControlPointId, Profile};
+
+/// Why the tracker could not run.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum Error {
+    /// The image's size does not match the camera's.
+    #[error("track: image is {got_w}x{got_h} but the camera is {want_w}x{want_h}")]
+    Size {
+        /// image width, px
+        got_w: usize,
+        /// image height, px
+        got_h: usize,
+        /// camera width, px
+        want_w: usize,
+        /// camera height, px
+        want_h: usize,
+    },
+    /// A tuning value out of range.
+    #[error("track: {what} '{value}' is out of range ({allowed})")]
+    Config {
+        /// which value
+        what: &'static str,
+        /// the bad value
+        value: f64,
+        /// what is allowed
+        allowed: &'static str,
+    },
+}
+
+/// Result alias of this module.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// One frame for the tracker.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameInput<'a> {
+    /// the frame's G channel, full frame, with its lost rows
+    pub image: &'a GrayImage,
+    /// the frame's time, s (the device clock): the prediction's interval
+    pub time_s: f64,
+    /// a Gaussian prior on some pose parameters (the bench platform's under a
+    /// setting); `None` for free motion
+    pub prior: Option<&'a PosePrior>,
+}
+
+/// How a pose was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Found {
+    /// fitted from the previous frames' prediction
+    Tracked,
+    /// found by the global search
+    Acquired,
+}
+
+/// A frame's pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackedPose {
+    /// the femoral pose
+    pub pose: Pose,
+    /// ±1σ of (θ, ψ, φ) in degrees and `t_CF` in mm
+    pub sigma: [f64; 6],
+    /// how it was found
+    pub found: Found,
+    /// the pairs whose two markers were both seen, ascending
+    pub pairs: Vec<u8>,
+    /// the control points of the markers seen, projected at the pose, raw pixels
+    pub points: Vec<(ControlPointId, Vector2<f64>)>,
+    /// the labelling's margin over the next (χ²); `None` when the frame alone
+    /// did not separate them and the track's labelling was kept
+    pub identity_margin: Option<f64>,
+    /// the robust scale of the edge residuals, px
+    pub scale_px: f64,
+    /// shares of the outline's and the markers' samples that found their edge
+    pub support: [f64; 2],
+}
+
+/// Time spent per stage of one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackTimings {
+    /// the fits from the prediction
+    pub track: Duration,
+    /// the identity checks
+    pub identify: Duration,
+    /// the global search, when it ran
+    pub acquire: Duration,
+}
+
+/// The outcome of one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracked {
+    /// the pose, or why there is none
+    pub pose: std::result::Result<TrackedPose, String>,
+    /// the image noise σ estimated, intensity units
+    pub noise: f64,
+    /// per-stage times
+    pub timings: TrackTimings,
+}
+
+/// The track so far: the last poses and whether their labelling was clear.
+#[derive(Debug, Clone, Copy)]
+struct TrackState {
+    last: (f64, Params),
+    before: Option<(f64, Params)>,
+    identified: bool,
+}
+
+/// A candidate pose with its fit's quality.
+#[derive(Debug, Clone)]
+struct Candidate {
+    fit: fit::FitResult,
+    found: Found,
+}
+
+/// The tracker for one camera and one profile; keeps the track between frames.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    camera: Camera,
+    config: TrackConfig,
+    /// image width / 240
+    scale: f64,
+    model: model::ContourModel,
+    identity: identity::Identity,
+    view: model::View,
+    /// the usable field, per pixel (for the noise estimate)
+    field: Vec<bool>,
+    component: Component,
+    state: Option<TrackState>,
+    fit_scratch: fit::FitScratch,
+    id_scratch: identity::Scratch,
+    noise_scratch: Vec<f32>,
+}
+
+impl Tracker {
+    /// A tracker for `camera` and the component of `profile`.
+    pub fn new(profile: &Profile, camera: &Camera, config: TrackConfig) -> Result<Self> {
+        let checks = [
+            (
+                "field",
+                config.field_deg,
+                config.field_deg > 10.0 && config.field_deg < 90.0,
+                "10° to 90°",
+            ),
+            (
+                "sample spacing",
+                config.sample_spacing_px,
+                config.sample_spacing_px >= 0.5,
+                "≥ 0.5 px",
+            ),
+            (
+                "edge sigmas",
+                config.edge_sigmas,
+                config.edge_sigmas > 0.0,
+                "> 0",
+            ),
+            (
+                "scale floor",
+                config.scale_floor_px,
+                config.scale_floor_px > 0.0,
+                "> 0 px",
+            ),
+            (
+                "kernel reads",
+                config.kernel_reads as f64,
+                (1..=9).contains(&config.kernel_reads),
+                "1 to 9",
+            ),
+            (
+                "kernel span",
+                config.kernel_span as f64,
+                (1..=edges::MAX_SPAN).contains(&config.kernel_span),
+                "1 to 4",
+            ),
+            (
+                "identity margin",
+                config.identity_margin,
+                config.identity_margin >= 0.0,
+                "≥ 0",
+            ),
+        ];
+        for (what, value, ok, allowed) in checks {
+            if !ok || !value.is_finite() {
+                return Err(Error::Config {
+                    what,
+                    value,
+                    allowed,
+                });
+            }
+        }
+        let scale = f64::from(camera.width) / 240.0;
+        let component = Component::from_profile(profile);
+        let cos_field = config.field_deg.to_radians().cos();
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let mut field = Vec::with_capacity(w * h);
+        for v in 0..h {
+            for u in 0..w {
+                field.push(
+                    camera
+                        .unproject(u as f64, v as f64)
+                        .is_some_and(|d| d.z > cos_field),
+                );
+            }
+        }
+        Ok(Self {
+            camera: *camera,
+            scale,
+            // points 0.15 mm apart on the component: finer than the 2 px spacing
+            // even where the surface is closest (17 mm, 5.6 px/mm at 240²)
+            model: model::ContourModel::new(&component, 0.15 / scale),
+            identity: identity::Identity::new(&component, 0.8),
+            view: model::View {
+                width: w,
+                height: h,
+                cos_field,
+                margin: 2.0 * scale,
+            },
+            field,
+            component,
+            config,
+            state: None,
+            fit_scratch: fit::FitScratch::default(),
+            id_scratch: identity::Scratch::default(),
+            noise_scratch: Vec::new(),
+        })
+    }
+
+    /// Forgets the track: the next frame is found by the global search.
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    /// The camera it was built for.
+    #[must_use]
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// A length of the configuration (px at 240²) at this camera's resolution.
+    fn px(&self, at_240: f64) -> f64 {
+        at_240 * self.scale
+    }
+
+    fn reaches(&self, at_240: &[usize]) -> Vec<usize> {
+        at_240
+            .iter()
+            .map(|&r| ((r as f64 * self.scale).round() as usize).clamp(1, edges::MAX_REACH_PX))
+            .collect()
+    }
+
+    /// The fit plan for this frame's noise.
+    fn plan<'a>(
+        &self,
+        reaches: &'a [usize],
+        which: model::Which,
+        free: [bool; fit::NP],
+        prior: Option<&'a ParamPrior>,
+        noise: f64,
+    ) -> fit::FitPlan<'a> {
+        let kernel = self.config.kernel();
+        fit::FitPlan {
+            reaches,
+            steps: self.config.steps_per_round,
+            spacing_px: self.px(self.config.sample_spacing_px),
+            min_facing: self.config.min_facing,
+            which,
+            free,
+            prior,
+            kernel,
+            min_strength: (self.config.edge_sigmas * kernel.derivative_noise(noise))
+                .max(self.config.min_edge_strength),
+            scale_floor_px: self.px(self.config.scale_floor_px),
+            support_px: self.px(self.config.support_px),
+        }
+    }
+
+    /// Whether a fit passes its own test.
+    fn passes(&self, f: &fit::FitResult) -> bool {
+        let c = &self.config;
+        f.support[0] >= c.min_outline_support
+            && f.support[1] >= c.min_marker_support
+            && f.scale_px <= self.px(c.max_scale_px)
+            && f.searched[1] > 0
+    }
+
+    /// Tracks one frame.
+    pub fn track(&mut self, input: &FrameInput<'_>) -> Result<Tracked> {
+        let img = input.image;
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        if img.width != w || img.height != h || img.data.len() != w * h || img.row_valid.len() != h
+        {
+            return Err(Error::Size {
+                got_w: img.width,
+                got_h: img.height,
+                want_w: w,
+                want_h: h,
+            });
+        }
+        let noise = edges::noise_sigma(img, &self.field, &mut self.noise_scratch);
+        let px = edges::Pixels::new(img);
+        let prior = input.prior.map(|p| p.to_params());
+        let mut timings = TrackTimings::default();
+        let t0 = Instant::now();
+        let mut chosen: Option<Candidate> = None;
+        if let Some(state) = self.state {
+            let (t1, q1) = state.last;
+            let predicted = match state.before {
+                Some((t0s, q0))
+                    if t1 > t0s && input.time_s - t1 <= self.config.max_velocity_gap_s =>
+                {
+                    let f = (input.time_s - t1) / (t1 - t0s);
+                    let mut d = q1 - q0;
+                    for k in 0..3 {
+                        d[k] = wrap_angle(d[k]);
+                    }
+                    q1 + d * f.clamp(0.0, 2.0)
+                }
+                _ => q1,
+            };
+            let reaches = self.reaches(&self.config.track_reaches);
+            for start in [predicted, q1] {
+                let plan = self.plan(
+                    &reaches,
+                    model::Which::ALL,
+                    [true; fit::NP],
+                    prior.as_ref(),
+                    noise,
+                );
+                if let Some(f) = fit::fit(
+                    &self.camera,
+                    &self.view,
+                    &self.model,
+                    &px,
+                    &start,
+                    &plan,
+                    &mut self.fit_scratch,
+                ) {
+                    if self.passes(&f) {
+                        chosen = Some(Candidate {
+                            fit: f,
+                            found: Found::Tracked,
+                        });
+                        break;
+                    }
+                }
+                if (start - q1).amax() < 1e-12 {
+                    break;
+                }
+            }
+        }
+        timings.track = t0.elapsed();
+        // the tracked pose, identified; else the global search's
+        let mut outcome = match chosen {
+            Some(c) => self.identified(&px, c, noise, prior.as_ref(), &mut timings),
+            None => Err("nothing tracked".to_owned()),
+        };
+        if outcome.is_err() {
+            let t = Instant::now();
+            outcome = self.acquire(&px, noise, prior.as_ref(), &mut timings);
+            timings.acquire = t.elapsed();
+        }
+        match &outcome {
+            Ok(p) => {
+                let q = params_of(&p.pose);
+                self.state = Some(TrackState {
+                    last: (input.time_s, q),
+                    before: self.state.map(|s| s.last),
+                    identified: p.identity_margin.is_some(),
+                });
+            }
+            Err(_) => {
+                // a lost frame keeps the last pose as a start for the next, without
+                // velocity, until the gap is too long
+                if let Some(s) = self.state.as_mut() {
+                    s.before = None;
+                    if input.time_s - s.last.0 > 4.0 * self.config.max_velocity_gap_s {
+                        self.state = None;
+                    }
+                }
+            }
+        }
+        Ok(Tracked {
+            pose: outcome,
+            noise,
+            timings,
+        })
+    }
+
+    /// The identity plan for this frame.
+    fn identity_plan(&self, noise: f64) -> identity::IdentityPlan {
+        identity::IdentityPlan {
+            blur_px: self.px(self.config.identity_blur_px),
+            margin_px: self.px(self.config.identity_margin_px),
+            min_facing: self.config.identity_min_facing,
+            noise,
+        }
+    }
+
+    /// Identifies a candidate: keeps its labelling when it is clear, refits at
+    /// another that is clearly better, keeps a tracked labelling when the frame
+    /// alone cannot tell; else no pose.
+    fn identified(
+        &mut self,
+        px: &edges::Pixels<'_>,
+        mut cand: Candidate,
+        noise: f64,
+        prior: Option<&ParamPrior>,
+        timings: &mut TrackTimings,
+    ) -> std::result::Result<TrackedPose, String> {
+        let plan = self.identity_plan(noise);
+        for _attempt in 0..2 {
+            let t = Instant::now();
+            let verdict = self.identity.check(
+                &self.camera,
+                &self.view,
+                px,
+                &cand.fit.q,
+                &plan,
+                &mut self.id_scratch,
+            );
+            timings.identify += t.elapsed();
+            let (best, margin) = verdict.best();
+            let clear = margin >= self.config.identity_margin;
+            if best.shift == 0.0 || !clear {
+                let keep_track = !clear
+                    && cand.found == Found::Tracked
+                    && self.state.is_some_and(|s| s.identified);
+                if clear || keep_track {
+                    return self.accepted(&cand, &verdict, clear.then_some(margin));
+                }
+                return Err(format!(
+                    "ambiguous labelling: the next best differs by χ² {margin:.1} (needs {:.1}) over {} places",
+                    self.config.identity_margin, verdict.places_seen
+                ));
+            }
+            // another labelling is clearly better: refit there
+            let mut start = cand.fit.q;
+            start[0] += best.shift;
+            let reaches = self.reaches(&self.config.refine_reaches);
+            let fplan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], prior, noise);
+            let Some(f) = fit::fit(
+                &self.camera,
+                &self.view,
+                &self.model,
+                px,
+                &start,
+                &fplan,
+                &mut self.fit_scratch,
+            ) else {
+                return Err("the better labelling's fit failed".to_owned());
+            };
+            if !self.passes(&f) {
+                return Err("the better labelling's fit fails its test".to_owned());
+            }
+            cand = Candidate {
+                fit: f,
+                found: cand.found,
+            };
+        }
+        Err("the labelling did not settle".to_owned())
+    }
+
+    /// The pose of an identified candidate, or why it is refused.
+    fn accepted(
+        &self,
+        cand: &Candidate,
+        verdict: &identity::Verdict,
+        margin: Option<f64>,
+    ) -> std::result::Result<TrackedPose, String> {
+        let pose = pose_of(&cand.fit.q);
+        let pitch = pose.euler().pitch;
+        let (lo, hi) = self.config.pitch_range_deg;
+        if !(lo..=hi).contains(&pitch) {
+            return Err(format!(
+                "pitch {pitch:.1}° is beyond a knee's {lo}° to {hi}°"
+            ));
+        }
+        let seen: Vec<usize> = verdict
+            .markers_seen
+            .iter()
+            .filter(|(_, s)| *s >= self.config.marker_significance)
+            .map(|(m, _)| *m)
+            .collect();
+        if seen.len() < self.config.min_markers {
+            return Err(format!(
+                "{} markers seen, a pose needs {}",
+                seen.len(),
+                self.config.min_markers
+            ));
+        }
+        let mut pairs: Vec<u8> = Vec::new();
+        for &m in &seen {
+            let id = self.component.markers[m].id;
+            let other = seen.iter().any(|&o| {
+                let oid = self.component.markers[o].id;
+                oid.pair == id.pair && oid.right != id.right
+            });
+            if other && !pairs.contains(&id.pair) {
+                pairs.push(id.pair);
+            }
+        }
+        pairs.sort_unstable();
+        let points = seen
+            .iter()
+            .filter_map(|&m| {
+                let mk = &self.component.markers[m];
+                let uv = self
+                    .camera
+                    .project(&pose.femoral_to_spacer(&self.component.point(mk.x, mk.s)))?;
+                Some((mk.id, uv))
+            })
+            .collect();
+        let sigma = self.sigma(&cand.fit);
+        Ok(TrackedPose {
+            pose,
+            sigma,
+            found: cand.found,
+            pairs,
+            points,
+            identity_margin: margin,
+            scale_px: cand.fit.scale_px,
+            support: cand.fit.support,
+        })
+    }
+
+    /// ±1σ of the pose's parameters (degrees, mm).
+    fn sigma(&self, f: &fit::FitResult) -> [f64; 6] {
+        let mut out = [f64::NAN; 6];
+        if let Some(inv) = f.information.try_inverse() {
+            for (k, o) in out.iter_mut().enumerate() {
+                let s = inv[(k, k)].max(0.0).sqrt() * f.scale_px * self.config.sigma_inflation;
+                *o = if k < 3 { s.to_degrees() } else { s };
+            }
+        }
+        out
+    }
+
+    /// The global search.
+    fn acquire(
+        &mut self,
+        px: &edges::Pixels<'_>,
+        noise: f64,
+        prior: Option<&ParamPrior>,
+        timings: &mut TrackTimings,
+    ) -> std::result::Result<TrackedPose, String> {
+        let c = self.config.clone();
+        let grid = acquire::OutlineGrid {
+            tx_mm: c.grid_tx_mm,
+            yaw_deg: c.grid_yaw_deg,
+            tz_mm: c.grid_tz_mm,
+            spacing_px: self.px(c.grid_spacing_px),
+            offset_px: self.px(c.grid_offset_px),
+        };
+        let mut samples = std::mem::take(&mut self.fit_scratch.samples);
+        let coarse = acquire::outline_candidates(
+            &self.camera,
+            &self.view,
+            &self.model,
+            px,
+            &grid,
+            c.grid_keep,
+            &mut samples,
+        );
+        self.fit_scratch.samples = samples;
+        // the outline alone: pitch held, the rest free
+        let reaches = self.reaches(&c.acquire_reaches);
+        let outline_free = [false, true, true, true, true, true, true, true];
+        let plan = self.plan(&reaches, model::Which::OUTLINE, outline_free, None, noise);
+        let mut outlines: Vec<fit::FitResult> = Vec::new();
+        for q in &coarse {
+            if let Some(f) = fit::fit(
+                &self.camera,
+                &self.view,
+                &self.model,
+                px,
+                q,
+                &plan,
+                &mut self.fit_scratch,
+            ) {
+                if f.support[0] >= c.min_outline_support && f.scale_px <= self.px(c.max_scale_px) {
+                    outlines.push(f);
+                }
+            }
+        }
+        outlines.sort_by(|a, b| b.support[0].total_cmp(&a.support[0]));
+        outlines.truncate(2);
+        if outlines.is_empty() {
+            return Err("no outline of the component found".to_owned());
+        }
+        let refine = self.reaches(&c.refine_reaches);
+        let mut best: Option<(TrackedPose, f64)> = None;
+        let mut why = String::from("no pitch found for the outline");
+        for o in &outlines {
+            let peaks = acquire::pitch_candidates(
+                &self.camera,
+                &self.view,
+                &self.model,
+                px,
+                &o.q,
+                c.pitch_scan_deg,
+                c.pitch_keep,
+            );
+            for (pitch, _) in peaks {
+                let mut start = o.q;
+                start[0] = pitch.to_radians();
+                let plan = self.plan(&refine, model::Which::ALL, [true; fit::NP], prior, noise);
+                let Some(f) = fit::fit(
+                    &self.camera,
+                    &self.view,
+                    &self.model,
+                    px,
+                    &start,
+                    &plan,
+                    &mut self.fit_scratch,
+                ) else {
+                    continue;
+                };
+                if !self.passes(&f) {
+                    why = format!(
+                        "the fits fail their test (support {:.2} / {:.2}, scale {:.2} px)",
+                        f.support[0], f.support[1], f.scale_px
+                    );
+                    continue;
+                }
+                let cand = Candidate {
+                    fit: f,
+                    found: Found::Acquired,
+                };
+                match self.identified(px, cand, noise, prior, timings) {
+                    Ok(p) => {
+                        let score = p.support[0] + p.support[1];
+                        if best.as_ref().is_none_or(|(_, s)| score > *s) {
+                            best = Some((p, score));
+                        }
+                    }
+                    Err(e) => why = e,
+                }
+            }
+        }
+        best.map(|(p, _)| p).ok_or(why)
+    }
+}
+
+/// Diagnosis of single fits, for the development harnesses.
+#[doc(hidden)]
+impl Tracker {
+    /// One full fit from `start` with the tracking reaches, without identity.
+    pub fn fit_once(
+        &mut self,
+        image: &GrayImage,
+        start: &Pose,
+        reaches: &[usize],
+    ) -> Option<(Pose, [f64; 6], f64, [f64; 2])> {
+        let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
+        let px = edges::Pixels::new(image);
+        let reaches = self.reaches(reaches);
+        let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
+        let f = fit::fit(
+            &self.camera,
+            &self.view,
+            &self.model,
+            &px,
+            &params_of(start),
+            &plan,
+            &mut self.fit_scratch,
+        )?;
+        Some((pose_of(&f.q), self.sigma(&f), f.scale_px, f.support))
+    }
+
+    /// The identity hypotheses at `pose`: (shift°, cost), and places seen.
+    pub fn identity_at(&mut self, image: &GrayImage, pose: &Pose) -> (Vec<(f64, f64)>, usize) {
+        let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
+        let px = edges::Pixels::new(image);
+        let plan = self.identity_plan(noise);
+        let v = self.identity.check(
+            &self.camera,
+            &self.view,
+            &px,
+            &params_of(pose),
+            &plan,
+            &mut self.id_scratch,
+        );
+        (
+            v.hypotheses
+                .iter()
+                .map(|h| (h.shift.to_degrees(), h.cost))
+                .collect(),
+            v.places_seen,
+        )
+    }
+}
+
+#[allow(dead_code)]
+fn _unused(_: Vector3<f64>) {}
