@@ -2,29 +2,31 @@
 //! vision + pose stage. The live link, replays and sweeps all call [`analyzer`], so
 //! they always process frames identically.
 //!
-//! Per frame ([`VisionPose`]): the G channel of the image rows → marker detection and
-//! identification ([`crate::detect`], which normalises the dim, uneven lighting
-//! itself) → the femoral pose ([`crate::pose`], refined over every identified control
-//! point from the paper's analytic P4P and the planar starts) → angles, `t_CF` and the
-//! trajectory point P. The denoising and Multi-Scale Retinex of [`crate::vision`] make
-//! the picture the screen shows; detection does not need them (measured: it is as
-//! accurate on the raw G channel and 0.5 ms faster per 240² frame).
+//! Per frame ([`VisionPose`]): the G channel of the image rows → the femoral
+//! component tracked in six degrees of freedom ([`crate::track`]: its contours
+//! fitted to the frame's edges from the previous frames' prediction, the pairs
+//! identified by their markers' shapes, a global search when there is nothing to
+//! track) → angles, `t_CF` and the trajectory point P. The denoising and
+//! Multi-Scale Retinex of [`crate::vision`] make the picture the screen shows; the
+//! tracker reads the raw G channel.
 //!
-//! While a `setting` annotation is in force the platform holds `φ = 0`, `t_y = 0` and
-//! `t_z` = the seated height (`reference-device.md` §5), and the pose uses them as a
-//! prior ([`crate::pose::PosePrior::bench_platform`]): with only two whole pairs in view
-//! a pitch turn is otherwise almost indistinguishable from a shift in `t_y, t_z`. Pitch,
-//! yaw and `t_x`, the quantities under test, stay free. Kinetic motion (no setting in
-//! force) gets a free pose, so an ill-fitting spacer is not hidden.
+//! While a `setting` annotation is in force the platform holds `φ`, `t_y` and `t_z`
+//! at its seat (`reference-device.md` §5): the frame's free pose measures the seat
+//! ([`crate::pose::seat`]), and the pose is refitted with the seat as measured by
+//! the frames under settings before it as a prior. Pitch, yaw and `t_x`, the
+//! quantities under test, stay free. Kinetic motion (no setting in force) gets the
+//! free pose, so an ill-fitting spacer is not hidden. With [`Method::PaperP4p`] the
+//! pose is the paper's analytic P4P on the markers' centres as measured one by one.
 
 use std::collections::HashMap;
 
 use crate::analysis::{Analyzer, FrameSolver, PoseOutcome, PoseRecord, SolveContext};
-use crate::detect::{DetectConfig, Detection, Detector, GrayImage};
-use crate::geometry::Pose;
-use crate::pose::{self, ImagePoint, Method, PoseInput, PosePrior};
+use crate::detect::GrayImage;
+use crate::pose::seat::SeatEstimate;
+use crate::pose::{self, ImagePoint, Method, PoseInput};
 use crate::profile::Profile;
 use crate::protocol::FrameView;
+use crate::track::{FrameInput, TrackConfig, TrackedPose, Tracker};
 
 /// The analyzer every command uses.
 #[must_use]
@@ -39,36 +41,30 @@ pub fn analyzer_with(profile: Profile, method: Method) -> Analyzer {
     Analyzer::new(profile).with_solver(Box::new(VisionPose::new(method)))
 }
 
-/// The identified control points as the pose solver takes them.
+/// The tracked pose's measured marker centres as the pose solver takes them.
 #[must_use]
-pub fn image_points(detection: &Detection) -> Vec<ImagePoint> {
-    detection
+pub fn image_points(tracked: &TrackedPose) -> Vec<ImagePoint> {
+    tracked
         .points
         .iter()
-        .map(|p| ImagePoint {
-            id: p.id,
-            uv: p.uv,
-            sigma_px: p.sigma_px,
-            cov_px: Some(p.cov_px),
-            footprint_width_px: Some(p.footprint_width_px),
+        .map(|&(id, uv, sigma_px)| ImagePoint {
+            id,
+            uv,
+            sigma_px: sigma_px.max(0.02),
+            cov_px: None,
+            footprint_width_px: None,
         })
         .collect()
 }
 
-/// The bench platform's prior under a setting: `φ = 0`, `t_y = 0`, `t_z` seated, each
-/// to ±0.05 (° or mm), the rig's machining tolerance.
-#[must_use]
-pub fn bench_prior(profile: &Profile) -> PosePrior {
-    PosePrior::bench_platform(profile.platform.seated_height_mm, 0.05, 0.05)
-}
-
-/// Detection and pose, with one detector per resolution and the previous pose as an
-/// extra start for the next frame.
+/// Tracking and pose, one tracker per resolution, and the rig's seat as measured
+/// over the frames under settings so far.
 pub struct VisionPose {
     method: Method,
-    detectors: HashMap<(u32, u32), Detector>,
-    /// the last pose, and the annotation segment it was solved in
-    previous: Option<(Pose, u64)>,
+    trackers: HashMap<(u32, u32), Tracker>,
+    /// the annotation segment the trackers' tracks belong to
+    segment: Option<u64>,
+    seat: SeatEstimate,
 }
 
 impl VisionPose {
@@ -77,8 +73,17 @@ impl VisionPose {
     pub fn new(method: Method) -> Self {
         Self {
             method,
-            detectors: HashMap::new(),
-            previous: None,
+            trackers: HashMap::new(),
+            segment: None,
+            seat: SeatEstimate::default(),
+        }
+    }
+
+    /// Starts the seat estimate from frames already logged (a resumed sweep):
+    /// each frame's free `φ`, `t_y`, `t_z` under a setting, in stream order.
+    pub fn seed_seat(&mut self, frames: impl IntoIterator<Item = [f64; 3]>) {
+        for [r, y, z] in frames {
+            self.seat.push(r, y, z);
         }
     }
 }
@@ -100,11 +105,19 @@ impl FrameSolver for VisionPose {
                 profile.name
             ));
         };
-        let detector = match self.detectors.entry((w, h)) {
+        // a stretch under one annotation is tracked the same whether the stream
+        // starts there (a resumed sweep) or not
+        if self.segment != Some(context.segment) {
+            self.segment = Some(context.segment);
+            for t in self.trackers.values_mut() {
+                t.reset();
+            }
+        }
+        let tracker = match self.trackers.entry((w, h)) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::hash_map::Entry::Vacant(v) => {
-                match Detector::new(profile, &camera, DetectConfig::default()) {
-                    Ok(d) => v.insert(d),
+                match Tracker::new(profile, &camera, TrackConfig::default()) {
+                    Ok(t) => v.insert(t),
                     Err(e) => return PoseOutcome::BadFrame(e.to_string()),
                 }
             }
@@ -113,51 +126,90 @@ impl FrameSolver for VisionPose {
             Ok(i) => i,
             Err(e) => return PoseOutcome::BadFrame(e.to_string()),
         };
-        let detection = match detector.detect(&image) {
-            Ok(d) => d,
+        let input = FrameInput {
+            image: &image,
+            time_s: frame.header.device_time_us as f64 * 1e-6,
+            prior: None,
+        };
+        let tracked = match tracker.track(&input) {
+            Ok(t) => t,
             Err(e) => return PoseOutcome::NoPose(e.to_string()),
         };
-        let points = image_points(&detection);
-        if self.previous.is_some_and(|(_, seg)| seg != context.segment) {
-            self.previous = None;
-        }
-        let constraint = context.under_setting.then(|| bench_prior(profile));
-        let input = PoseInput {
-            points: &points,
-            camera: &camera,
-            profile,
-            method: self.method,
-            // the previous frame's pose in this segment, else the detector's own
-            // (fitted to the same centres): a start where one pair alone leaves
-            // the paper's rectangle undefined
-            prior: self
-                .previous
-                .as_ref()
-                .map(|(p, _)| p)
-                .or(detection.pose.as_ref()),
-            constraint: constraint.as_ref(),
+        let free = match tracked.pose {
+            Ok(p) => p,
+            Err(why) => return PoseOutcome::NoPose(format!("track: {why}")),
         };
-        match pose::solve(&input) {
-            Ok(s) => {
-                self.previous = Some((s.pose, context.segment));
-                let t = s.pose.translation;
-                let p = s.trajectory_point_c;
-                PoseOutcome::Pose(PoseRecord {
-                    pairs: s.pairs_used.clone(),
-                    pitch_deg: s.euler.pitch,
-                    yaw_deg: s.euler.yaw,
-                    roll_deg: s.euler.roll,
-                    t_mm: [t.x, t.y, t.z],
-                    p_mm: [p.x, p.y, p.z],
-                    sigma: Some(s.sigma),
-                    rms_px: Some(s.rms_px),
-                    points: points.iter().map(|p| (p.id, p.uv.x, p.uv.y)).collect(),
-                })
+        // under a setting the platform holds φ, t_y, t_z at its seat: the free pose
+        // measures the seat, and the pose is refitted with the seat as measured by
+        // the frames before
+        let (tracked, seat) = if context.under_setting {
+            let e = free.pose.euler();
+            let t = free.pose.translation;
+            let prior = self.seat.prior(profile.platform.seated_height_mm);
+            self.seat.push(e.roll, t.y, t.z);
+            let held = tracker
+                .refit(&image, &free, &prior)
+                .unwrap_or_else(|| free.clone());
+            (held, Some([e.roll, t.y, t.z]))
+        } else {
+            (free, None)
+        };
+        let record = match self.method {
+            Method::Refined => record_of(&tracked, profile),
+            Method::PaperP4p => {
+                let points = image_points(&tracked);
+                let input = PoseInput {
+                    points: &points,
+                    camera: &camera,
+                    profile,
+                    method: Method::PaperP4p,
+                    prior: None,
+                    constraint: None,
+                };
+                match pose::solve(&input) {
+                    Ok(s) => {
+                        let t = s.pose.translation;
+                        let p = s.trajectory_point_c;
+                        PoseRecord {
+                            pairs: s.pairs_used.clone(),
+                            pitch_deg: s.euler.pitch,
+                            yaw_deg: s.euler.yaw,
+                            roll_deg: s.euler.roll,
+                            t_mm: [t.x, t.y, t.z],
+                            p_mm: [p.x, p.y, p.z],
+                            sigma: Some(s.sigma),
+                            rms_px: Some(s.rms_px),
+                            points: points.iter().map(|p| (p.id, p.uv.x, p.uv.y)).collect(),
+                            seat: None,
+                        }
+                    }
+                    Err(e) => return PoseOutcome::NoPose(e.to_string()),
+                }
             }
-            Err(e) => {
-                self.previous = None;
-                PoseOutcome::NoPose(e.to_string())
-            }
-        }
+        };
+        PoseOutcome::Pose(PoseRecord { seat, ..record })
+    }
+}
+
+/// The record of a tracked pose.
+fn record_of(tracked: &TrackedPose, profile: &Profile) -> PoseRecord {
+    let e = tracked.pose.euler();
+    let t = tracked.pose.translation;
+    let p = tracked.pose.femoral_to_spacer(&profile.trajectory_point());
+    PoseRecord {
+        pairs: tracked.pairs.clone(),
+        pitch_deg: e.pitch,
+        yaw_deg: e.yaw,
+        roll_deg: e.roll,
+        t_mm: [t.x, t.y, t.z],
+        p_mm: [p.x, p.y, p.z],
+        sigma: Some(tracked.sigma),
+        rms_px: Some(tracked.scale_px),
+        points: tracked
+            .points
+            .iter()
+            .map(|&(id, uv, _)| (id, uv.x, uv.y))
+            .collect(),
+        seat: None,
     }
 }

@@ -67,6 +67,9 @@ pub struct PoseRecord {
     /// the identified control points the pose used: id and raw (distorted) pixel centre
     #[serde(skip)]
     pub points: Vec<(crate::profile::ControlPointId, f64, f64)>,
+    /// under a setting, the frame's free pose's `φ` (degrees), `t_y`, `t_z` (mm):
+    /// its measure of the rig's seat ([`crate::pose::seat`])
+    pub seat: Option<[f64; 3]>,
 }
 
 /// The outcome of the vision and pose stages for one frame.

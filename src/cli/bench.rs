@@ -7,11 +7,12 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 
-use crate::detect::{DetectConfig, Detector, GrayImage};
+use crate::detect::GrayImage;
 use crate::pose::{self, Method, PoseInput};
 use crate::profile::Profile;
 use crate::protocol::{FrameView, StreamParser};
 use crate::sim::{Emitted, SimConfig, Simulator};
+use crate::track::{FrameInput, TrackConfig, Tracker};
 use crate::vision::{Denoiser, PreprocessConfig, Preprocessed, Preprocessor};
 
 /// Arguments of `bench`.
@@ -54,7 +55,7 @@ impl Stage {
 pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let profile = Profile::find(&args.profile)?;
     println!(
-        "{:<34} {:>12} {:>12}",
+        "{:<40} {:>12} {:>12}",
         "stage (median per frame)", "240²", "480²"
     );
     let mut rows: Vec<(String, [Option<f64>; 2])> = Vec::new();
@@ -92,9 +93,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        let (mut parse, mut gray, mut fast, mut bm3d, mut p4p, mut refined) = Default::default();
-        let (mut blobs, mut identify) = (Stage::default(), Stage::default());
-        let mut detector = Detector::new(&profile, &camera, DetectConfig::default())?;
+        let (mut parse, mut gray, mut fast, mut bm3d, mut p4p) = Default::default();
+        let (mut acquire, mut track, mut identify) =
+            (Stage::default(), Stage::default(), Stage::default());
+        let mut tracker = Tracker::new(&profile, &camera, TrackConfig::default())?;
         let mut pre = Preprocessor::new(PreprocessConfig {
             denoiser: Denoiser::default(),
             ..PreprocessConfig::default()
@@ -104,7 +106,6 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             ..PreprocessConfig::default()
         })?;
         let mut scratch = Preprocessed::default();
-        let prior = crate::pipeline::bench_prior(&profile);
         for (k, bytes) in packets.iter().enumerate() {
             let mut payload = Vec::new();
             Stage::time(&mut parse, || {
@@ -119,22 +120,33 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             if args.bm3d && k < 3 {
                 Stage::time(&mut bm3d, || bm3d_pre.run_frame(&view, None, &mut scratch))?;
             }
-            // the detector's own split: the detection stage, then the
-            // identification with its footprint fits
-            let detection = detector.detect(&image)?;
-            blobs.push(detection.timings.blobs);
-            identify.push(detection.timings.identify + detection.timings.refine);
-            let points = crate::pipeline::image_points(&detection);
-            let input = |method| PoseInput {
+            // the global search on a frame alone, then the same frame tracked
+            // from its own pose (what a frame costs while the track holds)
+            tracker.reset();
+            let input = FrameInput {
+                image: &image,
+                time_s: k as f64,
+                prior: None,
+            };
+            let found = tracker.track(&input)?;
+            acquire.push(found.timings.acquire + found.timings.identify);
+            let again = tracker.track(&FrameInput {
+                time_s: k as f64 + 0.125,
+                ..input
+            })?;
+            track.push(again.timings.track);
+            identify.push(again.timings.identify);
+            let Ok(tracked) = again.pose else { continue };
+            let points = crate::pipeline::image_points(&tracked);
+            let input = PoseInput {
                 points: &points,
                 camera: &camera,
                 profile: &profile,
-                method,
+                method: Method::PaperP4p,
                 prior: None,
-                constraint: Some(&prior),
+                constraint: None,
             };
-            let _ = Stage::time(&mut p4p, || pose::solve(&input(Method::PaperP4p)));
-            let _ = Stage::time(&mut refined, || pose::solve(&input(Method::Refined)));
+            let _ = Stage::time(&mut p4p, || pose::solve(&input));
         }
         let stages: [(&str, &Stage); 9] = [
             ("simulator: render + encode", &render),
@@ -142,10 +154,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             ("G channel + validity", &gray),
             ("denoise (fast) + retinex", &fast),
             ("denoise (BM3D) + retinex", &bm3d),
-            ("detect (blobs, centroids)", &blobs),
-            ("identify + footprint fits", &identify),
-            ("pose: paper P4P", &p4p),
-            ("pose: refined", &refined),
+            ("track: global search (a frame alone)", &acquire),
+            ("track: contour fit from the last pose", &track),
+            ("track: identity check", &identify),
+            ("pose: paper P4P (measured centres)", &p4p),
         ];
         for (i, (name, s)) in stages.iter().enumerate() {
             if rows.len() <= i {
@@ -167,7 +179,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         )
     };
     for (name, [a, b]) in rows {
-        println!("{name:<34} {:>12} {:>12}", fmt(a), fmt(b));
+        println!("{name:<40} {:>12} {:>12}", fmt(a), fmt(b));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -76,6 +76,7 @@ pub mod accuracy;
 pub mod p4p;
 pub mod planar;
 pub mod refine;
+pub mod seat;
 pub mod trajectory;
 
 use nalgebra::{Matrix3, Vector2, Vector3};

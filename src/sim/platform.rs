@@ -50,7 +50,7 @@ pub enum Fit {
 pub enum Plan {
     /// visit these settings in order
     Settings(Vec<SettingSpec>),
-    /// flexion 0° → 130°
+    /// flexion 0° → 110° → 0° in free motion ([`KineticMotion`])
     Kinetic(Fit),
 }
 
@@ -218,6 +218,159 @@ pub fn setting_label(s: &SettingSpec) -> String {
     format!("p{} y{} t{}", s.pitch_deg, s.yaw_deg, s.tx_mm)
 }
 
+/// The flexion of the kinetic plans, degrees: 0° → this → 0°.
+pub const KINETIC_FLEXION_DEG: f64 = 110.0;
+/// The ill-fitted spacer's rocking (varus/valgus, roll φ) amplitude, degrees.
+pub const KINETIC_ROCK_DEG: f64 = 4.0;
+/// Its anteroposterior sliding (`t_y`) amplitude, mm.
+pub const KINETIC_SLIDE_MM: f64 = 2.5;
+/// Its largest lift-off (`t_z` above the seat), mm.
+pub const KINETIC_LIFT_MM: f64 = 2.0;
+
+/// The pose of a kinetic plan at one instant, relative to the seat.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KineticPose {
+    /// θ, degrees
+    pub pitch_deg: f64,
+    /// ψ, degrees
+    pub yaw_deg: f64,
+    /// φ, degrees
+    pub roll_deg: f64,
+    /// `t_x`, mm
+    pub tx_mm: f64,
+    /// `t_y`, mm
+    pub ty_mm: f64,
+    /// `t_z` above the seat, mm
+    pub lift_mm: f64,
+}
+
+/// The motion of a kinetic plan: a flexion 0° → 110° → 0° (a raised cosine, at the
+/// flexion speed on average) with the other five degrees of freedom moving too.
+///
+/// Well fitted, the component turns about its condylar axis while it rolls back
+/// a little (`t_y` up to −1.5 mm at full flexion), rotates internally (yaw up to
+/// 1.5°, the screw-home motion undone) and sways gently (roll ±0.8°, `t_x` ±0.3 mm,
+/// `t_z` +0.3 mm): P stays near the `YOZ` plane and its path is smooth.
+///
+/// Ill fitted (the paper's Figure 18b), the component rocks up to ±4° varus/valgus
+/// (leaning to one side),
+/// slides up to ±2.5 mm anteroposteriorly and lifts off by up to 2 mm, with yaw
+/// up to ±4° and `t_x` up to ±2 mm: half of each range in slow waves, each at its
+/// own rate, half in catches — jumps to new offsets every quarter to half a
+/// second, as a loose spacer lets the femur jump from one seat to another — and
+/// some jitter from frame to frame. P leaves the `YOZ` plane and its path is not
+/// smooth.
+#[derive(Debug, Clone)]
+pub struct KineticMotion {
+    fit: Fit,
+    /// the whole flexion, s
+    pub duration_s: f64,
+    /// per degree of freedom (yaw, roll, tx, ty, lift): phase, rad
+    phases: [f64; 5],
+    /// the catches: (start s, end s, offsets yaw°, roll°, tx, ty, lift mm)
+    catches: Vec<(f64, f64, [f64; 5])>,
+    /// per-frame jitter seed
+    seed: u64,
+}
+
+impl KineticMotion {
+    /// The motion of `fit` at `speed` °/s on average, drawn from `seed`.
+    #[must_use]
+    pub fn new(fit: Fit, speed_dps: f64, seed: u64) -> Self {
+        let duration_s = 2.0 * KINETIC_FLEXION_DEG / speed_dps.max(1e-3);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(7);
+        let phases = std::array::from_fn(|_| rng.random_range(0.0..std::f64::consts::TAU));
+        let mut catches = Vec::new();
+        if fit == Fit::Bad {
+            let mut t = 0.0;
+            while t < duration_s {
+                let hold = rng.random_range(0.15..0.4);
+                catches.push((
+                    t,
+                    t + hold,
+                    [
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-2.0..2.0),
+                        rng.random_range(-0.5..0.5),
+                        rng.random_range(-2.5..2.5),
+                        rng.random_range(0.0..2.0),
+                    ],
+                ));
+                t += hold;
+            }
+        }
+        Self {
+            fit,
+            duration_s,
+            phases,
+            catches,
+            seed,
+        }
+    }
+
+    /// The pose at `t` s from the start of the flexion (held at 0° after the end).
+    #[must_use]
+    pub fn at(&self, t: f64) -> KineticPose {
+        let u = (t / self.duration_s).clamp(0.0, 1.0);
+        // 0 → 1 → 0: a raised cosine over the whole flexion
+        let flex = 0.5 * (1.0 - (std::f64::consts::TAU * u).cos());
+        let pitch_deg = KINETIC_FLEXION_DEG * flex;
+        let wave =
+            |k: usize, cycles: f64| (std::f64::consts::TAU * cycles * u + self.phases[k]).sin();
+        // every wave vanishes at the start and the end (the hold at 0° is seated)
+        let envelope = (std::f64::consts::PI * u).sin();
+        match self.fit {
+            Fit::Good => KineticPose {
+                pitch_deg,
+                yaw_deg: 1.5 * flex,
+                roll_deg: 0.8 * envelope * wave(1, 1.0),
+                tx_mm: 0.3 * envelope * wave(2, 1.0),
+                ty_mm: -1.5 * flex,
+                lift_mm: 0.3 * envelope * (0.5 + 0.5 * wave(4, 1.5)),
+            },
+            Fit::Bad => {
+                // part of each range in slow waves, the rest in the catches; the
+                // component leans to one side (the compartment the spacer is loose
+                // on): sideways and turned, so P leaves the YOZ plane one way
+                let lean = if self.phases[0] < std::f64::consts::PI {
+                    1.0
+                } else {
+                    -1.0
+                };
+                let mut p = KineticPose {
+                    pitch_deg,
+                    yaw_deg: -lean * envelope * (3.0 + 1.0 * wave(0, 1.5)),
+                    roll_deg: lean * envelope * (2.0 + 1.5 * wave(1, 2.5)),
+                    tx_mm: lean * envelope * (1.5 + 0.5 * wave(2, 2.0)),
+                    ty_mm: 0.5 * KINETIC_SLIDE_MM * envelope * wave(3, 1.75),
+                    lift_mm: 0.5 * KINETIC_LIFT_MM * envelope * (0.5 + 0.5 * wave(4, 3.0)),
+                };
+                if let Some(&(_, _, o)) = self.catches.iter().find(|c| (c.0..c.1).contains(&t)) {
+                    // the catches come in early and stay to the end
+                    let envelope = envelope.sqrt();
+                    p.yaw_deg =
+                        (p.yaw_deg + envelope * o[0]).clamp(-KINETIC_ROCK_DEG, KINETIC_ROCK_DEG);
+                    p.roll_deg =
+                        (p.roll_deg + envelope * o[1]).clamp(-KINETIC_ROCK_DEG, KINETIC_ROCK_DEG);
+                    p.tx_mm = (p.tx_mm + envelope * o[2]).clamp(-2.0, 2.0);
+                    p.ty_mm =
+                        (p.ty_mm + envelope * o[3]).clamp(-KINETIC_SLIDE_MM, KINETIC_SLIDE_MM);
+                    p.lift_mm = (p.lift_mm + envelope * o[4]).clamp(0.0, KINETIC_LIFT_MM);
+                }
+                // jitter, the same for the same instant
+                let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ (t * 1e6) as u64);
+                let calm = envelope.sqrt();
+                let mut jit = |a: f64| a * calm * rng.random_range(-1.0..1.0);
+                p.roll_deg = (p.roll_deg + jit(0.5)).clamp(-KINETIC_ROCK_DEG, KINETIC_ROCK_DEG);
+                p.ty_mm = (p.ty_mm + jit(0.4)).clamp(-KINETIC_SLIDE_MM, KINETIC_SLIDE_MM);
+                p.lift_mm = (p.lift_mm + jit(0.25)).clamp(0.0, KINETIC_LIFT_MM);
+                p
+            }
+        }
+    }
+}
+
 fn smoothstep(t: f64) -> f64 {
     let t = t.clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
@@ -365,63 +518,33 @@ impl Platform {
             });
         }
         let label = match fit {
-            Fit::Good => "kinetic flexion 0-130 deg, well fitted",
-            Fit::Bad => "kinetic flexion 0-130 deg, ill fitted",
+            Fit::Good => "kinetic flexion 0-110-0 deg, well fitted",
+            Fit::Bad => "kinetic flexion 0-110-0 deg, ill fitted",
         };
         self.annotations.push(Annotation::Moving {
             label: Some(label.into()),
         });
         let seg = self.annotations.len() - 1;
-        let duration = 130.0 / c.flexion_speed_dps;
-        let n = (duration * c.fps).ceil() as usize;
-        let mut rng = ChaCha8Rng::seed_from_u64(c.seed);
-        rng.set_stream(7);
-        // ill fit: offsets (tx, ty, lift, yaw°, roll°) that jump at random instants
-        let mut offset = [0.0f64; 5];
-        let mut next_jump = 0.0;
+        let motion = KineticMotion::new(fit, c.flexion_speed_dps, c.seed);
+        let n = (motion.duration_s * c.fps).ceil() as usize;
         for j in 0..=n {
-            let t = j as f64 / c.fps;
-            let pitch = 130.0 * (t / duration).min(1.0);
-            let mut f = Loads {
-                medial_n: loads.medial_n,
-                lateral_n: loads.lateral_n,
-            };
-            let pose = match fit {
-                Fit::Good => Pose::from_setting(pitch, 0.0, 0.0, seated),
-                Fit::Bad => {
-                    if t >= next_jump {
-                        offset = [
-                            rng.random_range(-3.0..3.0),
-                            rng.random_range(-2.0..2.0),
-                            rng.random_range(0.0..3.0),
-                            rng.random_range(-4.0..4.0),
-                            rng.random_range(-3.0..3.0),
-                        ];
-                        next_jump = t + rng.random_range(0.25..0.6);
-                    }
-                    let mut jit = || rng.random_range(-1.0..1.0);
-                    let (tx, ty, lift) = (
-                        offset[0] + 0.3 * jit(),
-                        offset[1] + 0.3 * jit(),
-                        offset[2] + 0.2 * jit(),
-                    );
-                    let (yaw, roll) = (offset[3] + 0.5 * jit(), offset[4] + 0.5 * jit());
-                    // lift-off unloads one compartment, rocking loads the other
-                    let shift = 6.0 * offset[4] + 4.0 * lift;
-                    f.medial_n = (f.medial_n + shift).max(0.0);
-                    f.lateral_n = (f.lateral_n - shift).max(0.0);
-                    Pose {
-                        rotation: rotation_from_euler(
-                            pitch.to_radians(),
-                            yaw.to_radians(),
-                            roll.to_radians(),
-                        ),
-                        translation: nalgebra::Vector3::new(tx, ty, seated + lift),
-                    }
-                }
-            };
+            let m = motion.at(j as f64 / c.fps);
+            // lift-off unloads a compartment: the one the condyle rocks off
+            // (roll φ > 0 lifts the x < 0 side) and both as the component lifts
+            let mut f = loads;
+            let tilt = m.roll_deg / KINETIC_ROCK_DEG;
+            let lift = m.lift_mm / KINETIC_LIFT_MM;
+            f.medial_n = (loads.medial_n * (1.0 - 0.5 * tilt.max(0.0) - 0.3 * lift)).max(0.0);
+            f.lateral_n = (loads.lateral_n * (1.0 + 0.5 * tilt.min(0.0) - 0.3 * lift)).max(0.0);
             self.frames.push(FrameState {
-                pose,
+                pose: Pose {
+                    rotation: rotation_from_euler(
+                        m.pitch_deg.to_radians(),
+                        m.yaw_deg.to_radians(),
+                        m.roll_deg.to_radians(),
+                    ),
+                    translation: nalgebra::Vector3::new(m.tx_mm, m.ty_mm, seated + m.lift_mm),
+                },
                 loads: f,
                 segment: seg,
             });
@@ -463,9 +586,13 @@ impl Platform {
 mod tests {
     use super::*;
 
-    fn trajectory(fit: Fit) -> Vec<nalgebra::Vector3<f64>> {
+    fn trajectory(fit: Fit, seed: u64) -> Vec<nalgebra::Vector3<f64>> {
         let profile = Profile::reference();
-        let pl = Platform::new(&profile, &Plan::Kinetic(fit), &PlatformConfig::default()).unwrap();
+        let config = PlatformConfig {
+            seed,
+            ..PlatformConfig::default()
+        };
+        let pl = Platform::new(&profile, &Plan::Kinetic(fit), &config).unwrap();
         let p_f = profile.trajectory_point();
         (0..pl.len())
             .filter_map(|k| pl.frame(k))
@@ -474,29 +601,109 @@ mod tests {
             .collect()
     }
 
+    fn kinetic_poses(fit: Fit) -> Vec<Pose> {
+        let profile = Profile::reference();
+        let pl = Platform::new(&profile, &Plan::Kinetic(fit), &PlatformConfig::default()).unwrap();
+        (0..pl.len())
+            .filter_map(|k| pl.frame(k))
+            .filter(|f| f.segment == 1)
+            .map(|f| f.pose)
+            .collect()
+    }
+
     #[test]
-    fn well_fitted_flexion_stays_in_the_yoz_plane_and_bad_leaves_it() {
-        let good = trajectory(Fit::Good);
-        let bad = trajectory(Fit::Bad);
-        assert!(
-            good.len() > 30,
-            "0→130° at 30°/s and 8 fps is about 35 frames"
-        );
-        assert!(good.iter().all(|p| p.x.abs() < 1e-9));
-        // on the circle of radius 20 about the axis
-        assert!(
-            good.iter()
-                .all(|p| (p.y.hypot(p.z - 37.0) - 20.0).abs() < 1e-9)
-        );
-        let max_off = bad.iter().map(|p| p.x.abs()).fold(0.0, f64::max);
-        assert!(max_off > 1.0, "ill fit must leave the YOZ plane: {max_off}");
-        // non-smooth: some frame-to-frame step much larger than the well-fitted one
-        let steps = |t: &[nalgebra::Vector3<f64>]| {
-            t.windows(2)
-                .map(|w| (w[1] - w[0]).norm())
-                .fold(0.0, f64::max)
-        };
-        assert!(steps(&bad) > 1.5 * steps(&good));
+    fn well_fitted_flexion_stays_near_the_yoz_plane_and_bad_leaves_it() {
+        let profile = Profile::reference();
+        for seed in 1..=6 {
+            let good = trajectory(Fit::Good, seed);
+            let bad = trajectory(Fit::Bad, seed);
+            assert!(
+                good.len() > 55,
+                "0→110→0° at 30°/s and 8 fps is about 60 frames"
+            );
+            assert!(
+                good.iter().all(|p| p.x.abs() < 1.2),
+                "well fitted stays near YOZ"
+            );
+            let max_off = bad.iter().map(|p| p.x.abs()).fold(0.0, f64::max);
+            assert!(max_off > 2.0, "ill fit must leave the YOZ plane: {max_off}");
+            let samples =
+                |t: &[nalgebra::Vector3<f64>]| -> Vec<crate::pose::trajectory::TrajectorySample> {
+                    t.iter()
+                        .enumerate()
+                        .map(|(i, p)| crate::pose::trajectory::TrajectorySample {
+                            time_s: i as f64 / 8.0,
+                            p_c: *p,
+                        })
+                        .collect()
+                };
+            let limits = &profile.trajectory;
+            let g = crate::pose::trajectory::analyze(&samples(&good), limits).unwrap();
+            let b = crate::pose::trajectory::analyze(&samples(&bad), limits).unwrap();
+            assert!(g.ok(), "seed {seed}: {g:?}");
+            assert!(!b.symmetric && !b.smooth, "seed {seed}: {b:?}");
+            // by a margin: measured poses add their own errors
+            assert!(
+                b.symmetry_max_abs_x_mm > 1.15 * limits.symmetry_max_mm
+                    && b.smoothness_rms_mm > 1.15 * limits.smoothness_max_rms_mm,
+                "seed {seed}: {b:?}"
+            );
+            assert!(
+                g.symmetry_max_abs_x_mm < 0.7 * limits.symmetry_max_mm
+                    && g.smoothness_rms_mm < 0.5 * limits.smoothness_max_rms_mm,
+                "seed {seed}: {g:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn kinetic_plans_move_in_six_degrees_of_freedom_within_their_ranges() {
+        for (fit, rock, slide, lift) in [
+            (Fit::Good, 0.8, 1.5, 0.3),
+            (
+                Fit::Bad,
+                KINETIC_ROCK_DEG,
+                KINETIC_SLIDE_MM,
+                KINETIC_LIFT_MM,
+            ),
+        ] {
+            let poses = kinetic_poses(fit);
+            let span = |f: &dyn Fn(&Pose) -> f64| {
+                let v: Vec<f64> = poses.iter().map(f).collect();
+                (
+                    v.iter().copied().fold(f64::INFINITY, f64::min),
+                    v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                )
+            };
+            let pitch = span(&|p| p.euler().pitch);
+            assert!(
+                pitch.0.abs() < 1e-9 && (pitch.1 - KINETIC_FLEXION_DEG).abs() < 0.5,
+                "{fit:?} {pitch:?}"
+            );
+            let roll = span(&|p| p.euler().roll);
+            let ty = span(&|p| p.translation.y);
+            let tz = span(&|p| p.translation.z - 37.0);
+            // within the ranges, and using most of them
+            assert!(
+                roll.0 >= -rock - 1e-9 && roll.1 <= rock + 1e-9 && roll.1 - roll.0 > rock,
+                "{fit:?} roll {roll:?}"
+            );
+            assert!(
+                ty.0 >= -slide - 1e-9 && ty.1 <= slide + 1e-9 && ty.1 - ty.0 > 0.7 * slide,
+                "{fit:?} ty {ty:?}"
+            );
+            assert!(
+                tz.0 >= -1e-9 && tz.1 <= lift + 1e-9 && tz.1 > 0.7 * lift,
+                "{fit:?} lift {tz:?}"
+            );
+            // seated at both ends
+            for p in [poses[0], poses[poses.len() - 1]] {
+                assert!(
+                    (p.translation - nalgebra::Vector3::new(0.0, 0.0, 37.0)).norm() < 0.2,
+                    "{fit:?}"
+                );
+            }
+        }
     }
 
     #[test]

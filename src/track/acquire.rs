@@ -176,8 +176,62 @@ pub(crate) fn marker_darkness(
     total
 }
 
+/// The contrast across the markers' outlines at `q`: per sample, the intensity
+/// one offset outside its marker minus one inside, summed (a sharp measure of
+/// how well the outlines sit on the markers' edges, where the darkness is a
+/// broad one).
+pub(crate) fn marker_edge_contrast(
+    camera: &Camera,
+    view: &View,
+    model: &ContourModel,
+    px: &Pixels<'_>,
+    q: &Params,
+    spacing_px: f64,
+    offset_px: f64,
+    samples: &mut Vec<Sample>,
+) -> f64 {
+    let which = Which {
+        markers: true,
+        outline: false,
+    };
+    model.samples(camera, view, q, spacing_px, 0.2, which, samples);
+    samples
+        .iter()
+        .filter_map(|s| {
+            let (a, b) = (s.uv + s.normal * offset_px, s.uv - s.normal * offset_px);
+            Some(f64::from(px.at(a.x, a.y)? - px.at(b.x, b.y)?))
+        })
+        .sum()
+}
+
+/// The pitch near `pitch_deg` (within `half_deg`, in `step_deg` steps) where the
+/// markers' outlines sit best on their edges ([`marker_edge_contrast`]).
+pub(crate) fn sharpen_pitch(
+    camera: &Camera,
+    view: &View,
+    model: &ContourModel,
+    px: &Pixels<'_>,
+    q: &Params,
+    pitch_deg: f64,
+    (half_deg, step_deg): (f64, f64),
+    spacing_px: f64,
+    offset_px: f64,
+    samples: &mut Vec<Sample>,
+) -> f64 {
+    let mut best = (f64::NEG_INFINITY, pitch_deg);
+    for p in range((pitch_deg - half_deg, pitch_deg + half_deg, step_deg)) {
+        let mut qp = *q;
+        qp[0] = p.to_radians();
+        let c = marker_edge_contrast(camera, view, model, px, &qp, spacing_px, offset_px, samples);
+        if c > best.0 {
+            best = (c, p);
+        }
+    }
+    best.1
+}
+
 /// The pitches of the best peaks of the darkness scan at the outline pose `q`,
-/// best first, at least `apart` apart.
+/// best first.
 pub(crate) fn pitch_candidates(
     camera: &Camera,
     view: &View,

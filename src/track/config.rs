@@ -43,11 +43,13 @@ pub struct TrackConfig {
     pub refine_reaches: Vec<usize>,
     /// Gauss-Newton steps per round
     pub steps_per_round: usize,
-    /// a fit passes its own test with at least this share of its outline samples
-    /// supporting it
-    pub min_outline_support: f64,
-    /// and this share of its marker samples
-    pub min_marker_support: f64,
+    /// a fit passes its own test with at least this many outline samples whose
+    /// edge it puts within [`Self::support_px`] (the samples are spaced by the
+    /// resolution, so the count is the same at 240² and 480²): one notch seen
+    /// well is about 60
+    pub min_outline_edges: usize,
+    /// and this many marker samples: one marker seen face-on is about 20
+    pub min_marker_edges: usize,
     /// and a robust residual scale of at most this, px
     pub max_scale_px: f64,
     /// the identity check's footprint blur σ, px
@@ -60,6 +62,10 @@ pub struct TrackConfig {
     /// over the places of the kinds' misfits in units of their residual
     /// variance): measured margins of the right labelling are in the hundreds
     pub identity_margin: f64,
+    /// the chosen labelling may cost at most this (χ², see
+    /// [`Self::identity_margin`]): more, and the places do not show the markers
+    /// the pose puts there — the pose itself is wrong, whatever the labelling
+    pub max_identity_cost: f64,
     /// a marker counts as seen when its darkening is this many σ
     pub marker_significance: f64,
     /// a pose needs this many markers seen (pitch rests on them)
@@ -80,6 +86,11 @@ pub struct TrackConfig {
     pub pitch_scan_deg: (f64, f64, f64),
     /// peaks of the pitch scan refined in full
     pub pitch_keep: usize,
+    /// each peak is first sharpened by the markers' edge contrast within this
+    /// many degrees, in steps of the second, degrees: the darkness scan's peaks
+    /// are broad (a marker's inside stays dark over much of its width), and a
+    /// fit's edge searches reach only a few pixels
+    pub pitch_sharpen_deg: (f64, f64),
     /// pitches a knee takes, degrees: a pose outside is refused
     pub pitch_range_deg: (f64, f64),
     /// a frame this much later than the last pose is predicted without velocity, s
@@ -103,17 +114,18 @@ impl Default for TrackConfig {
             support_px: 1.0,
             track_reaches: vec![5, 3, 2],
             acquire_reaches: vec![8, 5, 3, 2],
-            refine_reaches: vec![4, 3, 2],
+            refine_reaches: vec![6, 4, 3, 2],
             steps_per_round: 4,
-            min_outline_support: 0.3,
-            min_marker_support: 0.3,
+            min_outline_edges: 30,
+            min_marker_edges: 16,
             max_scale_px: 0.8,
             identity_blur_px: 1.0,
             identity_margin_px: 2.0,
-            identity_min_facing: 0.25,
+            identity_min_facing: 0.2,
             identity_margin: 25.0,
+            max_identity_cost: 1e9,
             marker_significance: 5.0,
-            min_markers: 3,
+            min_markers: 2,
             grid_tx_mm: (-22.0, 22.0, 2.0),
             grid_yaw_deg: (-30.0, 30.0, 3.0),
             grid_tz_mm: 38.0,
@@ -122,6 +134,7 @@ impl Default for TrackConfig {
             grid_keep: 4,
             pitch_scan_deg: (-30.0, 150.0, 2.0),
             pitch_keep: 3,
+            pitch_sharpen_deg: (8.0, 0.5),
             pitch_range_deg: (-20.0, 150.0),
             max_velocity_gap_s: 0.5,
             sigma_inflation: 1.0,

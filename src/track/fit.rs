@@ -70,9 +70,9 @@ pub(crate) struct FitResult {
     pub(crate) information: Matrix6<f64>,
     /// the robust scale of the residuals, px
     pub(crate) scale_px: f64,
-    /// of the samples the last round searched, the share whose edge lies within
-    /// the plan's support distance at `q`: outline, markers
-    pub(crate) support: [f64; 2],
+    /// the samples of the last round whose edge lies within the plan's support
+    /// distance at `q`: outline, markers
+    pub(crate) supported: [usize; 2],
     /// samples the last round searched: outline, markers
     pub(crate) searched: [usize; 2],
 }
@@ -293,19 +293,108 @@ pub(crate) fn fit(
             found[usize::from(!o.feature.is_outline())] += 1;
         }
     }
-    let share = |k: usize| {
-        if searched[k] == 0 {
-            0.0
-        } else {
-            found[k] as f64 / searched[k] as f64
-        }
-    };
     Some(FitResult {
         q: p.fixed_rows::<6>(0).into(),
         offsets: [p[6], p[7]],
         information: info.fixed_view::<6, 6>(0, 0).into_owned(),
         scale_px: scale,
-        support: [share(0), share(1)],
+        supported: found,
         searched,
     })
+}
+
+/// Each marker's image centre measured on its own: its outline's samples at the
+/// fitted pose, their edges searched, and the 2-D shift of the marker's image
+/// that best puts its outline on them (Tukey-weighted least squares, three
+/// rounds). The control point's projection moved by that shift is the marker's
+/// measured centre; its σ is the shift's, from the residuals' scale. Markers with
+/// fewer than six edges found are left out.
+pub(crate) fn marker_centres(
+    camera: &Camera,
+    view: &View,
+    model: &ContourModel,
+    px: &Pixels<'_>,
+    q: &Params,
+    plan: &FitPlan<'_>,
+    scratch: &mut FitScratch,
+) -> Vec<(u8, Vector2<f64>, f64)> {
+    let which = Which {
+        markers: true,
+        outline: false,
+    };
+    model.samples(
+        camera,
+        view,
+        q,
+        plan.spacing_px,
+        plan.min_facing,
+        which,
+        &mut scratch.samples,
+    );
+    let reach = plan.reaches.last().copied().unwrap_or(2);
+    observe(
+        px,
+        &scratch.samples,
+        reach,
+        plan.kernel,
+        plan.min_strength,
+        &mut scratch.observations,
+    );
+    let component = model.component();
+    let d = rotation_and_derivatives(q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    let mut out = Vec::new();
+    let obs = &scratch.observations;
+    let mut i = 0;
+    while i < obs.len() {
+        let f = obs[i].feature;
+        let mut j = i + 1;
+        while j < obs.len() && obs[j].feature == f {
+            j += 1;
+        }
+        let group = &obs[i..j];
+        i = j;
+        let Feature::Marker(k) = f else { continue };
+        if group.len() < 6 {
+            continue;
+        }
+        // each edge's offset from the outline as projected: νᵀ(u + s) = target
+        let offsets: Vec<(Vector2<f64>, f64)> = group
+            .iter()
+            .filter_map(|o| {
+                let uv = camera.project(&(d[0] * o.p_f + t))?;
+                Some((o.normal, o.target - o.normal.dot(&uv)))
+            })
+            .collect();
+        let mut shift = Vector2::zeros();
+        let mut scale = plan.scale_floor_px;
+        let mut info = nalgebra::Matrix2::zeros();
+        for _ in 0..3 {
+            let res: Vec<f64> = offsets.iter().map(|(n, b)| n.dot(&shift) - b).collect();
+            scale = (1.4826 * median_abs(&res, &mut scratch.abs)).max(plan.scale_floor_px);
+            let c = TUKEY_C * scale;
+            let mut h = nalgebra::Matrix2::zeros();
+            let mut g = Vector2::zeros();
+            for ((n, b), r) in offsets.iter().zip(&res) {
+                if r.abs() < c {
+                    let w = (1.0 - (r / c).powi(2)).powi(2);
+                    h += n * n.transpose() * w;
+                    g += n * (w * b);
+                }
+            }
+            let Some(inv) = h.try_inverse() else { break };
+            shift = inv * g;
+            info = h;
+        }
+        let Some(cov) = info.try_inverse() else {
+            continue;
+        };
+        let m = &component.markers[k as usize];
+        let Some(centre) = camera.project(&(d[0] * component.point(m.x, m.s) + t)) else {
+            continue;
+        };
+        let sigma = (0.5 * (cov[(0, 0)] + cov[(1, 1)])).max(0.0).sqrt() * scale;
+        out.push((k, centre + shift, sigma));
+    }
+    out
 }

@@ -117,15 +117,20 @@ pub struct TrackedPose {
     pub found: Found,
     /// the pairs whose two markers were both seen, ascending
     pub pairs: Vec<u8>,
-    /// the control points of the markers seen, projected at the pose, raw pixels
-    pub points: Vec<(ControlPointId, Vector2<f64>)>,
+    /// the control points of the markers seen, each measured on its own (its
+    /// outline's edges fitted by a shift from where the pose projects it), raw
+    /// pixels, with the measurement's σ (px)
+    pub points: Vec<(ControlPointId, Vector2<f64>, f64)>,
     /// the labelling's margin over the next (χ²); `None` when the frame alone
     /// did not separate them and the track's labelling was kept
     pub identity_margin: Option<f64>,
+    /// what the chosen labelling costs over the places seen (χ², 0 when every
+    /// place shows the marker kind it puts there, or none where it puts none)
+    pub identity_cost: f64,
     /// the robust scale of the edge residuals, px
     pub scale_px: f64,
-    /// shares of the outline's and the markers' samples that found their edge
-    pub support: [f64; 2],
+    /// the outline's and the markers' samples whose edge the pose meets
+    pub supported: [usize; 2],
 }
 
 /// Time spent per stage of one frame.
@@ -329,10 +334,9 @@ impl Tracker {
     /// Whether a fit passes its own test.
     fn passes(&self, f: &fit::FitResult) -> bool {
         let c = &self.config;
-        f.support[0] >= c.min_outline_support
-            && f.support[1] >= c.min_marker_support
+        f.supported[0] >= c.min_outline_edges
+            && f.supported[1] >= c.min_marker_edges
             && f.scale_px <= self.px(c.max_scale_px)
-            && f.searched[1] > 0
     }
 
     /// Tracks one frame.
@@ -477,8 +481,21 @@ impl Tracker {
                 let keep_track = !clear
                     && cand.found == Found::Tracked
                     && self.state.is_some_and(|s| s.identified);
-                if clear || keep_track {
-                    return self.accepted(&cand, &verdict, clear.then_some(margin));
+                if (clear || keep_track) && best.cost <= self.config.max_identity_cost {
+                    return self.accepted(
+                        px,
+                        noise,
+                        &cand,
+                        &verdict,
+                        clear.then_some(margin),
+                        best.cost,
+                    );
+                }
+                if best.cost > self.config.max_identity_cost {
+                    return Err(format!(
+                        "the places do not show the markers the pose puts there (χ² {:.1} over {} places, at most {:.1})",
+                        best.cost, verdict.places_seen, self.config.max_identity_cost
+                    ));
                 }
                 return Err(format!(
                     "ambiguous labelling: the next best differs by χ² {margin:.1} (needs {:.1}) over {} places",
@@ -514,10 +531,13 @@ impl Tracker {
 
     /// The pose of an identified candidate, or why it is refused.
     fn accepted(
-        &self,
+        &mut self,
+        px: &edges::Pixels<'_>,
+        noise: f64,
         cand: &Candidate,
         verdict: &identity::Verdict,
         margin: Option<f64>,
+        cost: f64,
     ) -> std::result::Result<TrackedPose, String> {
         let pose = pose_of(&cand.fit.q);
         let pitch = pose.euler().pitch;
@@ -552,16 +572,25 @@ impl Tracker {
             }
         }
         pairs.sort_unstable();
-        let points = seen
-            .iter()
-            .filter_map(|&m| {
-                let mk = &self.component.markers[m];
-                let uv = self
-                    .camera
-                    .project(&pose.femoral_to_spacer(&self.component.point(mk.x, mk.s)))?;
-                Some((mk.id, uv))
-            })
-            .collect();
+        let reaches = [self
+            .reaches(&self.config.refine_reaches)
+            .last()
+            .copied()
+            .unwrap_or(2)];
+        let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
+        let points = fit::marker_centres(
+            &self.camera,
+            &self.view,
+            &self.model,
+            px,
+            &cand.fit.q,
+            &plan,
+            &mut self.fit_scratch,
+        )
+        .into_iter()
+        .filter(|(k, _, _)| seen.contains(&usize::from(*k)))
+        .map(|(k, uv, sigma)| (self.component.markers[usize::from(k)].id, uv, sigma))
+        .collect();
         let sigma = self.sigma(&cand.fit);
         Ok(TrackedPose {
             pose,
@@ -570,8 +599,9 @@ impl Tracker {
             pairs,
             points,
             identity_margin: margin,
+            identity_cost: cost,
             scale_px: cand.fit.scale_px,
-            support: cand.fit.support,
+            supported: cand.fit.supported,
         })
     }
 
@@ -629,18 +659,31 @@ impl Tracker {
                 &plan,
                 &mut self.fit_scratch,
             ) {
-                if f.support[0] >= c.min_outline_support && f.scale_px <= self.px(c.max_scale_px) {
+                if f.supported[0] >= c.min_outline_edges && f.scale_px <= self.px(c.max_scale_px) {
                     outlines.push(f);
                 }
             }
         }
-        outlines.sort_by(|a, b| b.support[0].total_cmp(&a.support[0]));
+        outlines.sort_by(|a, b| b.supported[0].cmp(&a.supported[0]));
+        if std::env::var("ACQDBG").is_ok() {
+            for o in &outlines {
+                let e = pose_of(&o.q).euler();
+                eprintln!(
+                    "outline: yaw {:.1} roll {:.1} t {:.2?} supported {:?} scale {:.2}",
+                    e.yaw,
+                    e.roll,
+                    &o.q.as_slice()[3..],
+                    o.supported,
+                    o.scale_px
+                );
+            }
+        }
         outlines.truncate(2);
         if outlines.is_empty() {
             return Err("no outline of the component found".to_owned());
         }
         let refine = self.reaches(&c.refine_reaches);
-        let mut best: Option<(TrackedPose, f64)> = None;
+        let mut best: Option<(TrackedPose, usize)> = None;
         let mut why = String::from("no pitch found for the outline");
         for o in &outlines {
             let peaks = acquire::pitch_candidates(
@@ -652,7 +695,24 @@ impl Tracker {
                 c.pitch_scan_deg,
                 c.pitch_keep,
             );
+            if std::env::var("ACQDBG").is_ok() {
+                eprintln!("peaks {peaks:?}");
+            }
             for (pitch, _) in peaks {
+                let mut samples = std::mem::take(&mut self.fit_scratch.samples);
+                let pitch = acquire::sharpen_pitch(
+                    &self.camera,
+                    &self.view,
+                    &self.model,
+                    px,
+                    &o.q,
+                    pitch,
+                    c.pitch_sharpen_deg,
+                    self.px(c.sample_spacing_px),
+                    self.px(1.0),
+                    &mut samples,
+                );
+                self.fit_scratch.samples = samples;
                 let mut start = o.q;
                 start[0] = pitch.to_radians();
                 let plan = self.plan(&refine, model::Which::ALL, [true; fit::NP], prior, noise);
@@ -669,18 +729,43 @@ impl Tracker {
                 };
                 if !self.passes(&f) {
                     why = format!(
-                        "the fits fail their test (support {:.2} / {:.2}, scale {:.2} px)",
-                        f.support[0], f.support[1], f.scale_px
+                        "the fits fail their test ({} outline and {} marker edges, scale {:.2} px)",
+                        f.supported[0], f.supported[1], f.scale_px
                     );
                     continue;
+                }
+                if std::env::var("ACQDBG").is_ok() {
+                    let e = pose_of(&f.q).euler();
+                    eprintln!(
+                        "peak {pitch:.0}: fit pitch {:.1} yaw {:.1} roll {:.1} t {:.2?} supported {:?} searched {:?} scale {:.2}",
+                        e.pitch,
+                        e.yaw,
+                        e.roll,
+                        &f.q.as_slice()[3..],
+                        f.supported,
+                        f.searched,
+                        f.scale_px
+                    );
                 }
                 let cand = Candidate {
                     fit: f,
                     found: Found::Acquired,
                 };
-                match self.identified(px, cand, noise, prior, timings) {
+                let r = self.identified(px, cand, noise, prior, timings);
+                if std::env::var("ACQDBG").is_ok() {
+                    eprintln!(
+                        "  -> {:?}",
+                        r.as_ref().map(|p| (
+                            p.pose.euler().pitch,
+                            p.identity_margin,
+                            p.identity_cost,
+                            p.supported
+                        ))
+                    );
+                }
+                match r {
                     Ok(p) => {
-                        let score = p.support[0] + p.support[1];
+                        let score = p.supported[0] + p.supported[1];
                         if best.as_ref().is_none_or(|(_, s)| score > *s) {
                             best = Some((p, score));
                         }
@@ -702,7 +787,7 @@ impl Tracker {
         image: &GrayImage,
         start: &Pose,
         reaches: &[usize],
-    ) -> Option<(Pose, [f64; 6], f64, [f64; 2])> {
+    ) -> Option<(Pose, [f64; 6], f64, [usize; 2])> {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
         let px = edges::Pixels::new(image);
         let reaches = self.reaches(reaches);
@@ -716,7 +801,7 @@ impl Tracker {
             &plan,
             &mut self.fit_scratch,
         )?;
-        Some((pose_of(&f.q), self.sigma(&f), f.scale_px, f.support))
+        Some((pose_of(&f.q), self.sigma(&f), f.scale_px, f.supported))
     }
 
     /// The identity hypotheses at `pose`: (shift°, cost), and places seen.
@@ -744,3 +829,88 @@ impl Tracker {
 
 #[allow(dead_code)]
 fn _unused(_: Vector3<f64>) {}
+
+impl Tracker {
+    /// The pose of `tracked` fitted again under `prior` (the bench platform's seat),
+    /// from that pose, with the refining reaches; its labelling and markers are
+    /// `tracked`'s. The track keeps the free pose. `None` when the fit fails its
+    /// test.
+    pub fn refit(
+        &mut self,
+        image: &GrayImage,
+        tracked: &TrackedPose,
+        prior: &PosePrior,
+    ) -> Option<TrackedPose> {
+        let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
+        let px = edges::Pixels::new(image);
+        let prior = prior.to_params();
+        let reaches = self.reaches(&self.config.refine_reaches);
+        let plan = self.plan(
+            &reaches,
+            model::Which::ALL,
+            [true; fit::NP],
+            Some(&prior),
+            noise,
+        );
+        let f = fit::fit(
+            &self.camera,
+            &self.view,
+            &self.model,
+            &px,
+            &params_of(&tracked.pose),
+            &plan,
+            &mut self.fit_scratch,
+        )?;
+        if !self.passes(&f) {
+            return None;
+        }
+        Some(TrackedPose {
+            pose: pose_of(&f.q),
+            sigma: self.sigma(&f),
+            scale_px: f.scale_px,
+            supported: f.supported,
+            ..tracked.clone()
+        })
+    }
+}
+
+#[doc(hidden)]
+impl Tracker {
+    /// Diagnosis: the samples at `pose` with the edge found within `reach` px:
+    /// (uv, normal, offset, 0 marker / 1 notch / 2 end / 3 limb).
+    pub fn samples_at(
+        &mut self,
+        image: &GrayImage,
+        pose: &Pose,
+        reach: usize,
+    ) -> Vec<([f64; 2], [f64; 2], Option<f64>, u8)> {
+        let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
+        let px = edges::Pixels::new(image);
+        let reaches = [reach];
+        let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
+        let mut samples = Vec::new();
+        self.model.samples(
+            &self.camera,
+            &self.view,
+            &params_of(pose),
+            plan.spacing_px,
+            plan.min_facing,
+            model::Which::ALL,
+            &mut samples,
+        );
+        samples
+            .iter()
+            .map(|s| {
+                let e = edges::search(&px, s.uv, s.normal, reach, plan.kernel, plan.min_strength)
+                    .map(|e| e.offset);
+                let k = match s.feature {
+                    model::Feature::Marker(_) => 0,
+                    model::Feature::Notch(_) => 1,
+                    model::Feature::End(_) => 2,
+                    model::Feature::Limb(..) => 3,
+                };
+                ([s.uv.x, s.uv.y], [s.normal.x, s.normal.y], e, k)
+            })
+            .collect()
+    }
+}
