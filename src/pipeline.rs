@@ -38,7 +38,13 @@ pub fn analyzer(profile: Profile) -> Analyzer {
 /// paper's instant pose alone, for the accuracy comparison (`kneebench accuracy`).
 #[must_use]
 pub fn analyzer_with(profile: Profile, method: Method) -> Analyzer {
-    Analyzer::new(profile).with_solver(Box::new(VisionPose::new(method)))
+    analyzer_of(profile, VisionPose::new(method))
+}
+
+/// The chain with a given stage (e.g. [`VisionPose::without_bench_prior`]).
+#[must_use]
+pub fn analyzer_of(profile: Profile, stage: VisionPose) -> Analyzer {
+    Analyzer::new(profile).with_solver(Box::new(stage))
 }
 
 /// The tracked pose's measured marker centres as the pose solver takes them.
@@ -65,6 +71,8 @@ pub struct VisionPose {
     /// the annotation segment the trackers' tracks belong to
     segment: Option<u64>,
     seat: SeatEstimate,
+    /// whether a setting's frames are refitted under the bench prior
+    bench_prior: bool,
 }
 
 impl VisionPose {
@@ -76,7 +84,17 @@ impl VisionPose {
             trackers: HashMap::new(),
             segment: None,
             seat: SeatEstimate::default(),
+            bench_prior: true,
         }
+    }
+
+    /// The same stage giving every frame its free pose, settings or not: what
+    /// the tracker does with no help from the bench (`kneebench accuracy
+    /// --bench-prior off`).
+    #[must_use]
+    pub fn without_bench_prior(mut self) -> Self {
+        self.bench_prior = false;
+        self
     }
 
     /// Starts the seat estimate from frames already logged (a resumed sweep):
@@ -142,7 +160,7 @@ impl FrameSolver for VisionPose {
         // under a setting the platform holds φ, t_y, t_z at its seat: the free pose
         // measures the seat, and the pose is refitted with the seat as measured by
         // the frames before
-        let (tracked, seat) = if context.under_setting {
+        let (tracked, seat) = if context.under_setting && self.bench_prior {
             let e = free.pose.euler();
             let t = free.pose.translation;
             let prior = self.seat.prior(profile.platform.seated_height_mm);

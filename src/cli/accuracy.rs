@@ -20,7 +20,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 
 use super::link_args::LinkArgs;
-use super::sweep::{PoseMethod, SweepArgs, sweep};
+use super::sweep::{PoseMethod, SweepArgs, Switch, sweep};
 use crate::analysis::{Quantity, SweepSummary};
 use crate::report::summary_rows;
 
@@ -59,6 +59,17 @@ pub struct AccuracyArgs {
     /// `kneebench replay` to look at a frame again (about 460 KB a 480² frame).
     #[arg(long)]
     pub keep_capture: bool,
+    /// Whether a setting's frames are posed under the bench platform's prior (its
+    /// seat as measured); `off` gives every frame its free pose.
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    pub bench_prior: Switch,
+    /// The simulated rig's true seat off the nominal one, "roll,ty,tz" (°, mm, mm).
+    #[arg(long, value_parser = super::sim::parse_rig_offset, allow_hyphen_values = true)]
+    pub rig_offset: Option<[f64; 3]>,
+    /// The kinetic plans (well and ill fitted) instead of the sweep: every frame's
+    /// six pose parameters against the simulator's truth (DIR/kinetic.md).
+    #[arg(long)]
+    pub kinetic: bool,
 }
 
 /// The quantities of the paper's Table 2.
@@ -68,6 +79,9 @@ const TABLE_QUANTITIES: [Quantity; 3] = [Quantity::Pitch, Quantity::Yaw, Quantit
 pub fn run(args: &AccuracyArgs) -> anyhow::Result<ExitCode> {
     if args.resolution.is_empty() || args.method.is_empty() {
         bail!("accuracy: give at least one --resolution and one --method");
+    }
+    if args.kinetic {
+        return super::kinetic::run(args);
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("output directory {:?}", args.out))?;
@@ -138,6 +152,8 @@ fn one_sweep(
         seed: args.seed,
         method,
         platform: "manual".to_owned(),
+        bench_prior: args.bench_prior,
+        rig_offset: args.rig_offset,
         link: LinkArgs {
             port: None,
             usb: None,
@@ -159,14 +175,16 @@ pub fn run_dir(out: &Path, resolution: u32, method: PoseMethod) -> PathBuf {
 fn check_same_parameters(args: &AccuracyArgs) -> anyhow::Result<()> {
     let path = args.out.join("accuracy-parameters.txt");
     let want = format!(
-        "k={} plan={} profile={} preset={} seed={}\n",
+        "k={} plan={} profile={} preset={} seed={} bench-prior={:?} rig-offset={:?}\n",
         args.frames_per_setting,
         args.plan
             .as_ref()
             .map_or_else(|| "grid".to_owned(), |p| format!("{p:?}")),
         args.profile,
         args.preset,
-        args.seed
+        args.seed,
+        args.bench_prior,
+        args.rig_offset.unwrap_or_default(),
     );
     match std::fs::read_to_string(&path) {
         Ok(have) if have != want => bail!(

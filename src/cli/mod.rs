@@ -10,6 +10,7 @@ mod console;
 mod cut;
 mod devices;
 mod info;
+mod kinetic;
 mod link_args;
 mod profile;
 mod record;

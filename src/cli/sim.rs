@@ -105,6 +105,10 @@ pub struct SimArgs {
     /// Damage: end the capture in the middle of a packet.
     #[arg(long, env = "KNEEBENCH_SIM_TRUNCATE")]
     pub truncate: bool,
+    /// The rig's true seat off the nominal one its settings stand for:
+    /// "roll,ty,tz" (°, mm, mm)
+    #[arg(long, env = "KNEEBENCH_SIM_RIG_OFFSET", value_parser = parse_rig_offset, allow_hyphen_values = true)]
+    pub rig_offset: Option<[f64; 3]>,
     /// Write a capture here (`.zst`: zstd-compressed) instead of serving live.
     #[arg(long, env = "KNEEBENCH_SIM_OUT")]
     pub out: Option<PathBuf>,
@@ -210,7 +214,27 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
             bad_crc_rate: args.bad_crc,
             truncate: args.truncate,
         },
+        rig_offset: args.rig_offset.unwrap_or_default(),
     })
+}
+
+/// `--rig-offset roll,ty,tz`: degrees and mm, each within what a rig can be off.
+pub fn parse_rig_offset(text: &str) -> std::result::Result<[f64; 3], String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{:?} is not a number", t.trim()))
+        })
+        .collect::<std::result::Result<_, _>>()?;
+    let [roll, ty, tz] = v[..] else {
+        return Err(format!("{text:?}: expected roll,ty,tz (°, mm, mm)"));
+    };
+    if !(roll.abs() <= 10.0 && ty.abs() <= 5.0 && tz.abs() <= 5.0) {
+        return Err(format!("{text:?}: a rig is off by at most 10°, 5 mm, 5 mm"));
+    }
+    Ok([roll, ty, tz])
 }
 
 /// Runs `kneebench sim`.

@@ -61,6 +61,15 @@ impl PoseMethod {
     }
 }
 
+/// On or off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Switch {
+    /// on
+    On,
+    /// off
+    Off,
+}
+
 /// Arguments of `sweep`.
 #[derive(Debug, Args)]
 pub struct SweepArgs {
@@ -97,6 +106,14 @@ pub struct SweepArgs {
     /// Platform driver with a real receiver: `manual` or `stage:PORT`.
     #[arg(long, default_value = "manual")]
     pub platform: String,
+    /// Whether a setting's frames are posed under the bench platform's prior (its
+    /// seat as measured); `off` gives every frame its free pose.
+    #[arg(long, value_enum, default_value_t = Switch::On)]
+    pub bench_prior: Switch,
+    /// With --simulate: the rig's true seat off the nominal one, "roll,ty,tz"
+    /// (°, mm, mm).
+    #[arg(long, value_parser = super::sim::parse_rig_offset, allow_hyphen_values = true)]
+    pub rig_offset: Option<[f64; 3]>,
     /// The receiver, without --simulate.
     #[command(flatten)]
     pub link: LinkArgs,
@@ -186,6 +203,7 @@ fn simulate(
         seed: args.seed,
         plan: crate::sim::platform::Plan::settings(&list),
         frames_per_setting: args.frames_per_setting,
+        rig_offset: args.rig_offset.unwrap_or_default(),
         ..SimConfig::default()
     };
     let mut platform = SimPlatform::new(profile, &config)?;
@@ -195,7 +213,11 @@ fn simulate(
         .map(|p| (p.as_path(), Compression::for_path(p)));
     let mut session = Session::new(profile.clone(), record, Some(&args.out), resuming)?;
     // the same chain with the chosen pose solver (nothing was processed yet)
-    *session.analyzer_mut() = crate::pipeline::analyzer_with(profile.clone(), args.method.method());
+    let mut stage = crate::pipeline::VisionPose::new(args.method.method());
+    if args.bench_prior == Switch::Off {
+        stage = stage.without_bench_prior();
+    }
+    *session.analyzer_mut() = crate::pipeline::analyzer_of(profile.clone(), stage);
     session
         .analyzer_mut()
         .continue_settings_from(done.len() as u64);

@@ -134,7 +134,7 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// A grayscale frame in full-frame coordinates with its row validity.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct GrayImage {
     /// px
     pub width: usize,

@@ -173,6 +173,9 @@ pub struct PlatformConfig {
     pub flexion_speed_dps: f64,
     /// seed of the ill-fitted motion
     pub seed: u64,
+    /// how the rig's true seat differs from the nominal one a setting stands for:
+    /// roll φ (degrees), `t_y` and `t_z` (mm); zero on a perfect rig
+    pub rig_offset: [f64; 3],
 }
 
 impl Default for PlatformConfig {
@@ -190,6 +193,7 @@ impl Default for PlatformConfig {
             settle_s: 0.15,
             flexion_speed_dps: 30.0,
             seed: 1,
+            rig_offset: [0.0; 3],
         }
     }
 }
@@ -371,6 +375,19 @@ impl KineticMotion {
     }
 }
 
+/// The pose the rig holds for `(pitch, yaw, tx)`: the setting's, on the rig's true
+/// seat (`offset`: roll φ in degrees, `t_y`, `t_z` in mm off the nominal seat).
+fn seat_pose(pitch_deg: f64, yaw_deg: f64, tx_mm: f64, seated: f64, offset: [f64; 3]) -> Pose {
+    Pose {
+        rotation: rotation_from_euler(
+            pitch_deg.to_radians(),
+            yaw_deg.to_radians(),
+            offset[0].to_radians(),
+        ),
+        translation: nalgebra::Vector3::new(tx_mm, offset[1], seated + offset[2]),
+    }
+}
+
 fn smoothstep(t: f64) -> f64 {
     let t = t.clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
@@ -474,11 +491,12 @@ impl Platform {
                         0.0
                     };
                     self.frames.push(FrameState {
-                        pose: Pose::from_setting(
+                        pose: seat_pose(
                             lerp(from.pitch_deg, s.pitch_deg) + wobble,
                             lerp(from.yaw_deg, s.yaw_deg),
                             lerp(from.tx_mm, s.tx_mm),
                             seated,
+                            c.rig_offset,
                         ),
                         loads: from_loads.lerp(loads, f),
                         segment: seg,
@@ -487,7 +505,7 @@ impl Platform {
             }
             self.annotations.push(Self::setting_annotation(s, loads));
             let seg = self.annotations.len() - 1;
-            let pose = Pose::from_setting(s.pitch_deg, s.yaw_deg, s.tx_mm, seated);
+            let pose = seat_pose(s.pitch_deg, s.yaw_deg, s.tx_mm, seated, c.rig_offset);
             for _ in 0..c.frames_per_setting {
                 self.frames.push(FrameState {
                     pose,
@@ -509,7 +527,7 @@ impl Platform {
         };
         self.annotations
             .push(Self::setting_annotation(&start, loads));
-        let pose0 = Pose::from_setting(0.0, 0.0, 0.0, seated);
+        let pose0 = seat_pose(0.0, 0.0, 0.0, seated, c.rig_offset);
         for _ in 0..c.frames_per_setting {
             self.frames.push(FrameState {
                 pose: pose0,
@@ -541,9 +559,13 @@ impl Platform {
                     rotation: rotation_from_euler(
                         m.pitch_deg.to_radians(),
                         m.yaw_deg.to_radians(),
-                        m.roll_deg.to_radians(),
+                        (m.roll_deg + c.rig_offset[0]).to_radians(),
                     ),
-                    translation: nalgebra::Vector3::new(m.tx_mm, m.ty_mm, seated + m.lift_mm),
+                    translation: nalgebra::Vector3::new(
+                        m.tx_mm,
+                        m.ty_mm + c.rig_offset[1],
+                        seated + c.rig_offset[2] + m.lift_mm,
+                    ),
                 },
                 loads: f,
                 segment: seg,

@@ -64,6 +64,8 @@ pub struct SimConfig {
     pub repeat: bool,
     /// USB-side damage for test captures
     pub damage: Damage,
+    /// the rig's true seat off the nominal: roll φ (degrees), `t_y`, `t_z` (mm)
+    pub rig_offset: [f64; 3],
 }
 
 impl Default for SimConfig {
@@ -86,6 +88,7 @@ impl Default for SimConfig {
             auto_start: true,
             repeat: false,
             damage: Damage::default(),
+            rig_offset: [0.0; 3],
         }
     }
 }
@@ -223,6 +226,7 @@ impl Simulator {
                 fps: config.fps,
                 loads: config.loads.clone(),
                 seed: config.seed,
+                rig_offset: config.rig_offset,
                 ..PlatformConfig::default()
             },
         )?;

@@ -12,6 +12,10 @@ pub struct TrackConfig {
     /// image circle (87.5°–88° on the reference camera) less room for the edge
     /// searches, which must not reach the circle's own edge
     pub field_deg: f64,
+    /// runs of at most this many rows the radio lost are filled from the rows
+    /// either side before the edges are searched: a harsh link loses single
+    /// rows often, and every search or profile across one would be lost
+    pub max_filled_rows: usize,
     /// contour samples are this far apart along every contour, px: edges a
     /// sample apart share few pixels (the search reads three along the contour)
     pub sample_spacing_px: f64,
@@ -23,6 +27,12 @@ pub struct TrackConfig {
     pub kernel_reads: usize,
     /// the profile's derivative spans this many steps each side
     pub kernel_span: usize,
+    /// above this image noise σ (intensity units: 4/255), the derivative spans
+    /// [`Self::noisy_kernel_span`] steps instead: a wider slope halves its noise
+    /// for a blurred edge, at the price of a little bias on a sharp one
+    pub noisy_sigma: f64,
+    /// the derivative's span on a noisy image
+    pub noisy_kernel_span: usize,
     /// an edge must be this many σ of the derivative's noise strong: weaker
     /// ones are found in noise alone too often
     pub edge_sigmas: f64,
@@ -37,6 +47,11 @@ pub struct TrackConfig {
     /// first covers a frame's motion the prediction misses (an 8 fps frame of a
     /// knee flexing at 30°/s moves a marker about 7 px; the prediction takes most)
     pub track_reaches: Vec<usize>,
+    /// of the outline's fit that starts a tracked frame (pitch held)
+    pub track_outline_reaches: Vec<usize>,
+    /// a tracked fit must keep at least this share of the last frame's supporting
+    /// edges, outline and markers each: one that keeps fewer has slipped
+    pub min_kept_edges: f64,
     /// of a fit from a coarse pose of the global search
     pub acquire_reaches: Vec<usize>,
     /// of the full fit after the pitch scan
@@ -58,6 +73,9 @@ pub struct TrackConfig {
     pub identity_margin_px: f64,
     /// a place is classified where all its footprint faces the lens by this cosine
     pub identity_min_facing: f64,
+    /// and reads only pixels whose line of sight meets a condyle facing the lens
+    /// by this cosine
+    pub identity_surface_facing: f64,
     /// a labelling is clear when it beats every other by this much (χ², the sum
     /// over the places of the kinds' misfits in units of their residual
     /// variance): measured margins of the right labelling are in the hundreds
@@ -91,6 +109,9 @@ pub struct TrackConfig {
     /// are broad (a marker's inside stays dark over much of its width), and a
     /// fit's edge searches reach only a few pixels
     pub pitch_sharpen_deg: (f64, f64),
+    /// a tracked frame's pitch is first sharpened within this many degrees of the
+    /// prediction, in steps of the second
+    pub track_sharpen_deg: (f64, f64),
     /// pitches a knee takes, degrees: a pose outside is refused
     pub pitch_range_deg: (f64, f64),
     /// a frame this much later than the last pose is predicted without velocity, s
@@ -98,21 +119,36 @@ pub struct TrackConfig {
     /// the pose's reported σ are those of the fit's information times this: the
     /// edges a sample apart are not independent
     pub sigma_inflation: f64,
+    /// whether the edge fit's pose is refined on the pixels ([`super::photo`])
+    pub photometric: bool,
+    /// its profiles' half-width, px: the blurred step and some background
+    pub photo_half_px: f64,
+    /// its reads per profile step along the contour
+    pub photo_reads: usize,
+    /// the blur σ it starts from, px (fitted)
+    pub photo_blur_px: f64,
+    /// its Gauss-Newton steps
+    pub photo_steps: usize,
 }
 
 impl Default for TrackConfig {
     fn default() -> Self {
         Self {
             field_deg: 84.0,
+            max_filled_rows: 3,
             sample_spacing_px: 2.0,
             min_facing: 0.2,
             kernel_reads: 3,
             kernel_span: 1,
+            noisy_sigma: 4.0 / 255.0,
+            noisy_kernel_span: 2,
             edge_sigmas: 4.0,
             min_edge_strength: 0.004,
             scale_floor_px: 0.2,
             support_px: 1.0,
-            track_reaches: vec![5, 3, 2],
+            track_reaches: vec![4, 3, 2],
+            track_outline_reaches: vec![8, 4],
+            min_kept_edges: 0.6,
             acquire_reaches: vec![8, 5, 3, 2],
             refine_reaches: vec![6, 4, 3, 2],
             steps_per_round: 4,
@@ -122,8 +158,9 @@ impl Default for TrackConfig {
             identity_blur_px: 1.0,
             identity_margin_px: 2.0,
             identity_min_facing: 0.2,
+            identity_surface_facing: 0.15,
             identity_margin: 25.0,
-            max_identity_cost: 1e9,
+            max_identity_cost: 100.0,
             marker_significance: 5.0,
             min_markers: 2,
             grid_tx_mm: (-22.0, 22.0, 2.0),
@@ -135,9 +172,15 @@ impl Default for TrackConfig {
             pitch_scan_deg: (-30.0, 150.0, 2.0),
             pitch_keep: 3,
             pitch_sharpen_deg: (8.0, 0.5),
+            track_sharpen_deg: (4.0, 0.5),
             pitch_range_deg: (-20.0, 150.0),
             max_velocity_gap_s: 0.5,
             sigma_inflation: 1.0,
+            photometric: true,
+            photo_half_px: 4.0,
+            photo_reads: 3,
+            photo_blur_px: 1.0,
+            photo_steps: 6,
         }
     }
 }

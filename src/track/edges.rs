@@ -178,6 +178,47 @@ pub(crate) fn search(
     })
 }
 
+/// The frame with its short runs of lost rows filled in: each row of a run of at
+/// most `max_gap` rows the radio lost is the linear blend of the valid rows
+/// either side, and counts as valid. A harsh link loses a row in twenty or more,
+/// often every third row over a stretch, and an edge search or a profile that
+/// crosses one would otherwise be lost whole; a filled row is only as sharp
+/// as its neighbours, which the fits' robust weights absorb. Longer runs stay
+/// invalid, and so do rows 0–3 (the force block).
+pub(crate) fn fill_lost_rows(image: &GrayImage, max_gap: usize, out: &mut GrayImage) {
+    out.width = image.width;
+    out.height = image.height;
+    out.data.clear();
+    out.data.extend_from_slice(&image.data);
+    out.row_valid.clear();
+    out.row_valid.extend_from_slice(&image.row_valid);
+    let (w, h) = (image.width, image.height);
+    let mut r = FORCE_ROWS;
+    while r < h {
+        if image.row_valid[r] {
+            r += 1;
+            continue;
+        }
+        let start = r;
+        while r < h && !image.row_valid[r] {
+            r += 1;
+        }
+        // rows start..r are lost; start − 1 and r are the valid ones either side
+        if start <= FORCE_ROWS || r >= h || r - start > max_gap {
+            continue;
+        }
+        let (a, b) = (start - 1, r);
+        for row in start..r {
+            let f = (row - a) as f32 / (b - a) as f32;
+            for u in 0..w {
+                let (ya, yb) = (image.data[a * w + u], image.data[b * w + u]);
+                out.data[row * w + u] = ya + f * (yb - ya);
+            }
+            out.row_valid[row] = true;
+        }
+    }
+}
+
 /// The image noise σ (intensity units), from the differences of horizontal
 /// neighbours on every third valid row inside `mask` (the lens's image circle): the
 /// RMS of the smallest 80 % of them, divided by what that trimming leaves of a

@@ -19,7 +19,7 @@
 //!
 //! [`Component::pair_shifts`]: crate::femoral::Component::pair_shifts
 
-use nalgebra::{Matrix4, Vector2, Vector3, Vector4};
+use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
 use super::edges::Pixels;
 use super::model::{Lens, View};
@@ -50,6 +50,8 @@ pub(crate) struct Identity {
     places: Vec<Place>,
     shifts: Vec<f64>,
     radius: f64,
+    inner: f64,
+    outer: f64,
 }
 
 /// One labelling's score.
@@ -97,6 +99,52 @@ pub(crate) struct IdentityPlan {
     pub(crate) min_facing: f64,
     /// image noise σ (a floor is applied), intensity units
     pub(crate) noise: f64,
+    /// a pixel is read only where its line of sight meets a condyle facing the
+    /// lens by at least this cosine: beyond the limb, in the notch or off the
+    /// component the pixels say nothing of a marker's shape, and the background
+    /// model cannot follow them
+    pub(crate) surface_facing: f64,
+}
+
+/// Where a pixel's line of sight meets the component at a pose.
+struct Surface<'a> {
+    rays: &'a [[f32; 3]],
+    width: usize,
+    rot: nalgebra::Matrix3<f64>,
+    o_f: Vector3<f64>,
+    radius: f64,
+    inner: f64,
+    outer: f64,
+    min_facing: f64,
+}
+
+impl Surface<'_> {
+    /// Whether pixel `(u, v)` shows a condyle facing the lens well enough.
+    fn shows_condyle(&self, u: usize, v: usize) -> bool {
+        let r = self.rays[v * self.width + u];
+        if r[2] < -1.5 {
+            return false;
+        }
+        let d = self.rot * Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2]));
+        let o = &self.o_f;
+        let a = d.y * d.y + d.z * d.z;
+        let b = o.y * d.y + o.z * d.z;
+        let c = o.y * o.y + o.z * o.z - self.radius * self.radius;
+        let disc = b * b - a * c;
+        if a <= 0.0 || disc < 0.0 {
+            return false;
+        }
+        let t = (-b - disc.sqrt()) / a;
+        if t <= 0.0 {
+            return false;
+        }
+        let p = o + d * t;
+        if !(self.inner..=self.outer).contains(&p.x.abs()) {
+            return false;
+        }
+        // the unit normal (0, y, z)/R against the unit line of sight towards the lens
+        -(p.y * d.y + p.z * d.z) / (self.radius * d.norm()) >= self.min_facing
+    }
 }
 
 impl Identity {
@@ -177,6 +225,8 @@ impl Identity {
             places,
             shifts,
             radius: r,
+            inner: component.inner,
+            outer: component.outer,
         }
     }
 
@@ -186,6 +236,7 @@ impl Identity {
         camera: &Camera,
         view: &View,
         px: &Pixels<'_>,
+        rays: &[[f32; 3]],
         q: &Params,
         plan: &IdentityPlan,
         scratch: &mut Scratch,
@@ -193,6 +244,16 @@ impl Identity {
         let [rt, ..] = rotation_and_derivatives(q);
         let t = Vector3::new(q[3], q[4], q[5]);
         let lens = Lens::new(&rt.transpose(), &t, self.radius);
+        let surface = Surface {
+            rays,
+            width: view.width,
+            rot: rt.transpose(),
+            o_f: lens.o_f,
+            radius: self.radius,
+            inner: self.inner,
+            outer: self.outer,
+            min_facing: plan.surface_facing,
+        };
         let sigma2 = plan.noise.max(NOISE_FLOOR).powi(2);
         // per place seen: its kinds' χ² (the last entry bare metal)
         let mut seen: Vec<(usize, Vec<f64>)> = Vec::new();
@@ -238,7 +299,7 @@ impl Identity {
             if !ok {
                 continue;
             }
-            let Some(fits) = classify(px, &polys, plan, scratch) else {
+            let Some(fits) = classify(px, &polys, plan, &surface, scratch) else {
                 if std::env::var("IDDBG").is_ok() {
                     eprintln!(
                         "place {pi} x {:.0} a {:.0}: classify none",
@@ -264,7 +325,8 @@ impl Identity {
             // affine, the blur's shape) is common to the kinds and must not pass for
             // evidence
             let best = fits.iter().map(|f| f.ssr).fold(f64::INFINITY, f64::min);
-            let var = (best / (scratch.pixels.len() as f64 - 4.0).max(1.0)).max(sigma2);
+            let var = (best / (scratch.pixels.len() as f64 - (BACKGROUND + 1) as f64).max(1.0))
+                .max(sigma2);
             let chi: Vec<f64> = fits.iter().map(|f| f.ssr / var).collect();
             if let (Some(m), Some(k)) = (place.marker, place.kind) {
                 markers_seen.push((m, fits[k].significance));
@@ -349,6 +411,7 @@ fn classify(
     px: &Pixels<'_>,
     polys: &[Vec<Vector2<f64>>],
     plan: &IdentityPlan,
+    surface: &Surface<'_>,
     s: &mut Scratch,
 ) -> Option<Vec<KindFit>> {
     let img = px.image();
@@ -374,17 +437,20 @@ fn classify(
         }
         for u in iu0..=iu1 {
             let value = f64::from(img.data[v * img.width + u]);
-            if value <= 0.0 {
-                // outside the image circle, or a pixel the radio zeroed
+            if value <= 0.0 || !surface.shows_condyle(u, v) {
+                // outside the image circle, a pixel the radio zeroed, or one that
+                // is not of the condyle round the marker
                 continue;
             }
             s.pixels.push((u as f64 - cu, v as f64 - cv, value));
         }
     }
     let n = s.pixels.len();
-    if n < 12 {
+    if n < 16 {
         return None;
     }
+    // the background's coordinates in units of half the window
+    let unit = (0.5 * (u1 - u0).max(v1 - v0) + m).max(1.0);
     // each kind's blurred coverage per pixel
     s.covers.clear();
     for poly in polys {
@@ -413,14 +479,14 @@ fn classify(
         let mut fit = None;
         for _round in 0..2 {
             let cover = |i: usize| if k < kinds { s.covers[k * n + i] } else { 0.0 };
-            let f = linear_fit(&s.pixels, &s.keep, cover, k < kinds)?;
+            let f = linear_fit(&s.pixels, &s.keep, cover, k < kinds, unit)?;
             // drop pixels far darker than the fit (notch, shell), once
             let mut dropped = false;
             if fit.is_none() {
                 let cut = -4.0 * f.rms.max(plan.noise);
                 for i in 0..n {
                     let (x, y, val) = s.pixels[i];
-                    let pred = f.beta[0] + f.beta[1] * x + f.beta[2] * y - f.beta[3] * cover(i);
+                    let pred = f.at(x, y, cover(i), unit);
                     if val - pred < cut {
                         s.keep[i] = false;
                         dropped = true;
@@ -445,10 +511,20 @@ fn classify(
 }
 
 struct Linear {
-    beta: [f64; 4],
+    /// the coefficients of [`design`]'s terms
+    coef: Design,
+    /// `Some(ρ)` when the darkening is held at `ρ B₀`
+    held: Option<f64>,
     ssr: f64,
     rms: f64,
     significance: f64,
+}
+
+impl Linear {
+    /// The fit's value at a pixel of coordinates `(x, y)` and coverage `c`.
+    fn at(&self, x: f64, y: f64, c: f64, unit: f64) -> f64 {
+        design(x, y, c, self.held, unit).dot(&self.coef)
+    }
 }
 
 /// The least darkening a marker has against the metal around it, as a fraction
@@ -456,7 +532,34 @@ struct Linear {
 /// (`reference-device.md` §3), far darker than a quarter below it.
 const MIN_RELATIVE_DARKENING: f64 = 0.25;
 
-/// Least squares of `B₀ + B_u x + B_v y − A c` on the kept pixels; with
+/// Background terms of a place's fit: a quadratic surface (the metal's shading
+/// over a marker's window: vignetting, the fall-off towards a limb, a
+/// highlight's flank).
+const BACKGROUND: usize = 6;
+type Design = SVector<f64, { BACKGROUND + 1 }>;
+type Normal = SMatrix<f64, { BACKGROUND + 1 }, { BACKGROUND + 1 }>;
+
+/// The background terms at `(x, y)` (coordinates scaled to about ±1).
+fn background(x: f64, y: f64) -> [f64; BACKGROUND] {
+    [1.0, x, y, x * x, x * y, y * y]
+}
+
+/// A pixel's terms: the background's, then `−c` (the darkening's) — or, with
+/// the darkening held at `ρ B₀`, `1 − ρ c` as the constant term.
+fn design(x: f64, y: f64, c: f64, held: Option<f64>, unit: f64) -> Design {
+    let b = background(x / unit, y / unit);
+    let mut r = Design::zeros();
+    for (k, v) in b.iter().enumerate() {
+        r[k] = *v;
+    }
+    match held {
+        Some(rho) => r[0] = 1.0 - rho * c,
+        None => r[BACKGROUND] = -c,
+    }
+    r
+}
+
+/// Least squares of a quadratic background less `A c` on the kept pixels; with
 /// `darkening` false, `A = 0`. A marker is darker than the metal by at least
 /// [`MIN_RELATIVE_DARKENING`] of it: a fit with less is refitted with `A` held at
 /// that bound (so "a marker here" cannot pass for "nothing here").
@@ -465,80 +568,54 @@ fn linear_fit(
     keep: &[bool],
     cover: impl Fn(usize) -> f64,
     darkening: bool,
+    unit: f64,
 ) -> Option<Linear> {
-    let mut h = Matrix4::<f64>::zeros();
-    let mut g = Vector4::<f64>::zeros();
-    let mut yy = 0.0;
-    let mut count = 0;
-    let add = |h: &mut Matrix4<f64>, g: &mut Vector4<f64>, row: Vector4<f64>, val: f64| {
-        *h += row * row.transpose();
-        *g += row * val;
-    };
-    for (i, &(x, y, val)) in pixels.iter().enumerate() {
-        if keep[i] {
-            add(&mut h, &mut g, Vector4::new(1.0, x, y, -cover(i)), val);
-            yy += val * val;
-            count += 1;
+    let solve = |held: Option<f64>, dims: usize| -> Option<Linear> {
+        let mut h = Normal::zeros();
+        let mut g = Design::zeros();
+        let (mut yy, mut n) = (0.0, 0usize);
+        for (i, &(x, y, v)) in pixels.iter().enumerate() {
+            if keep[i] {
+                let r = design(x, y, cover(i), held, unit);
+                h += r * r.transpose();
+                g += r * v;
+                yy += v * v;
+                n += 1;
+            }
         }
-    }
-    if count < 8 {
-        return None;
-    }
-    let solve =
-        |h: &Matrix4<f64>, g: &Vector4<f64>, dims: usize| -> Option<(Vector4<f64>, f64, f64)> {
-            let hs = h.view((0, 0), (dims, dims)).into_owned();
-            let gs = g.rows(0, dims).into_owned();
-            let chol = hs.cholesky()?;
-            let b = chol.solve(&gs);
-            let mut beta = Vector4::zeros();
-            beta.rows_mut(0, dims).copy_from(&b);
-            // SSR = yᵀy − bᵀ g at the least-squares solution
-            let ssr = (yy - b.dot(&gs)).max(0.0);
-            let var_last = chol.inverse()[(dims - 1, dims - 1)];
-            Some((beta, ssr, var_last))
+        if n < dims + 4 {
+            return None;
+        }
+        let hs = h.view((0, 0), (dims, dims)).into_owned();
+        let gs = g.rows(0, dims).into_owned();
+        let chol = hs.cholesky()?;
+        let b = chol.solve(&gs);
+        let mut coef = Design::zeros();
+        coef.rows_mut(0, dims).copy_from(&b);
+        // SSR = yᵀy − bᵀ g at the least-squares solution
+        let ssr = (yy - b.dot(&gs)).max(0.0);
+        let rms = (ssr / (n as f64 - dims as f64).max(1.0)).sqrt();
+        let significance = if dims > BACKGROUND {
+            coef[BACKGROUND] / (chol.inverse()[(dims - 1, dims - 1)].sqrt() * rms).max(1e-12)
+        } else {
+            0.0
         };
-    if !darkening {
-        let (beta, ssr, _) = solve(&h, &g, 3)?;
-        let rms = (ssr / (count as f64 - 3.0).max(1.0)).sqrt();
-        return Some(Linear {
-            beta: [beta[0], beta[1], beta[2], 0.0],
-            ssr,
-            rms,
-            significance: 0.0,
-        });
-    }
-    let (beta, ssr, var_a) = solve(&h, &g, 4)?;
-    if beta[3] >= MIN_RELATIVE_DARKENING * beta[0] {
-        let rms = (ssr / (count as f64 - 4.0).max(1.0)).sqrt();
-        let significance = beta[3] / (var_a.sqrt() * rms).max(1e-12);
-        return Some(Linear {
-            beta: [beta[0], beta[1], beta[2], beta[3]],
+        Some(Linear {
+            coef,
+            held,
             ssr,
             rms,
             significance,
-        });
+        })
+    };
+    if !darkening {
+        return solve(None, BACKGROUND);
     }
-    // A held at ρ B₀: the model B₀ (1 − ρ c) + B_u x + B_v y
-    let mut h3 = Matrix4::<f64>::zeros();
-    let mut g3 = Vector4::<f64>::zeros();
-    for (i, &(x, y, val)) in pixels.iter().enumerate() {
-        if keep[i] {
-            add(
-                &mut h3,
-                &mut g3,
-                Vector4::new(1.0 - MIN_RELATIVE_DARKENING * cover(i), x, y, 0.0),
-                val,
-            );
-        }
+    let free = solve(None, BACKGROUND + 1)?;
+    if free.coef[BACKGROUND] >= MIN_RELATIVE_DARKENING * free.coef[0] {
+        return Some(free);
     }
-    let (beta, ssr, _) = solve(&h3, &g3, 3)?;
-    let rms = (ssr / (count as f64 - 3.0).max(1.0)).sqrt();
-    Some(Linear {
-        beta: [beta[0], beta[1], beta[2], MIN_RELATIVE_DARKENING * beta[0]],
-        ssr,
-        rms,
-        significance: 0.0,
-    })
+    solve(Some(MIN_RELATIVE_DARKENING), BACKGROUND)
 }
 
 /// The sides of a convex polygon as lines `n·p = c` with unit outward normals,

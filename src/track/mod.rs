@@ -40,6 +40,7 @@ mod edges;
 mod fit;
 mod identity;
 mod model;
+mod photo;
 
 use std::time::{Duration, Instant};
 
@@ -161,6 +162,8 @@ struct TrackState {
     last: (f64, Params),
     before: Option<(f64, Params)>,
     identified: bool,
+    /// the last pose's supporting edges: outline, markers
+    supported: [usize; 2],
 }
 
 /// A candidate pose with its fit's quality.
@@ -182,10 +185,15 @@ pub struct Tracker {
     view: model::View,
     /// the usable field, per pixel (for the noise estimate)
     field: Vec<bool>,
+    /// each pixel's unit line of sight in C (`z = −2`: none)
+    rays: Vec<[f32; 3]>,
+    /// the frame with its short runs of lost rows filled ([`edges::fill_lost_rows`])
+    filled: GrayImage,
     component: Component,
     state: Option<TrackState>,
     fit_scratch: fit::FitScratch,
     id_scratch: identity::Scratch,
+    photo_scratch: photo::PhotoScratch,
     noise_scratch: Vec<f32>,
 }
 
@@ -250,13 +258,12 @@ impl Tracker {
         let cos_field = config.field_deg.to_radians().cos();
         let (w, h) = (camera.width as usize, camera.height as usize);
         let mut field = Vec::with_capacity(w * h);
+        let mut rays = Vec::with_capacity(w * h);
         for v in 0..h {
             for u in 0..w {
-                field.push(
-                    camera
-                        .unproject(u as f64, v as f64)
-                        .is_some_and(|d| d.z > cos_field),
-                );
+                let d = camera.unproject(u as f64, v as f64);
+                field.push(d.is_some_and(|d| d.z > cos_field));
+                rays.push(d.map_or([0.0, 0.0, -2.0], |d| [d.x as f32, d.y as f32, d.z as f32]));
             }
         }
         Ok(Self {
@@ -273,11 +280,14 @@ impl Tracker {
                 margin: 2.0 * scale,
             },
             field,
+            rays,
+            filled: GrayImage::default(),
             component,
             config,
             state: None,
             fit_scratch: fit::FitScratch::default(),
             id_scratch: identity::Scratch::default(),
+            photo_scratch: photo::PhotoScratch::default(),
             noise_scratch: Vec::new(),
         })
     }
@@ -314,7 +324,10 @@ impl Tracker {
         prior: Option<&'a ParamPrior>,
         noise: f64,
     ) -> fit::FitPlan<'a> {
-        let kernel = self.config.kernel();
+        let mut kernel = self.config.kernel();
+        if noise > self.config.noisy_sigma {
+            kernel.span = self.config.noisy_kernel_span;
+        }
         fit::FitPlan {
             reaches,
             steps: self.config.steps_per_round,
@@ -329,6 +342,59 @@ impl Tracker {
             scale_floor_px: self.px(self.config.scale_floor_px),
             support_px: self.px(self.config.support_px),
         }
+    }
+
+    /// The fit of a frame from a predicted pose: the outline first (pitch held:
+    /// it pins the rest, and a knee that catches jumps off the prediction by
+    /// more than a short search reaches), then pitch by the markers' edges near
+    /// the prediction, then everything.
+    fn track_from(
+        &mut self,
+        px: &edges::Pixels<'_>,
+        start: &Params,
+        prior: Option<&ParamPrior>,
+        noise: f64,
+    ) -> Option<fit::FitResult> {
+        let outline_reaches = self.reaches(&self.config.track_outline_reaches);
+        let held = [false, true, true, true, true, true, true, true];
+        let plan = self.plan(&outline_reaches, model::Which::OUTLINE, held, None, noise);
+        let mut q = fit::fit(
+            &self.camera,
+            &self.view,
+            &self.model,
+            px,
+            start,
+            &plan,
+            &mut self.fit_scratch,
+        )
+        .filter(|f| f.supported[0] >= self.config.min_outline_edges)
+        .map_or(*start, |f| f.q);
+        let mut samples = std::mem::take(&mut self.fit_scratch.samples);
+        let pitch = acquire::sharpen_pitch(
+            &self.camera,
+            &self.view,
+            &self.model,
+            px,
+            &q,
+            q[0].to_degrees(),
+            self.config.track_sharpen_deg,
+            self.px(self.config.sample_spacing_px),
+            self.px(1.0),
+            &mut samples,
+        );
+        self.fit_scratch.samples = samples;
+        q[0] = pitch.to_radians();
+        let reaches = self.reaches(&self.config.track_reaches);
+        let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], prior, noise);
+        fit::fit(
+            &self.camera,
+            &self.view,
+            &self.model,
+            px,
+            &q,
+            &plan,
+            &mut self.fit_scratch,
+        )
     }
 
     /// Whether a fit passes its own test.
@@ -353,7 +419,9 @@ impl Tracker {
             });
         }
         let noise = edges::noise_sigma(img, &self.field, &mut self.noise_scratch);
-        let px = edges::Pixels::new(img);
+        let mut filled = std::mem::take(&mut self.filled);
+        edges::fill_lost_rows(img, self.config.max_filled_rows, &mut filled);
+        let px = edges::Pixels::new(&filled);
         let prior = input.prior.map(|p| p.to_params());
         let mut timings = TrackTimings::default();
         let t0 = Instant::now();
@@ -373,33 +441,25 @@ impl Tracker {
                 }
                 _ => q1,
             };
-            let reaches = self.reaches(&self.config.track_reaches);
-            for start in [predicted, q1] {
-                let plan = self.plan(
-                    &reaches,
-                    model::Which::ALL,
-                    [true; fit::NP],
-                    prior.as_ref(),
-                    noise,
-                );
-                if let Some(f) = fit::fit(
-                    &self.camera,
-                    &self.view,
-                    &self.model,
-                    &px,
-                    &start,
-                    &plan,
-                    &mut self.fit_scratch,
-                ) {
-                    if self.passes(&f) {
-                        chosen = Some(Candidate {
-                            fit: f,
-                            found: Found::Tracked,
-                        });
-                        break;
-                    }
-                }
-                if (start - q1).amax() < 1e-12 {
+            let starts = if (predicted - q1).amax() < 1e-12 {
+                vec![q1]
+            } else {
+                vec![predicted, q1]
+            };
+            for start in starts {
+                let Some(f) = self.track_from(&px, &start, prior.as_ref(), noise) else {
+                    continue;
+                };
+                // a fit that keeps far fewer edges than the last frame's has slipped
+                // off the component, whatever its absolute counts
+                let kept = (0..2).all(|k| {
+                    f.supported[k] as f64 >= self.config.min_kept_edges * state.supported[k] as f64
+                });
+                if self.passes(&f) && kept {
+                    chosen = Some(Candidate {
+                        fit: f,
+                        found: Found::Tracked,
+                    });
                     break;
                 }
             }
@@ -422,6 +482,7 @@ impl Tracker {
                     last: (input.time_s, q),
                     before: self.state.map(|s| s.last),
                     identified: p.identity_margin.is_some(),
+                    supported: p.supported,
                 });
             }
             Err(_) => {
@@ -435,6 +496,7 @@ impl Tracker {
                 }
             }
         }
+        self.filled = filled;
         Ok(Tracked {
             pose: outcome,
             noise,
@@ -449,6 +511,7 @@ impl Tracker {
             margin_px: self.px(self.config.identity_margin_px),
             min_facing: self.config.identity_min_facing,
             noise,
+            surface_facing: self.config.identity_surface_facing,
         }
     }
 
@@ -470,6 +533,7 @@ impl Tracker {
                 &self.camera,
                 &self.view,
                 px,
+                &self.rays,
                 &cand.fit.q,
                 &plan,
                 &mut self.id_scratch,
@@ -591,7 +655,9 @@ impl Tracker {
         .filter(|(k, _, _)| seen.contains(&usize::from(*k)))
         .map(|(k, uv, sigma)| (self.component.markers[usize::from(k)].id, uv, sigma))
         .collect();
-        let sigma = self.sigma(&cand.fit);
+        let (pose, sigma) = self
+            .photometric(px, &cand.fit, noise, None)
+            .unwrap_or((pose, self.sigma(&cand.fit)));
         Ok(TrackedPose {
             pose,
             sigma,
@@ -603,6 +669,56 @@ impl Tracker {
             scale_px: cand.fit.scale_px,
             supported: cand.fit.supported,
         })
+    }
+
+    /// The photometric refinement of an edge fit ([`photo`]), with its ±1σ
+    /// (degrees, mm); `None` when it is off or fails.
+    fn photometric(
+        &mut self,
+        px: &edges::Pixels<'_>,
+        f: &fit::FitResult,
+        noise: f64,
+        prior: Option<&ParamPrior>,
+    ) -> Option<(Pose, [f64; 6])> {
+        if !self.config.photometric {
+            return None;
+        }
+        let plan = photo::PhotoPlan {
+            half: (self.px(self.config.photo_half_px).round() as usize).clamp(2, photo::MAX_HALF),
+            reads: self.config.photo_reads,
+            spacing_px: self.px(self.config.sample_spacing_px),
+            min_facing: self.config.min_facing,
+            blur_px: self.px(self.config.photo_blur_px),
+            steps: self.config.photo_steps,
+            noise,
+            free: [true; 6],
+            prior,
+        };
+        let r = photo::refine(
+            &self.camera,
+            &self.view,
+            &self.model,
+            px,
+            &f.q,
+            f.offsets,
+            &plan,
+            &mut self.photo_scratch,
+        )?;
+        // the refinement moves a pose by far less than the edge fit's own errors;
+        // more, and it has run off
+        let moved = r.q - f.q;
+        if moved.fixed_rows::<3>(0).amax().to_degrees() > 2.0
+            || moved.fixed_rows::<3>(3).amax() > 1.0
+        {
+            return None;
+        }
+        let inv = r.information.try_inverse()?;
+        let mut sigma = [0.0; 6];
+        for (k, o) in sigma.iter_mut().enumerate() {
+            let v = inv[(k, k)].max(0.0).sqrt() * self.config.sigma_inflation;
+            *o = if k < 3 { v.to_degrees() } else { v };
+        }
+        Some((pose_of(&r.q), sigma))
     }
 
     /// ±1σ of the pose's parameters (degrees, mm).
@@ -789,7 +905,9 @@ impl Tracker {
         reaches: &[usize],
     ) -> Option<(Pose, [f64; 6], f64, [usize; 2])> {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let px = edges::Pixels::new(image);
+        let mut filled = std::mem::take(&mut self.filled);
+        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
+        let px = edges::Pixels::new(&filled);
         let reaches = self.reaches(reaches);
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
         let f = fit::fit(
@@ -807,12 +925,15 @@ impl Tracker {
     /// The identity hypotheses at `pose`: (shift°, cost), and places seen.
     pub fn identity_at(&mut self, image: &GrayImage, pose: &Pose) -> (Vec<(f64, f64)>, usize) {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let px = edges::Pixels::new(image);
+        let mut filled = std::mem::take(&mut self.filled);
+        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
+        let px = edges::Pixels::new(&filled);
         let plan = self.identity_plan(noise);
         let v = self.identity.check(
             &self.camera,
             &self.view,
             &px,
+            &self.rays,
             &params_of(pose),
             &plan,
             &mut self.id_scratch,
@@ -842,7 +963,9 @@ impl Tracker {
         prior: &PosePrior,
     ) -> Option<TrackedPose> {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let px = edges::Pixels::new(image);
+        let mut filled = std::mem::take(&mut self.filled);
+        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
+        let px = edges::Pixels::new(&filled);
         let prior = prior.to_params();
         let reaches = self.reaches(&self.config.refine_reaches);
         let plan = self.plan(
@@ -864,9 +987,12 @@ impl Tracker {
         if !self.passes(&f) {
             return None;
         }
+        let (pose, sigma) = self
+            .photometric(&px, &f, noise, Some(&prior))
+            .unwrap_or((pose_of(&f.q), self.sigma(&f)));
         Some(TrackedPose {
-            pose: pose_of(&f.q),
-            sigma: self.sigma(&f),
+            pose,
+            sigma,
             scale_px: f.scale_px,
             supported: f.supported,
             ..tracked.clone()
@@ -885,7 +1011,9 @@ impl Tracker {
         reach: usize,
     ) -> Vec<([f64; 2], [f64; 2], Option<f64>, u8)> {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let px = edges::Pixels::new(image);
+        let mut filled = std::mem::take(&mut self.filled);
+        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
+        let px = edges::Pixels::new(&filled);
         let reaches = [reach];
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
         let mut samples = Vec::new();

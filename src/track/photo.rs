@@ -1,0 +1,339 @@
+//! The photometric refinement: the component's predicted contours fitted to the
+//! pixels themselves rather than to edges found one by one.
+//!
+//! Each contour sample reads the intensity profile across its contour once, at the
+//! starting pose: `P(k)` at `k = −W … W` px along its normal (each step the mean
+//! of a few reads along the contour). The profile is modelled as a blurred step on
+//! a sloping background,
+//!
+//! `m(k) = a + b k + c Φ((k − o) / s)`,
+//!
+//! where `o` is where the pose puts the contour along the normal (relative to the
+//! starting pose), `s` the blur (one for the frame, fitted), and `a`, `b`, `c` the
+//! sample's own level, shading slope and contrast (linear least squares for given
+//! `o` and `s`; the contrast is held non-negative, the polarity the contour
+//! predicts). The pose, the blur and the limbs' and outer ends' offsets (see
+//! [`super::fit`]) are fitted by Gauss-Newton on all profiles at once, each
+//! sample's nuisances refitted at every step (variable projection, with Kaufman's
+//! simplification of the Jacobian). A sample's weight is its contrast squared over
+//! the noise, so weak edges weigh little instead of being cut by a threshold, and a
+//! sample whose profile the step does not explain (two edges in the window, a
+//! highlight) is down-weighted by Tukey's biweight on its residual.
+//!
+//! This is the least-squares fit of the predicted appearance to the pixels; it
+//! needs a start within a pixel or so, which the edge fit gives.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
+
+use super::edges::Pixels;
+use super::model::{ContourModel, Feature, Sample, View, Which, normal_jacobian};
+use crate::camera::Camera;
+use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives, wrap_angle};
+
+/// The pose (6), the limbs' and outer ends' offsets (2), the blur of the
+/// printed and cut edges (markers, notch, ends) and the limbs' (2): a limb's
+/// profile is not a step (the metal darkens towards it), and the step that fits
+/// it best is wider.
+const NP: usize = 10;
+type PhotoParams = SVector<f64, NP>;
+type PhotoMatrix = SMatrix<f64, NP, NP>;
+
+/// Tukey's biweight constant on a sample's residual RMS in noise units.
+const TUKEY_C: f64 = 4.685;
+
+/// The longest profile half-width, steps.
+pub(crate) const MAX_HALF: usize = 12;
+
+/// How the refinement runs.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PhotoPlan<'a> {
+    /// profile half-width `W`, px
+    pub(crate) half: usize,
+    /// reads per step along the contour, one pixel apart
+    pub(crate) reads: usize,
+    /// contour sample spacing, px
+    pub(crate) spacing_px: f64,
+    pub(crate) min_facing: f64,
+    /// the blur σ to start from, px
+    pub(crate) blur_px: f64,
+    /// Gauss-Newton steps
+    pub(crate) steps: usize,
+    /// the image noise σ
+    pub(crate) noise: f64,
+    /// `false` holds a pose parameter (θ, ψ, φ, t)
+    pub(crate) free: [bool; 6],
+    pub(crate) prior: Option<&'a ParamPrior>,
+}
+
+/// What the refinement found.
+#[derive(Debug, Clone)]
+pub(crate) struct PhotoResult {
+    pub(crate) q: Params,
+    /// the pose's information, per noise variance (`Σ w JᵀJ / σ²`), with the prior's
+    pub(crate) information: nalgebra::Matrix6<f64>,
+    /// the blur fitted, px
+    pub(crate) blur_px: f64,
+    /// the samples that carried an edge (contrast ≥ 3σ of its estimate): outline,
+    /// markers
+    pub(crate) edges: [usize; 2],
+    /// the residual's RMS over the samples kept, in noise units
+    pub(crate) rms: f64,
+    /// the robust scale the samples were weighed by, in noise units (≥ 1)
+    pub(crate) scale: f64,
+}
+
+/// One sample's profile.
+#[derive(Debug, Clone)]
+struct Profile {
+    feature: Feature,
+    p_f: Vector3<f64>,
+    normal: Vector2<f64>,
+    /// `νᵀ u` at the starting pose
+    base: f64,
+    values: [f64; 2 * MAX_HALF + 1],
+}
+
+/// Reused buffers.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct PhotoScratch {
+    samples: Vec<Sample>,
+    profiles: Vec<Profile>,
+}
+
+fn blur_index(feature: Feature) -> usize {
+    if matches!(feature, Feature::Limb(..)) {
+        9
+    } else {
+        8
+    }
+}
+
+fn offset_index(feature: Feature) -> Option<usize> {
+    match feature {
+        Feature::Limb(..) => Some(6),
+        Feature::End(_) => Some(7),
+        _ => None,
+    }
+}
+
+/// `Φ(x)` and the normal density `N(x)`.
+fn phi_and_pdf(x: f64) -> (f64, f64) {
+    let pdf = (-0.5 * x * x).exp() * 0.398_942_280_401_432_7;
+    let t = 1.0 / (1.0 + 0.231_641_9 * x.abs());
+    let tail = pdf
+        * t
+        * (0.319_381_530
+            + t * (-0.356_563_782
+                + t * (1.781_477_937 + t * (-1.821_255_978 + t * 1.330_274_429))));
+    (if x >= 0.0 { 1.0 - tail } else { tail }, pdf)
+}
+
+/// The nuisances `(a, b, c)` of one profile for a contour at `o` with blur `s`, its
+/// residuals' sum of squares and the step's contrast σ (per unit noise); `c` is
+/// held at 0 where the fit would make it negative.
+fn nuisances(values: &[f64], half: usize, o: f64, s: f64) -> Option<([f64; 3], f64, f64)> {
+    let mut h = Matrix3::<f64>::zeros();
+    let mut g = Vector3::<f64>::zeros();
+    let mut yy = 0.0;
+    for (i, &y) in values.iter().enumerate().take(2 * half + 1) {
+        let k = i as f64 - half as f64;
+        let (f, _) = phi_and_pdf((k - o) / s);
+        let x = Vector3::new(1.0, k, f);
+        h += x * x.transpose();
+        g += x * y;
+        yy += y * y;
+    }
+    let chol = h.cholesky()?;
+    let beta = chol.solve(&g);
+    let c_var = chol.inverse()[(2, 2)];
+    if beta[2] >= 0.0 {
+        let ssr = (yy - beta.dot(&g)).max(0.0);
+        return Some(([beta[0], beta[1], beta[2]], ssr, c_var.sqrt()));
+    }
+    // no step of the predicted polarity: the line alone
+    let h2 = nalgebra::Matrix2::new(h[(0, 0)], h[(0, 1)], h[(1, 0)], h[(1, 1)]);
+    let g2 = Vector2::new(g[0], g[1]);
+    let b2 = h2.cholesky()?.solve(&g2);
+    let ssr = (yy - b2.dot(&g2)).max(0.0);
+    Some(([b2[0], b2[1], 0.0], ssr, c_var.sqrt()))
+}
+
+/// Refines the pose `q0` on the profiles read at it.
+pub(crate) fn refine(
+    camera: &Camera,
+    view: &View,
+    model: &ContourModel,
+    px: &Pixels<'_>,
+    q0: &Params,
+    offsets0: [f64; 2],
+    plan: &PhotoPlan<'_>,
+    scratch: &mut PhotoScratch,
+) -> Option<PhotoResult> {
+    let half = plan.half.clamp(2, MAX_HALF);
+    let sigma = plan.noise.max(0.002);
+    model.samples(
+        camera,
+        view,
+        q0,
+        plan.spacing_px,
+        plan.min_facing,
+        Which::ALL,
+        &mut scratch.samples,
+    );
+    scratch.profiles.clear();
+    let first = -0.5 * (plan.reads as f64 - 1.0);
+    'samples: for smp in &scratch.samples {
+        let tangent = Vector2::new(-smp.normal.y, smp.normal.x);
+        let mut values = [0.0; 2 * MAX_HALF + 1];
+        for (i, v) in values.iter_mut().enumerate().take(2 * half + 1) {
+            let c = smp.uv + smp.normal * (i as f64 - half as f64);
+            let mut sum = 0.0;
+            for j in 0..plan.reads {
+                let p = c + tangent * (first + j as f64);
+                let Some(x) = px.at(p.x, p.y) else {
+                    continue 'samples;
+                };
+                sum += f64::from(x);
+            }
+            *v = sum / plan.reads as f64;
+        }
+        scratch.profiles.push(Profile {
+            feature: smp.feature,
+            p_f: smp.p_f,
+            normal: smp.normal,
+            base: smp.normal.dot(&smp.uv),
+            values,
+        });
+    }
+    if scratch.profiles.len() < 12 {
+        return None;
+    }
+    // a step's mean of `reads` reads has the noise over √reads
+    let noise = sigma / (plan.reads as f64).sqrt();
+    let mut p = PhotoParams::zeros();
+    p.fixed_rows_mut::<6>(0).copy_from(q0);
+    p[6] = offsets0[0];
+    p[7] = offsets0[1];
+    p[8] = plan.blur_px.max(0.3);
+    p[9] = plan.blur_px.max(0.3);
+    let mut info = PhotoMatrix::zeros();
+    let mut edges = [0usize; 2];
+    let mut rms = 0.0;
+    // the samples' residual RMS in noise units, for the robust scale: the step
+    // model's own misfit (shading beyond a slope, a limb's shape) can exceed the
+    // noise, and must then set the scale
+    let mut scale = 1.0;
+    let mut rms_of = Vec::with_capacity(scratch.profiles.len());
+    for _ in 0..plan.steps {
+        let q: Params = p.fixed_rows::<6>(0).into();
+        let d = rotation_and_derivatives(&q);
+        let t = Vector3::new(q[3], q[4], q[5]);
+        rms_of.clear();
+        let mut h = PhotoMatrix::zeros();
+        let mut g = PhotoParams::zeros();
+        edges = [0, 0];
+        let (mut ssr_all, mut n_all) = (0.0, 0usize);
+        for pr in &scratch.profiles {
+            let (uv, j6) = normal_jacobian(camera, &d, &t, &pr.p_f, &pr.normal)?;
+            let k_off = offset_index(pr.feature);
+            let o = pr.normal.dot(&uv) - pr.base + k_off.map_or(0.0, |k| p[k]);
+            if o.abs() > half as f64 - 1.0 {
+                continue;
+            }
+            let s = p[blur_index(pr.feature)];
+            let Some(([a, b, c], ssr, c_sd)) = nuisances(&pr.values, half, o, s) else {
+                continue;
+            };
+            let points = (2 * half + 1) as f64;
+            let rms_i = (ssr / (points - 3.0)).sqrt() / noise;
+            rms_of.push(rms_i);
+            let u = rms_i / (TUKEY_C * scale);
+            if u >= 1.0 || c <= 0.0 {
+                continue;
+            }
+            let w = (1.0 - u * u).powi(2);
+            if c >= 3.0 * c_sd * noise {
+                edges[usize::from(!pr.feature.is_outline())] += 1;
+            }
+            ssr_all += ssr;
+            n_all += 2 * half + 1;
+            let mut jo = PhotoParams::zeros();
+            jo.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
+            if let Some(k) = k_off {
+                jo[k] = 1.0;
+            }
+            for (i, &y) in pr.values.iter().enumerate().take(2 * half + 1) {
+                let k = i as f64 - half as f64;
+                let x = (k - o) / s;
+                let (f, pdf) = phi_and_pdf(x);
+                let r = y - (a + b * k + c * f);
+                // ∂m/∂o = −c N(x)/s, ∂m/∂s = −c N(x) x/s
+                let dm_do = -c * pdf / s;
+                let mut j = jo * dm_do;
+                j[blur_index(pr.feature)] = -c * pdf * x / s;
+                let wn = w / (noise * noise * scale * scale);
+                h += j * j.transpose() * wn;
+                g += j * (r * wn);
+            }
+        }
+        if n_all == 0 {
+            return None;
+        }
+        rms = (ssr_all / n_all as f64).sqrt() / noise;
+        if !rms_of.is_empty() {
+            let mid = rms_of.len() / 2;
+            let (_, m, _) = rms_of.select_nth_unstable_by(mid, f64::total_cmp);
+            scale = m.max(1.0);
+        }
+        if let Some(pr) = plan.prior {
+            for k in 0..6 {
+                let w = pr.weight[k];
+                if w > 0.0 {
+                    let mut dq = q[k] - pr.mean[k];
+                    if k < 3 {
+                        dq = wrap_angle(dq);
+                    }
+                    h[(k, k)] += w * w;
+                    g[k] -= w * w * dq;
+                }
+            }
+        }
+        info = h;
+        let mut hs = h;
+        for k in 0..NP {
+            let fixed = k < 6 && !plan.free[k];
+            if fixed || hs[(k, k)] <= 0.0 {
+                for i in 0..NP {
+                    hs[(k, i)] = 0.0;
+                    hs[(i, k)] = 0.0;
+                }
+                hs[(k, k)] = 1.0;
+                g[k] = 0.0;
+            }
+        }
+        for k in 0..NP {
+            hs[(k, k)] *= 1.0 + 1e-6;
+        }
+        let delta = hs.cholesky()?.solve(&g);
+        if !delta.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        // a step is at most a pixel along any normal (the profiles were read
+        // at the start) and the blur stays in reason
+        p += delta;
+        for k in [8, 9] {
+            p[k] = p[k].clamp(0.3, 0.6 * half as f64);
+        }
+        if delta.fixed_rows::<3>(0).amax() < 1e-7 && delta.fixed_rows::<3>(3).amax() < 1e-5 {
+            break;
+        }
+    }
+    Some(PhotoResult {
+        q: p.fixed_rows::<6>(0).into(),
+        information: info.fixed_view::<6, 6>(0, 0).into_owned(),
+        blur_px: p[8],
+        edges,
+        rms,
+        scale,
+    })
+}
