@@ -12,7 +12,6 @@ pub mod calibrate;
 pub mod camera;
 pub mod capture;
 pub mod cli;
-pub mod detect;
 pub mod femoral;
 pub mod geometry;
 pub mod link;

@@ -71,6 +71,9 @@ pub struct LiveOptions {
     pub silence_timeout: Duration,
     /// first and largest wait between reconnection attempts
     pub backoff: (Duration, Duration),
+    /// the rig's seat as the frames of an earlier run measured it (a resumed
+    /// sweep: [`crate::report::resume::seat_samples`])
+    pub seat: Vec<[f64; 3]>,
 }
 
 impl LiveOptions {
@@ -84,6 +87,7 @@ impl LiveOptions {
             append: false,
             silence_timeout: Duration::from_secs(3),
             backoff: (Duration::from_millis(100), Duration::from_secs(2)),
+            seat: Vec::new(),
         }
     }
 }
@@ -551,12 +555,17 @@ struct Processor {
 impl Processor {
     fn new(options: &LiveOptions, snap: Snapshot) -> Result<Self> {
         let record = options.record.as_ref().map(|(p, c)| (p.as_path(), *c));
-        let session = Session::new(
+        let mut session = Session::new(
             options.profile.clone(),
             record,
             options.log_dir.as_deref(),
             options.append,
         )?;
+        if !options.seat.is_empty() {
+            let mut stage = crate::pipeline::VisionPose::new(crate::pose::Method::Refined);
+            stage.seed_seat(options.seat.iter().copied());
+            *session.analyzer_mut() = crate::pipeline::analyzer_of(options.profile.clone(), stage);
+        }
         Ok(Self {
             session,
             snap,

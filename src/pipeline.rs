@@ -21,12 +21,12 @@
 use std::collections::HashMap;
 
 use crate::analysis::{Analyzer, FrameSolver, PoseOutcome, PoseRecord, SolveContext};
-use crate::detect::GrayImage;
 use crate::pose::seat::SeatEstimate;
 use crate::pose::{self, ImagePoint, Method, PoseInput};
 use crate::profile::Profile;
 use crate::protocol::FrameView;
 use crate::track::{FrameInput, TrackConfig, TrackedPose, Tracker};
+use crate::vision::GrayImage;
 
 /// The analyzer every command uses.
 #[must_use]
@@ -68,8 +68,8 @@ pub fn image_points(tracked: &TrackedPose) -> Vec<ImagePoint> {
 pub struct VisionPose {
     method: Method,
     trackers: HashMap<(u32, u32), Tracker>,
-    /// the annotation segment the trackers' tracks belong to
-    segment: Option<u64>,
+    /// the annotation segment of the last frame, and whether it was a setting
+    segment: Option<(u64, bool)>,
     seat: SeatEstimate,
     /// whether a setting's frames are refitted under the bench prior
     bench_prior: bool,
@@ -123,13 +123,18 @@ impl FrameSolver for VisionPose {
                 profile.name
             ));
         };
-        // a stretch under one annotation is tracked the same whether the stream
-        // starts there (a resumed sweep) or not
-        if self.segment != Some(context.segment) {
-            self.segment = Some(context.segment);
-            for t in self.trackers.values_mut() {
-                t.reset();
+        // a new annotation starts a new track — but for a setting right after the
+        // platform's move to it, which follows the move: a stretch from one move
+        // to the next is tracked the same whether the stream starts there (a
+        // resumed sweep starts at a setting's move) or not
+        if self.segment.is_none_or(|(seg, _)| seg != context.segment) {
+            let settled = context.under_setting && self.segment.is_some_and(|(_, set)| !set);
+            if !settled {
+                for t in self.trackers.values_mut() {
+                    t.reset();
+                }
             }
+            self.segment = Some((context.segment, context.under_setting));
         }
         let tracker = match self.trackers.entry((w, h)) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),

@@ -49,7 +49,7 @@ impl Session {
             None => None,
         };
         let logs = match log_dir {
-            Some(dir) => Some(Logs::create(dir, append)?),
+            Some(dir) => Some(Logs::create(dir, append, profile.trajectory)?),
             None => None,
         };
         Ok(Self {
@@ -178,6 +178,7 @@ impl Session {
         self.analyzer.link.parse = *self.parser.stats();
         if let Some(logs) = self.logs.as_mut() {
             logs.settings(&self.analyzer.finish())?;
+            logs.close_segment()?;
             logs.summary(&self.analyzer.summary)?;
         }
         Ok((self.analyzer, recorded))

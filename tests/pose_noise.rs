@@ -119,7 +119,8 @@ fn solve_on_the_bench(
     points: &[ImagePoint],
     (pitch, yaw, tx): (f64, f64, f64),
 ) -> PoseSolution {
-    let constraint = kneebench::pipeline::bench_prior(profile);
+    let constraint =
+        kneebench::pose::PosePrior::bench_platform(profile.platform.seated_height_mm, 0.05, 0.05);
     let input = PoseInput {
         points,
         camera,

@@ -22,6 +22,7 @@ fn record(seq: u32, pitch: f64, yaw: f64, tx: f64, err: f64) -> FrameRecord {
         sigma: None,
         rms_px: Some(0.1),
         points: Vec::new(),
+        seat: None,
     };
     let medial = 30.0 + f64::from(seq % 7);
     FrameRecord {

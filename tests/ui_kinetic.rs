@@ -91,6 +91,7 @@ fn records_with_true_poses(fit: Fit) -> Vec<FrameRecord> {
                     sigma: None,
                     rms_px: None,
                     points: Vec::new(),
+                    seat: None,
                 });
                 out.push(*r);
             }
@@ -143,18 +144,18 @@ fn with_true_poses_the_good_spacer_passes_and_the_ill_fitting_one_fails() {
         (Fit::Bad, "verdict FAIL asym", "ill fitted"),
     ] {
         let records = records_with_true_poses(fit);
-        assert_eq!(records.len(), 21, "{fit:?}");
+        assert_eq!(records.len(), 33, "{fit:?}");
         let mut app = app_after(&records);
         let v = app.snap.kinetic.clone().unwrap();
         // the kinetic segment: every frame after the hold at 0°
-        assert_eq!((v.frames, v.poses), (19, 19), "{fit:?}: {v:?}");
+        assert_eq!((v.frames, v.poses), (31, 31), "{fit:?}: {v:?}");
         assert!(v.label.as_deref().unwrap().ends_with(label), "{v:?}");
         let KineticOutcome::Report(r) = &v.outcome else {
             panic!("{fit:?}: {v:?}")
         };
         match fit {
-            // P stays on a circle in YOZ
-            Fit::Good => assert!(r.ok() && r.symmetry_max_abs_x_mm < 0.1, "{r:?}"),
+            // P stays near YOZ (the component sways a little) on a smooth path
+            Fit::Good => assert!(r.ok() && r.symmetry_max_abs_x_mm < 1.2, "{r:?}"),
             // the component rocks and lifts off: P jumps off the plane by millimetres
             Fit::Bad => assert!(!r.symmetric && r.symmetry_max_abs_x_mm > 2.0, "{r:?}"),
         }
@@ -181,13 +182,15 @@ fn through_the_live_path_the_screen_shows_the_processors_verdict() {
         options.silence_timeout = Duration::from_secs(3600);
         let live = Live::start(Box::new(replay), options).unwrap();
         let deadline = Instant::now() + Duration::from_secs(30);
-        while !control.finished() || live.snapshot().frames < 21 {
+        while !control.finished() || live.snapshot().frames < 33 {
             assert!(Instant::now() < deadline, "the replay ends");
             std::thread::sleep(Duration::from_millis(10));
         }
         let last = live.stop().unwrap();
         let v = last.kinetic.clone().expect("a verdict");
-        assert_eq!(v.frames, 19, "{fit:?}: {v:?}");
+        assert_eq!(v.frames, 31, "{fit:?}: {v:?}");
+        // through the real chain every frame of the motion has a pose
+        assert_eq!(v.poses, 31, "{fit:?}: {v:?}");
         // the hold at 0° before the motion: under its setting, not in the segment
         assert_eq!(last.summary.frames_under_settings, 2);
         let mut app = App::new(Profile::reference(), Arc::new(last), 100);
@@ -202,13 +205,7 @@ fn through_the_live_path_the_screen_shows_the_processors_verdict() {
                 assert!(!r.ok(), "{r:?}");
                 assert!(text.contains("verdict FAIL"), "{text}");
             }
-            (KineticOutcome::Undecided(why), _) => {
-                // detection solves too few of these frames today (README: issues 4, 5)
-                assert!(v.poses < 19, "{v:?}");
-                assert!(text.contains("verdict  —  undecided"), "{text}");
-                assert!(text.contains(&why[..why.len().min(40)]), "{why}\n{text}");
-            }
-            (KineticOutcome::Waiting, _) => panic!("{fit:?}: kinetic frames were seen"),
+            (other, _) => panic!("{fit:?}: the checks ran on every pose: {other:?}"),
         }
         assert!(text.contains(&format!("{:>4} poses", v.poses)), "{text}");
     }

@@ -216,6 +216,76 @@ impl KineticWindow {
     }
 }
 
+/// Whether a record is of the bench platform (a setting, or the platform moving
+/// between settings) rather than of kinetic motion.
+fn of_the_platform(record: &FrameRecord) -> bool {
+    match &record.truth {
+        GroundTruth::Setting(_) => true,
+        GroundTruth::Moving(label) => label.as_deref() == Some(PLATFORM_MOVING),
+        GroundTruth::None => false,
+    }
+}
+
+/// One kinetic segment, judged whole when it ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmentVerdict {
+    /// `frame_seq` of its first and last frames
+    pub frames_seq: (u32, u32),
+    /// the checks over the whole segment
+    pub verdict: KineticVerdict,
+}
+
+/// The kinetic segments of a stream, each judged over all its frames when it
+/// ends (`trajectory.csv`): what the live screen shows for the last 30 s, for
+/// every segment of a capture.
+#[derive(Debug, Clone)]
+pub struct SegmentLog {
+    window: KineticWindow,
+    open: Option<(u32, u32)>,
+    done: Vec<SegmentVerdict>,
+}
+
+impl SegmentLog {
+    /// Judged against `limits` (the profile's `[trajectory]`).
+    #[must_use]
+    pub fn new(limits: TrajectorySection) -> Self {
+        Self {
+            window: KineticWindow::new(limits, f64::INFINITY),
+            open: None,
+            done: Vec::new(),
+        }
+    }
+
+    /// Takes one frame's record; a segment it ends is judged.
+    pub fn push(&mut self, record: &FrameRecord) {
+        let kinetic = !of_the_platform(record);
+        let same = self.window.truth.as_ref() == Some(&record.truth) && !self.window.ended;
+        if self.open.is_some() && !(kinetic && same) {
+            self.close();
+        }
+        self.window.push(record);
+        if kinetic {
+            let seq = record.header.frame_seq;
+            self.open = Some(self.open.map_or((seq, seq), |(first, _)| (first, seq)));
+        }
+    }
+
+    /// Judges the open segment, if any (at the end of the stream).
+    pub fn close(&mut self) {
+        if let Some(frames_seq) = self.open.take() {
+            self.done.push(SegmentVerdict {
+                frames_seq,
+                verdict: self.window.verdict(),
+            });
+        }
+    }
+
+    /// The segments judged since the last call.
+    pub fn drain(&mut self) -> Vec<SegmentVerdict> {
+        std::mem::take(&mut self.done)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -248,6 +318,7 @@ mod tests {
                     sigma: None,
                     rms_px: None,
                     points: Vec::new(),
+                    seat: None,
                 }),
                 None => PoseOutcome::NoPose("none".into()),
             },

@@ -11,7 +11,7 @@ mod link;
 mod summary;
 
 pub use by_setting::{BySetting, SettingRow};
-pub use kinetic::{KineticOutcome, KineticVerdict, KineticWindow};
+pub use kinetic::{KineticOutcome, KineticVerdict, KineticWindow, SegmentLog, SegmentVerdict};
 pub use link::{LinkStats, WindowStats};
 pub use summary::{Quantity, SweepSummary};
 

@@ -7,13 +7,12 @@ use std::time::{Duration, Instant};
 
 use clap::Args;
 
-use crate::detect::GrayImage;
 use crate::pose::{self, Method, PoseInput};
 use crate::profile::Profile;
 use crate::protocol::{FrameView, StreamParser};
 use crate::sim::{Emitted, SimConfig, Simulator};
 use crate::track::{FrameInput, TrackConfig, Tracker};
-use crate::vision::{Denoiser, PreprocessConfig, Preprocessed, Preprocessor};
+use crate::vision::{Denoiser, GrayImage, PreprocessConfig, Preprocessed, Preprocessor};
 
 /// Arguments of `bench`.
 #[derive(Debug, Args)]

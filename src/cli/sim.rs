@@ -25,9 +25,9 @@ use crate::sim::{Emitted, Preset, SimConfig, Simulator};
 pub enum PlanKind {
     /// the profile's sweep grid (see --every, --max-settings)
     Grid,
-    /// flexion 0→130° at 30°/s, well fitted
+    /// flexion 0→110→0° at 30°/s in free motion, well fitted
     KineticGood,
-    /// flexion 0→130°, ill fitted (Figure 18b)
+    /// flexion 0→110→0°, ill fitted: rocking, sliding, lift-off (Figure 18b)
     KineticBad,
     /// the settings given with --settings
     List,

@@ -217,6 +217,8 @@ fn simulate(
     if args.bench_prior == Switch::Off {
         stage = stage.without_bench_prior();
     }
+    // the seat as the frames logged before measured it
+    stage.seed_seat(resume::seat_samples(&args.out.join("frames.csv"))?);
     *session.analyzer_mut() = crate::pipeline::analyzer_of(profile.clone(), stage);
     session
         .analyzer_mut()
@@ -312,6 +314,7 @@ fn live(
     let mut options = LiveOptions::new(profile.clone());
     options.log_dir = Some(args.out.clone());
     options.append = resuming;
+    options.seat = resume::seat_samples(&args.out.join("frames.csv"))?;
     options.record = args
         .capture
         .as_ref()

@@ -12,7 +12,10 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::analysis::{FrameRecord, Quantity, SettingRow, SweepSummary};
+use crate::analysis::{
+    FrameRecord, KineticOutcome, Quantity, SegmentLog, SegmentVerdict, SettingRow, SweepSummary,
+};
+use crate::profile::TrajectorySection;
 
 /// The columns of `frames.csv`, in order: those of the interface, then extras.
 pub const FRAME_COLUMNS: &[&str] = &[
@@ -63,6 +66,9 @@ pub const FRAME_COLUMNS: &[&str] = &[
     "ty_sd_mm",
     "tz_sd_mm",
     "rms_px",
+    "seat_roll_deg",
+    "seat_ty_mm",
+    "seat_tz_mm",
     "reason",
 ];
 
@@ -189,6 +195,9 @@ pub fn frame_row(r: &FrameRecord) -> Vec<String> {
         row.push(sd(i));
     }
     row.push(opt(pose.and_then(|p| p.rms_px)));
+    for k in 0..3 {
+        row.push(opt(pose.and_then(|p| p.seat).map(|s| s[k])));
+    }
     row.push(reason);
     row
 }
@@ -439,33 +448,119 @@ mod tests {
     }
 }
 
-/// The three logs of a run in one directory: `frames.csv`, `by_setting.csv` (appended
-/// a row at a time) and `summary.csv` (rewritten whole at [`Logs::finish`]).
+/// The columns of `trajectory.csv`: one row per kinetic segment.
+pub const TRAJECTORY_COLUMNS: &[&str] = &[
+    "segment",
+    "label",
+    "first_frame_seq",
+    "last_frame_seq",
+    "frames",
+    "poses",
+    "span_s",
+    "smoothing_window_s",
+    "verdict",
+    "symmetry_max_abs_x_mm",
+    "symmetry_limit_mm",
+    "symmetry_mean_x_mm",
+    "smoothness_rms_mm",
+    "smoothness_limit_mm",
+    "jerk_rms_mm_s3",
+    "jerk_limit_mm_s3",
+    "reason",
+];
+
+/// The cells of one `trajectory.csv` row.
+#[must_use]
+pub fn trajectory_row(index: u64, s: &SegmentVerdict, limits: &TrajectorySection) -> Vec<String> {
+    let v = &s.verdict;
+    let report = match &v.outcome {
+        KineticOutcome::Report(r) => Some(r),
+        _ => None,
+    };
+    let (verdict, reason) = match &v.outcome {
+        KineticOutcome::Report(r) if r.ok() => ("PASS", String::new()),
+        KineticOutcome::Report(r) => ("FAIL", r.reasons.join("; ")),
+        KineticOutcome::Undecided(why) => ("undecided", why.clone()),
+        KineticOutcome::Waiting => ("undecided", "no kinetic frame".to_owned()),
+    };
+    vec![
+        index.to_string(),
+        v.label.clone().unwrap_or_default(),
+        s.frames_seq.0.to_string(),
+        s.frames_seq.1.to_string(),
+        v.frames.to_string(),
+        v.poses.to_string(),
+        num(v.span_s),
+        num(v.window_s),
+        verdict.to_owned(),
+        opt(report.map(|r| r.symmetry_max_abs_x_mm)),
+        num(limits.symmetry_max_mm),
+        opt(report.map(|r| r.symmetry_mean_x_mm)),
+        opt(report.map(|r| r.smoothness_rms_mm)),
+        num(limits.smoothness_max_rms_mm),
+        opt(report.map(|r| r.jerk_rms_mm_s3)),
+        opt(limits.jerk_max_mm_s3),
+        reason,
+    ]
+}
+
+/// The logs of a run in one directory: `frames.csv`, `by_setting.csv` and
+/// `trajectory.csv` (appended a row at a time) and `summary.csv` (rewritten whole
+/// at the end).
 #[derive(Debug)]
 pub struct Logs {
     dir: PathBuf,
     /// `frames.csv`
     pub frames: FramesLog,
     by_setting: BySettingLog,
+    trajectory: CsvLog,
+    segments: SegmentLog,
+    limits: TrajectorySection,
+    /// kinetic segments logged
+    segments_logged: u64,
 }
 
 impl Logs {
-    /// Creates the directory and the logs (or with `append` continues them).
-    pub fn create(dir: &Path, append: bool) -> Result<Self> {
+    /// Creates the directory and the logs (or with `append` continues them); the
+    /// kinetic segments are judged against `limits` (the profile's
+    /// `[trajectory]`).
+    pub fn create(dir: &Path, append: bool, limits: TrajectorySection) -> Result<Self> {
         std::fs::create_dir_all(dir).map_err(|source| Error::Io {
             path: dir.to_owned(),
             source,
         })?;
+        let header: Vec<String> = TRAJECTORY_COLUMNS.iter().map(|c| (*c).to_owned()).collect();
         Ok(Self {
             dir: dir.to_owned(),
             frames: FramesLog::create(&dir.join("frames.csv"), append)?,
             by_setting: BySettingLog::create(&dir.join("by_setting.csv"), append)?,
+            trajectory: CsvLog::create(&dir.join("trajectory.csv"), &header, append)?,
+            segments: SegmentLog::new(limits),
+            limits,
+            segments_logged: 0,
         })
     }
 
-    /// Logs a frame.
+    /// Logs a frame (and the kinetic segment it ends, if any).
     pub fn frame(&mut self, r: &FrameRecord) -> Result<()> {
+        self.segments.push(r);
+        self.write_segments()?;
         self.frames.write(r)
+    }
+
+    /// Judges and logs the open kinetic segment (at the end of the stream).
+    pub fn close_segment(&mut self) -> Result<()> {
+        self.segments.close();
+        self.write_segments()
+    }
+
+    fn write_segments(&mut self) -> Result<()> {
+        for s in self.segments.drain() {
+            let row = trajectory_row(self.segments_logged, &s, &self.limits);
+            self.trajectory.write(&row)?;
+            self.segments_logged += 1;
+        }
+        Ok(())
     }
 
     /// Logs finished settings.

@@ -65,6 +65,35 @@ pub fn truncate_frames<S: std::hash::BuildHasher>(
     Ok(kept)
 }
 
+/// The rig's seat as each frame under a setting measured it, in stream order
+/// (`seat_roll_deg`, `seat_ty_mm`, `seat_tz_mm` of `frames.csv`): what a resumed
+/// sweep's seat estimate starts from ([`crate::pose::seat`]). Rows without them
+/// (no pose, or a log of another version) are skipped.
+pub fn seat_samples(frames_csv: &Path) -> Result<Vec<[f64; 3]>> {
+    if !frames_csv.exists() {
+        return Ok(Vec::new());
+    }
+    let mut rdr = csv::Reader::from_path(frames_csv).map_err(csv_err(frames_csv))?;
+    let headers = rdr.headers().map_err(csv_err(frames_csv))?.clone();
+    let col = |n: &str| headers.iter().position(|h| h == n);
+    let (Some(r), Some(y), Some(z)) = (col("seat_roll_deg"), col("seat_ty_mm"), col("seat_tz_mm"))
+    else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    let mut rec = csv::StringRecord::new();
+    while let Ok(true) = rdr.read_record(&mut rec) {
+        if rec.len() != headers.len() {
+            break; // torn
+        }
+        let f = |i: usize| rec[i].parse::<f64>().ok();
+        if let (Some(a), Some(b), Some(c)) = (f(r), f(y), f(z)) {
+            out.push([a, b, c]);
+        }
+    }
+    Ok(out)
+}
+
 /// Cuts a torn last line off a CSV log (a crash in the middle of a write).
 pub fn drop_torn_tail(path: &Path) -> Result<()> {
     let Ok(bytes) = std::fs::read(path) else {

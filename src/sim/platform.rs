@@ -7,12 +7,17 @@
 //! the loads applied. The plan is laid out per frame, so each setting holds exactly
 //! the number of frames asked for.
 //!
-//! Kinetic plans flex the knee from 0° to 130° at about 30°/s (after a short hold at
-//! 0°). Well fitted, the component turns about its condylar axis, so the trajectory
-//! point P (equation 27) runs on a circle in the `YOZ` plane. Ill fitted (the paper's
-//! Figure 18b), the component rocks and lifts off: every 0.25–0.6 s it jumps to a new
-//! offset (tx, ty, lift, yaw, roll) with some jitter frame to frame, so P leaves the
-//! `YOZ` plane and its path is not smooth.
+//! Kinetic plans flex the knee from 0° to 110° and back at about 30°/s (after a short
+//! hold at 0°), the component moving in all six degrees of freedom
+//! ([`KineticMotion`]): well fitted, it turns about its condylar axis with a little
+//! rollback and sway, so the trajectory point P (equation 27) stays near the `YOZ`
+//! plane on a smooth path; ill fitted (the paper's Figure 18b), it rocks, slides and
+//! lifts off and now and then catches, so P leaves the `YOZ` plane and its path is
+//! not smooth.
+//!
+//! A rig's true seat may be off the nominal one its settings stand for
+//! ([`PlatformConfig::rig_offset`]): its setting poses are then the settings' on that
+//! seat.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -12,9 +12,9 @@ pub struct TrackConfig {
     /// image circle (87.5°–88° on the reference camera) less room for the edge
     /// searches, which must not reach the circle's own edge
     pub field_deg: f64,
-    /// runs of at most this many rows the radio lost are filled from the rows
-    /// either side before the edges are searched: a harsh link loses single
-    /// rows often, and every search or profile across one would be lost
+    /// runs of at most this many rows the radio lost are read as filled from the
+    /// rows either side: a harsh link loses single rows often, and every search
+    /// or profile across one would be lost
     pub max_filled_rows: usize,
     /// contour samples are this far apart along every contour, px: edges a
     /// sample apart share few pixels (the search reads three along the contour)

@@ -13,8 +13,7 @@
 
 use nalgebra::Vector2;
 
-use crate::detect::GrayImage;
-use crate::protocol::frame::FORCE_ROWS;
+use crate::vision::GrayImage;
 
 /// The longest search the tracker makes, each side, px (the profile buffers'
 /// size).
@@ -30,44 +29,84 @@ pub(crate) struct Edge {
     pub(crate) strength: f64,
 }
 
-/// Read access to a frame for the edge search.
+/// Read access to a frame for the edge search, in full-frame pixel coordinates
+/// (the camera's): the image rows of a [`GrayImage`] and which of them may be
+/// read ([`usable_rows`]).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Pixels<'a> {
     image: &'a GrayImage,
+    usable: &'a [bool],
 }
 
 impl<'a> Pixels<'a> {
-    pub(crate) fn new(image: &'a GrayImage) -> Self {
-        Self { image }
+    pub(crate) fn new(image: &'a GrayImage, usable: &'a [bool]) -> Self {
+        Self { image, usable }
     }
 
-    /// Bilinear intensity at `(u, v)`; `None` off the image or on an invalid row.
+    /// Bilinear intensity at full-frame `(u, v)`; `None` off the image or on a
+    /// row that may not be read.
     #[inline]
     pub(crate) fn at(&self, u: f64, v: f64) -> Option<f32> {
         let img = self.image;
-        if !(u >= 0.0 && v >= FORCE_ROWS as f64) {
+        let y = v - img.origin_row as f64;
+        if !(u >= 0.0 && y >= 0.0) {
             return None;
         }
-        let (u0, v0) = (u.floor(), v.floor());
-        let (iu, iv) = (u0 as usize, v0 as usize);
-        if iu + 1 >= img.width || iv + 1 >= img.height {
+        let (u0, y0) = (u.floor(), y.floor());
+        let (iu, iy) = (u0 as usize, y0 as usize);
+        if iu + 1 >= img.width || iy + 1 >= img.height {
             return None;
         }
-        if !img.row_valid[iv] || !img.row_valid[iv + 1] {
+        if !self.usable[iy] || !self.usable[iy + 1] {
             return None;
         }
-        let (fu, fv) = ((u - u0) as f32, (v - v0) as f32);
+        let (fu, fy) = ((u - u0) as f32, (y - y0) as f32);
         let w = img.width;
-        let row0 = &img.data[iv * w + iu..iv * w + iu + 2];
-        let row1 = &img.data[(iv + 1) * w + iu..(iv + 1) * w + iu + 2];
+        let row0 = &img.data[iy * w + iu..iy * w + iu + 2];
+        let row1 = &img.data[(iy + 1) * w + iu..(iy + 1) * w + iu + 2];
         let top = row0[0] + fu * (row0[1] - row0[0]);
         let bottom = row1[0] + fu * (row1[1] - row1[0]);
-        Some(top + fv * (bottom - top))
+        Some(top + fy * (bottom - top))
     }
 
-    /// The image.
-    pub(crate) fn image(&self) -> &GrayImage {
-        self.image
+    /// The pixel at full-frame `(u, v)`, if its row may be read.
+    #[inline]
+    pub(crate) fn pixel(&self, u: usize, v: usize) -> Option<f32> {
+        let img = self.image;
+        let y = v.checked_sub(img.origin_row)?;
+        (u < img.width && y < img.height && self.usable[y]).then(|| img.data[y * img.width + u])
+    }
+
+    /// The full-frame size: width, and height counting the rows above the image.
+    pub(crate) fn frame_size(&self) -> (usize, usize) {
+        (self.image.width, self.image.height + self.image.origin_row)
+    }
+}
+
+/// Which image rows the searches may read: the valid ones, and those of runs of
+/// at most `max_gap` lost rows, which [`GrayImage::from_frame`] filled from the
+/// valid rows either side. A harsh link loses a row in twenty or more, often
+/// every third row over a stretch, and an edge search or a profile across one
+/// would otherwise be lost whole; a filled row is only as sharp as its
+/// neighbours, which the fits' robust weights absorb. Longer runs (and rows
+/// filled from one side only) may not be read.
+pub(crate) fn usable_rows(image: &GrayImage, max_gap: usize, out: &mut Vec<bool>) {
+    out.clear();
+    out.extend_from_slice(&image.row_valid);
+    let h = image.height;
+    let mut y = 0;
+    while y < h {
+        if image.row_valid[y] {
+            y += 1;
+            continue;
+        }
+        let start = y;
+        while y < h && !image.row_valid[y] {
+            y += 1;
+        }
+        if start > 0 && y < h && y - start <= max_gap {
+            out[start..y].fill(true);
+        }
     }
 }
 
@@ -178,47 +217,6 @@ pub(crate) fn search(
     })
 }
 
-/// The frame with its short runs of lost rows filled in: each row of a run of at
-/// most `max_gap` rows the radio lost is the linear blend of the valid rows
-/// either side, and counts as valid. A harsh link loses a row in twenty or more,
-/// often every third row over a stretch, and an edge search or a profile that
-/// crosses one would otherwise be lost whole; a filled row is only as sharp
-/// as its neighbours, which the fits' robust weights absorb. Longer runs stay
-/// invalid, and so do rows 0–3 (the force block).
-pub(crate) fn fill_lost_rows(image: &GrayImage, max_gap: usize, out: &mut GrayImage) {
-    out.width = image.width;
-    out.height = image.height;
-    out.data.clear();
-    out.data.extend_from_slice(&image.data);
-    out.row_valid.clear();
-    out.row_valid.extend_from_slice(&image.row_valid);
-    let (w, h) = (image.width, image.height);
-    let mut r = FORCE_ROWS;
-    while r < h {
-        if image.row_valid[r] {
-            r += 1;
-            continue;
-        }
-        let start = r;
-        while r < h && !image.row_valid[r] {
-            r += 1;
-        }
-        // rows start..r are lost; start − 1 and r are the valid ones either side
-        if start <= FORCE_ROWS || r >= h || r - start > max_gap {
-            continue;
-        }
-        let (a, b) = (start - 1, r);
-        for row in start..r {
-            let f = (row - a) as f32 / (b - a) as f32;
-            for u in 0..w {
-                let (ya, yb) = (image.data[a * w + u], image.data[b * w + u]);
-                out.data[row * w + u] = ya + f * (yb - ya);
-            }
-            out.row_valid[row] = true;
-        }
-    }
-}
-
 /// The image noise σ (intensity units), from the differences of horizontal
 /// neighbours on every third valid row inside `mask` (the lens's image circle): the
 /// RMS of the smallest 80 % of them, divided by what that trimming leaves of a
@@ -231,11 +229,12 @@ pub(crate) fn noise_sigma(image: &GrayImage, mask: &[bool], scratch: &mut Vec<f3
     const TRIMMED_RMS: f64 = 0.6616;
     scratch.clear();
     let w = image.width;
-    for v in (FORCE_ROWS..image.height).step_by(3) {
-        if !image.row_valid[v] {
+    for y in (0..image.height).step_by(3) {
+        if !image.row_valid[y] {
             continue;
         }
-        let row = &image.data[v * w..(v + 1) * w];
+        let v = y + image.origin_row;
+        let row = &image.data[y * w..(y + 1) * w];
         let m = &mask[v * w..(v + 1) * w];
         for u in 0..w - 1 {
             if m[u] && m[u + 1] {
@@ -263,22 +262,22 @@ pub(crate) fn noise_sigma(image: &GrayImage, mask: &[bool], scratch: &mut Vec<f3
 mod tests {
     use super::*;
 
-    fn step_image(edge_u: f64, blur: f64, lost_row: Option<usize>) -> GrayImage {
+    /// A blurred vertical step from 0.1 to 0.6 at `edge_u`, full-frame rows from 4
+    /// on (the force rows above), with `lost` image rows lost (and filled).
+    fn step_image(edge_u: f64, blur: f64, lost: &[usize]) -> GrayImage {
         let (w, h) = (40, 40);
         let mut data = Vec::with_capacity(w * h);
         for _v in 0..h {
             for u in 0..w {
-                // a blurred step from 0.1 to 0.6 at edge_u (pixel areas integrated)
                 let x = (u as f64 - edge_u) / blur;
                 let f = 0.5 * (1.0 + erf(x / std::f64::consts::SQRT_2));
                 data.push((0.1 + 0.5 * f) as f32);
             }
         }
-        let mut valid = vec![true; h];
-        if let Some(r) = lost_row {
-            valid[r] = false;
-        }
-        GrayImage::new(w, h, data, valid).unwrap()
+        let mut img = GrayImage::from_data(w, h, data).unwrap();
+        img.origin_row = 4;
+        img.mark_lost(lost.iter().copied());
+        img
     }
 
     fn erf(x: f64) -> f64 {
@@ -294,61 +293,62 @@ mod tests {
     }
 
     const K: Kernel = Kernel { reads: 3, span: 1 };
+    const EAST: Vector2<f64> = Vector2::new(1.0, 0.0);
+
+    fn find(
+        img: &GrayImage,
+        max_gap: usize,
+        at: Vector2<f64>,
+        normal: Vector2<f64>,
+        reach: usize,
+    ) -> Option<Edge> {
+        let mut usable = Vec::new();
+        usable_rows(img, max_gap, &mut usable);
+        search(&Pixels::new(img, &usable), at, normal, reach, K, 0.01)
+    }
 
     #[test]
     fn finds_a_blurred_step_to_a_fraction_of_a_pixel_with_its_polarity() {
         for edge in [18.3, 19.0, 20.75] {
-            let img = step_image(edge, 1.0, None);
-            let px = Pixels::new(&img);
-            let start = Vector2::new(20.0, 20.0);
-            let e = search(&px, start, Vector2::new(1.0, 0.0), 6, K, 0.01).unwrap();
+            let img = step_image(edge, 1.0, &[]);
+            let start = Vector2::new(20.0, 24.0);
+            let e = find(&img, 0, start, EAST, 6).unwrap();
             assert!((start.x + e.offset - edge).abs() < 0.08, "{edge}: {e:?}");
             // the opposite polarity finds nothing
-            assert!(search(&px, start, Vector2::new(-1.0, 0.0), 6, K, 0.01).is_none());
+            assert!(find(&img, 0, start, -EAST, 6).is_none());
         }
     }
 
     #[test]
-    fn an_edge_beyond_reach_or_on_a_lost_row_is_not_reported() {
-        let img = step_image(30.0, 1.0, None);
-        let px = Pixels::new(&img);
+    fn an_edge_beyond_reach_or_on_a_row_not_to_be_read_is_not_reported() {
+        let img = step_image(30.0, 1.0, &[]);
+        assert!(find(&img, 0, Vector2::new(20.0, 24.0), EAST, 4).is_none());
+        // image row 20 is full-frame row 24
+        let img = step_image(20.0, 1.0, &[20]);
         assert!(
-            search(
-                &px,
-                Vector2::new(20.0, 20.0),
-                Vector2::new(1.0, 0.0),
-                4,
-                K,
-                0.01
-            )
-            .is_none()
+            find(&img, 0, Vector2::new(20.0, 24.0), EAST, 4).is_none(),
+            "a lost row"
         );
-        let img = step_image(20.0, 1.0, Some(20));
-        let px = Pixels::new(&img);
-        // a search along the lost row reads it on every step
         assert!(
-            search(
-                &px,
-                Vector2::new(20.0, 20.0),
-                Vector2::new(1.0, 0.0),
-                4,
-                K,
-                0.01
-            )
-            .is_none()
+            find(&img, 0, Vector2::new(20.0, 27.0), EAST, 4).is_some(),
+            "rows away"
         );
-        // one two rows away is whole
         assert!(
-            search(
-                &px,
-                Vector2::new(20.0, 23.0),
-                Vector2::new(1.0, 0.0),
-                4,
-                K,
-                0.01
-            )
-            .is_some()
+            find(&img, 1, Vector2::new(20.0, 24.0), EAST, 4).is_some(),
+            "a lost row filled"
         );
+        // a run longer than the gap filled stays unread
+        let img = step_image(20.0, 1.0, &[19, 20, 21]);
+        assert!(find(&img, 2, Vector2::new(20.0, 24.0), EAST, 4).is_none());
+        assert!(find(&img, 3, Vector2::new(20.0, 24.0), EAST, 4).is_some());
+    }
+
+    #[test]
+    fn rows_filled_from_one_side_only_are_not_read() {
+        let img = step_image(20.0, 1.0, &[0, 1, 39]);
+        let mut usable = Vec::new();
+        usable_rows(&img, 5, &mut usable);
+        assert!(!usable[0] && !usable[1] && !usable[39] && usable[2] && usable[38]);
     }
 
     #[test]
@@ -359,7 +359,7 @@ mod tests {
         let data: Vec<f32> = (0..w * h)
             .map(|_| 0.4 + 0.02 * rng.sample::<f32, _>(rand_distr::StandardNormal))
             .collect();
-        let img = GrayImage::new(w, h, data, vec![true; h]).unwrap();
+        let img = GrayImage::from_data(w, h, data).unwrap();
         let mask = vec![true; w * h];
         let s = noise_sigma(&img, &mask, &mut Vec::new());
         assert!((s - 0.02).abs() < 0.002, "{s}");

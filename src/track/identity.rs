@@ -414,7 +414,7 @@ fn classify(
     surface: &Surface<'_>,
     s: &mut Scratch,
 ) -> Option<Vec<KindFit>> {
-    let img = px.image();
+    let (fw, fh) = px.frame_size();
     let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
     for p in polys.iter().flatten() {
         u0 = u0.min(p.x);
@@ -427,19 +427,18 @@ fn classify(
         (u0 - m).floor().max(0.0) as usize,
         (v0 - m).floor().max(0.0) as usize,
     );
-    let iu1 = ((u1 + m).ceil() as usize).min(img.width - 1);
-    let iv1 = ((v1 + m).ceil() as usize).min(img.height - 1);
+    let iu1 = ((u1 + m).ceil() as usize).min(fw - 1);
+    let iv1 = ((v1 + m).ceil() as usize).min(fh - 1);
     s.pixels.clear();
     let (cu, cv) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
     for v in iv0..=iv1 {
-        if !img.row_valid[v] {
-            continue;
-        }
         for u in iu0..=iu1 {
-            let value = f64::from(img.data[v * img.width + u]);
+            let Some(value) = px.pixel(u, v).map(f64::from) else {
+                continue;
+            };
             if value <= 0.0 || !surface.shows_condyle(u, v) {
-                // outside the image circle, a pixel the radio zeroed, or one that
-                // is not of the condyle round the marker
+                // outside the image circle, or a pixel that is not of the condyle
+                // round the marker
                 continue;
             }
             s.pixels.push((u as f64 - cu, v as f64 - cv, value));

@@ -49,12 +49,12 @@ use nalgebra::{Vector2, Vector3};
 pub use config::TrackConfig;
 
 use crate::camera::Camera;
-use crate::detect::GrayImage;
 use crate::femoral::Component;
 use crate::geometry::Pose;
 use crate::pose::PosePrior;
 use crate::pose::refine::{ParamPrior, Params, params_of, pose_of, wrap_angle};
 use crate::profile::{ControlPointId, Profile};
+use crate::vision::GrayImage;
 
 /// Why the tracker could not run.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -89,7 +89,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// One frame for the tracker.
 #[derive(Debug, Clone, Copy)]
 pub struct FrameInput<'a> {
-    /// the frame's G channel, full frame, with its lost rows
+    /// the frame's G channel: its image rows, lost rows flagged and filled
+    /// ([`GrayImage::from_frame`])
     pub image: &'a GrayImage,
     /// the frame's time, s (the device clock): the prediction's interval
     pub time_s: f64,
@@ -143,6 +144,8 @@ pub struct TrackTimings {
     pub identify: Duration,
     /// the global search, when it ran
     pub acquire: Duration,
+    /// the photometric refinement
+    pub refine: Duration,
 }
 
 /// The outcome of one frame.
@@ -166,6 +169,24 @@ struct TrackState {
     supported: [usize; 2],
 }
 
+/// An identified pose with the edge fit it came from.
+type Accepted = (TrackedPose, fit::FitResult);
+
+/// Whether two poses differ by a relabelling alone: the same axis and position,
+/// pitch a pair shift apart.
+fn same_but_labelling(a: &Params, b: &Params, shifts: &[f64]) -> bool {
+    let d = a - b;
+    let close = d[1].abs() < 1f64.to_radians()
+        && d[2].abs() < 1f64.to_radians()
+        && d.fixed_rows::<3>(3).amax() < 0.5;
+    let pitch = wrap_angle(d[0]);
+    close
+        && (pitch.abs() < 1f64.to_radians()
+            || shifts
+                .iter()
+                .any(|s| wrap_angle(pitch - s).abs() < 1f64.to_radians()))
+}
+
 /// A candidate pose with its fit's quality.
 #[derive(Debug, Clone)]
 struct Candidate {
@@ -187,9 +208,11 @@ pub struct Tracker {
     field: Vec<bool>,
     /// each pixel's unit line of sight in C (`z = −2`: none)
     rays: Vec<[f32; 3]>,
-    /// the frame with its short runs of lost rows filled ([`edges::fill_lost_rows`])
-    filled: GrayImage,
+    /// the frame's rows the searches may read ([`edges::usable_rows`])
+    usable: Vec<bool>,
     component: Component,
+    /// the layout's pair shifts, rad ([`Component::pair_shifts`])
+    shifts: Vec<f64>,
     state: Option<TrackState>,
     fit_scratch: fit::FitScratch,
     id_scratch: identity::Scratch,
@@ -281,7 +304,8 @@ impl Tracker {
             },
             field,
             rays,
-            filled: GrayImage::default(),
+            usable: Vec::new(),
+            shifts: component.pair_shifts(),
             component,
             config,
             state: None,
@@ -409,19 +433,22 @@ impl Tracker {
     pub fn track(&mut self, input: &FrameInput<'_>) -> Result<Tracked> {
         let img = input.image;
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
-        if img.width != w || img.height != h || img.data.len() != w * h || img.row_valid.len() != h
+        if img.width != w
+            || img.height + img.origin_row != h
+            || img.data.len() != img.width * img.height
+            || img.row_valid.len() != img.height
         {
             return Err(Error::Size {
                 got_w: img.width,
-                got_h: img.height,
+                got_h: img.height + img.origin_row,
                 want_w: w,
                 want_h: h,
             });
         }
         let noise = edges::noise_sigma(img, &self.field, &mut self.noise_scratch);
-        let mut filled = std::mem::take(&mut self.filled);
-        edges::fill_lost_rows(img, self.config.max_filled_rows, &mut filled);
-        let px = edges::Pixels::new(&filled);
+        let mut usable = std::mem::take(&mut self.usable);
+        edges::usable_rows(img, self.config.max_filled_rows, &mut usable);
+        let px = edges::Pixels::new(img, &usable);
         let prior = input.prior.map(|p| p.to_params());
         let mut timings = TrackTimings::default();
         let t0 = Instant::now();
@@ -475,6 +502,16 @@ impl Tracker {
             outcome = self.acquire(&px, noise, prior.as_ref(), &mut timings);
             timings.acquire = t.elapsed();
         }
+        // the chosen pose refined on the pixels
+        let outcome = outcome.map(|(mut p, f)| {
+            let t = Instant::now();
+            if let Some((pose, sigma)) = self.photometric(&px, &f, noise, prior.as_ref()) {
+                p.pose = pose;
+                p.sigma = sigma;
+            }
+            timings.refine = t.elapsed();
+            p
+        });
         match &outcome {
             Ok(p) => {
                 let q = params_of(&p.pose);
@@ -496,7 +533,7 @@ impl Tracker {
                 }
             }
         }
-        self.filled = filled;
+        self.usable = usable;
         Ok(Tracked {
             pose: outcome,
             noise,
@@ -525,7 +562,7 @@ impl Tracker {
         noise: f64,
         prior: Option<&ParamPrior>,
         timings: &mut TrackTimings,
-    ) -> std::result::Result<TrackedPose, String> {
+    ) -> std::result::Result<Accepted, String> {
         let plan = self.identity_plan(noise);
         for _attempt in 0..2 {
             let t = Instant::now();
@@ -602,7 +639,7 @@ impl Tracker {
         verdict: &identity::Verdict,
         margin: Option<f64>,
         cost: f64,
-    ) -> std::result::Result<TrackedPose, String> {
+    ) -> std::result::Result<Accepted, String> {
         let pose = pose_of(&cand.fit.q);
         let pitch = pose.euler().pitch;
         let (lo, hi) = self.config.pitch_range_deg;
@@ -655,20 +692,20 @@ impl Tracker {
         .filter(|(k, _, _)| seen.contains(&usize::from(*k)))
         .map(|(k, uv, sigma)| (self.component.markers[usize::from(k)].id, uv, sigma))
         .collect();
-        let (pose, sigma) = self
-            .photometric(px, &cand.fit, noise, None)
-            .unwrap_or((pose, self.sigma(&cand.fit)));
-        Ok(TrackedPose {
-            pose,
-            sigma,
-            found: cand.found,
-            pairs,
-            points,
-            identity_margin: margin,
-            identity_cost: cost,
-            scale_px: cand.fit.scale_px,
-            supported: cand.fit.supported,
-        })
+        Ok((
+            TrackedPose {
+                pose,
+                sigma: self.sigma(&cand.fit),
+                found: cand.found,
+                pairs,
+                points,
+                identity_margin: margin,
+                identity_cost: cost,
+                scale_px: cand.fit.scale_px,
+                supported: cand.fit.supported,
+            },
+            cand.fit.clone(),
+        ))
     }
 
     /// The photometric refinement of an edge fit ([`photo`]), with its ±1σ
@@ -740,7 +777,7 @@ impl Tracker {
         noise: f64,
         prior: Option<&ParamPrior>,
         timings: &mut TrackTimings,
-    ) -> std::result::Result<TrackedPose, String> {
+    ) -> std::result::Result<Accepted, String> {
         let c = self.config.clone();
         let grid = acquire::OutlineGrid {
             tx_mm: c.grid_tx_mm,
@@ -799,7 +836,7 @@ impl Tracker {
             return Err("no outline of the component found".to_owned());
         }
         let refine = self.reaches(&c.refine_reaches);
-        let mut best: Option<(TrackedPose, usize)> = None;
+        let mut best: Option<(Accepted, usize)> = None;
         let mut why = String::from("no pitch found for the outline");
         for o in &outlines {
             let peaks = acquire::pitch_candidates(
@@ -863,6 +900,13 @@ impl Tracker {
                         f.scale_px
                     );
                 }
+                // a peak a pair spacing from one already identified fits the same
+                // pose (relabelled): its identity check would only repeat
+                if best.as_ref().is_some_and(|((p, _), _)| {
+                    same_but_labelling(&params_of(&p.pose), &f.q, &self.shifts)
+                }) {
+                    continue;
+                }
                 let cand = Candidate {
                     fit: f,
                     found: Found::Acquired,
@@ -871,7 +915,7 @@ impl Tracker {
                 if std::env::var("ACQDBG").is_ok() {
                     eprintln!(
                         "  -> {:?}",
-                        r.as_ref().map(|p| (
+                        r.as_ref().map(|(p, _)| (
                             p.pose.euler().pitch,
                             p.identity_margin,
                             p.identity_cost,
@@ -880,10 +924,10 @@ impl Tracker {
                     );
                 }
                 match r {
-                    Ok(p) => {
-                        let score = p.supported[0] + p.supported[1];
+                    Ok(a) => {
+                        let score = a.0.supported[0] + a.0.supported[1];
                         if best.as_ref().is_none_or(|(_, s)| score > *s) {
-                            best = Some((p, score));
+                            best = Some((a, score));
                         }
                     }
                     Err(e) => why = e,
@@ -905,9 +949,9 @@ impl Tracker {
         reaches: &[usize],
     ) -> Option<(Pose, [f64; 6], f64, [usize; 2])> {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let mut filled = std::mem::take(&mut self.filled);
-        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
-        let px = edges::Pixels::new(&filled);
+        let mut usable = Vec::new();
+        edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
+        let px = edges::Pixels::new(image, &usable);
         let reaches = self.reaches(reaches);
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
         let f = fit::fit(
@@ -925,9 +969,9 @@ impl Tracker {
     /// The identity hypotheses at `pose`: (shift°, cost), and places seen.
     pub fn identity_at(&mut self, image: &GrayImage, pose: &Pose) -> (Vec<(f64, f64)>, usize) {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let mut filled = std::mem::take(&mut self.filled);
-        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
-        let px = edges::Pixels::new(&filled);
+        let mut usable = Vec::new();
+        edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
+        let px = edges::Pixels::new(image, &usable);
         let plan = self.identity_plan(noise);
         let v = self.identity.check(
             &self.camera,
@@ -963,9 +1007,9 @@ impl Tracker {
         prior: &PosePrior,
     ) -> Option<TrackedPose> {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let mut filled = std::mem::take(&mut self.filled);
-        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
-        let px = edges::Pixels::new(&filled);
+        let mut usable = Vec::new();
+        edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
+        let px = edges::Pixels::new(image, &usable);
         let prior = prior.to_params();
         let reaches = self.reaches(&self.config.refine_reaches);
         let plan = self.plan(
@@ -1011,9 +1055,9 @@ impl Tracker {
         reach: usize,
     ) -> Vec<([f64; 2], [f64; 2], Option<f64>, u8)> {
         let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let mut filled = std::mem::take(&mut self.filled);
-        edges::fill_lost_rows(image, self.config.max_filled_rows, &mut filled);
-        let px = edges::Pixels::new(&filled);
+        let mut usable = Vec::new();
+        edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
+        let px = edges::Pixels::new(image, &usable);
         let reaches = [reach];
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
         let mut samples = Vec::new();

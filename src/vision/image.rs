@@ -91,6 +91,24 @@ impl GrayImage {
         Ok(img)
     }
 
+    /// The G channel of a full frame's RGB565 pixels (the OV7670 byte order, rows
+    /// 0–3 the force block, as [`Self::from_frame`] takes them from a FRAME),
+    /// with the image rows `lost` (full-frame numbers) lost: for images that do
+    /// not come in a FRAME, such as the simulator's renders.
+    pub fn from_rgb565(width: usize, height: usize, pixels: &[u8], lost: &[usize]) -> Result<Self> {
+        if height <= FORCE_ROWS || width == 0 || pixels.len() != width * height * 2 {
+            return Err(Error::FrameSize { width, height });
+        }
+        let data = pixels[FORCE_ROWS * width * 2..]
+            .chunks_exact(2)
+            .map(|p| f32::from(green8(p[0], p[1])) / 255.0)
+            .collect();
+        let mut img = Self::from_data(width, height - FORCE_ROWS, data)?;
+        img.origin_row = FORCE_ROWS;
+        img.mark_lost(lost.iter().filter_map(|r| r.checked_sub(FORCE_ROWS)));
+        Ok(img)
+    }
+
     /// Sample at `(x, y)`.
     #[must_use]
     pub fn get(&self, x: usize, y: usize) -> f32 {

@@ -175,6 +175,7 @@ fn kinetic_verdict_30s_at_30fps(bencher: divan::Bencher) {
                 sigma: None,
                 rms_px: None,
                 points: Vec::new(),
+                seat: None,
             }),
             forces: None,
             force_block_error: None,

@@ -150,6 +150,7 @@ pub fn fixed_frame(seq: u32, pitch: f64) -> FrameRecord {
             sigma: Some([0.05, 0.07, 0.04, 0.11, 0.09, 0.2]),
             rms_px: Some(0.42),
             points: Vec::new(),
+            seat: None,
         }),
         forces: Some(Forces {
             channel_n,
