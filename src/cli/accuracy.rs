@@ -70,6 +70,9 @@ pub struct AccuracyArgs {
     /// six pose parameters against the simulator's truth (DIR/kinetic.md).
     #[arg(long)]
     pub kinetic: bool,
+    /// With --kinetic: run each plan with this many seeds, from --seed on.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
 }
 
 /// The quantities of the paper's Table 2.

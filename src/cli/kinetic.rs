@@ -78,16 +78,82 @@ fn params(p: &Pose) -> [f64; 6] {
     [e.pitch, e.yaw, e.roll, t.x, t.y, t.z]
 }
 
-/// Runs one kinetic plan through the chain and compares with the truth.
+/// Runs one kinetic plan through the chain, once per seed, and compares with the
+/// truth.
 pub fn kinetic_run(
     profile: &Profile,
     preset: Preset,
     resolution: u32,
     method: PoseMethod,
     fit: Fit,
-    seed: u64,
+    seeds: &[u64],
     rows: Option<&Path>,
 ) -> anyhow::Result<KineticRun> {
+    let mut run = KineticRun {
+        resolution,
+        method,
+        fit,
+        frames: 0,
+        viewable: 0,
+        posed: 0,
+        wrong_pairs: 0,
+        errors: Default::default(),
+        sigma_ratio: [0.0; 6],
+    };
+    let mut ratio_sums = [0.0; 6];
+    let mut ratio_n = 0usize;
+    let mut csv = match rows {
+        Some(p) => Some(csv::Writer::from_path(p).with_context(|| format!("writing {p:?}"))?),
+        None => None,
+    };
+    if let Some(w) = csv.as_mut() {
+        let mut head = vec![
+            "seed".to_owned(),
+            "frame_seq".to_owned(),
+            "whole_pairs".to_owned(),
+            "status".to_owned(),
+        ];
+        for (q, _) in QUANTITIES {
+            head.push(format!("true_{q}"));
+            head.push(format!("est_{q}"));
+        }
+        w.write_record(&head)?;
+    }
+    for &seed in seeds {
+        one_seed(
+            profile,
+            preset,
+            resolution,
+            method,
+            fit,
+            seed,
+            csv.as_mut(),
+            &mut run,
+            (&mut ratio_sums, &mut ratio_n),
+        )?;
+    }
+    if let Some(w) = csv.as_mut() {
+        w.flush()?;
+    }
+    if ratio_n > 0 {
+        run.sigma_ratio = ratio_sums.map(|s| (s / ratio_n as f64).sqrt());
+    }
+    Ok(run)
+}
+
+/// One seed of [`kinetic_run`], added to `run`.
+#[allow(clippy::too_many_arguments)]
+fn one_seed(
+    profile: &Profile,
+    preset: Preset,
+    resolution: u32,
+    method: PoseMethod,
+    fit: Fit,
+    seed: u64,
+    mut csv: Option<&mut csv::Writer<std::fs::File>>,
+    run: &mut KineticRun,
+    ratios: (&mut [f64; 6], &mut usize),
+) -> anyhow::Result<()> {
     let camera = profile
         .camera(resolution, resolution)
         .with_context(|| format!("profile {:?} has no camera for {resolution}²", profile.name))?;
@@ -124,35 +190,6 @@ pub fn kinetic_run(
         }
     }
     session.finish()?;
-    let mut run = KineticRun {
-        resolution,
-        method,
-        fit,
-        frames: 0,
-        viewable: 0,
-        posed: 0,
-        wrong_pairs: 0,
-        errors: Default::default(),
-        sigma_ratio: [0.0; 6],
-    };
-    let mut ratio_sums = [0.0; 6];
-    let mut ratio_n = 0usize;
-    let mut csv = match rows {
-        Some(p) => Some(csv::Writer::from_path(p).with_context(|| format!("writing {p:?}"))?),
-        None => None,
-    };
-    if let Some(w) = csv.as_mut() {
-        let mut head = vec![
-            "frame_seq".to_owned(),
-            "whole_pairs".to_owned(),
-            "status".to_owned(),
-        ];
-        for (q, _) in QUANTITIES {
-            head.push(format!("true_{q}"));
-            head.push(format!("est_{q}"));
-        }
-        w.write_record(&head)?;
-    }
     for r in &records {
         let Some(&(pose, kinetic)) = truth.get(&r.header.frame_seq) else {
             continue;
@@ -180,6 +217,7 @@ pub fn kinetic_run(
         };
         if let Some(w) = csv.as_mut() {
             let mut row = vec![
+                seed.to_string(),
                 r.header.frame_seq.to_string(),
                 whole
                     .iter()
@@ -211,19 +249,13 @@ pub fn kinetic_run(
             run.errors[k].push(e[k] - t[k]);
         }
         if let Some(s) = sigma {
-            ratio_n += 1;
+            *ratios.1 += 1;
             for k in 0..6 {
-                ratio_sums[k] += ((e[k] - t[k]) / s[k].max(1e-9)).powi(2);
+                ratios.0[k] += ((e[k] - t[k]) / s[k].max(1e-9)).powi(2);
             }
         }
     }
-    if let Some(w) = csv.as_mut() {
-        w.flush()?;
-    }
-    if ratio_n > 0 {
-        run.sigma_ratio = ratio_sums.map(|s| (s / ratio_n as f64).sqrt());
-    }
-    Ok(run)
+    Ok(())
 }
 
 /// Runs every resolution × method × fit and writes the table.
@@ -258,15 +290,8 @@ pub fn run(args: &AccuracyArgs) -> anyhow::Result<ExitCode> {
                 method.name(),
                 fit_name(fit)
             ));
-            let r = kinetic_run(
-                &profile,
-                preset,
-                resolution,
-                method,
-                fit,
-                args.seed,
-                Some(&rows),
-            );
+            let seeds: Vec<u64> = (args.seed..args.seed + args.seeds.max(1)).collect();
+            let r = kinetic_run(&profile, preset, resolution, method, fit, &seeds, Some(&rows));
             if let Ok(mut v) = results.lock() {
                 v[i] = Some(r);
             }
@@ -298,9 +323,14 @@ fn markdown(args: &AccuracyArgs, runs: &[KineticRun]) -> String {
     let _ = writeln!(
         t,
         "Pose errors (estimate − truth) in free motion: the simulator's kinetic plans (flexion 0° → 110° → 0° \
-         with rocking, sliding and lift-off), preset `{}`, seed {}, no bench prior; over the frames showing two \
+         with rocking, sliding and lift-off), preset `{}`, seeds {}, no bench prior; over the frames showing two \
          pairs or more whole (`kneebench accuracy --kinetic`).\n",
-        args.preset, args.seed
+        args.preset,
+        if args.seeds > 1 {
+            format!("{} to {}", args.seed, args.seed + args.seeds - 1)
+        } else {
+            args.seed.to_string()
+        }
     );
     t.push_str(
         "| resolution | method | fit | frames | ≥ 2 pairs whole | with a pose | wrong pair |",

@@ -744,6 +744,9 @@ impl Tracker {
         // the refinement moves a pose by far less than the edge fit's own errors;
         // more, and it has run off
         let moved = r.q - f.q;
+        if std::env::var("PHOTODBG").is_ok() {
+            eprintln!("photo: blur {:.2} rms {:.2} scale {:.2} edges {:?} moved {:.3?}", r.blur_px, r.rms, r.scale, r.edges, moved.iter().enumerate().map(|(k, v)| if k < 3 { v.to_degrees() } else { *v }).collect::<Vec<_>>());
+        }
         if moved.fixed_rows::<3>(0).amax().to_degrees() > 2.0
             || moved.fixed_rows::<3>(3).amax() > 1.0
         {

@@ -224,7 +224,10 @@ pub(crate) fn refine(
     // noise, and must then set the scale
     let mut scale = 1.0;
     let mut rms_of = Vec::with_capacity(scratch.profiles.len());
-    for _ in 0..plan.steps {
+    // the last pose evaluated that did not make the fit worse: a step that raises
+    // the residual (the blur running off on profiles of two edges, say) is undone
+    let mut kept: Option<(PhotoParams, PhotoMatrix, [usize; 2], f64, f64)> = None;
+    for _ in 0..=plan.steps {
         let q: Params = p.fixed_rows::<6>(0).into();
         let d = rotation_and_derivatives(&q);
         let t = Vector3::new(q[3], q[4], q[5]);
@@ -280,6 +283,9 @@ pub(crate) fn refine(
             return None;
         }
         rms = (ssr_all / n_all as f64).sqrt() / noise;
+        if kept.as_ref().is_some_and(|k| rms > 1.02 * k.3) {
+            break;
+        }
         if !rms_of.is_empty() {
             let mid = rms_of.len() / 2;
             let (_, m, _) = rms_of.select_nth_unstable_by(mid, f64::total_cmp);
@@ -298,6 +304,7 @@ pub(crate) fn refine(
                 }
             }
         }
+        kept = Some((p, h, edges, rms, scale));
         info = h;
         let mut hs = h;
         for k in 0..NP {
@@ -328,6 +335,7 @@ pub(crate) fn refine(
             break;
         }
     }
+    let (p, info, edges, rms, scale) = kept?;
     Some(PhotoResult {
         q: p.fixed_rows::<6>(0).into(),
         information: info.fixed_view::<6, 6>(0, 0).into_owned(),
