@@ -62,6 +62,18 @@ pub struct KineticRun {
     pub errors: [ErrorStats; 6],
     /// per quantity, RMS of error / reported σ
     pub sigma_ratio: [f64; 6],
+    /// per quantity, the sum of (error / σ)², over `ratios` frames
+    ratio_sums: [f64; 6],
+    ratios: usize,
+}
+
+/// What one kinetic run is of.
+#[derive(Debug, Clone, Copy)]
+struct Case {
+    preset: Preset,
+    resolution: u32,
+    method: PoseMethod,
+    fit: Fit,
 }
 
 fn fit_name(fit: Fit) -> &'static str {
@@ -99,9 +111,15 @@ pub fn kinetic_run(
         wrong_pairs: 0,
         errors: Default::default(),
         sigma_ratio: [0.0; 6],
+        ratio_sums: [0.0; 6],
+        ratios: 0,
     };
-    let mut ratio_sums = [0.0; 6];
-    let mut ratio_n = 0usize;
+    let case = Case {
+        preset,
+        resolution,
+        method,
+        fit,
+    };
     let mut csv = match rows {
         Some(p) => Some(csv::Writer::from_path(p).with_context(|| format!("writing {p:?}"))?),
         None => None,
@@ -120,40 +138,32 @@ pub fn kinetic_run(
         w.write_record(&head)?;
     }
     for &seed in seeds {
-        one_seed(
-            profile,
-            preset,
-            resolution,
-            method,
-            fit,
-            seed,
-            csv.as_mut(),
-            &mut run,
-            (&mut ratio_sums, &mut ratio_n),
-        )?;
+        one_seed(profile, case, seed, &mut csv, &mut run)?;
     }
     if let Some(w) = csv.as_mut() {
         w.flush()?;
     }
-    if ratio_n > 0 {
-        run.sigma_ratio = ratio_sums.map(|s| (s / ratio_n as f64).sqrt());
+    if run.ratios > 0 {
+        let n = run.ratios as f64;
+        run.sigma_ratio = run.ratio_sums.map(|s| (s / n).sqrt());
     }
     Ok(run)
 }
 
 /// One seed of [`kinetic_run`], added to `run`.
-#[allow(clippy::too_many_arguments)]
 fn one_seed(
     profile: &Profile,
-    preset: Preset,
-    resolution: u32,
-    method: PoseMethod,
-    fit: Fit,
+    case: Case,
     seed: u64,
-    mut csv: Option<&mut csv::Writer<std::fs::File>>,
+    csv: &mut Option<csv::Writer<std::fs::File>>,
     run: &mut KineticRun,
-    ratios: (&mut [f64; 6], &mut usize),
 ) -> anyhow::Result<()> {
+    let Case {
+        preset,
+        resolution,
+        method,
+        fit,
+    } = case;
     let camera = profile
         .camera(resolution, resolution)
         .with_context(|| format!("profile {:?} has no camera for {resolution}²", profile.name))?;
@@ -249,9 +259,9 @@ fn one_seed(
             run.errors[k].push(e[k] - t[k]);
         }
         if let Some(s) = sigma {
-            *ratios.1 += 1;
+            run.ratios += 1;
             for k in 0..6 {
-                ratios.0[k] += ((e[k] - t[k]) / s[k].max(1e-9)).powi(2);
+                run.ratio_sums[k] += ((e[k] - t[k]) / s[k].max(1e-9)).powi(2);
             }
         }
     }
@@ -291,7 +301,15 @@ pub fn run(args: &AccuracyArgs) -> anyhow::Result<ExitCode> {
                 fit_name(fit)
             ));
             let seeds: Vec<u64> = (args.seed..args.seed + args.seeds.max(1)).collect();
-            let r = kinetic_run(&profile, preset, resolution, method, fit, &seeds, Some(&rows));
+            let r = kinetic_run(
+                &profile,
+                preset,
+                resolution,
+                method,
+                fit,
+                &seeds,
+                Some(&rows),
+            );
             if let Ok(mut v) = results.lock() {
                 v[i] = Some(r);
             }

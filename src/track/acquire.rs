@@ -14,8 +14,7 @@
 use nalgebra::Vector3;
 
 use super::edges::Pixels;
-use super::model::{ContourModel, Sample, View, Which};
-use crate::camera::Camera;
+use super::model::{Sample, Sampling, Sight, Which};
 use crate::pose::refine::{Params, rotation_and_derivatives};
 
 /// The coarse grid of the outline search.
@@ -56,10 +55,7 @@ fn outline_contrast(px: &Pixels<'_>, samples: &[Sample], offset: f64) -> f64 {
 /// The grid poses of the outline search, best first, each at least two grid
 /// steps from a better one.
 pub(crate) fn outline_candidates(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
+    sight: &Sight<'_>,
     grid: &OutlineGrid,
     keep: usize,
     samples: &mut Vec<Sample>,
@@ -75,18 +71,16 @@ pub(crate) fn outline_candidates(
                 0.0,
                 grid.tz_mm,
             );
-            model.samples(
-                camera,
-                view,
-                &q,
-                grid.spacing_px,
-                0.25,
-                Which::OUTLINE,
-                samples,
-            );
+            let sampling = Sampling {
+                spacing_px: grid.spacing_px,
+                min_facing: 0.25,
+                which: Which::OUTLINE,
+            };
+            sight.samples(&q, sampling, samples);
             // the contrast summed, not averaged: a pose that sees more of a bright
             // outline is the better
-            let c = outline_contrast(px, samples, grid.offset_px) * (samples.len() as f64).sqrt();
+            let c = outline_contrast(&sight.px, samples, grid.offset_px)
+                * (samples.len() as f64).sqrt();
             scored.push((c, tx, yaw));
         }
     }
@@ -119,14 +113,9 @@ pub(crate) fn outline_candidates(
 
 /// The markers' darkness at pose `q`: per marker facing the lens, the ring's mean
 /// minus the interior's, over the ring's, summed.
-pub(crate) fn marker_darkness(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
-    q: &Params,
-) -> f64 {
-    let c = model.component();
+pub(crate) fn marker_darkness(sight: &Sight<'_>, q: &Params) -> f64 {
+    let (camera, view, px) = (sight.camera, sight.view, &sight.px);
+    let c = sight.model.component();
     let [rt, ..] = rotation_and_derivatives(q);
     let t = Vector3::new(q[3], q[4], q[5]);
     let lens = super::model::Lens::new(&rt.transpose(), &t, c.radius);
@@ -181,48 +170,46 @@ pub(crate) fn marker_darkness(
 /// how well the outlines sit on the markers' edges, where the darkness is a
 /// broad one).
 pub(crate) fn marker_edge_contrast(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
+    sight: &Sight<'_>,
     q: &Params,
     spacing_px: f64,
     offset_px: f64,
     samples: &mut Vec<Sample>,
 ) -> f64 {
-    let which = Which {
-        markers: true,
-        outline: false,
+    let sampling = Sampling {
+        spacing_px,
+        min_facing: 0.2,
+        which: Which {
+            markers: true,
+            outline: false,
+        },
     };
-    model.samples(camera, view, q, spacing_px, 0.2, which, samples);
+    sight.samples(q, sampling, samples);
     samples
         .iter()
         .filter_map(|s| {
             let (a, b) = (s.uv + s.normal * offset_px, s.uv - s.normal * offset_px);
-            Some(f64::from(px.at(a.x, a.y)? - px.at(b.x, b.y)?))
+            Some(f64::from(sight.px.at(a.x, a.y)? - sight.px.at(b.x, b.y)?))
         })
         .sum()
 }
 
-/// The pitch near `pitch_deg` (within `half_deg`, in `step_deg` steps) where the
-/// markers' outlines sit best on their edges ([`marker_edge_contrast`]).
+/// The pitch near `q`'s (within `half_deg`, in `step_deg` steps) where the
+/// markers' outlines sit best on their edges ([`marker_edge_contrast`], samples
+/// `spacing_px` apart read `offset_px` each side).
 pub(crate) fn sharpen_pitch(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
+    sight: &Sight<'_>,
     q: &Params,
-    pitch_deg: f64,
     (half_deg, step_deg): (f64, f64),
-    spacing_px: f64,
-    offset_px: f64,
+    (spacing_px, offset_px): (f64, f64),
     samples: &mut Vec<Sample>,
 ) -> f64 {
+    let pitch_deg = q[0].to_degrees();
     let mut best = (f64::NEG_INFINITY, pitch_deg);
     for p in range((pitch_deg - half_deg, pitch_deg + half_deg, step_deg)) {
         let mut qp = *q;
         qp[0] = p.to_radians();
-        let c = marker_edge_contrast(camera, view, model, px, &qp, spacing_px, offset_px, samples);
+        let c = marker_edge_contrast(sight, &qp, spacing_px, offset_px, samples);
         if c > best.0 {
             best = (c, p);
         }
@@ -233,10 +220,7 @@ pub(crate) fn sharpen_pitch(
 /// The pitches of the best peaks of the darkness scan at the outline pose `q`,
 /// best first.
 pub(crate) fn pitch_candidates(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
+    sight: &Sight<'_>,
     q: &Params,
     range_deg: (f64, f64, f64),
     keep: usize,
@@ -247,7 +231,7 @@ pub(crate) fn pitch_candidates(
         .map(|&p| {
             let mut qp = *q;
             qp[0] = p.to_radians();
-            marker_darkness(camera, view, model, px, &qp)
+            marker_darkness(sight, &qp)
         })
         .collect();
     let mut peaks: Vec<(f64, f64)> = (0..scores.len())

@@ -81,8 +81,10 @@ pub struct TrackConfig {
     /// variance): measured margins of the right labelling are in the hundreds
     pub identity_margin: f64,
     /// the chosen labelling may cost at most this (χ², see
-    /// [`Self::identity_margin`]): more, and the places do not show the markers
-    /// the pose puts there — the pose itself is wrong, whatever the labelling
+    /// [`Self::identity_margin`], at 240²; a place has four times the pixels at
+    /// 480²): more, and the places do not show the markers the pose puts there —
+    /// the pose itself is wrong, whatever the labelling. A right pose costs up to
+    /// 50 on the harsh preset, where an oblique triangle is nearly a round
     pub max_identity_cost: f64,
     /// a marker counts as seen when its darkening is this many σ
     pub marker_significance: f64,
@@ -117,8 +119,15 @@ pub struct TrackConfig {
     /// a frame this much later than the last pose is predicted without velocity, s
     pub max_velocity_gap_s: f64,
     /// the pose's reported σ are those of the fit's information times this: the
-    /// edges a sample apart are not independent
+    /// samples' profiles overlap and share what the model leaves (the shading, a
+    /// limb's shape), so their errors are not independent (measured on the
+    /// simulated kinetic plans and sweep, `bench` preset: error / σ 1.5–2.5)
     pub sigma_inflation: f64,
+    /// and at least these, in quadrature (°, °, °, mm, mm, mm): what the contour
+    /// model leaves in the pose whatever the noise (`t_z` is read off the
+    /// silhouette's size and the markers' spacing, and the limbs' profile shifts
+    /// with the blur; measured bias 0.03–0.04 mm)
+    pub sigma_floor: [f64; 6],
     /// whether the edge fit's pose is refined on the pixels ([`super::photo`])
     pub photometric: bool,
     /// its profiles' half-width, px: the blurred step and some background
@@ -175,7 +184,8 @@ impl Default for TrackConfig {
             track_sharpen_deg: (4.0, 0.5),
             pitch_range_deg: (-20.0, 150.0),
             max_velocity_gap_s: 0.5,
-            sigma_inflation: 1.0,
+            sigma_inflation: 2.0,
+            sigma_floor: [0.01, 0.005, 0.005, 0.003, 0.005, 0.03],
             photometric: true,
             photo_half_px: 4.0,
             photo_reads: 3,

@@ -151,12 +151,11 @@ fn profile(
         let mut ok = true;
         for j in 0..kernel.reads {
             let p = c + tangent * (first + j as f64);
-            match px.at(p.x, p.y) {
-                Some(v) => sum += v,
-                None => {
-                    ok = false;
-                    break;
-                }
+            if let Some(v) = px.at(p.x, p.y) {
+                sum += v;
+            } else {
+                ok = false;
+                break;
             }
         }
         *slot = ok.then_some(sum * inv);

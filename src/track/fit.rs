@@ -8,7 +8,7 @@
 use nalgebra::{Matrix6, SMatrix, SVector, Vector2, Vector3};
 
 use super::edges::{self, Kernel, Pixels};
-use super::model::{ContourModel, Feature, Sample, View, Which, normal_jacobian};
+use super::model::{Feature, Sample, Sampling, Sight, Which, normal_jacobian};
 use crate::camera::Camera;
 use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives, wrap_angle};
 
@@ -59,6 +59,17 @@ pub(crate) struct FitPlan<'a> {
     pub(crate) support_px: f64,
 }
 
+impl FitPlan<'_> {
+    /// How the plan samples the contours `which`.
+    pub(crate) fn sampling(&self, which: Which) -> Sampling {
+        Sampling {
+            spacing_px: self.spacing_px,
+            min_facing: self.min_facing,
+            which,
+        }
+    }
+}
+
 /// What a fit ended with.
 #[derive(Debug, Clone)]
 pub(crate) struct FitResult {
@@ -73,8 +84,6 @@ pub(crate) struct FitResult {
     /// the samples of the last round whose edge lies within the plan's support
     /// distance at `q`: outline, markers
     pub(crate) supported: [usize; 2],
-    /// samples the last round searched: outline, markers
-    pub(crate) searched: [usize; 2],
 }
 
 /// Scratch buffers reused between fits.
@@ -229,33 +238,18 @@ fn step(
 /// Fits the pose from `start`, round by round; `None` when too few edges are
 /// found or a sample leaves the camera.
 pub(crate) fn fit(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
+    sight: &Sight<'_>,
     start: &Params,
     plan: &FitPlan<'_>,
     scratch: &mut FitScratch,
 ) -> Option<FitResult> {
+    let (camera, px) = (sight.camera, &sight.px);
     let mut p = FitParams::zeros();
     p.fixed_rows_mut::<6>(0).copy_from(start);
     let mut info = FitMatrix::zeros();
-    let mut searched = [0, 0];
     for &reach in plan.reaches {
         let q: Params = p.fixed_rows::<6>(0).into();
-        model.samples(
-            camera,
-            view,
-            &q,
-            plan.spacing_px,
-            plan.min_facing,
-            plan.which,
-            &mut scratch.samples,
-        );
-        searched = [0, 0];
-        for s in &scratch.samples {
-            searched[usize::from(!s.feature.is_outline())] += 1;
-        }
+        sight.samples(&q, plan.sampling(plan.which), &mut scratch.samples);
         observe(
             px,
             &scratch.samples,
@@ -299,7 +293,6 @@ pub(crate) fn fit(
         information: info.fixed_view::<6, 6>(0, 0).into_owned(),
         scale_px: scale,
         supported: found,
-        searched,
     })
 }
 
@@ -310,27 +303,17 @@ pub(crate) fn fit(
 /// measured centre; its σ is the shift's, from the residuals' scale. Markers with
 /// fewer than six edges found are left out.
 pub(crate) fn marker_centres(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
+    sight: &Sight<'_>,
     q: &Params,
     plan: &FitPlan<'_>,
     scratch: &mut FitScratch,
 ) -> Vec<(u8, Vector2<f64>, f64)> {
+    let (camera, px, model) = (sight.camera, &sight.px, sight.model);
     let which = Which {
         markers: true,
         outline: false,
     };
-    model.samples(
-        camera,
-        view,
-        q,
-        plan.spacing_px,
-        plan.min_facing,
-        which,
-        &mut scratch.samples,
-    );
+    sight.samples(q, plan.sampling(which), &mut scratch.samples);
     let reach = plan.reaches.last().copied().unwrap_or(2);
     observe(
         px,

@@ -22,8 +22,7 @@
 use nalgebra::{SMatrix, SVector, Vector2, Vector3};
 
 use super::edges::Pixels;
-use super::model::{Lens, View};
-use crate::camera::Camera;
+use super::model::{Lens, Sight};
 use crate::femoral::{Component, Marker};
 use crate::pose::refine::{Params, rotation_and_derivatives};
 use crate::profile::MarkerShape;
@@ -233,14 +232,13 @@ impl Identity {
     /// Scores the fitted labelling at `q` and every pair shift.
     pub(crate) fn check(
         &self,
-        camera: &Camera,
-        view: &View,
-        px: &Pixels<'_>,
+        sight: &Sight<'_>,
         rays: &[[f32; 3]],
         q: &Params,
         plan: &IdentityPlan,
         scratch: &mut Scratch,
     ) -> Verdict {
+        let (camera, view, px) = (sight.camera, sight.view, &sight.px);
         let [rt, ..] = rotation_and_derivatives(q);
         let t = Vector3::new(q[3], q[4], q[5]);
         let lens = Lens::new(&rt.transpose(), &t, self.radius);
@@ -267,14 +265,6 @@ impl Identity {
                 place.half_arc,
                 plan.min_facing,
             ) {
-                if std::env::var("IDDBG").is_ok() {
-                    eprintln!(
-                        "place {pi} x {:.0} a {:.0} half {:.1}: not facing",
-                        place.x,
-                        place.alpha.to_degrees(),
-                        place.half_arc.to_degrees()
-                    );
-                }
                 continue;
             }
             let mut polys = Vec::with_capacity(place.outlines.len());
@@ -300,26 +290,8 @@ impl Identity {
                 continue;
             }
             let Some(fits) = classify(px, &polys, plan, &surface, scratch) else {
-                if std::env::var("IDDBG").is_ok() {
-                    eprintln!(
-                        "place {pi} x {:.0} a {:.0}: classify none",
-                        place.x,
-                        place.alpha.to_degrees()
-                    );
-                }
                 continue;
             };
-            if std::env::var("IDDBG").is_ok() {
-                eprintln!(
-                    "place {pi} x {:.0} a {:.0} kind {:?}: {:?}",
-                    place.x,
-                    place.alpha.to_degrees(),
-                    place.kind,
-                    fits.iter()
-                        .map(|f| (f.ssr / sigma2, f.significance))
-                        .collect::<Vec<_>>()
-                );
-            }
             // the kinds' misfit in units of the best one's residual variance (or the
             // noise's, if larger): the footprint model's own error (shading beyond
             // affine, the blur's shape) is common to the kinds and must not pass for

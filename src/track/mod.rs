@@ -55,6 +55,7 @@ use crate::pose::PosePrior;
 use crate::pose::refine::{ParamPrior, Params, params_of, pose_of, wrap_angle};
 use crate::profile::{ControlPointId, Profile};
 use crate::vision::GrayImage;
+use model::Sight;
 
 /// Why the tracker could not run.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -383,10 +384,12 @@ impl Tracker {
         let held = [false, true, true, true, true, true, true, true];
         let plan = self.plan(&outline_reaches, model::Which::OUTLINE, held, None, noise);
         let mut q = fit::fit(
-            &self.camera,
-            &self.view,
-            &self.model,
-            px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px: *px,
+            },
             start,
             &plan,
             &mut self.fit_scratch,
@@ -395,15 +398,15 @@ impl Tracker {
         .map_or(*start, |f| f.q);
         let mut samples = std::mem::take(&mut self.fit_scratch.samples);
         let pitch = acquire::sharpen_pitch(
-            &self.camera,
-            &self.view,
-            &self.model,
-            px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px: *px,
+            },
             &q,
-            q[0].to_degrees(),
             self.config.track_sharpen_deg,
-            self.px(self.config.sample_spacing_px),
-            self.px(1.0),
+            (self.px(self.config.sample_spacing_px), self.px(1.0)),
             &mut samples,
         );
         self.fit_scratch.samples = samples;
@@ -411,10 +414,12 @@ impl Tracker {
         let reaches = self.reaches(&self.config.track_reaches);
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], prior, noise);
         fit::fit(
-            &self.camera,
-            &self.view,
-            &self.model,
-            px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px: *px,
+            },
             &q,
             &plan,
             &mut self.fit_scratch,
@@ -567,9 +572,12 @@ impl Tracker {
         for _attempt in 0..2 {
             let t = Instant::now();
             let verdict = self.identity.check(
-                &self.camera,
-                &self.view,
-                px,
+                &Sight {
+                    camera: &self.camera,
+                    view: &self.view,
+                    model: &self.model,
+                    px: *px,
+                },
                 &self.rays,
                 &cand.fit.q,
                 &plan,
@@ -582,7 +590,9 @@ impl Tracker {
                 let keep_track = !clear
                     && cand.found == Found::Tracked
                     && self.state.is_some_and(|s| s.identified);
-                if (clear || keep_track) && best.cost <= self.config.max_identity_cost {
+                // the χ² sum over a place's pixels, four times as many at 480²
+                let max_cost = self.config.max_identity_cost * self.scale * self.scale;
+                if (clear || keep_track) && best.cost <= max_cost {
                     return self.accepted(
                         px,
                         noise,
@@ -592,10 +602,10 @@ impl Tracker {
                         best.cost,
                     );
                 }
-                if best.cost > self.config.max_identity_cost {
+                if best.cost > max_cost {
                     return Err(format!(
-                        "the places do not show the markers the pose puts there (χ² {:.1} over {} places, at most {:.1})",
-                        best.cost, verdict.places_seen, self.config.max_identity_cost
+                        "the places do not show the markers the pose puts there (χ² {:.1} over {} places, at most {max_cost:.1})",
+                        best.cost, verdict.places_seen
                     ));
                 }
                 return Err(format!(
@@ -609,10 +619,12 @@ impl Tracker {
             let reaches = self.reaches(&self.config.refine_reaches);
             let fplan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], prior, noise);
             let Some(f) = fit::fit(
-                &self.camera,
-                &self.view,
-                &self.model,
-                px,
+                &Sight {
+                    camera: &self.camera,
+                    view: &self.view,
+                    model: &self.model,
+                    px: *px,
+                },
                 &start,
                 &fplan,
                 &mut self.fit_scratch,
@@ -680,10 +692,12 @@ impl Tracker {
             .unwrap_or(2)];
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
         let points = fit::marker_centres(
-            &self.camera,
-            &self.view,
-            &self.model,
-            px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px: *px,
+            },
             &cand.fit.q,
             &plan,
             &mut self.fit_scratch,
@@ -732,10 +746,12 @@ impl Tracker {
             prior,
         };
         let r = photo::refine(
-            &self.camera,
-            &self.view,
-            &self.model,
-            px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px: *px,
+            },
             &f.q,
             f.offsets,
             &plan,
@@ -744,9 +760,6 @@ impl Tracker {
         // the refinement moves a pose by far less than the edge fit's own errors;
         // more, and it has run off
         let moved = r.q - f.q;
-        if std::env::var("PHOTODBG").is_ok() {
-            eprintln!("photo: blur {:.2} rms {:.2} scale {:.2} edges {:?} moved {:.3?}", r.blur_px, r.rms, r.scale, r.edges, moved.iter().enumerate().map(|(k, v)| if k < 3 { v.to_degrees() } else { *v }).collect::<Vec<_>>());
-        }
         if moved.fixed_rows::<3>(0).amax().to_degrees() > 2.0
             || moved.fixed_rows::<3>(3).amax() > 1.0
         {
@@ -756,18 +769,20 @@ impl Tracker {
         let mut sigma = [0.0; 6];
         for (k, o) in sigma.iter_mut().enumerate() {
             let v = inv[(k, k)].max(0.0).sqrt() * self.config.sigma_inflation;
-            *o = if k < 3 { v.to_degrees() } else { v };
+            let v = if k < 3 { v.to_degrees() } else { v };
+            *o = v.hypot(self.config.sigma_floor[k]);
         }
         Some((pose_of(&r.q), sigma))
     }
 
-    /// ±1σ of the pose's parameters (degrees, mm).
+    /// ±1σ of the pose's parameters (degrees, mm) from an edge fit.
     fn sigma(&self, f: &fit::FitResult) -> [f64; 6] {
         let mut out = [f64::NAN; 6];
         if let Some(inv) = f.information.try_inverse() {
             for (k, o) in out.iter_mut().enumerate() {
                 let s = inv[(k, k)].max(0.0).sqrt() * f.scale_px * self.config.sigma_inflation;
-                *o = if k < 3 { s.to_degrees() } else { s };
+                let s = if k < 3 { s.to_degrees() } else { s };
+                *o = s.hypot(self.config.sigma_floor[k]);
             }
         }
         out
@@ -791,10 +806,12 @@ impl Tracker {
         };
         let mut samples = std::mem::take(&mut self.fit_scratch.samples);
         let coarse = acquire::outline_candidates(
-            &self.camera,
-            &self.view,
-            &self.model,
-            px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px: *px,
+            },
             &grid,
             c.grid_keep,
             &mut samples,
@@ -807,10 +824,12 @@ impl Tracker {
         let mut outlines: Vec<fit::FitResult> = Vec::new();
         for q in &coarse {
             if let Some(f) = fit::fit(
-                &self.camera,
-                &self.view,
-                &self.model,
-                px,
+                &Sight {
+                    camera: &self.camera,
+                    view: &self.view,
+                    model: &self.model,
+                    px: *px,
+                },
                 q,
                 &plan,
                 &mut self.fit_scratch,
@@ -821,19 +840,6 @@ impl Tracker {
             }
         }
         outlines.sort_by(|a, b| b.supported[0].cmp(&a.supported[0]));
-        if std::env::var("ACQDBG").is_ok() {
-            for o in &outlines {
-                let e = pose_of(&o.q).euler();
-                eprintln!(
-                    "outline: yaw {:.1} roll {:.1} t {:.2?} supported {:?} scale {:.2}",
-                    e.yaw,
-                    e.roll,
-                    &o.q.as_slice()[3..],
-                    o.supported,
-                    o.scale_px
-                );
-            }
-        }
         outlines.truncate(2);
         if outlines.is_empty() {
             return Err("no outline of the component found".to_owned());
@@ -843,29 +849,30 @@ impl Tracker {
         let mut why = String::from("no pitch found for the outline");
         for o in &outlines {
             let peaks = acquire::pitch_candidates(
-                &self.camera,
-                &self.view,
-                &self.model,
-                px,
+                &Sight {
+                    camera: &self.camera,
+                    view: &self.view,
+                    model: &self.model,
+                    px: *px,
+                },
                 &o.q,
                 c.pitch_scan_deg,
                 c.pitch_keep,
             );
-            if std::env::var("ACQDBG").is_ok() {
-                eprintln!("peaks {peaks:?}");
-            }
             for (pitch, _) in peaks {
+                let mut peak = o.q;
+                peak[0] = pitch.to_radians();
                 let mut samples = std::mem::take(&mut self.fit_scratch.samples);
                 let pitch = acquire::sharpen_pitch(
-                    &self.camera,
-                    &self.view,
-                    &self.model,
-                    px,
-                    &o.q,
-                    pitch,
+                    &Sight {
+                        camera: &self.camera,
+                        view: &self.view,
+                        model: &self.model,
+                        px: *px,
+                    },
+                    &peak,
                     c.pitch_sharpen_deg,
-                    self.px(c.sample_spacing_px),
-                    self.px(1.0),
+                    (self.px(c.sample_spacing_px), self.px(1.0)),
                     &mut samples,
                 );
                 self.fit_scratch.samples = samples;
@@ -873,10 +880,12 @@ impl Tracker {
                 start[0] = pitch.to_radians();
                 let plan = self.plan(&refine, model::Which::ALL, [true; fit::NP], prior, noise);
                 let Some(f) = fit::fit(
-                    &self.camera,
-                    &self.view,
-                    &self.model,
-                    px,
+                    &Sight {
+                        camera: &self.camera,
+                        view: &self.view,
+                        model: &self.model,
+                        px: *px,
+                    },
                     &start,
                     &plan,
                     &mut self.fit_scratch,
@@ -890,19 +899,6 @@ impl Tracker {
                     );
                     continue;
                 }
-                if std::env::var("ACQDBG").is_ok() {
-                    let e = pose_of(&f.q).euler();
-                    eprintln!(
-                        "peak {pitch:.0}: fit pitch {:.1} yaw {:.1} roll {:.1} t {:.2?} supported {:?} searched {:?} scale {:.2}",
-                        e.pitch,
-                        e.yaw,
-                        e.roll,
-                        &f.q.as_slice()[3..],
-                        f.supported,
-                        f.searched,
-                        f.scale_px
-                    );
-                }
                 // a peak a pair spacing from one already identified fits the same
                 // pose (relabelled): its identity check would only repeat
                 if best.as_ref().is_some_and(|((p, _), _)| {
@@ -915,17 +911,6 @@ impl Tracker {
                     found: Found::Acquired,
                 };
                 let r = self.identified(px, cand, noise, prior, timings);
-                if std::env::var("ACQDBG").is_ok() {
-                    eprintln!(
-                        "  -> {:?}",
-                        r.as_ref().map(|(p, _)| (
-                            p.pose.euler().pitch,
-                            p.identity_margin,
-                            p.identity_cost,
-                            p.supported
-                        ))
-                    );
-                }
                 match r {
                     Ok(a) => {
                         let score = a.0.supported[0] + a.0.supported[1];
@@ -958,10 +943,12 @@ impl Tracker {
         let reaches = self.reaches(reaches);
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
         let f = fit::fit(
-            &self.camera,
-            &self.view,
-            &self.model,
-            &px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px,
+            },
             &params_of(start),
             &plan,
             &mut self.fit_scratch,
@@ -977,9 +964,12 @@ impl Tracker {
         let px = edges::Pixels::new(image, &usable);
         let plan = self.identity_plan(noise);
         let v = self.identity.check(
-            &self.camera,
-            &self.view,
-            &px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px,
+            },
             &self.rays,
             &params_of(pose),
             &plan,
@@ -1023,10 +1013,12 @@ impl Tracker {
             noise,
         );
         let f = fit::fit(
-            &self.camera,
-            &self.view,
-            &self.model,
-            &px,
+            &Sight {
+                camera: &self.camera,
+                view: &self.view,
+                model: &self.model,
+                px,
+            },
             &params_of(&tracked.pose),
             &plan,
             &mut self.fit_scratch,
@@ -1068,9 +1060,7 @@ impl Tracker {
             &self.camera,
             &self.view,
             &params_of(pose),
-            plan.spacing_px,
-            plan.min_facing,
-            model::Which::ALL,
+            plan.sampling(model::Which::ALL),
             &mut samples,
         );
         samples

@@ -16,6 +16,7 @@
 
 use nalgebra::{Matrix2x3, Matrix3, Vector2, Vector3};
 
+use super::edges::Pixels;
 use crate::camera::Camera;
 use crate::femoral::{Component, Marker};
 use crate::pose::refine::{Params, rotation_and_derivatives};
@@ -45,17 +46,18 @@ impl Feature {
     }
 }
 
-/// A point of a contour on the component, with the directions that orient it.
+/// A point of a contour on the component, with the directions that orient it,
+/// all in F.
 #[derive(Debug, Clone, Copy)]
 struct CurvePoint {
-    /// on the component, F, mm
-    p_f: Vector3<f64>,
-    /// unit, along the curve, F
-    tangent_f: Vector3<f64>,
-    /// towards the bright side, F (outward from a marker, onto a condyle at an end)
-    bright_f: Vector3<f64>,
-    /// the surface normal at the point, F
-    normal_f: Vector3<f64>,
+    /// on the component, mm
+    at: Vector3<f64>,
+    /// unit, along the curve
+    along: Vector3<f64>,
+    /// towards the bright side (outward from a marker, onto a condyle at an end)
+    bright: Vector3<f64>,
+    /// the surface's normal
+    surface: Vector3<f64>,
 }
 
 /// A contour fixed on the component: points `step_mm` apart.
@@ -125,6 +127,33 @@ impl Lens {
     }
 }
 
+/// How a pose's contours are sampled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Sampling {
+    /// samples about this far apart along each curve (never closer), px
+    pub(crate) spacing_px: f64,
+    /// markers and ends only where the surface faces the lens by this cosine
+    pub(crate) min_facing: f64,
+    pub(crate) which: Which,
+}
+
+/// What a frame is looked at with: the camera, its usable field, the
+/// component's contours and the frame's pixels.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Sight<'a> {
+    pub(crate) camera: &'a Camera,
+    pub(crate) view: &'a View,
+    pub(crate) model: &'a ContourModel,
+    pub(crate) px: Pixels<'a>,
+}
+
+impl Sight<'_> {
+    /// The contour samples at pose `q` ([`ContourModel::samples`]).
+    pub(crate) fn samples(&self, q: &Params, sampling: Sampling, out: &mut Vec<Sample>) {
+        self.model.samples(self.camera, self.view, q, sampling, out);
+    }
+}
+
 /// Which contours to sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Which {
@@ -179,14 +208,14 @@ impl Walk<'_> {
         while i < points.len() {
             let cp = &points[i];
             if facing {
-                let sight = self.lens.o_f - cp.p_f;
-                if sight.dot(&cp.normal_f) < self.min_facing * sight.norm() {
+                let sight = self.lens.o_f - cp.at;
+                if sight.dot(&cp.surface) < self.min_facing * sight.norm() {
                     last = None;
                     i += 1;
                     continue;
                 }
             }
-            let p_c = self.rt * cp.p_f + self.t;
+            let p_c = self.rt * cp.at + self.t;
             let Some((uv, jp)) = self.camera.project_with_jacobian_fused(&p_c) else {
                 last = None;
                 i += 1;
@@ -197,16 +226,16 @@ impl Walk<'_> {
                 i += 1;
                 continue;
             }
-            let tau = jp * (self.rt * cp.tangent_f);
+            let tau = jp * (self.rt * cp.along);
             if last.is_some_and(|l| (uv - l).norm() < self.spacing_px) {
                 i += 1;
                 continue;
             }
-            if let Some(normal) = image_normal(&tau, &(jp * (self.rt * cp.bright_f))) {
+            if let Some(normal) = image_normal(&tau, &(jp * (self.rt * cp.bright))) {
                 last = Some(uv);
                 out.push(Sample {
                     feature,
-                    p_f: cp.p_f,
+                    p_f: cp.at,
                     uv,
                     normal,
                 });
@@ -249,10 +278,10 @@ impl ContourModel {
                     let s =
                         r * (std::f64::consts::TAU * i as f64 / n as f64 - std::f64::consts::PI);
                     CurvePoint {
-                        p_f: component.point(x, s),
-                        tangent_f: component.arc_tangent(s),
-                        bright_f: Vector3::x() * towards,
-                        normal_f: component.normal(s),
+                        at: component.point(x, s),
+                        along: component.arc_tangent(s),
+                        bright: Vector3::x() * towards,
+                        surface: component.normal(s),
                     }
                 })
                 .collect();
@@ -273,19 +302,21 @@ impl ContourModel {
         &self.component
     }
 
-    /// The samples at pose `q`: visible, in the usable field, about `spacing_px`
-    /// apart along each curve (never closer); markers and ends only where the
-    /// surface faces the lens by at least `min_facing` (cosine).
+    /// The samples at pose `q`: visible, in the usable field, spaced and chosen
+    /// as `sampling` says.
     pub(crate) fn samples(
         &self,
         camera: &Camera,
         view: &View,
         q: &Params,
-        spacing_px: f64,
-        min_facing: f64,
-        which: Which,
+        sampling: Sampling,
         out: &mut Vec<Sample>,
     ) {
+        let Sampling {
+            spacing_px,
+            min_facing,
+            which,
+        } = sampling;
         out.clear();
         let [rt, ..] = rotation_and_derivatives(q);
         let t = Vector3::new(q[3], q[4], q[5]);
@@ -365,10 +396,10 @@ impl ContourModel {
                 points.extend((0..=m).map(|i| {
                     let ax = x0 + (x1 - x0) * i as f64 / m as f64;
                     CurvePoint {
-                        p_f: Vector3::new(if right { ax } else { -ax }, p_yz.y, p_yz.z),
-                        tangent_f: Vector3::x(),
-                        bright_f: bright,
-                        normal_f: normal,
+                        at: Vector3::new(if right { ax } else { -ax }, p_yz.y, p_yz.z),
+                        along: Vector3::x(),
+                        bright,
+                        surface: normal,
                     }
                 }));
                 walk.curve(
@@ -393,10 +424,10 @@ fn marker_curve(component: &Component, m: &Marker, feature: Feature, step_mm: f6
             let e_s = component.arc_tangent(s);
             let e_x = Vector3::x();
             CurvePoint {
-                p_f: component.point(x, s),
-                tangent_f: e_x * p.tangent.0 + e_s * p.tangent.1,
-                bright_f: e_x * p.normal.0 + e_s * p.normal.1,
-                normal_f: component.normal(s),
+                at: component.point(x, s),
+                along: e_x * p.tangent.0 + e_s * p.tangent.1,
+                bright: e_x * p.normal.0 + e_s * p.normal.1,
+                surface: component.normal(s),
             }
         })
         .collect();
@@ -473,7 +504,12 @@ mod tests {
         let (model, cam, view) = setup();
         let q = params_of(&Pose::from_setting(40.0, 8.0, 3.0, 37.0));
         let mut out = Vec::new();
-        model.samples(&cam, &view, &q, 2.0, 0.2, Which::OUTLINE, &mut out);
+        let sampling = Sampling {
+            spacing_px: 2.0,
+            min_facing: 0.2,
+            which: Which::OUTLINE,
+        };
+        model.samples(&cam, &view, &q, sampling, &mut out);
         let pose = crate::pose::refine::pose_of(&q);
         let lens = pose.spacer_to_femoral(&Vector3::zeros());
         let limbs: Vec<_> = out
@@ -493,7 +529,12 @@ mod tests {
         let (model, cam, view) = setup();
         let q = params_of(&Pose::from_setting(30.0, -6.0, 2.0, 37.5));
         let mut out = Vec::new();
-        model.samples(&cam, &view, &q, 1.5, 0.2, Which::ALL, &mut out);
+        let sampling = Sampling {
+            spacing_px: 1.5,
+            min_facing: 0.2,
+            which: Which::ALL,
+        };
+        model.samples(&cam, &view, &q, sampling, &mut out);
         assert!(out.iter().any(|s| matches!(s.feature, Feature::Marker(_))));
         assert!(out.iter().any(|s| matches!(s.feature, Feature::Notch(_))));
         let comp = model.component();

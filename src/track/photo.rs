@@ -25,9 +25,7 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 
-use super::edges::Pixels;
-use super::model::{ContourModel, Feature, Sample, View, Which, normal_jacobian};
-use crate::camera::Camera;
+use super::model::{Feature, Sample, Sampling, Sight, Which, normal_jacobian};
 use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives, wrap_angle};
 
 /// The pose (6), the limbs' and outer ends' offsets (2), the blur of the
@@ -69,17 +67,9 @@ pub(crate) struct PhotoPlan<'a> {
 #[derive(Debug, Clone)]
 pub(crate) struct PhotoResult {
     pub(crate) q: Params,
-    /// the pose's information, per noise variance (`Σ w JᵀJ / σ²`), with the prior's
+    /// the pose's information (`Σ w JᵀJ` over the residuals in units of their
+    /// robust scale), with the prior's
     pub(crate) information: nalgebra::Matrix6<f64>,
-    /// the blur fitted, px
-    pub(crate) blur_px: f64,
-    /// the samples that carried an edge (contrast ≥ 3σ of its estimate): outline,
-    /// markers
-    pub(crate) edges: [usize; 2],
-    /// the residual's RMS over the samples kept, in noise units
-    pub(crate) rms: f64,
-    /// the robust scale the samples were weighed by, in noise units (≥ 1)
-    pub(crate) scale: f64,
 }
 
 /// One sample's profile.
@@ -128,10 +118,10 @@ fn phi_and_pdf(x: f64) -> (f64, f64) {
     (if x >= 0.0 { 1.0 - tail } else { tail }, pdf)
 }
 
-/// The nuisances `(a, b, c)` of one profile for a contour at `o` with blur `s`, its
-/// residuals' sum of squares and the step's contrast σ (per unit noise); `c` is
-/// held at 0 where the fit would make it negative.
-fn nuisances(values: &[f64], half: usize, o: f64, s: f64) -> Option<([f64; 3], f64, f64)> {
+/// The nuisances `(a, b, c)` of one profile for a contour at `o` with blur `s` and
+/// its residuals' sum of squares; `c` is held at 0 where the fit would make it
+/// negative.
+fn nuisances(values: &[f64], half: usize, o: f64, s: f64) -> Option<([f64; 3], f64)> {
     let mut h = Matrix3::<f64>::zeros();
     let mut g = Vector3::<f64>::zeros();
     let mut yy = 0.0;
@@ -143,43 +133,36 @@ fn nuisances(values: &[f64], half: usize, o: f64, s: f64) -> Option<([f64; 3], f
         g += x * y;
         yy += y * y;
     }
-    let chol = h.cholesky()?;
-    let beta = chol.solve(&g);
-    let c_var = chol.inverse()[(2, 2)];
+    let beta = h.cholesky()?.solve(&g);
     if beta[2] >= 0.0 {
         let ssr = (yy - beta.dot(&g)).max(0.0);
-        return Some(([beta[0], beta[1], beta[2]], ssr, c_var.sqrt()));
+        return Some(([beta[0], beta[1], beta[2]], ssr));
     }
     // no step of the predicted polarity: the line alone
     let h2 = nalgebra::Matrix2::new(h[(0, 0)], h[(0, 1)], h[(1, 0)], h[(1, 1)]);
     let g2 = Vector2::new(g[0], g[1]);
     let b2 = h2.cholesky()?.solve(&g2);
     let ssr = (yy - b2.dot(&g2)).max(0.0);
-    Some(([b2[0], b2[1], 0.0], ssr, c_var.sqrt()))
+    Some(([b2[0], b2[1], 0.0], ssr))
 }
 
 /// Refines the pose `q0` on the profiles read at it.
 pub(crate) fn refine(
-    camera: &Camera,
-    view: &View,
-    model: &ContourModel,
-    px: &Pixels<'_>,
+    sight: &Sight<'_>,
     q0: &Params,
     offsets0: [f64; 2],
     plan: &PhotoPlan<'_>,
     scratch: &mut PhotoScratch,
 ) -> Option<PhotoResult> {
+    let (camera, px) = (sight.camera, &sight.px);
     let half = plan.half.clamp(2, MAX_HALF);
     let sigma = plan.noise.max(0.002);
-    model.samples(
-        camera,
-        view,
-        q0,
-        plan.spacing_px,
-        plan.min_facing,
-        Which::ALL,
-        &mut scratch.samples,
-    );
+    let sampling = Sampling {
+        spacing_px: plan.spacing_px,
+        min_facing: plan.min_facing,
+        which: Which::ALL,
+    };
+    sight.samples(q0, sampling, &mut scratch.samples);
     scratch.profiles.clear();
     let first = -0.5 * (plan.reads as f64 - 1.0);
     'samples: for smp in &scratch.samples {
@@ -216,9 +199,6 @@ pub(crate) fn refine(
     p[7] = offsets0[1];
     p[8] = plan.blur_px.max(0.3);
     p[9] = plan.blur_px.max(0.3);
-    let mut info = PhotoMatrix::zeros();
-    let mut edges = [0usize; 2];
-    let mut rms = 0.0;
     // the samples' residual RMS in noise units, for the robust scale: the step
     // model's own misfit (shading beyond a slope, a limb's shape) can exceed the
     // noise, and must then set the scale
@@ -226,7 +206,8 @@ pub(crate) fn refine(
     let mut rms_of = Vec::with_capacity(scratch.profiles.len());
     // the last pose evaluated that did not make the fit worse: a step that raises
     // the residual (the blur running off on profiles of two edges, say) is undone
-    let mut kept: Option<(PhotoParams, PhotoMatrix, [usize; 2], f64, f64)> = None;
+    let mut kept: Option<(PhotoParams, PhotoMatrix, f64)> = None;
+    let mut steps_taken = 0;
     for _ in 0..=plan.steps {
         let q: Params = p.fixed_rows::<6>(0).into();
         let d = rotation_and_derivatives(&q);
@@ -234,7 +215,6 @@ pub(crate) fn refine(
         rms_of.clear();
         let mut h = PhotoMatrix::zeros();
         let mut g = PhotoParams::zeros();
-        edges = [0, 0];
         let (mut ssr_all, mut n_all) = (0.0, 0usize);
         for pr in &scratch.profiles {
             let (uv, j6) = normal_jacobian(camera, &d, &t, &pr.p_f, &pr.normal)?;
@@ -244,7 +224,7 @@ pub(crate) fn refine(
                 continue;
             }
             let s = p[blur_index(pr.feature)];
-            let Some(([a, b, c], ssr, c_sd)) = nuisances(&pr.values, half, o, s) else {
+            let Some(([a, b, c], ssr)) = nuisances(&pr.values, half, o, s) else {
                 continue;
             };
             let points = (2 * half + 1) as f64;
@@ -255,9 +235,6 @@ pub(crate) fn refine(
                 continue;
             }
             let w = (1.0 - u * u).powi(2);
-            if c >= 3.0 * c_sd * noise {
-                edges[usize::from(!pr.feature.is_outline())] += 1;
-            }
             ssr_all += ssr;
             n_all += 2 * half + 1;
             let mut jo = PhotoParams::zeros();
@@ -282,10 +259,11 @@ pub(crate) fn refine(
         if n_all == 0 {
             return None;
         }
-        rms = (ssr_all / n_all as f64).sqrt() / noise;
-        if kept.as_ref().is_some_and(|k| rms > 1.02 * k.3) {
+        let rms = (ssr_all / n_all as f64).sqrt() / noise;
+        if kept.as_ref().is_some_and(|k| rms > 1.02 * k.2) {
             break;
         }
+        steps_taken += 1;
         if !rms_of.is_empty() {
             let mid = rms_of.len() / 2;
             let (_, m, _) = rms_of.select_nth_unstable_by(mid, f64::total_cmp);
@@ -304,8 +282,7 @@ pub(crate) fn refine(
                 }
             }
         }
-        kept = Some((p, h, edges, rms, scale));
-        info = h;
+        kept = Some((p, h, rms));
         let mut hs = h;
         for k in 0..NP {
             let fixed = k < 6 && !plan.free[k];
@@ -335,13 +312,13 @@ pub(crate) fn refine(
             break;
         }
     }
-    let (p, info, edges, rms, scale) = kept?;
+    // not even the first step held: the start (the blur guessed) is no refinement
+    if steps_taken < 2 {
+        return None;
+    }
+    let (p, info, _) = kept?;
     Some(PhotoResult {
         q: p.fixed_rows::<6>(0).into(),
         information: info.fixed_view::<6, 6>(0, 0).into_owned(),
-        blur_px: p[8],
-        edges,
-        rms,
-        scale,
     })
 }
