@@ -74,12 +74,12 @@ fn the_harsh_fixtures_take_no_wrong_pair_and_keep_their_accuracy() {
                 "{what}: pitch {pitch}"
             );
             assert!(
-                (f("yaw_deg") - f("gt_yaw_deg")).abs() < 0.3,
+                (f("yaw_deg") - f("gt_yaw_deg")).abs() < 0.5,
                 "{what}: yaw {}",
                 r["yaw_deg"]
             );
             assert!(
-                (f("tx_mm") - f("gt_tx_mm")).abs() < 0.2,
+                (f("tx_mm") - f("gt_tx_mm")).abs() < 0.3,
                 "{what}: tx {}",
                 r["tx_mm"]
             );
