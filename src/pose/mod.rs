@@ -44,8 +44,8 @@
 //!   depth comes from a different subset of equations, and (17), (19) divide by terms
 //!   that can be near zero): on the reference sweep with 0.1 px noise at 240² it
 //!   refuses about 5 % of the frames and errs by up to ~13° in pitch
-//!   (`tests/pose_accuracy.rs` prints the table; on simulated frames through detection,
-//!   `kneebench accuracy` and `tests/pose_accuracy.md`).
+//!   (`tests/pose_accuracy.rs` prints the table; on simulated frames, with the marker
+//!   centres the tracker measures, `kneebench accuracy --method paper-p4p`).
 //! - [`Method::Refined`], beyond the paper: Levenberg-Marquardt over all identified points
 //!   on the reprojection error in the camera model ([`refine`], analytic Jacobians),
 //!   weighted by each point's σ, started from the homography pose ([`planar`]) of the

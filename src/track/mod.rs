@@ -44,7 +44,7 @@ mod photo;
 
 use std::time::{Duration, Instant};
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::Vector2;
 
 pub use config::TrackConfig;
 
@@ -926,68 +926,6 @@ impl Tracker {
     }
 }
 
-/// Diagnosis of single fits, for the development harnesses.
-#[doc(hidden)]
-impl Tracker {
-    /// One full fit from `start` with the tracking reaches, without identity.
-    pub fn fit_once(
-        &mut self,
-        image: &GrayImage,
-        start: &Pose,
-        reaches: &[usize],
-    ) -> Option<(Pose, [f64; 6], f64, [usize; 2])> {
-        let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let mut usable = Vec::new();
-        edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
-        let px = edges::Pixels::new(image, &usable);
-        let reaches = self.reaches(reaches);
-        let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
-        let f = fit::fit(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px,
-            },
-            &params_of(start),
-            &plan,
-            &mut self.fit_scratch,
-        )?;
-        Some((pose_of(&f.q), self.sigma(&f), f.scale_px, f.supported))
-    }
-
-    /// The identity hypotheses at `pose`: (shift°, cost), and places seen.
-    pub fn identity_at(&mut self, image: &GrayImage, pose: &Pose) -> (Vec<(f64, f64)>, usize) {
-        let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let mut usable = Vec::new();
-        edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
-        let px = edges::Pixels::new(image, &usable);
-        let plan = self.identity_plan(noise);
-        let v = self.identity.check(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px,
-            },
-            &self.rays,
-            &params_of(pose),
-            &plan,
-            &mut self.id_scratch,
-        );
-        (
-            v.hypotheses
-                .iter()
-                .map(|h| (h.shift.to_degrees(), h.cost))
-                .collect(),
-            v.places_seen,
-        )
-    }
-}
-
-#[allow(dead_code)]
-fn _unused(_: Vector3<f64>) {}
-
 impl Tracker {
     /// The pose of `tracked` fitted again under `prior` (the bench platform's seat),
     /// from that pose, with the refining reaches; its labelling and markers are
@@ -1036,46 +974,5 @@ impl Tracker {
             supported: f.supported,
             ..tracked.clone()
         })
-    }
-}
-
-#[doc(hidden)]
-impl Tracker {
-    /// Diagnosis: the samples at `pose` with the edge found within `reach` px:
-    /// (uv, normal, offset, 0 marker / 1 notch / 2 end / 3 limb).
-    pub fn samples_at(
-        &mut self,
-        image: &GrayImage,
-        pose: &Pose,
-        reach: usize,
-    ) -> Vec<([f64; 2], [f64; 2], Option<f64>, u8)> {
-        let noise = edges::noise_sigma(image, &self.field, &mut self.noise_scratch);
-        let mut usable = Vec::new();
-        edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
-        let px = edges::Pixels::new(image, &usable);
-        let reaches = [reach];
-        let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
-        let mut samples = Vec::new();
-        self.model.samples(
-            &self.camera,
-            &self.view,
-            &params_of(pose),
-            plan.sampling(model::Which::ALL),
-            &mut samples,
-        );
-        samples
-            .iter()
-            .map(|s| {
-                let e = edges::search(&px, s.uv, s.normal, reach, plan.kernel, plan.min_strength)
-                    .map(|e| e.offset);
-                let k = match s.feature {
-                    model::Feature::Marker(_) => 0,
-                    model::Feature::Notch(_) => 1,
-                    model::Feature::End(_) => 2,
-                    model::Feature::Limb(..) => 3,
-                };
-                ([s.uv.x, s.uv.y], [s.normal.x, s.normal.y], e, k)
-            })
-            .collect()
     }
 }
