@@ -95,6 +95,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
         let (mut parse, mut gray, mut fast, mut bm3d, mut p4p) = Default::default();
         let (mut acquire, mut track, mut identify) =
             (Stage::default(), Stage::default(), Stage::default());
+        let (mut refine, mut tracked_frame, mut chain) =
+            (Stage::default(), Stage::default(), Stage::default());
         let mut tracker = Tracker::new(&profile, &camera, TrackConfig::default())?;
         let mut pre = Preprocessor::new(PreprocessConfig {
             denoiser: Denoiser::default(),
@@ -129,12 +131,20 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             };
             let found = tracker.track(&input)?;
             acquire.push(found.timings.acquire + found.timings.identify);
-            let again = tracker.track(&FrameInput {
-                time_s: k as f64 + 0.125,
-                ..input
+            let again = Stage::time(&mut tracked_frame, || {
+                tracker.track(&FrameInput {
+                    time_s: k as f64 + 0.125,
+                    ..input
+                })
             })?;
+            // parse, G channel and the tracked frame: what a frame costs the live
+            // chain (the pre-processing above is for the console's picture only)
+            let parse_gray = parse.0.last().copied().unwrap_or_default()
+                + gray.0.last().copied().unwrap_or_default();
+            chain.push(parse_gray + tracked_frame.0.last().copied().unwrap_or_default());
             track.push(again.timings.track);
             identify.push(again.timings.identify);
+            refine.push(again.timings.refine);
             let Ok(tracked) = again.pose else { continue };
             let points = crate::pipeline::image_points(&tracked);
             let input = PoseInput {
@@ -147,7 +157,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             };
             let _ = Stage::time(&mut p4p, || pose::solve(&input));
         }
-        let stages: [(&str, &Stage); 9] = [
+        let stages: [(&str, &Stage); 12] = [
             ("simulator: render + encode", &render),
             ("parse (sync, CRC, views)", &parse),
             ("G channel + validity", &gray),
@@ -156,6 +166,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             ("track: global search (a frame alone)", &acquire),
             ("track: contour fit from the last pose", &track),
             ("track: identity check", &identify),
+            ("track: photometric refinement", &refine),
+            ("track: a tracked frame, whole", &tracked_frame),
+            ("chain: parse → pose, tracking", &chain),
             ("pose: paper P4P (measured centres)", &p4p),
         ];
         for (i, (name, s)) in stages.iter().enumerate() {
