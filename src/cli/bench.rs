@@ -1,9 +1,13 @@
 //! `kneebench bench`: per-stage times of the per-frame chain on simulated frames, one
-//! thread, as a quick table (`cargo bench` holds the benchmarks proper). The machine may
-//! be shared: read the stages against each other, within one run.
+//! thread, as a quick table (`cargo bench` holds the benchmarks proper). Stages the
+//! command times itself are timed in the thread's CPU time, which other work on a
+//! shared machine does not inflate, and so are the tracker's own stages (its
+//! [`TrackTimings`]).
+//!
+//! [`TrackTimings`]: crate::track::TrackTimings
 
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use clap::Args;
 
@@ -32,8 +36,9 @@ pub struct BenchArgs {
 struct Stage(Vec<Duration>);
 
 impl Stage {
+    /// Runs `f`, timing it in the thread's CPU time.
     fn time<T>(&mut self, f: impl FnOnce() -> T) -> T {
-        let t = Instant::now();
+        let t = cpu_time::ThreadTime::now();
         let out = f();
         self.0.push(t.elapsed());
         out
@@ -55,7 +60,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
     let profile = Profile::find(&args.profile)?;
     println!(
         "{:<40} {:>12} {:>12}",
-        "stage (median per frame)", "240²", "480²"
+        "stage (median per frame, CPU)", "240²", "480²"
     );
     let mut rows: Vec<(String, [Option<f64>; 2])> = Vec::new();
     for (col, res) in [240u32, 480].into_iter().enumerate() {

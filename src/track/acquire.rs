@@ -194,9 +194,11 @@ pub(crate) fn marker_edge_contrast(
         .sum()
 }
 
-/// The pitch near `q`'s (within `half_deg`, in `step_deg` steps) where the
-/// markers' outlines sit best on their edges ([`marker_edge_contrast`], samples
-/// `spacing_px` apart read `offset_px` each side).
+/// The pitch near `q`'s (within `half_deg`, to `step_deg`) where the markers'
+/// outlines sit best on their edges ([`marker_edge_contrast`], samples
+/// `spacing_px` apart read `offset_px` each side): scanned in steps of twice
+/// `step_deg`, then the best step's neighbours `step_deg` either side (the
+/// contrast's peak is a few degrees wide, a marker's edge blurred over pixels).
 pub(crate) fn sharpen_pitch(
     sight: &Sight<'_>,
     q: &Params,
@@ -205,11 +207,21 @@ pub(crate) fn sharpen_pitch(
     samples: &mut Vec<Sample>,
 ) -> f64 {
     let pitch_deg = q[0].to_degrees();
-    let mut best = (f64::NEG_INFINITY, pitch_deg);
-    for p in range((pitch_deg - half_deg, pitch_deg + half_deg, step_deg)) {
+    let mut contrast = |p: f64| {
         let mut qp = *q;
         qp[0] = p.to_radians();
-        let c = marker_edge_contrast(sight, &qp, spacing_px, offset_px, samples);
+        marker_edge_contrast(sight, &qp, spacing_px, offset_px, samples)
+    };
+    let mut best = (f64::NEG_INFINITY, pitch_deg);
+    for p in range((pitch_deg - half_deg, pitch_deg + half_deg, 2.0 * step_deg)) {
+        let c = contrast(p);
+        if c > best.0 {
+            best = (c, p);
+        }
+    }
+    let centre = best.1;
+    for p in [centre - step_deg, centre + step_deg] {
+        let c = contrast(p);
         if c > best.0 {
             best = (c, p);
         }

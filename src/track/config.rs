@@ -81,8 +81,8 @@ pub struct TrackConfig {
     /// variance): measured margins of the right labelling are in the hundreds
     pub identity_margin: f64,
     /// the chosen labelling may cost at most this (χ², see
-    /// [`Self::identity_margin`], at 240²; a place has four times the pixels at
-    /// 480²): more, and the places do not show the markers the pose puts there —
+    /// [`Self::identity_margin`], over a 240² footprint's pixels; larger frames
+    /// are read on a lattice that gives about as many): more, and the places do not show the markers the pose puts there —
     /// the pose itself is wrong, whatever the labelling. A right pose costs up to
     /// 50 on the harsh preset, where an oblique triangle is nearly a round
     pub max_identity_cost: f64,

@@ -52,8 +52,10 @@ impl<'a> Pixels<'a> {
         if !(u >= 0.0 && y >= 0.0) {
             return None;
         }
-        let (u0, y0) = (u.floor(), y.floor());
-        let (iu, iy) = (u0 as usize, y0 as usize);
+        // both are non-negative here, so truncation is the floor (and a cast is
+        // far cheaper than `f64::floor` on a baseline x86-64 target)
+        let (iu, iy) = (u as usize, y as usize);
+        let (u0, y0) = (iu as f64, iy as f64);
         if iu + 1 >= img.width || iy + 1 >= img.height {
             return None;
         }

@@ -92,6 +92,7 @@ pub(crate) struct FitScratch {
     pub(crate) samples: Vec<Sample>,
     observations: Vec<Observation>,
     residuals: Vec<f64>,
+    rows: Vec<(f64, [f64; 6])>,
     abs: Vec<f64>,
 }
 
@@ -165,25 +166,44 @@ fn residuals(
     Some(())
 }
 
-/// One Gauss-Newton step on fixed observations; returns the new parameters and
-/// the information `Σ w JᵀJ` (plus the prior's) at `p`.
-fn step(
+/// Each observation's residual and its 1×6 pose derivative at `p`, px; `None`
+/// if one leaves the camera. One projection per observation serves both the
+/// robust scale and the step.
+fn linearize(
     camera: &Camera,
     obs: &[Observation],
+    p: &FitParams,
+    rows: &mut Vec<(f64, [f64; 6])>,
+    residuals: &mut Vec<f64>,
+) -> Option<()> {
+    let q: Params = p.fixed_rows::<6>(0).into();
+    let d = rotation_and_derivatives(&q);
+    let t = Vector3::new(q[3], q[4], q[5]);
+    rows.clear();
+    residuals.clear();
+    for o in obs {
+        let (uv, j6) = normal_jacobian(camera, &d, &t, &o.p_f, &o.normal)?;
+        let r = o.normal.dot(&uv) + offset_index(o.feature).map_or(0.0, |k| p[k]) - o.target;
+        rows.push((r, j6));
+        residuals.push(r);
+    }
+    Some(())
+}
+
+/// One Gauss-Newton step on the linearized observations at `p`; returns the new
+/// parameters and the information `Σ w JᵀJ` (plus the prior's) at `p`.
+fn step(
+    obs: &[Observation],
+    rows: &[(f64, [f64; 6])],
     p: &FitParams,
     scale: f64,
     plan: &FitPlan<'_>,
 ) -> Option<(FitParams, FitMatrix)> {
     let q: Params = p.fixed_rows::<6>(0).into();
-    let d = rotation_and_derivatives(&q);
-    let t = Vector3::new(q[3], q[4], q[5]);
     let c = TUKEY_C * scale;
     let mut h = FitMatrix::zeros();
     let mut g = FitParams::zeros();
-    for o in obs {
-        let (uv, j6) = normal_jacobian(camera, &d, &t, &o.p_f, &o.normal)?;
-        let k = offset_index(o.feature);
-        let r = o.normal.dot(&uv) + k.map_or(0.0, |k| p[k]) - o.target;
+    for (o, &(r, j6)) in obs.iter().zip(rows) {
         if r.abs() >= c {
             continue;
         }
@@ -191,7 +211,7 @@ fn step(
         let w = (1.0 - u * u).powi(2);
         let mut j = FitParams::zeros();
         j.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
-        if let Some(k) = k {
+        if let Some(k) = offset_index(o.feature) {
             j[k] = 1.0;
         }
         h += j * j.transpose() * w;
@@ -262,14 +282,20 @@ pub(crate) fn fit(
             return None;
         }
         for _ in 0..plan.steps {
-            residuals(camera, &scratch.observations, &p, &mut scratch.residuals)?;
+            linearize(
+                camera,
+                &scratch.observations,
+                &p,
+                &mut scratch.rows,
+                &mut scratch.residuals,
+            )?;
             // the scale of a round is at most half its reach: the first, long
             // searches find many far edges, whose median must not let them all in
             let scale = (1.4826 * median_abs(&scratch.residuals, &mut scratch.abs)).clamp(
                 plan.scale_floor_px,
                 (reach as f64 / 2.0).max(plan.scale_floor_px),
             );
-            let (next, h) = step(camera, &scratch.observations, &p, scale, plan)?;
+            let (next, h) = step(&scratch.observations, &scratch.rows, &p, scale, plan)?;
             info = h;
             let moved = (next - p).abs();
             p = next;

@@ -103,6 +103,10 @@ pub(crate) struct IdentityPlan {
     /// component the pixels say nothing of a marker's shape, and the background
     /// model cannot follow them
     pub(crate) surface_facing: f64,
+    /// the footprints are read on a lattice of this step, px: a classification
+    /// needs as many pixels as a 240² footprint has, and a 480² one, four times
+    /// as many, would only cost four times the time
+    pub(crate) stride: usize,
 }
 
 /// Where a pixel's line of sight meets the component at a pose.
@@ -366,7 +370,7 @@ pub(crate) struct Scratch {
     pixels: Vec<(f64, f64, f64)>,
     sides: Vec<(Vector2<f64>, f64)>,
     covers: Vec<f64>,
-    keep: Vec<bool>,
+    terms: Vec<[f64; BACKGROUND]>,
 }
 
 /// One kind's least-squares fit at a place.
@@ -403,8 +407,9 @@ fn classify(
     let iv1 = ((v1 + m).ceil() as usize).min(fh - 1);
     s.pixels.clear();
     let (cu, cv) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
-    for v in iv0..=iv1 {
-        for u in iu0..=iu1 {
+    let stride = plan.stride.max(1);
+    for v in (iv0..=iv1).step_by(stride) {
+        for u in (iu0..=iu1).step_by(stride) {
             let Some(value) = px.pixel(u, v).map(f64::from) else {
                 continue;
             };
@@ -443,33 +448,36 @@ fn classify(
         }
     }
     let kinds = polys.len();
+    // each pixel's background terms and their sums, shared by the kinds
+    s.terms.clear();
+    s.terms.extend(
+        s.pixels
+            .iter()
+            .map(|&(x, y, _)| background(x / unit, y / unit)),
+    );
+    let base = Sums::of_background(&s.terms, &s.pixels);
     let mut out = Vec::with_capacity(kinds + 1);
     for k in 0..=kinds {
-        s.keep.clear();
-        s.keep.resize(n, true);
-        let mut fit = None;
-        for _round in 0..2 {
-            let cover = |i: usize| if k < kinds { s.covers[k * n + i] } else { 0.0 };
-            let f = linear_fit(&s.pixels, &s.keep, cover, k < kinds, unit)?;
-            // drop pixels far darker than the fit (notch, shell), once
-            let mut dropped = false;
-            if fit.is_none() {
-                let cut = -4.0 * f.rms.max(plan.noise);
-                for i in 0..n {
-                    let (x, y, val) = s.pixels[i];
-                    let pred = f.at(x, y, cover(i), unit);
-                    if val - pred < cut {
-                        s.keep[i] = false;
-                        dropped = true;
-                    }
-                }
-            }
-            fit = Some(f);
-            if !dropped {
-                break;
+        let cover = |i: usize| if k < kinds { s.covers[k * n + i] } else { 0.0 };
+        let mut sums = base;
+        if k < kinds {
+            sums.add_cover(&s.terms, &s.pixels, cover);
+        }
+        let mut f = sums.fit(k < kinds)?;
+        // drop pixels far darker than the fit (notch, shell), once, and fit again
+        // on the rest: their terms leave the sums
+        let cut = -4.0 * f.rms.max(plan.noise);
+        let mut dropped = false;
+        for i in 0..n {
+            let (b, c, v) = (&s.terms[i], cover(i), s.pixels[i].2);
+            if v - f.at(b, c) < cut {
+                sums.remove(b, c, v);
+                dropped = true;
             }
         }
-        let f = fit?;
+        if dropped {
+            f = sums.fit(k < kinds)?;
+        }
         out.push(KindFit {
             ssr: f.ssr,
             significance: f.significance,
@@ -482,7 +490,7 @@ fn classify(
 }
 
 struct Linear {
-    /// the coefficients of [`design`]'s terms
+    /// the background's coefficients, then the darkening `A`
     coef: Design,
     /// `Some(ρ)` when the darkening is held at `ρ B₀`
     held: Option<f64>,
@@ -492,9 +500,13 @@ struct Linear {
 }
 
 impl Linear {
-    /// The fit's value at a pixel of coordinates `(x, y)` and coverage `c`.
-    fn at(&self, x: f64, y: f64, c: f64, unit: f64) -> f64 {
-        design(x, y, c, self.held, unit).dot(&self.coef)
+    /// The fit's value at a pixel of background terms `b` and coverage `c`.
+    fn at(&self, b: &[f64; BACKGROUND], c: f64) -> f64 {
+        let bg: f64 = b.iter().zip(self.coef.iter()).map(|(b, k)| b * k).sum();
+        match self.held {
+            Some(rho) => bg - rho * c * self.coef[0],
+            None => bg - c * self.coef[BACKGROUND],
+        }
     }
 }
 
@@ -509,53 +521,123 @@ const MIN_RELATIVE_DARKENING: f64 = 0.25;
 const BACKGROUND: usize = 6;
 type Design = SVector<f64, { BACKGROUND + 1 }>;
 type Normal = SMatrix<f64, { BACKGROUND + 1 }, { BACKGROUND + 1 }>;
+type Terms = SVector<f64, BACKGROUND>;
 
-/// The background terms at `(x, y)` (coordinates scaled to about ±1).
+/// The background terms at `(x, y)` (coordinates scaled to about ±1); the
+/// first is the constant.
 fn background(x: f64, y: f64) -> [f64; BACKGROUND] {
     [1.0, x, y, x * x, x * y, y * y]
 }
 
-/// A pixel's terms: the background's, then `−c` (the darkening's) — or, with
-/// the darkening held at `ρ B₀`, `1 − ρ c` as the constant term.
-fn design(x: f64, y: f64, c: f64, held: Option<f64>, unit: f64) -> Design {
-    let b = background(x / unit, y / unit);
-    let mut r = Design::zeros();
-    for (k, v) in b.iter().enumerate() {
-        r[k] = *v;
-    }
-    match held {
-        Some(rho) => r[0] = 1.0 - rho * c,
-        None => r[BACKGROUND] = -c,
-    }
-    r
+/// The sums of a place's least squares over its kept pixels, for a model of a
+/// background `b·β` less a darkening `A c` (`c` the kind's coverage): `Σ b bᵀ`,
+/// `Σ b v`, `Σ v²`, and the coverage's `Σ c b`, `Σ c²`, `Σ c v`. The kinds share
+/// the background's sums, and a dropped pixel leaves by subtraction, so every
+/// kind's fits cost a pass over the pixels for its coverage alone.
+#[derive(Debug, Clone, Copy)]
+struct Sums {
+    bb: SMatrix<f64, BACKGROUND, BACKGROUND>,
+    bv: Terms,
+    yy: f64,
+    n: usize,
+    cb: Terms,
+    cc: f64,
+    cv: f64,
 }
 
-/// Least squares of a quadratic background less `A c` on the kept pixels; with
-/// `darkening` false, `A = 0`. A marker is darker than the metal by at least
-/// [`MIN_RELATIVE_DARKENING`] of it: a fit with less is refitted with `A` held at
-/// that bound (so "a marker here" cannot pass for "nothing here").
-fn linear_fit(
-    pixels: &[(f64, f64, f64)],
-    keep: &[bool],
-    cover: impl Fn(usize) -> f64,
-    darkening: bool,
-    unit: f64,
-) -> Option<Linear> {
-    let solve = |held: Option<f64>, dims: usize| -> Option<Linear> {
-        let mut h = Normal::zeros();
-        let mut g = Design::zeros();
-        let (mut yy, mut n) = (0.0, 0usize);
-        for (i, &(x, y, v)) in pixels.iter().enumerate() {
-            if keep[i] {
-                let r = design(x, y, cover(i), held, unit);
-                h += r * r.transpose();
-                g += r * v;
-                yy += v * v;
-                n += 1;
+impl Sums {
+    /// The background's sums over all `pixels` (coverage none).
+    fn of_background(terms: &[[f64; BACKGROUND]], pixels: &[(f64, f64, f64)]) -> Self {
+        let mut s = Self {
+            bb: SMatrix::zeros(),
+            bv: Terms::zeros(),
+            yy: 0.0,
+            n: 0,
+            cb: Terms::zeros(),
+            cc: 0.0,
+            cv: 0.0,
+        };
+        for (b, &(_, _, v)) in terms.iter().zip(pixels) {
+            let b = Terms::from(*b);
+            s.bb += b * b.transpose();
+            s.bv += b * v;
+            s.yy += v * v;
+            s.n += 1;
+        }
+        s
+    }
+
+    /// Adds the coverage's sums over all pixels.
+    fn add_cover(
+        &mut self,
+        terms: &[[f64; BACKGROUND]],
+        pixels: &[(f64, f64, f64)],
+        cover: impl Fn(usize) -> f64,
+    ) {
+        for (i, (b, &(_, _, v))) in terms.iter().zip(pixels).enumerate() {
+            let c = cover(i);
+            if c != 0.0 {
+                self.cb += Terms::from(*b) * c;
+                self.cc += c * c;
+                self.cv += c * v;
             }
         }
-        if n < dims + 4 {
+    }
+
+    /// Takes one pixel out.
+    fn remove(&mut self, b: &[f64; BACKGROUND], c: f64, v: f64) {
+        let b = Terms::from(*b);
+        self.bb -= b * b.transpose();
+        self.bv -= b * v;
+        self.yy -= v * v;
+        self.n -= 1;
+        self.cb -= b * c;
+        self.cc -= c * c;
+        self.cv -= c * v;
+    }
+
+    /// Least squares of the background less `A c`; with `darkening` false,
+    /// `A = 0`. A marker is darker than the metal by at least
+    /// [`MIN_RELATIVE_DARKENING`] of it: a fit with less is refitted with `A`
+    /// held at that bound (so "a marker here" cannot pass for "nothing here").
+    fn fit(&self, darkening: bool) -> Option<Linear> {
+        if !darkening {
+            return self.solve(None, BACKGROUND);
+        }
+        let free = self.solve(None, BACKGROUND + 1)?;
+        if free.coef[BACKGROUND] >= MIN_RELATIVE_DARKENING * free.coef[0] {
+            return Some(free);
+        }
+        self.solve(Some(MIN_RELATIVE_DARKENING), BACKGROUND)
+    }
+
+    /// The normal equations of the terms `[b, −c]` (or, with the darkening held
+    /// at `ρ B₀`, of `b` with the constant `1 − ρ c`), solved on their first
+    /// `dims`.
+    fn solve(&self, held: Option<f64>, dims: usize) -> Option<Linear> {
+        if self.n < dims + 4 {
             return None;
+        }
+        let mut h = Normal::zeros();
+        let mut g = Design::zeros();
+        h.fixed_view_mut::<BACKGROUND, BACKGROUND>(0, 0)
+            .copy_from(&self.bb);
+        g.fixed_rows_mut::<BACKGROUND>(0).copy_from(&self.bv);
+        if let Some(rho) = held {
+            // the constant term `1 − ρ c` = b₀ − ρ c
+            for k in 0..BACKGROUND {
+                h[(0, k)] -= rho * self.cb[k];
+                h[(k, 0)] -= rho * self.cb[k];
+            }
+            h[(0, 0)] += rho * rho * self.cc;
+            g[0] -= rho * self.cv;
+        } else {
+            for k in 0..BACKGROUND {
+                h[(BACKGROUND, k)] = -self.cb[k];
+                h[(k, BACKGROUND)] = -self.cb[k];
+            }
+            h[(BACKGROUND, BACKGROUND)] = self.cc;
+            g[BACKGROUND] = -self.cv;
         }
         let hs = h.view((0, 0), (dims, dims)).into_owned();
         let gs = g.rows(0, dims).into_owned();
@@ -564,8 +646,8 @@ fn linear_fit(
         let mut coef = Design::zeros();
         coef.rows_mut(0, dims).copy_from(&b);
         // SSR = yᵀy − bᵀ g at the least-squares solution
-        let ssr = (yy - b.dot(&gs)).max(0.0);
-        let rms = (ssr / (n as f64 - dims as f64).max(1.0)).sqrt();
+        let ssr = (self.yy - b.dot(&gs)).max(0.0);
+        let rms = (ssr / (self.n as f64 - dims as f64).max(1.0)).sqrt();
         let significance = if dims > BACKGROUND {
             coef[BACKGROUND] / (chol.inverse()[(dims - 1, dims - 1)].sqrt() * rms).max(1e-12)
         } else {
@@ -578,15 +660,7 @@ fn linear_fit(
             rms,
             significance,
         })
-    };
-    if !darkening {
-        return solve(None, BACKGROUND);
     }
-    let free = solve(None, BACKGROUND + 1)?;
-    if free.coef[BACKGROUND] >= MIN_RELATIVE_DARKENING * free.coef[0] {
-        return Some(free);
-    }
-    solve(Some(MIN_RELATIVE_DARKENING), BACKGROUND)
 }
 
 /// The sides of a convex polygon as lines `n·p = c` with unit outward normals,

@@ -42,7 +42,9 @@ mod identity;
 mod model;
 mod photo;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use cpu_time::ThreadTime;
 
 use nalgebra::Vector2;
 
@@ -136,7 +138,8 @@ pub struct TrackedPose {
     pub supported: [usize; 2],
 }
 
-/// Time spent per stage of one frame.
+/// Time spent per stage of one frame, in the thread's CPU time (what the frame
+/// costs one core, whatever else the machine runs).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TrackTimings {
     /// the fits from the prediction
@@ -456,7 +459,7 @@ impl Tracker {
         let px = edges::Pixels::new(img, &usable);
         let prior = input.prior.map(|p| p.to_params());
         let mut timings = TrackTimings::default();
-        let t0 = Instant::now();
+        let t0 = ThreadTime::now();
         let mut chosen: Option<Candidate> = None;
         if let Some(state) = self.state {
             let (t1, q1) = state.last;
@@ -503,13 +506,13 @@ impl Tracker {
             None => Err("nothing tracked".to_owned()),
         };
         if outcome.is_err() {
-            let t = Instant::now();
+            let t = ThreadTime::now();
             outcome = self.acquire(&px, noise, prior.as_ref(), &mut timings);
             timings.acquire = t.elapsed();
         }
         // the chosen pose refined on the pixels
         let outcome = outcome.map(|(mut p, f)| {
-            let t = Instant::now();
+            let t = ThreadTime::now();
             if let Some((pose, sigma)) = self.photometric(&px, &f, noise, prior.as_ref()) {
                 p.pose = pose;
                 p.sigma = sigma;
@@ -547,13 +550,25 @@ impl Tracker {
     }
 
     /// The identity plan for this frame.
-    fn identity_plan(&self, noise: f64) -> identity::IdentityPlan {
+    fn identity_plan(&self, noise: f64, found: Found) -> identity::IdentityPlan {
         identity::IdentityPlan {
             blur_px: self.px(self.config.identity_blur_px),
             margin_px: self.px(self.config.identity_margin_px),
             min_facing: self.config.identity_min_facing,
             noise,
             surface_facing: self.config.identity_surface_facing,
+            stride: self.identity_stride(found),
+        }
+    }
+
+    /// The identity check's pixel lattice step: a tracked pose's labelling is
+    /// read on a lattice of the frame's scale over 240² (as many pixels as a
+    /// 240² footprint has), an acquired one's, with no track to fall back on,
+    /// on every pixel.
+    fn identity_stride(&self, found: Found) -> usize {
+        match found {
+            Found::Tracked => (self.scale.round() as usize).max(1),
+            Found::Acquired => 1,
         }
     }
 
@@ -568,9 +583,9 @@ impl Tracker {
         prior: Option<&ParamPrior>,
         timings: &mut TrackTimings,
     ) -> std::result::Result<Accepted, String> {
-        let plan = self.identity_plan(noise);
+        let plan = self.identity_plan(noise, cand.found);
         for _attempt in 0..2 {
-            let t = Instant::now();
+            let t = ThreadTime::now();
             let verdict = self.identity.check(
                 &Sight {
                     camera: &self.camera,
@@ -590,8 +605,9 @@ impl Tracker {
                 let keep_track = !clear
                     && cand.found == Found::Tracked
                     && self.state.is_some_and(|s| s.identified);
-                // the χ² sum over a place's pixels, four times as many at 480²
-                let max_cost = self.config.max_identity_cost * self.scale * self.scale;
+                // the χ² sum over a place's pixels, as many as the lattice reads
+                let per_240 = self.scale / plan.stride as f64;
+                let max_cost = self.config.max_identity_cost * per_240 * per_240;
                 if (clear || keep_track) && best.cost <= max_cost {
                     return self.accepted(
                         px,

@@ -195,6 +195,12 @@ struct Walk<'a> {
 
 impl Walk<'_> {
     /// Samples one curve (`facing` false: no facing test, for the limbs).
+    ///
+    /// Each projection strides to where the image should have moved 90 % of the
+    /// spacing, then point by point until it has moved the spacing (denser
+    /// contours measure no better; sparser ones lose accuracy on oblique
+    /// views); points off the view are passed over at the last stride (a sample
+    /// may be lost where the curve comes back into view).
     fn curve(
         &self,
         feature: Feature,
@@ -204,6 +210,7 @@ impl Walk<'_> {
         out: &mut Vec<Sample>,
     ) {
         let mut last: Option<Vector2<f64>> = None;
+        let mut stride = 1;
         let mut i = 0;
         while i < points.len() {
             let cp = &points[i];
@@ -216,17 +223,22 @@ impl Walk<'_> {
                 }
             }
             let p_c = self.rt * cp.at + self.t;
-            let Some((uv, jp)) = self.camera.project_with_jacobian_fused(&p_c) else {
+            let projected = self
+                .camera
+                .project_with_jacobian_fused(&p_c)
+                .filter(|(uv, _)| self.view.contains(uv, &p_c));
+            let Some((uv, jp)) = projected else {
                 last = None;
-                i += 1;
+                i += stride;
                 continue;
             };
-            if !self.view.contains(&uv, &p_c) {
-                last = None;
-                i += 1;
-                continue;
-            }
             let tau = jp * (self.rt * cp.along);
+            let speed = tau.norm() * step_mm;
+            stride = if speed > 1e-9 {
+                (0.9 * self.spacing_px / speed).floor().max(1.0) as usize
+            } else {
+                1
+            };
             if last.is_some_and(|l| (uv - l).norm() < self.spacing_px) {
                 i += 1;
                 continue;
@@ -240,13 +252,6 @@ impl Walk<'_> {
                     normal,
                 });
             }
-            // stride to where the image has moved about 90 % of the spacing
-            let speed = tau.norm() * step_mm;
-            let stride = if speed > 1e-9 {
-                (0.9 * self.spacing_px / speed).floor().max(1.0) as usize
-            } else {
-                1
-            };
             i += stride;
         }
     }

@@ -118,16 +118,15 @@ fn phi_and_pdf(x: f64) -> (f64, f64) {
     (if x >= 0.0 { 1.0 - tail } else { tail }, pdf)
 }
 
-/// The nuisances `(a, b, c)` of one profile for a contour at `o` with blur `s` and
-/// its residuals' sum of squares; `c` is held at 0 where the fit would make it
-/// negative.
-fn nuisances(values: &[f64], half: usize, o: f64, s: f64) -> Option<([f64; 3], f64)> {
+/// The nuisances `(a, b, c)` of one profile whose step takes the values `f` (the
+/// blurred step `Φ((k − o)/s)` at each of its points) and its residuals' sum of
+/// squares; `c` is held at 0 where the fit would make it negative.
+fn nuisances(values: &[f64], f: &[f64], half: usize) -> Option<([f64; 3], f64)> {
     let mut h = Matrix3::<f64>::zeros();
     let mut g = Vector3::<f64>::zeros();
     let mut yy = 0.0;
-    for (i, &y) in values.iter().enumerate().take(2 * half + 1) {
+    for (i, (&y, &f)) in values.iter().zip(f).enumerate().take(2 * half + 1) {
         let k = i as f64 - half as f64;
-        let (f, _) = phi_and_pdf((k - o) / s);
         let x = Vector3::new(1.0, k, f);
         h += x * x.transpose();
         g += x * y;
@@ -224,11 +223,16 @@ pub(crate) fn refine(
                 continue;
             }
             let s = p[blur_index(pr.feature)];
-            let Some(([a, b, c], ssr)) = nuisances(&pr.values, half, o, s) else {
+            // the step and its density at each point, once per profile and step
+            let points = 2 * half + 1;
+            let (mut step_f, mut step_pdf) = ([0.0; 2 * MAX_HALF + 1], [0.0; 2 * MAX_HALF + 1]);
+            for i in 0..points {
+                (step_f[i], step_pdf[i]) = phi_and_pdf((i as f64 - half as f64 - o) / s);
+            }
+            let Some(([a, b, c], ssr)) = nuisances(&pr.values, &step_f, half) else {
                 continue;
             };
-            let points = (2 * half + 1) as f64;
-            let rms_i = (ssr / (points - 3.0)).sqrt() / noise;
+            let rms_i = (ssr / (points as f64 - 3.0)).sqrt() / noise;
             rms_of.push(rms_i);
             let u = rms_i / (TUKEY_C * scale);
             if u >= 1.0 || c <= 0.0 {
@@ -236,25 +240,40 @@ pub(crate) fn refine(
             }
             let w = (1.0 - u * u).powi(2);
             ssr_all += ssr;
-            n_all += 2 * half + 1;
+            n_all += points;
             let mut jo = PhotoParams::zeros();
             jo.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
             if let Some(k) = k_off {
                 jo[k] = 1.0;
             }
-            for (i, &y) in pr.values.iter().enumerate().take(2 * half + 1) {
+            // every point's Jacobian is `jo ∂m/∂o + e_s ∂m/∂s` (`e_s` the blur's
+            // unit vector), with ∂m/∂o = −c N(x)/s and ∂m/∂s = −c N(x) x/s: the
+            // sums over the points are scalars, and the profile adds one
+            // outer product of `jo` and its cross terms with `e_s`
+            let (mut oo, mut os, mut ss, mut ro, mut rs) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for i in 0..points {
                 let k = i as f64 - half as f64;
                 let x = (k - o) / s;
-                let (f, pdf) = phi_and_pdf(x);
-                let r = y - (a + b * k + c * f);
-                // ∂m/∂o = −c N(x)/s, ∂m/∂s = −c N(x) x/s
-                let dm_do = -c * pdf / s;
-                let mut j = jo * dm_do;
-                j[blur_index(pr.feature)] = -c * pdf * x / s;
-                let wn = w / (noise * noise * scale * scale);
-                h += j * j.transpose() * wn;
-                g += j * (r * wn);
+                let r = pr.values[i] - (a + b * k + c * step_f[i]);
+                let dm_do = -c * step_pdf[i] / s;
+                let dm_ds = dm_do * x;
+                oo += dm_do * dm_do;
+                os += dm_do * dm_ds;
+                ss += dm_ds * dm_ds;
+                ro += r * dm_do;
+                rs += r * dm_ds;
             }
+            let wn = w / (noise * noise * scale * scale);
+            let bi = blur_index(pr.feature);
+            // jo[bi] is 0: the blur is no pose parameter or offset
+            h += jo * jo.transpose() * (oo * wn);
+            for i in 0..NP {
+                h[(i, bi)] += jo[i] * os * wn;
+                h[(bi, i)] += jo[i] * os * wn;
+            }
+            h[(bi, bi)] += ss * wn;
+            g += jo * (ro * wn);
+            g[bi] += rs * wn;
         }
         if n_all == 0 {
             return None;
