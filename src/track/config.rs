@@ -155,7 +155,7 @@ impl Default for TrackConfig {
             min_edge_strength: 0.004,
             scale_floor_px: 0.2,
             support_px: 1.0,
-            track_reaches: vec![4, 3, 2],
+            track_reaches: vec![3, 2],
             track_outline_reaches: vec![8, 4],
             min_kept_edges: 0.6,
             acquire_reaches: vec![8, 5, 3, 2],

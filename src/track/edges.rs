@@ -185,27 +185,37 @@ pub(crate) fn search(
     let n = reach + 1 + span;
     profile(px, uv, normal, n, kernel, &mut p);
     let norm = 1.0 / (span * (span + 1)) as f64;
-    let deriv = |i: usize| -> Option<f64> {
+    // the derivative at every step the search and its parabola look at,
+    // n − reach − 1 … n + reach + 1
+    let mut d = [None; PROFILE_LEN];
+    for (i, slot) in d
+        .iter_mut()
+        .enumerate()
+        .take(n + reach + 2)
+        .skip(n - reach - 1)
+    {
         let mut acc = 0.0;
+        let mut known = true;
         for j in 1..=span {
-            let (Some(a), Some(b)) = (p[i - j], p[i + j]) else {
-                return None;
-            };
-            acc += f64::from(b - a);
+            if let (Some(a), Some(b)) = (p[i - j], p[i + j]) {
+                acc += f64::from(b - a);
+            } else {
+                known = false;
+                break;
+            }
         }
-        Some(acc * norm)
-    };
-    let mut best: Option<(usize, f64)> = None;
+        *slot = known.then_some(acc * norm);
+    }
+    let mut best: Option<(usize, f64, f64, f64)> = None;
     for i in n - reach..=n + reach {
-        let (Some(g), Some(gl), Some(gr)) = (deriv(i), deriv(i - 1), deriv(i + 1)) else {
+        let (Some(g), Some(gl), Some(gr)) = (d[i], d[i - 1], d[i + 1]) else {
             continue;
         };
-        if g > min_strength && g >= gl && g > gr && best.is_none_or(|(_, b)| g > b) {
-            best = Some((i, g));
+        if g > min_strength && g >= gl && g > gr && best.is_none_or(|(_, b, _, _)| g > b) {
+            best = Some((i, g, gl, gr));
         }
     }
-    let (i, g) = best?;
-    let (gl, gr) = (deriv(i - 1)?, deriv(i + 1)?);
+    let (i, g, gl, gr) = best?;
     let den = gl - 2.0 * g + gr;
     let frac = if den < 0.0 {
         (0.5 * (gl - gr) / den).clamp(-0.5, 0.5)
