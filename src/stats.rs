@@ -16,8 +16,9 @@ pub struct ErrorStats {
     worst: f64,
 }
 
-/// The finished numbers of an [`ErrorStats`].
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+/// The finished numbers of an [`ErrorStats`]; the default is that of no samples
+/// (`n` 0, every number 0, no `std`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct Summary {
     /// samples
     pub n: u64,
@@ -33,6 +34,18 @@ pub struct Summary {
     pub rms: f64,
     /// the signed error of largest magnitude
     pub worst: f64,
+}
+
+impl Summary {
+    /// The numbers of a list of errors; the default's without samples.
+    #[must_use]
+    pub fn of(errors: &[f64]) -> Self {
+        let mut acc = ErrorStats::default();
+        for &e in errors {
+            acc.push(e);
+        }
+        acc.summary().unwrap_or_default()
+    }
 }
 
 impl ErrorStats {

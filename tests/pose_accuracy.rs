@@ -1,29 +1,30 @@
 #![allow(clippy::float_cmp)] // exact statistics of exact inputs
 //! The accuracy harness (`pose::accuracy`), and the accuracy table on the reference
-//! sweep with synthetic detections. Regenerate the table with
-//! `cargo test --release --test pose_accuracy -- --ignored --nocapture`.
+//! sweep with synthetic detections, checked (`cargo test --release --test
+//! pose_accuracy -- --nocapture` prints it).
 
 mod pose_common;
 
 use kneebench::geometry::Pose;
-use kneebench::pose::accuracy::{QuantityStats, SettingPose, evaluate, report};
+use kneebench::pose::accuracy::{SettingPose, evaluate, report};
 use kneebench::pose::{self, Error, ImagePoint, Method, PoseInput, PosePrior};
 use kneebench::profile::Profile;
+use kneebench::stats::Summary;
 use pose_common::{visible_points, with_noise};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 #[test]
 fn statistics_by_hand() {
-    let s = QuantityStats::of(&[1.0, -3.0, 2.0]);
+    let s = Summary::of(&[1.0, -3.0, 2.0]);
     assert_eq!(
         (s.n, s.max_abs, s.mean_abs, s.mean, s.worst),
         (3, 3.0, 2.0, 0.0, -3.0)
     );
-    assert!((s.std - 7f64.sqrt()).abs() < 1e-12);
+    assert!((s.std.unwrap() - 7f64.sqrt()).abs() < 1e-12);
     assert!((s.rms - (14.0f64 / 3.0).sqrt()).abs() < 1e-12);
-    assert_eq!(QuantityStats::of(&[]), QuantityStats::default());
-    assert_eq!(QuantityStats::of(&[-0.5]).std, 0.0);
+    assert_eq!(Summary::of(&[]), Summary::default());
+    assert_eq!(Summary::of(&[-0.5]).std, None);
 }
 
 #[test]
@@ -128,16 +129,22 @@ fn refined_sweep_with_little_noise_has_a_pose_everywhere() {
     );
 }
 
+/// The accuracy table on the reference sweep with synthetic detections (printed with
+/// `--nocapture`): at every resolution and detection noise the refined pose poses
+/// every frame and beats the paper's P4P in RMS, the bench prior helps it further,
+/// and every error grows with the noise.
 #[test]
-#[ignore = "prints the accuracy table; run with --ignored --nocapture"]
 fn accuracy_table_on_the_reference_sweep() {
     let profile = Profile::reference();
     for width in [240, 480] {
         let camera = profile.camera(width, width).unwrap();
+        let mut last_rms: Option<[f64; 3]> = None;
         for sigma in [0.1, 0.3, 0.5] {
             let frames = sweep_frames(&profile, width, sigma, u64::from(width));
             let bench = PosePrior::bench_platform(profile.platform.seated_height_mm, 0.05, 0.05);
-            for (name, method, constraint) in [
+            let mut rms = [0.0; 3];
+            let mut posed = [0u64; 3];
+            for (k, (name, method, constraint)) in [
                 ("paper P4P", Method::PaperP4p, None),
                 ("refined", Method::Refined, None),
                 (
@@ -145,10 +152,23 @@ fn accuracy_table_on_the_reference_sweep() {
                     Method::Refined,
                     Some(&bench),
                 ),
-            ] {
+            ]
+            .into_iter()
+            .enumerate()
+            {
                 let r = evaluate(&frames, &camera, &profile, method, constraint);
                 println!("{}", r.table(&format!("### {name}, {width}x{width}, synthetic detections with σ = {sigma} px, 490 settings")));
+                rms[k] = r.pitch.rms;
+                posed[k] = r.pitch.n;
             }
+            let what = format!("{width}², σ {sigma} px: pitch RMS {rms:?}, posed {posed:?}");
+            assert_eq!(posed[1], frames.len() as u64, "{what}");
+            assert!(posed[0] <= posed[1], "{what}");
+            assert!(rms[1] < rms[0] && rms[2] < rms[1], "{what}");
+            if let Some(l) = last_rms {
+                assert!((0..3).all(|k| rms[k] > l[k]), "{what}, at less noise {l:?}");
+            }
+            last_rms = Some(rms);
         }
     }
 }

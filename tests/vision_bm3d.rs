@@ -127,22 +127,3 @@ fn thread_cpu_ns() -> u64 {
         .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
         .unwrap_or(0)
 }
-
-/// On-CPU time of BM3D on one 240×236 frame, the best of five (a development aid:
-/// the speed target is checked by `cargo bench --bench vision`).
-#[test]
-#[ignore = "timing aid, run with --release"]
-fn bm3d_cpu_time() {
-    let clean = GrayImage::test_scene(240, 236);
-    let z = noisy(&clean, 10.0 / 255.0, 5);
-    let p = Bm3dParams::default();
-    let best = (0..5)
-        .map(|_| {
-            let c = thread_cpu_ns();
-            let out = bm3d(&z, 240, 236, &p).expect("runs");
-            assert_eq!(out.len(), z.len());
-            (thread_cpu_ns() - c) as f64 / 1e6
-        })
-        .fold(f64::INFINITY, f64::min);
-    eprintln!("bm3d 240×236: {best:.1} ms on-CPU (best of 5)");
-}

@@ -7,6 +7,7 @@ use std::fmt::Write as _;
 use super::{ImagePoint, Method, PoseInput, PosePrior, PoseSolution, Result, solve};
 use crate::camera::Camera;
 use crate::profile::Profile;
+use crate::stats::Summary;
 
 /// A platform setting `(θ, ψ, t_x)`: `φ = 0`, `t_y = 0`, `t_z` = the seated height.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,61 +20,21 @@ pub struct SettingPose {
     pub tx_mm: f64,
 }
 
-/// The statistics of one quantity's errors.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct QuantityStats {
-    /// frames
-    pub n: usize,
-    /// largest |error|
-    pub max_abs: f64,
-    /// mean |error|
-    pub mean_abs: f64,
-    /// mean error
-    pub mean: f64,
-    /// sample standard deviation (n − 1)
-    pub std: f64,
-    /// root mean square
-    pub rms: f64,
-    /// the signed error of largest magnitude
-    pub worst: f64,
-}
-
-impl QuantityStats {
-    /// Statistics of a list of errors (the one implementation is
-    /// [`crate::stats::ErrorStats`]; this is its fixed-size form for the tables).
-    #[must_use]
-    pub fn of(errors: &[f64]) -> Self {
-        let mut acc = crate::stats::ErrorStats::default();
-        for &e in errors {
-            acc.push(e);
-        }
-        acc.summary().map_or_else(Self::default, |s| Self {
-            n: s.n as usize,
-            max_abs: s.max_abs,
-            mean_abs: s.mean_abs,
-            mean: s.mean,
-            std: s.std.unwrap_or(0.0),
-            rms: s.rms,
-            worst: s.worst,
-        })
-    }
-}
-
 /// Errors of a set of frames.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct AccuracyReport {
     /// θ, degrees
-    pub pitch: QuantityStats,
+    pub pitch: Summary,
     /// ψ, degrees
-    pub yaw: QuantityStats,
+    pub yaw: Summary,
     /// φ, degrees
-    pub roll: QuantityStats,
+    pub roll: Summary,
     /// `t_x`, mm
-    pub tx: QuantityStats,
+    pub tx: Summary,
     /// `t_y`, mm
-    pub ty: QuantityStats,
+    pub ty: Summary,
     /// `t_z`, mm
-    pub tz: QuantityStats,
+    pub tz: Summary,
     /// frames without a pose
     pub no_pose: usize,
     /// frames flagged ambiguous
@@ -111,7 +72,7 @@ pub fn report<'a>(
         }
     }
     [out.pitch, out.yaw, out.roll, out.tx, out.ty, out.tz] =
-        [0, 1, 2, 3, 4, 5].map(|k| QuantityStats::of(&e[k]));
+        [0, 1, 2, 3, 4, 5].map(|k| Summary::of(&e[k]));
     out
 }
 
@@ -163,7 +124,13 @@ impl AccuracyReport {
             let _ = writeln!(
                 s,
                 "| {name} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
-                q.n, q.max_abs, q.mean_abs, q.mean, q.std, q.rms, q.worst
+                q.n,
+                q.max_abs,
+                q.mean_abs,
+                q.mean,
+                q.std.unwrap_or(0.0),
+                q.rms,
+                q.worst
             );
         }
         let _ = writeln!(
