@@ -112,6 +112,11 @@ fn acquire(bencher: Bencher, res: u32, preset: Preset) {
 }
 
 #[divan::bench(args = [240, 480])]
+fn track_clean(bencher: Bencher, res: u32) {
+    track(bencher, res, Preset::Clean);
+}
+
+#[divan::bench(args = [240, 480])]
 fn track_bench(bencher: Bencher, res: u32) {
     track(bencher, res, Preset::Bench);
 }
@@ -124,4 +129,9 @@ fn track_harsh(bencher: Bencher, res: u32) {
 #[divan::bench(args = [240, 480], sample_count = 20)]
 fn acquire_bench(bencher: Bencher, res: u32) {
     acquire(bencher, res, Preset::Bench);
+}
+
+#[divan::bench(args = [240, 480], sample_count = 20)]
+fn acquire_harsh(bencher: Bencher, res: u32) {
+    acquire(bencher, res, Preset::Harsh);
 }
