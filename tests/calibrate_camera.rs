@@ -10,13 +10,14 @@ use std::path::Path;
 use std::process::Command;
 
 use kneebench::calibrate::bundle::Solution;
-use kneebench::calibrate::corners::{GreyImage, detect};
+use kneebench::calibrate::corners::detect;
 use kneebench::calibrate::{Board, BoardPose, calibrate_camera};
 use kneebench::camera::Camera;
 use kneebench::profile::{CameraModel, Profile};
 use kneebench::sim::chessboard::{
     ChessboardLook, ChessboardRenderer, survey_views, test_camera, true_corners,
 };
+use kneebench::vision::GrayImage;
 
 struct Run {
     truth: Camera,
@@ -31,13 +32,8 @@ struct Run {
     edge_count: usize,
 }
 
-fn grey(pixels: &[u8], res: u32) -> GreyImage<'_> {
-    GreyImage {
-        pixels,
-        width: res as usize,
-        height: res as usize,
-        first_row: 0,
-    }
+fn grey(pixels: &[u8], res: u32) -> GrayImage {
+    GrayImage::from_gray8(res as usize, res as usize, pixels).expect("a whole image")
 }
 
 fn run(kb: bool, res: u32, board: &Board, n_views: usize, look: &ChessboardLook) -> Run {
@@ -500,14 +496,14 @@ fn noise_images_and_degenerate_view_sets_give_errors_not_panics() {
     }
     // force rows beyond the image, a wrong pixel count
     let img = vec![0u8; 240 * 240];
-    let tall = GreyImage {
-        first_row: 500,
+    let tall = GrayImage {
+        origin_row: 500,
         ..grey(&img, 240)
     };
     assert!(detect(&tall, &board, "x").is_err());
     assert!(
         detect(
-            &GreyImage {
+            &GrayImage {
                 width: 241,
                 ..grey(&img, 240)
             },

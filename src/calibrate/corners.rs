@@ -22,28 +22,17 @@ use std::collections::HashMap;
 use nalgebra::{Matrix2, Vector2};
 
 use super::{Board, Error, Result};
-
-/// A grey image, row-major.
-#[derive(Debug, Clone, Copy)]
-pub struct GreyImage<'a> {
-    /// pixels, `width × height`
-    pub pixels: &'a [u8],
-    /// px
-    pub width: usize,
-    /// px
-    pub height: usize,
-    /// rows above this are not image (the FRAME's force rows)
-    pub first_row: usize,
-}
+use crate::vision::GrayImage;
 
 /// Finds the board's inner corners, in board order (row-major, `j·cols + i`).
 ///
 /// `view` names the image in the error. The labelling is one of the board's symmetries
 /// (a rectangular board looks the same turned by 180°), which only changes the view's
 /// pose, never the intrinsics.
-pub fn detect(image: &GreyImage<'_>, board: &Board, view: &str) -> Result<Vec<Vector2<f64>>> {
-    let (w, h) = (image.width, image.height);
-    if image.pixels.len() != w * h || w < 16 || h < 16 {
+pub fn detect(image: &GrayImage, board: &Board, view: &str) -> Result<Vec<Vector2<f64>>> {
+    let (w, top) = (image.width, image.origin_row);
+    let h = image.height + top;
+    if image.data.len() != w * image.height || w < 16 || image.height < 16 {
         return Err(Error::NoBoard {
             view: view.to_owned(),
             cols: board.cols,
@@ -51,9 +40,15 @@ pub fn detect(image: &GreyImage<'_>, board: &Board, view: &str) -> Result<Vec<Ve
             found: 0,
         });
     }
-    let raw: Vec<f32> = image.pixels.iter().map(|&p| f32::from(p)).collect();
+    // the full frame in 8-bit units (the thresholds below are in them), the rows
+    // above the image (a FRAME's force rows) black: corners come out in the
+    // camera's full-frame pixels
+    let mut raw = vec![0f32; w * h];
+    for (r, &v) in raw[top * w..].iter_mut().zip(&image.data) {
+        *r = (v * 255.0).round();
+    }
     let smooth = blur(&raw, w, h, 1.0);
-    let candidates = saddle_candidates(&smooth, w, h, image.first_row);
+    let candidates = saddle_candidates(&smooth, w, h, top);
     // a coarse sub-pixel step so that the grid growth predicts well
     // gradients of the smoothed image: measured more accurate than the raw one's on
     // antialiased renders (corner RMS 0.047 → 0.039 px, 240², Kannala-Brandt)

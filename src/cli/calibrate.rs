@@ -15,15 +15,16 @@ use clap::{Args, Subcommand, ValueEnum};
 use nalgebra::Vector2;
 
 use super::link_args::{Choice, LinkArgs};
-use crate::calibrate::corners::{GreyImage, detect};
+use crate::calibrate::corners::detect;
 use crate::calibrate::force::{self as cforce, Collector};
 use crate::calibrate::{self, Board, chart, provenance};
 use crate::capture::{CaptureReader, CaptureWriter, Compression};
 use crate::profile::{CameraModel, Profile, Provenance};
 use crate::protocol::frame::{FORCE_ROWS, FrameView};
-use crate::protocol::{PacketType, StreamParser, rgb565};
+use crate::protocol::{PacketType, StreamParser};
 use crate::sim::Emitted;
 use crate::sim::chessboard::{ChessboardLook, ChessboardRenderer, survey_views, test_camera};
+use crate::vision::GrayImage;
 
 /// `println!` that does not panic when stdout is a closed pipe (`… | head`): the
 /// report is for reading, the profile is what matters, and it is written after.
@@ -223,12 +224,10 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         usize::MAX
     };
     let mut take = |name: String,
-                    w: u32,
-                    h: u32,
-                    pixels: &[u8],
-                    first_row: usize,
+                    image: &GrayImage,
                     size: &mut Option<(u32, u32)>|
      -> Result<bool> {
+        let (w, h) = (image.width as u32, (image.height + image.origin_row) as u32);
         match size {
             None => *size = Some((w, h)),
             Some(s) if *s != (w, h) => bail!(
@@ -238,13 +237,7 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
             ),
             Some(_) => {}
         }
-        let image = GreyImage {
-            pixels,
-            width: w as usize,
-            height: h as usize,
-            first_row,
-        };
-        match detect(&image, &board, &name) {
+        match detect(image, &board, &name) {
             Ok(c) => {
                 names.push(name);
                 corners.push(c);
@@ -278,7 +271,9 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
                 || f.display().to_string(),
                 |n| n.to_string_lossy().into_owned(),
             );
-            if take(name, w, h, img.as_raw(), 0, &mut size)? {
+            let image = GrayImage::from_gray8(w as usize, h as usize, img.as_raw())
+                .with_context(|| format!("calibrate: {f:?}"))?;
+            if take(name, &image, &mut size)? {
                 inputs
                     .push(provenance::input_file(f).with_context(|| format!("calibrate: {f:?}"))?);
             } else {
@@ -290,7 +285,6 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
         let mut frame_no = 0usize;
         let mut lossy = 0usize;
         let mut failure: Option<anyhow::Error> = None;
-        let mut grey = Vec::new();
         CaptureReader::open(cap)?.for_each(|p| {
             if p.packet_type != PacketType::Frame || failure.is_some() {
                 return;
@@ -307,14 +301,19 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
                 lossy += 1;
                 return;
             }
-            rgb565::green_into(view.pixels, &mut grey);
-            let (w, h) = (view.width() as u32, view.height() as u32);
+            let image = match GrayImage::from_frame(&view) {
+                Ok(image) => image,
+                Err(e) => {
+                    failure = Some(anyhow::anyhow!(
+                        "calibrate: frame {}: {e}",
+                        view.header.frame_seq
+                    ));
+                    return;
+                }
+            };
             match take(
                 format!("frame {}", view.header.frame_seq),
-                w,
-                h,
-                &grey,
-                FORCE_ROWS,
+                &image,
                 &mut size,
             ) {
                 Ok(true) => {}

@@ -49,6 +49,16 @@ impl GrayImage {
         })
     }
 
+    /// An 8-bit grey image (a PNG's luma, say), scaled to `[0, 1]`; every row
+    /// valid.
+    pub fn from_gray8(width: usize, height: usize, pixels: &[u8]) -> Result<Self> {
+        Self::from_data(
+            width,
+            height,
+            pixels.iter().map(|&p| f32::from(p) / 255.0).collect(),
+        )
+    }
+
     /// The G channel of a FRAME's image rows (`FORCE_ROWS..height`).
     ///
     /// Lost rows arrive as zeros; they are flagged in [`Self::row_valid`] and filled
