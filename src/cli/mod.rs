@@ -9,6 +9,7 @@ mod calibrate;
 mod console;
 mod cut;
 mod devices;
+mod diff;
 mod info;
 mod kinetic;
 mod link_args;
@@ -40,8 +41,13 @@ pub enum Command {
     /// Device profiles: print a commented template, or check one.
     #[command(subcommand)]
     Profile(profile::ProfileCommand),
-    /// Replay a capture headless: frames.csv and summary.csv into --out.
+    /// Replay captures headless: frames.csv, summary.csv and run.json into --out
+    /// (several captures: a directory each, in parallel).
     Replay(replay::ReplayArgs),
+    /// Compare two runs (single or batch directories): provenance, frames changed
+    /// beyond the tolerance, summary.csv side by side; exit 0 agree, 1 differ, 2
+    /// not comparable.
+    Diff(diff::DiffArgs),
     /// Summarise a capture: packets, frames, time span, settings, damage.
     Info(info::InfoArgs),
     /// Cut frames out of a capture into a capture of their own (test fixtures).
@@ -77,6 +83,7 @@ pub fn main() -> ExitCode {
         Some(Command::Console(a)) => console::run(&a),
         Some(Command::Profile(c)) => profile::run(c),
         Some(Command::Replay(a)) => replay::run(&a),
+        Some(Command::Diff(a)) => Ok(diff::run(&a)),
         Some(Command::Info(a)) => info::run(&a),
         Some(Command::Cut(a)) => cut::run(&a),
         Some(Command::Record(a)) => record::run(&a),

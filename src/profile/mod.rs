@@ -97,6 +97,15 @@ pub struct ControlPoint {
     pub size_mm: f64,
 }
 
+/// Where a profile was found and its text.
+#[derive(Debug, Clone)]
+pub struct ProfileSource {
+    /// the file, or `<built-in reference.toml>`
+    pub path: PathBuf,
+    /// the file's text
+    pub text: String,
+}
+
 impl Profile {
     /// Parses profile text; `path` is only used in messages.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
@@ -132,11 +141,31 @@ impl Profile {
     /// in `$KNEEBENCH_PROFILES`, next to the executable, in the source tree); the
     /// `reference` profile is also built in.
     pub fn find(name_or_path: &str) -> Result<Self> {
+        Self::find_with_source(name_or_path).map(|(p, _)| p)
+    }
+
+    /// [`Profile::find`], with where the profile was found and its text as read
+    /// (what a run's provenance hashes).
+    pub fn find_with_source(name_or_path: &str) -> Result<(Self, ProfileSource)> {
+        let (path, text) = Self::locate(name_or_path)?;
+        let profile = Self::from_toml(&text, &path)?;
+        Ok((profile, ProfileSource { path, text }))
+    }
+
+    fn locate(name_or_path: &str) -> Result<(PathBuf, String)> {
+        let read = |path: &Path| {
+            std::fs::read_to_string(path)
+                .map(|text| (path.to_owned(), text))
+                .map_err(|source| Error::Io {
+                    path: path.to_owned(),
+                    source,
+                })
+        };
         let as_path = Path::new(name_or_path);
         let looks_like_path =
             name_or_path.contains(['/', '\\']) || as_path.extension().is_some_and(|e| e == "toml");
         if looks_like_path || as_path.is_file() {
-            return Self::load(as_path);
+            return read(as_path);
         }
         let file = format!("{name_or_path}.toml");
         let mut dirs: Vec<PathBuf> = vec![PathBuf::from("profiles")];
@@ -153,11 +182,14 @@ impl Profile {
         for d in &dirs {
             let p = d.join(&file);
             if p.is_file() {
-                return Self::load(&p);
+                return read(&p);
             }
         }
         if name_or_path == "reference" {
-            return Self::from_toml(REFERENCE, Path::new("<built-in reference.toml>"));
+            return Ok((
+                PathBuf::from("<built-in reference.toml>"),
+                REFERENCE.to_owned(),
+            ));
         }
         Err(Error::NotFound {
             name: name_or_path.to_owned(),

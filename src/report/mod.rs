@@ -5,8 +5,10 @@
 //! Numbers are plain decimals (Rust's `Display` never writes exponents) rounded to
 //! 6 places; angles in degrees, lengths in millimetres, forces in newtons.
 
+pub mod diff;
 pub mod plots;
 pub mod resume;
+pub mod run;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
