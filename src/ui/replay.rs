@@ -6,15 +6,17 @@
 //! until the simulator is merged, for the simulator). HOST_TIME packets are left out
 //! (the live path stamps arrival itself); ANNOTATION packets are kept, so a replayed
 //! sweep keeps its ground truth. Damage in the capture is not reproduced: only whole
-//! packets are replayed, so the parser counters start clean.
+//! packets are replayed, so the parser counters start clean. The capture is read as
+//! it plays, a piece at a time: its length does not matter to memory.
 
+use std::collections::VecDeque;
 use std::io;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use crate::capture::CaptureReader;
+use crate::capture::{CaptureReader, PacketStream};
 use crate::link::{Connector, LinkSource};
 use crate::protocol::{FrameHeader, PacketType};
 
@@ -108,7 +110,8 @@ struct Chunk {
 pub struct ReplayConnector {
     path: PathBuf,
     control: Arc<ReplayControl>,
-    chunks: Arc<Mutex<Option<Arc<Vec<Chunk>>>>>,
+    /// whether the frames are being (or were) counted for [`ReplayControl::progress`]
+    counting: Arc<AtomicBool>,
 }
 
 impl ReplayConnector {
@@ -118,7 +121,7 @@ impl ReplayConnector {
         Self {
             path: path.to_owned(),
             control: Arc::new(ReplayControl::new(looping)),
-            chunks: Arc::new(Mutex::new(None)),
+            counting: Arc::new(AtomicBool::new(false)),
         }
     }
 
@@ -128,50 +131,28 @@ impl ReplayConnector {
         self.control.clone()
     }
 
-    fn load(&self) -> io::Result<Arc<Vec<Chunk>>> {
-        let mut slot = self
-            .chunks
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if let Some(c) = slot.as_ref() {
-            return Ok(c.clone());
+    /// Counts the capture's frames on a thread of its own (a long capture takes a
+    /// while, and the replay need not wait for it); the total appears when done.
+    fn count_frames(&self) {
+        if self.counting.swap(true, Ordering::SeqCst) {
+            return;
         }
-        let mut chunks = Vec::new();
-        let mut pending = Vec::new();
-        CaptureReader::open(&self.path)
-            .map_err(io::Error::other)?
-            .for_each(|p| match p.packet_type {
-                PacketType::HostTime => {}
-                PacketType::Frame => {
-                    pending.extend_from_slice(p.bytes);
-                    let t = FrameHeader::decode(p.payload)
-                        .ok()
-                        .map(|h| h.device_time_us);
-                    chunks.push(Chunk {
-                        device_time_us: t,
-                        bytes: std::mem::take(&mut pending),
-                    });
+        let path = self.path.clone();
+        let control = self.control.clone();
+        let spawned = std::thread::Builder::new()
+            .name("kneebench-replay-count".into())
+            .spawn(move || {
+                let mut frames = 0u64;
+                let counted = CaptureReader::open(&path).and_then(|r| {
+                    r.for_each(|p| frames += u64::from(p.packet_type == PacketType::Frame))
+                });
+                if counted.is_ok() {
+                    control.total.store(frames, Ordering::SeqCst);
                 }
-                _ => pending.extend_from_slice(p.bytes),
-            })
-            .map_err(io::Error::other)?;
-        if !pending.is_empty() {
-            chunks.push(Chunk {
-                device_time_us: None,
-                bytes: pending,
             });
+        if spawned.is_err() {
+            self.counting.store(false, Ordering::SeqCst);
         }
-        let frames = chunks.iter().filter(|c| c.device_time_us.is_some()).count();
-        if frames == 0 {
-            return Err(io::Error::new(
-                io::ErrorKind::InvalidData,
-                format!("capture {:?} holds no frame", self.path),
-            ));
-        }
-        self.control.total.store(frames as u64, Ordering::SeqCst);
-        let chunks = Arc::new(chunks);
-        *slot = Some(chunks.clone());
-        Ok(chunks)
     }
 }
 
@@ -181,25 +162,112 @@ impl Connector for ReplayConnector {
     }
 
     fn connect(&mut self) -> io::Result<Box<dyn LinkSource>> {
-        let chunks = self.load()?;
-        Ok(Box::new(ReplaySource {
+        let mut source = ReplaySource {
             name: self.describe(),
-            chunks,
+            path: self.path.clone(),
+            packets: Packets::open(&self.path)?,
             control: self.control.clone(),
-            next: 0,
             out: Vec::new(),
             out_pos: 0,
             anchor: None,
             prev_t: None,
-        }))
+        };
+        // read ahead to the first frame: a capture without one is refused
+        while !source
+            .packets
+            .queue
+            .iter()
+            .any(|c| c.device_time_us.is_some())
+        {
+            if !source.packets.fill()? {
+                return Err(io::Error::new(
+                    io::ErrorKind::InvalidData,
+                    format!("capture {:?} holds no frame", self.path),
+                ));
+            }
+        }
+        self.count_frames();
+        Ok(Box::new(source))
+    }
+}
+
+/// The capture's chunks, read from the file as they are needed: a read of the file
+/// and the chunks it completed in memory, never the whole capture.
+struct Packets {
+    stream: PacketStream,
+    queue: VecDeque<Chunk>,
+    /// packets since the last FRAME
+    pending: Vec<u8>,
+    ended: bool,
+}
+
+impl Packets {
+    fn open(path: &Path) -> io::Result<Self> {
+        Ok(Self {
+            stream: CaptureReader::open(path)
+                .map_err(io::Error::other)?
+                .stream(),
+            queue: VecDeque::new(),
+            pending: Vec::new(),
+            ended: false,
+        })
+    }
+
+    /// Reads once more into the queue; `false` when the capture has ended.
+    fn fill(&mut self) -> io::Result<bool> {
+        if self.ended {
+            return Ok(false);
+        }
+        let Self {
+            stream,
+            queue,
+            pending,
+            ..
+        } = self;
+        let more = stream
+            .next_read(|p| match p.packet_type {
+                PacketType::HostTime => {}
+                PacketType::Frame => {
+                    pending.extend_from_slice(p.bytes);
+                    let t = FrameHeader::decode(p.payload)
+                        .ok()
+                        .map(|h| h.device_time_us);
+                    queue.push_back(Chunk {
+                        device_time_us: t,
+                        bytes: std::mem::take(pending),
+                    });
+                }
+                _ => pending.extend_from_slice(p.bytes),
+            })
+            .map_err(io::Error::other)?;
+        if !more {
+            self.ended = true;
+            if !self.pending.is_empty() {
+                self.queue.push_back(Chunk {
+                    device_time_us: None,
+                    bytes: std::mem::take(&mut self.pending),
+                });
+            }
+        }
+        Ok(true)
+    }
+
+    /// The next chunk, reading the file as needed; `None` at the end.
+    fn front(&mut self) -> io::Result<Option<&Chunk>> {
+        while self.queue.is_empty() {
+            if !self.fill()? {
+                return Ok(None);
+            }
+        }
+        Ok(self.queue.front())
     }
 }
 
 struct ReplaySource {
     name: String,
-    chunks: Arc<Vec<Chunk>>,
+    path: PathBuf,
+    packets: Packets,
     control: Arc<ReplayControl>,
-    next: usize,
     out: Vec<u8>,
     out_pos: usize,
     /// wall clock, device clock and speed that pace the next frame
@@ -214,11 +282,11 @@ const MAX_GAP_US: u64 = 2_000_000;
 
 impl ReplaySource {
     /// Whether the next chunk may go now; otherwise how long to wait.
-    fn due(&mut self, c: &Chunk) -> Result<(), Duration> {
+    fn due(&mut self, device_time_us: Option<u64>) -> Result<(), Duration> {
         let ctl = &self.control;
         if ctl.paused() {
             // stepping releases one frame at a time, at once
-            if c.device_time_us.is_none() {
+            if device_time_us.is_none() {
                 return Ok(());
             }
             return match ctl
@@ -232,7 +300,7 @@ impl ReplaySource {
                 Err(_) => Err(Duration::from_millis(20)),
             };
         }
-        let Some(t) = c.device_time_us else {
+        let Some(t) = device_time_us else {
             return Ok(());
         };
         let speed = ctl.speed_milli.load(Ordering::SeqCst);
@@ -256,30 +324,33 @@ impl LinkSource for ReplaySource {
 
     fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
         if self.out_pos >= self.out.len() {
-            if self.next >= self.chunks.len() {
+            let mut next = self.packets.front()?.map(|c| c.device_time_us);
+            if next.is_none() {
                 if self.control.looping {
-                    self.next = 0;
+                    self.packets = Packets::open(&self.path)?;
                     self.anchor = None;
                     self.prev_t = None;
                     self.control.position.store(0, Ordering::SeqCst);
-                } else {
+                    next = self.packets.front()?.map(|c| c.device_time_us);
+                }
+                if next.is_none() {
                     self.control.finished.store(true, Ordering::SeqCst);
                     std::thread::sleep(Duration::from_millis(50));
                     return Ok(0);
                 }
             }
-            let chunks = self.chunks.clone();
-            let c = &chunks[self.next];
-            if let Err(wait) = self.due(c) {
+            let t = next.flatten();
+            if let Err(wait) = self.due(t) {
                 std::thread::sleep(wait.min(Duration::from_millis(50)));
                 return Ok(0);
             }
-            self.out.clear();
-            self.out.extend_from_slice(&c.bytes);
+            let Some(c) = self.packets.queue.pop_front() else {
+                return Ok(0);
+            };
+            self.out = c.bytes;
             self.out_pos = 0;
-            self.next += 1;
-            if c.device_time_us.is_some() {
-                self.prev_t = c.device_time_us;
+            if t.is_some() {
+                self.prev_t = t;
                 self.control.position.fetch_add(1, Ordering::SeqCst);
             }
         }
@@ -358,6 +429,11 @@ mod tests {
         let ctl = c.control();
         ctl.set_paused(true);
         let mut src = c.connect().unwrap();
+        // the frames are counted on a thread of their own
+        let end = Instant::now() + Duration::from_secs(3);
+        while ctl.progress().1 == 0 && Instant::now() < end {
+            std::thread::sleep(Duration::from_millis(5));
+        }
         assert_eq!(ctl.progress(), (0, 3));
         // paused: nothing comes
         let mut buf = vec![0u8; 1024];
