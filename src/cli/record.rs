@@ -10,6 +10,7 @@ use clap::Args;
 
 use super::link_args::{Choice, LinkArgs};
 use crate::capture::Compression;
+use crate::link::{Connector, LinkState, Opened};
 use crate::live::{Live, LiveOptions};
 use crate::profile::Profile;
 
@@ -37,6 +38,10 @@ pub struct RecordArgs {
     /// Continue an existing capture (and frames.csv) instead of refusing to overwrite it.
     #[arg(long)]
     pub append: bool,
+    /// Keep trying a receiver that cannot be opened (until --duration, --frames or
+    /// Ctrl-C) instead of failing at once.
+    #[arg(long, env = "KNEEBENCH_WAIT")]
+    pub wait: bool,
 }
 
 /// Runs `record` until the duration or frame count is reached, or Ctrl-C.
@@ -45,7 +50,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
     if args.out.exists() && !args.append {
         bail!("capture {:?} exists; use --append to continue it", args.out);
     }
-    let connector = match args.link.choose()? {
+    let mut connector = match args.link.choose()? {
         Choice::Connector(c) => c,
         Choice::None => bail!("no receiver found: give --port PATH or --usb"),
         Choice::Several(list) => bail!(
@@ -53,6 +58,22 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
             list.join(", ")
         ),
     };
+    // one attempt here, so a receiver that cannot be opened is named at once
+    let connector: Box<dyn Connector> = match connector.connect() {
+        Ok(first) => Box::new(Opened::new(first, connector)),
+        Err(e) if args.wait => {
+            eprintln!(
+                "kneebench: {}; waiting for it (--wait)",
+                open_failure(&connector.describe(), &e.to_string())
+            );
+            connector
+        }
+        Err(e) => bail!(
+            "{} (--wait keeps trying)",
+            open_failure(&connector.describe(), &e.to_string())
+        ),
+    };
+    let existed = args.out.exists();
     let mut options = LiveOptions::new(profile);
     options.record = Some((args.out.clone(), Compression::for_path(&args.out)));
     options.log_dir.clone_from(&args.log);
@@ -73,9 +94,19 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
         });
     }
     let start = Instant::now();
+    let mut last_failure = None;
     loop {
         std::thread::sleep(Duration::from_millis(20));
         let snap = live.snapshot();
+        if let LinkState::Reconnecting { reason, .. } = &snap.link_state {
+            // a reason that changes while waiting is news (another error, the port back)
+            if last_failure.as_ref() != Some(reason) {
+                if last_failure.is_some() {
+                    eprintln!("kneebench: {}", open_failure(&snap.source, reason));
+                }
+                last_failure = Some(reason.clone());
+            }
+        }
         let by_time = args
             .duration
             .is_some_and(|d| start.elapsed().as_secs_f64() >= d);
@@ -85,6 +116,21 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let snap = live.stop()?;
+    if snap.link.parse.bytes == 0 {
+        if !existed && std::fs::metadata(&args.out).is_ok_and(|m| m.len() == 0) {
+            // an empty capture would read as a recording of nothing
+            let _ = std::fs::remove_file(&args.out);
+        }
+        let why = last_failure.map_or_else(
+            || "the link was open".to_owned(),
+            |r| open_failure(&snap.source, &r),
+        );
+        bail!(
+            "nothing received from {} in {:.1} s ({why}); no capture written",
+            snap.source,
+            start.elapsed().as_secs_f64(),
+        );
+    }
     println!(
         "recorded {:?}: {} frames, {} bytes, link {} lost {} times, {} damage events",
         args.out,
@@ -95,4 +141,15 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<ExitCode> {
         snap.link.parse.damage_events()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// Why a receiver could not be opened, naming it once: the error's text, after the
+/// connector's name unless the text quotes the port already.
+fn open_failure(what: &str, error: &str) -> String {
+    let port = what.split_once(' ').map_or(what, |(_, p)| p);
+    if error.contains(port) {
+        error.to_owned()
+    } else {
+        format!("{what}: {error}")
+    }
 }

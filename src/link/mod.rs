@@ -91,3 +91,35 @@ pub(crate) fn quiet_on_timeout(r: io::Result<usize>) -> io::Result<usize> {
         other => other,
     }
 }
+
+/// A connector whose first link is already open: a caller that tried once itself
+/// (to report a failure at once) hands on what it opened; reconnections go to the
+/// connector as usual.
+pub struct Opened {
+    first: Option<Box<dyn LinkSource>>,
+    connector: Box<dyn Connector>,
+}
+
+impl Opened {
+    /// `first`, then `connector` for every later connection.
+    #[must_use]
+    pub fn new(first: Box<dyn LinkSource>, connector: Box<dyn Connector>) -> Self {
+        Self {
+            first: Some(first),
+            connector,
+        }
+    }
+}
+
+impl Connector for Opened {
+    fn describe(&self) -> String {
+        self.connector.describe()
+    }
+
+    fn connect(&mut self) -> io::Result<Box<dyn LinkSource>> {
+        match self.first.take() {
+            Some(s) => Ok(s),
+            None => self.connector.connect(),
+        }
+    }
+}

@@ -12,9 +12,15 @@ use crate::link::LinkState;
 use super::App;
 use super::format::{bytes, count};
 
-/// The link state as one coloured word (and why, when it is not streaming).
+/// The link state as one coloured word (with the attempt while reconnecting); why it
+/// is not streaming goes on the second line, where it has room.
 fn link_span(state: &LinkState) -> Span<'static> {
-    let text = format!("● {state}");
+    let word = match state {
+        LinkState::Reconnecting { attempt, .. } => format!("reconnecting (attempt {attempt})"),
+        LinkState::Lost(_) => "lost".to_owned(),
+        other => other.to_string(),
+    };
+    let text = format!("● {word}");
     match state {
         LinkState::Streaming => Span::styled(text, Style::new().green().bold()),
         LinkState::Connecting | LinkState::Reconnecting { .. } => {
@@ -22,6 +28,29 @@ fn link_span(state: &LinkState) -> Span<'static> {
         }
         LinkState::Lost(_) => Span::styled(text, Style::new().red().bold()),
         LinkState::Stopped => Span::styled(text, Style::new().dark_gray()),
+    }
+}
+
+/// Why the link is not connected, if it is not: after the source, so the port it
+/// names already is left out of the reason (`serial port "/dev/x": …`).
+fn link_reason(state: &LinkState, source: &str) -> Option<Span<'static>> {
+    let port = source.split_once(' ').map_or(source, |(_, p)| p);
+    let short = |r: &str| match r.rfind(port).filter(|_| !port.is_empty()) {
+        Some(i) => r[i + port.len()..]
+            .trim_start_matches(['"', ':', ' '])
+            .to_owned(),
+        None => r.to_owned(),
+    };
+    match state {
+        LinkState::Reconnecting { reason, .. } => Some(Span::styled(
+            format!(" ✗ {}", short(reason)),
+            Style::new().yellow(),
+        )),
+        LinkState::Lost(why) => Some(Span::styled(
+            format!(" ✗ {}", short(why)),
+            Style::new().red(),
+        )),
+        _ => None,
     }
 }
 
@@ -60,6 +89,7 @@ pub fn lines(app: &App) -> [Line<'static>; 2] {
         link_span(&s.link_state),
     ]);
     let mut second = vec![Span::raw(s.source.clone()).cyan()];
+    second.extend(link_reason(&s.link_state, &s.source));
     if let Some(r) = &app.replay {
         let (at, total) = r.progress();
         let state = if r.finished() {
