@@ -27,7 +27,7 @@ pub struct DiffArgs {
     #[arg(long, env = "KNEEBENCH_TOLERANCE_MM", default_value_t = 0.01)]
     pub tolerance_mm: f64,
     /// Changed frames listed per run, worst first.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, env = "KNEEBENCH_DIFF_WORST", default_value_t = 10)]
     pub worst: usize,
 }
 

@@ -165,19 +165,15 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
                     match result {
                         Ok(line) => progress.println(true, &line),
                         Err(e) => {
-                            let line = super::one_line(&e);
-                            if jobs.len() == 1 {
-                                failures
-                                    .lock()
-                                    .unwrap_or_else(std::sync::PoisonError::into_inner)
-                                    .push(e);
-                            } else {
-                                progress.println(false, &format!("kneebench: {line}"));
-                                failures
-                                    .lock()
-                                    .unwrap_or_else(std::sync::PoisonError::into_inner)
-                                    .push(anyhow::anyhow!(line));
+                            if jobs.len() > 1 {
+                                // named now; the batch goes on
+                                let line = format!("kneebench: {}", super::one_line(&e));
+                                progress.println(false, &line);
                             }
+                            failures
+                                .lock()
+                                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                                .push(e);
                         }
                     }
                 }
