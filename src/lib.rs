@@ -12,6 +12,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod capture;
 pub mod cli;
+pub mod contact;
 pub mod femoral;
 pub mod geometry;
 pub mod link;

@@ -54,6 +54,7 @@ fn record(seq: u32, pitch: f64, yaw: f64, tx: f64, err: f64) -> FrameRecord {
             label: Some(format!("p{pitch} y{yaw} t{tx}")),
             channel_n: None,
         }),
+        contact: kneebench::contact::FrameContact::default(),
     }
 }
 

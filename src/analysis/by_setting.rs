@@ -20,7 +20,7 @@ pub struct SettingRow {
     /// frames without a pose
     pub no_pose: u64,
     /// per quantity, in [`Quantity::ALL`] order
-    pub errors: [ErrorStats; 9],
+    pub errors: [ErrorStats; super::summary::QUANTITIES],
 }
 
 /// Accumulates the setting in force; hands back the finished row when it changes.

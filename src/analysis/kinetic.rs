@@ -327,6 +327,7 @@ mod tests {
             missing_samples: 0,
             lost_rows: 0,
             truth,
+            contact: crate::contact::FrameContact::default(),
         }
     }
 

@@ -15,6 +15,8 @@ pub use kinetic::{KineticOutcome, KineticVerdict, KineticWindow, SegmentLog, Seg
 pub use link::{LinkStats, WindowStats};
 pub use summary::{Quantity, SweepSummary};
 
+use crate::contact::{ContactModel, FrameContact};
+use crate::geometry::{Pose, rotation_from_euler};
 use crate::profile::Profile;
 use crate::protocol::{
     Annotation, ForceBlock, ForceBlockError, ForceSampleTracker, FrameHeader, FrameView, Info,
@@ -182,6 +184,8 @@ pub struct FrameRecord {
     pub lost_rows: usize,
     /// the ground truth in force
     pub truth: GroundTruth,
+    /// contact, centres of pressure and the cross-check (`contact.md`)
+    pub contact: FrameContact,
 }
 
 impl FrameRecord {
@@ -201,6 +205,27 @@ impl FrameRecord {
         match &self.outcome {
             PoseOutcome::Pose(p) => Some(p),
             _ => None,
+        }
+    }
+
+    /// The pose as a [`Pose`], when solved.
+    #[must_use]
+    pub fn solved_pose(&self) -> Option<Pose> {
+        self.pose().map(PoseRecord::pose)
+    }
+}
+
+impl PoseRecord {
+    /// The rotation and translation it records.
+    #[must_use]
+    pub fn pose(&self) -> Pose {
+        Pose {
+            rotation: rotation_from_euler(
+                self.pitch_deg.to_radians(),
+                self.yaw_deg.to_radians(),
+                self.roll_deg.to_radians(),
+            ),
+            translation: self.t_mm.into(),
         }
     }
 }
@@ -234,6 +259,7 @@ pub enum Event {
 /// Turns packets into records; see the module documentation.
 pub struct Analyzer {
     profile: Profile,
+    contact: Option<ContactModel>,
     solver: Option<Box<dyn FrameSolver>>,
     truth: GroundTruth,
     samples: ForceSampleTracker,
@@ -266,6 +292,8 @@ impl Analyzer {
     #[must_use]
     pub fn new(profile: Profile) -> Self {
         Self {
+            // a profile that loaded has a valid insert (checked with the profile)
+            contact: ContactModel::new(&profile).ok(),
             profile,
             solver: None,
             truth: GroundTruth::None,
@@ -292,6 +320,12 @@ impl Analyzer {
     #[must_use]
     pub fn profile(&self) -> &Profile {
         &self.profile
+    }
+
+    /// The device's contact model, when its profile describes a valid insert.
+    #[must_use]
+    pub fn contact_model(&self) -> Option<&ContactModel> {
+        self.contact.as_ref()
     }
 
     /// The ground truth in force.
@@ -429,6 +463,30 @@ impl Analyzer {
                 header.width, header.height, header.pixel_format
             ))
         };
+        let contact = self
+            .contact
+            .as_ref()
+            .map_or_else(FrameContact::default, |m| {
+                let pose = match &outcome {
+                    PoseOutcome::Pose(p) => Some(p.pose()),
+                    _ => None,
+                };
+                // the setting's pose is the truth of the contact (contact.md, summary.csv)
+                let seated = self.profile.platform.seated_height_mm;
+                let truth = self.truth.setting().and_then(|s| {
+                    Some(Pose::from_setting(
+                        s.pitch_deg?,
+                        s.yaw_deg?,
+                        s.tx_mm?,
+                        seated,
+                    ))
+                });
+                m.frame(
+                    pose.as_ref(),
+                    forces.as_ref().map(|f| &f.channel_n),
+                    truth.filter(|_| pose.is_some()).as_ref(),
+                )
+            });
         let record = FrameRecord {
             header,
             host_time_us,
@@ -439,6 +497,7 @@ impl Analyzer {
             missing_samples: missing,
             lost_rows,
             truth: self.truth.clone(),
+            contact,
         };
         self.link.on_frame(&record);
         self.summary

@@ -29,11 +29,23 @@ pub enum Quantity {
     Lateral,
     /// medial − lateral, N
     Imbalance,
+    /// medial contact area, mm² (`contact.md` §2)
+    ContactMedialArea,
+    /// medial contact centroid's x, mm
+    ContactMedialX,
+    /// medial contact centroid's y, mm
+    ContactMedialY,
+    /// lateral contact area, mm²
+    ContactLateralArea,
+    /// lateral contact centroid's x, mm
+    ContactLateralX,
+    /// lateral contact centroid's y, mm
+    ContactLateralY,
 }
 
 impl Quantity {
     /// All, in order.
-    pub const ALL: [Self; 9] = [
+    pub const ALL: [Self; QUANTITIES] = [
         Self::Pitch,
         Self::Yaw,
         Self::Roll,
@@ -43,6 +55,12 @@ impl Quantity {
         Self::Medial,
         Self::Lateral,
         Self::Imbalance,
+        Self::ContactMedialArea,
+        Self::ContactMedialX,
+        Self::ContactMedialY,
+        Self::ContactLateralArea,
+        Self::ContactLateralX,
+        Self::ContactLateralY,
     ];
 
     /// The `quantity` column's word.
@@ -58,6 +76,12 @@ impl Quantity {
             Self::Medial => "medial",
             Self::Lateral => "lateral",
             Self::Imbalance => "imbalance",
+            Self::ContactMedialArea => "contact_medial_area",
+            Self::ContactMedialX => "contact_medial_x",
+            Self::ContactMedialY => "contact_medial_y",
+            Self::ContactLateralArea => "contact_lateral_area",
+            Self::ContactLateralX => "contact_lateral_x",
+            Self::ContactLateralY => "contact_lateral_y",
         }
     }
 
@@ -66,8 +90,15 @@ impl Quantity {
     pub const fn unit(self) -> &'static str {
         match self {
             Self::Pitch | Self::Yaw | Self::Roll => "deg",
-            Self::Tx | Self::Ty | Self::Tz => "mm",
+            Self::Tx
+            | Self::Ty
+            | Self::Tz
+            | Self::ContactMedialX
+            | Self::ContactMedialY
+            | Self::ContactLateralX
+            | Self::ContactLateralY => "mm",
             Self::Medial | Self::Lateral | Self::Imbalance => "N",
+            Self::ContactMedialArea | Self::ContactLateralArea => "mm2",
         }
     }
 
@@ -78,11 +109,14 @@ impl Quantity {
     }
 }
 
+/// How many quantities the summary has.
+pub const QUANTITIES: usize = 15;
+
 /// Running error statistics of a sweep.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct SweepSummary {
     /// per quantity, in [`Quantity::ALL`] order
-    pub errors: [ErrorStats; 9],
+    pub errors: [ErrorStats; QUANTITIES],
     /// frames under settings without a pose (`no_pose` and `bad_frame`)
     pub no_pose: u64,
     /// frames under settings
@@ -156,7 +190,7 @@ pub(super) fn frame_errors(
     setting: &Setting,
     seated_height_mm: f64,
 ) -> Vec<(Quantity, f64)> {
-    let mut out = Vec::with_capacity(9);
+    let mut out = Vec::with_capacity(QUANTITIES);
     let mut push = |q: Quantity, est: f64, truth: Option<f64>| {
         if let Some(t) = truth {
             out.push((q, est - t));
@@ -169,6 +203,29 @@ pub(super) fn frame_errors(
         push(Quantity::Tx, p.t_mm[0], setting.tx_mm);
         push(Quantity::Ty, p.t_mm[1], Some(0.0));
         push(Quantity::Tz, p.t_mm[2], Some(seated_height_mm));
+        // contact at the pose against contact at the setting's pose: the area
+        // always, the centroid where both have one
+        if let (Some(est), Some(truth)) = (r.contact.contact, r.contact.truth) {
+            let quantities = [
+                [
+                    Quantity::ContactMedialArea,
+                    Quantity::ContactMedialX,
+                    Quantity::ContactMedialY,
+                ],
+                [
+                    Quantity::ContactLateralArea,
+                    Quantity::ContactLateralX,
+                    Quantity::ContactLateralY,
+                ],
+            ];
+            for (k, [area, x, y]) in quantities.into_iter().enumerate() {
+                push(area, est[k].area_mm2, Some(truth[k].area_mm2));
+                if let (Some(e), Some(t)) = (est[k].centroid_mm, truth[k].centroid_mm) {
+                    push(x, e.0, Some(t.0));
+                    push(y, e.1, Some(t.1));
+                }
+            }
+        }
     }
     if let Some(f) = &r.forces {
         push(Quantity::Medial, f.medial_n, setting.medial_n);

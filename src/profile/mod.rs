@@ -375,6 +375,10 @@ impl Profile {
                 );
             }
         }
+        // the insert surface and the cross-check limit (contact.md §1, §3)
+        if let Err(e) = crate::contact::ContactModel::new(self) {
+            return bad(e.key(), e.reason().to_owned());
+        }
         Ok(())
     }
 }

@@ -24,6 +24,12 @@ pub struct Profile {
     /// thresholds of the kinetic trajectory verdict (optional section)
     #[serde(default)]
     pub trajectory: TrajectorySection,
+    /// the insert's articular surface (optional section: the reference insert)
+    #[serde(default)]
+    pub insert: InsertSection,
+    /// the force–vision cross-check (optional section)
+    #[serde(default)]
+    pub contact: ContactSection,
     /// how sections were measured, written by `kneebench calibrate` (optional)
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub provenance: Vec<Provenance>,
@@ -265,6 +271,58 @@ impl Default for TrajectorySection {
             smoothness_max_rms_mm: 0.5,
             smoothing_window_s: 1.0,
             jerk_max_mm_s3: None,
+        }
+    }
+}
+
+/// `[insert]`: the insert's articular surface, fixed in C (`contact.md` §1). Two
+/// compartments mirrored about `x = 0`; over each footprint
+/// `inner ≤ |x| ≤ outer`, `|y| ≤ half-depth` the surface is
+/// `z = height + (R_s − √(R_s² − y²)) − (R_c − √(R_c² − (|x| − crown_x)²))`.
+/// Every key is optional; the defaults are the reference insert's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct InsertSection {
+    /// `z` of the surface on the crown line at `y = 0`, mm
+    pub height_mm: f64,
+    /// `R_s`, the sagittal dish's radius, mm
+    pub sagittal_radius_mm: f64,
+    /// `R_c`, the crown's radius across the compartment, mm
+    pub crown_radius_mm: f64,
+    /// `|x|` of the crown line (the surface's highest line), mm
+    pub crown_x_mm: f64,
+    /// each compartment's footprint spans `inner ≤ |x| ≤ outer`, mm
+    pub footprint_x_mm: [f64; 2],
+    /// and `|y| ≤` this, mm
+    pub footprint_half_depth_mm: f64,
+}
+
+impl Default for InsertSection {
+    fn default() -> Self {
+        Self {
+            height_mm: 17.0,
+            sagittal_radius_mm: 40.0,
+            crown_radius_mm: 60.0,
+            crown_x_mm: 19.0,
+            footprint_x_mm: [4.0, 34.0],
+            footprint_half_depth_mm: 14.0,
+        }
+    }
+}
+
+/// `[contact]`: the force–vision cross-check (`contact.md` §3); optional.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct ContactSection {
+    /// largest distance between a compartment's centre of pressure and its contact
+    /// centroid the cross-check calls `ok`, mm
+    pub cross_check_limit_mm: f64,
+}
+
+impl Default for ContactSection {
+    fn default() -> Self {
+        Self {
+            cross_check_limit_mm: 3.0,
         }
     }
 }

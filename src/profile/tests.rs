@@ -48,6 +48,7 @@ fn template_parses_to_the_reference_device() {
     assert_eq!(t.force, r.force);
     assert_eq!(t.camera.calibration[0], r.camera.calibration[0]);
     assert_eq!((t.platform, t.sweep), (r.platform, r.sweep));
+    assert_eq!((t.insert, t.contact), (r.insert, r.contact));
 }
 
 #[test]
@@ -98,5 +99,52 @@ fn sixth_channel_required() {
     assert_eq!(
         error_of(&text),
         "profile \"bad.toml\", key `force.channel`: needs exactly 6 channels, found 5"
+    );
+}
+
+#[test]
+fn a_malformed_insert_is_refused_with_the_key_and_the_reason() {
+    let e = error_of(&REFERENCE.replace("sagittal-radius-mm = 40.0", "sagittal-radius-mm = 12.5"));
+    assert_eq!(
+        e,
+        "profile \"bad.toml\", key `insert.sagittal-radius-mm`: '12.5' is below the footprint's half-depth 14 mm (the dish needs R_s ≥ |y|)"
+    );
+    let e = error_of(&REFERENCE.replace("crown-radius-mm = 60.0", "crown-radius-mm = 14.0"));
+    assert_eq!(
+        e,
+        "profile \"bad.toml\", key `insert.crown-radius-mm`: '14' is below the footprint's reach 15 mm from the crown line (the crown needs R_c ≥ ||x| − crown-x|)"
+    );
+    let e = error_of(&REFERENCE.replace(
+        "footprint-x-mm = [4.0, 34.0]",
+        "footprint-x-mm = [4.0, 70.0]",
+    ));
+    assert!(
+        e.contains("key `insert.height-mm`") && e.contains("below the spacer's bottom plane"),
+        "{e}"
+    );
+    let e = error_of(&REFERENCE.replace(
+        "footprint-x-mm = [4.0, 34.0]",
+        "footprint-x-mm = [-6.0, 34.0]",
+    ));
+    assert!(
+        e.starts_with(
+            "profile \"bad.toml\", key `insert.footprint-x-mm`: [-6, 34] leaves the spacer"
+        ),
+        "{e}"
+    );
+    let e =
+        error_of(&REFERENCE.replace("cross-check-limit-mm = 3.0", "cross-check-limit-mm = -1.0"));
+    assert_eq!(
+        e,
+        "profile \"bad.toml\", key `contact.cross-check-limit-mm`: '-1' must be a positive distance in mm"
+    );
+    let e = error_of(&REFERENCE.replace("crown-x-mm = 19.0", "crown-z-mm = 19.0"));
+    assert!(e.contains("unknown field `crown-z-mm`"), "{e}");
+    // without the sections a profile has the reference insert and limit
+    let cut = REFERENCE.find("[insert]").unwrap();
+    let p = Profile::from_toml(&REFERENCE[..cut], Path::new("old.toml")).unwrap();
+    assert_eq!(
+        (p.insert, p.contact),
+        (Profile::reference().insert, Profile::reference().contact)
     );
 }

@@ -47,6 +47,21 @@ pub const FRAME_COLUMNS: &[&str] = &[
     "gt_tx_mm",
     "gt_medial_n",
     "gt_lateral_n",
+    // contact.md §5
+    "contact_medial_mm2",
+    "contact_medial_x_mm",
+    "contact_medial_y_mm",
+    "gap_medial_mm",
+    "contact_lateral_mm2",
+    "contact_lateral_x_mm",
+    "contact_lateral_y_mm",
+    "gap_lateral_mm",
+    "cop_medial_x_mm",
+    "cop_medial_y_mm",
+    "cop_lateral_x_mm",
+    "cop_lateral_y_mm",
+    "cross_check_medial",
+    "cross_check_lateral",
     // extras
     "gt_kind",
     "host_time_us",
@@ -69,6 +84,13 @@ pub const FRAME_COLUMNS: &[&str] = &[
     "seat_roll_deg",
     "seat_ty_mm",
     "seat_tz_mm",
+    // the contact at the setting's pose, the truth of summary.csv's contact rows
+    "gt_contact_medial_mm2",
+    "gt_contact_medial_x_mm",
+    "gt_contact_medial_y_mm",
+    "gt_contact_lateral_mm2",
+    "gt_contact_lateral_x_mm",
+    "gt_contact_lateral_y_mm",
     "reason",
 ];
 
@@ -173,6 +195,21 @@ pub fn frame_row(r: &FrameRecord) -> Vec<String> {
     row.push(opt(setting.and_then(|s| s.tx_mm)));
     row.push(opt(setting.and_then(|s| s.medial_n)));
     row.push(opt(setting.and_then(|s| s.lateral_n)));
+    let c = &r.contact;
+    for k in 0..2 {
+        let comp = c.contact.map(|m| m[k]);
+        row.push(opt(comp.map(|m| m.area_mm2)));
+        row.push(opt(comp.and_then(|m| m.centroid_mm).map(|p| p.0)));
+        row.push(opt(comp.and_then(|m| m.centroid_mm).map(|p| p.1)));
+        row.push(opt(comp.and_then(|m| m.gap_mm)));
+    }
+    for k in 0..2 {
+        row.push(opt(c.cop_mm[k].map(|p| p.0)));
+        row.push(opt(c.cop_mm[k].map(|p| p.1)));
+    }
+    for k in 0..2 {
+        row.push(c.cross_check[k].as_str().to_owned());
+    }
     row.push(
         match r.truth {
             crate::analysis::GroundTruth::Setting(_) => "setting",
@@ -197,6 +234,12 @@ pub fn frame_row(r: &FrameRecord) -> Vec<String> {
     row.push(opt(pose.and_then(|p| p.rms_px)));
     for k in 0..3 {
         row.push(opt(pose.and_then(|p| p.seat).map(|s| s[k])));
+    }
+    for k in 0..2 {
+        let comp = c.truth.map(|m| m[k]);
+        row.push(opt(comp.map(|m| m.area_mm2)));
+        row.push(opt(comp.and_then(|m| m.centroid_mm).map(|p| p.0)));
+        row.push(opt(comp.and_then(|m| m.centroid_mm).map(|p| p.1)));
     }
     row.push(reason);
     row

@@ -7,6 +7,7 @@ use std::collections::HashSet;
 use std::path::Path;
 
 use crate::analysis::{Forces, FrameRecord, GroundTruth, PoseOutcome, PoseRecord, SweepSummary};
+use crate::contact::{CELL_MM, Compartment, CrossCheck, FrameContact};
 use crate::protocol::{FrameHeader, Setting};
 
 use super::{Error, Result};
@@ -147,9 +148,16 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
             "not a frames.csv: no status or pitch_deg column",
         )));
     }
+    let contact_cols: Vec<Option<usize>> = CONTACT_COLUMNS.iter().map(|n| col(n)).collect();
     let mut out = Vec::new();
     for rec in rdr.records() {
         let Ok(rec) = rec else { break };
+        let contact = contact_of(&|i: usize| {
+            contact_cols[i]
+                .and_then(|c| rec.get(c))
+                .unwrap_or("")
+                .to_owned()
+        });
         let s = |i: usize| cols[i].and_then(|c| rec.get(c)).unwrap_or("");
         let f = |i: usize| s(i).parse::<f64>().ok();
         let outcome = if s(1) == "ok" {
@@ -210,9 +218,56 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
             missing_samples: 0,
             lost_rows: 0,
             truth,
+            contact,
         });
     }
     Ok(out)
+}
+
+/// The contact columns [`contact_of`] reads, in its order.
+const CONTACT_COLUMNS: [&str; 20] = [
+    "contact_medial_mm2",
+    "contact_medial_x_mm",
+    "contact_medial_y_mm",
+    "gap_medial_mm",
+    "contact_lateral_mm2",
+    "contact_lateral_x_mm",
+    "contact_lateral_y_mm",
+    "gap_lateral_mm",
+    "cop_medial_x_mm",
+    "cop_medial_y_mm",
+    "cop_lateral_x_mm",
+    "cop_lateral_y_mm",
+    "cross_check_medial",
+    "cross_check_lateral",
+    "gt_contact_medial_mm2",
+    "gt_contact_medial_x_mm",
+    "gt_contact_medial_y_mm",
+    "gt_contact_lateral_mm2",
+    "gt_contact_lateral_x_mm",
+    "gt_contact_lateral_y_mm",
+];
+
+/// A row's contact, from its cells in [`CONTACT_COLUMNS`] order.
+fn contact_of(cell: &dyn Fn(usize) -> String) -> FrameContact {
+    let f = |i: usize| cell(i).parse::<f64>().ok();
+    let compartment = |area: usize, gap: Option<usize>| {
+        let a = f(area)?;
+        Some(Compartment {
+            cells: (a / (CELL_MM * CELL_MM)).round() as usize,
+            area_mm2: a,
+            centroid_mm: f(area + 1).zip(f(area + 2)),
+            gap_mm: gap.and_then(f),
+        })
+    };
+    let both = |m: Option<Compartment>, l: Option<Compartment>| m.zip(l).map(|(m, l)| [m, l]);
+    FrameContact {
+        contact: both(compartment(0, Some(3)), compartment(4, Some(7))),
+        cop_mm: [f(8).zip(f(9)), f(10).zip(f(11))],
+        load_n: None,
+        cross_check: [12, 13].map(|i| CrossCheck::parse(&cell(i)).unwrap_or_default()),
+        truth: both(compartment(14, None), compartment(17, None)),
+    }
 }
 
 /// The summary of the rows of `frames.csv`.

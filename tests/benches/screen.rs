@@ -182,6 +182,7 @@ fn kinetic_verdict_30s_at_30fps(bencher: divan::Bencher) {
             missing_samples: 0,
             lost_rows: 0,
             truth: GroundTruth::Moving(None),
+            contact: kneebench::contact::FrameContact::default(),
         };
         w.push(&record);
     }

@@ -162,6 +162,7 @@ pub fn fixed_frame(seq: u32, pitch: f64) -> FrameRecord {
         missing_samples: 0,
         lost_rows: 0,
         truth: GroundTruth::None,
+        contact: kneebench::contact::FrameContact::default(),
     }
 }
 
