@@ -16,6 +16,7 @@
 //! recording continues in the same capture (a packet cut by the unplug stays as it
 //! came, and the parser resynchronises on the bytes after it).
 
+use crate::contact::{ContactMap, ContactModel, FrameContact};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -161,6 +162,10 @@ pub struct FrameImage {
     pub preprocess_error: Option<String>,
     /// why the frame has no pose (and so no points drawn), if it has none
     pub no_pose: Option<String>,
+    /// the gap maps of both compartments at the frame's pose (`contact.md` §2)
+    pub contact_map: Option<ContactMap>,
+    /// the frame's contact quantities, centres of pressure and cross-check
+    pub contact: FrameContact,
 }
 
 impl Snapshot {
@@ -427,6 +432,8 @@ struct PendingFrame {
     header: FrameHeader,
     points: Vec<(ControlPointId, f64, f64)>,
     no_pose: Option<String>,
+    pose: Option<crate::geometry::Pose>,
+    contact: FrameContact,
 }
 
 /// What the screen shows of the frames: made only when asked ([`LinkEvent::Render`]).
@@ -442,6 +449,8 @@ struct Display {
     wanted: bool,
     kinetic: KineticWindow,
     kinetic_dirty: bool,
+    /// the device's contact model, for the gap maps
+    contact: Option<ContactModel>,
 }
 
 impl Display {
@@ -460,6 +469,7 @@ impl Display {
             wanted: true,
             kinetic: KineticWindow::new(profile.trajectory, KINETIC_SPAN_S),
             kinetic_dirty: false,
+            contact: ContactModel::new(profile).ok(),
         }
     }
 
@@ -482,6 +492,8 @@ impl Display {
                 PoseOutcome::Pose(_) => None,
                 PoseOutcome::NoPose(why) | PoseOutcome::BadFrame(why) => Some(why.clone()),
             },
+            pose: record.solved_pose(),
+            contact: record.contact,
         });
     }
 
@@ -537,6 +549,12 @@ impl Display {
         }
         img.points = f.points;
         img.no_pose = f.no_pose;
+        img.contact_map = self
+            .contact
+            .as_ref()
+            .zip(f.pose)
+            .map(|(m, pose)| m.map(&pose));
+        img.contact = f.contact;
         img
     }
 }

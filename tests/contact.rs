@@ -42,11 +42,12 @@ proptest! {
             // a cell within rounding of the threshold could fall either way
             prop_assume!(ga.iter().all(|g| (g - CONTACT_MM).abs() > 1e-9));
             for (x, y) in ga.iter().zip(gb) {
-                prop_assert!(x == y || (x - y).abs() < 1e-9, "{x} vs {y}");
+                // +∞ (no gap) on both, or the same gap
+                prop_assert!(x.is_infinite() && y.is_infinite() && (x > &0.0) == (y > &0.0) || (x - y).abs() < 1e-9, "{x} vs {y}");
             }
             let (ca, cb) = (m.summarise(&a.compartments[k]), m.summarise(&b.compartments[k]));
             prop_assert_eq!(ca.cells, cb.cells);
-            prop_assert_eq!(ca.area_mm2, cb.area_mm2);
+            prop_assert!((ca.area_mm2 - cb.area_mm2).abs() < 1e-12);
             match (ca.centroid_mm, cb.centroid_mm) {
                 (Some(p), Some(q)) => {
                     prop_assert!((p.0 - q.0).abs() < 1e-9 && (p.1 - q.1).abs() < 1e-9);

@@ -86,6 +86,65 @@ fn camera_panel() {
 }
 
 #[test]
+fn contact_panel() {
+    let app = fixed_app();
+    for (name, w, h) in SIZES {
+        insta::assert_snapshot!(
+            format!("contact_{name}"),
+            panel(w, h, |a, b| ui::contact::render(&app, a, b))
+        );
+    }
+}
+
+/// The contact picture's colours and markers: contact cells red where the fixed
+/// pose presses the medial condyle in, the centroid `+` on them, the cross-check's
+/// word in its colour.
+#[test]
+fn contact_panel_marks_contact_the_centroid_and_the_check() {
+    use kneebench::contact::CrossCheck;
+    use ratatui::style::Color;
+    let app = fixed_app();
+    let img = app.snap.image.as_ref().unwrap();
+    let c = img.contact.contact.unwrap();
+    assert!(c[0].cells > 0 && c[1].cells == 0, "{c:?}");
+    let b = panel(53, 31, |a, b| ui::contact::render(&app, a, b));
+    let buf = b.buffer();
+    let text = format!("{b}");
+    let (mut red, mut plus) = (0, None);
+    for y in 0..31 {
+        for x in 0..53 {
+            let cell = &buf[(x, y)];
+            if cell.symbol() == "▀"
+                && [cell.fg, cell.bg]
+                    .iter()
+                    .any(|c| matches!(c, Color::Rgb(r, 0 | 40, 0 | 40) if *r >= 200))
+            {
+                red += 1;
+                // contact is on the medial (left) half only
+                assert!(x < 27, "contact drawn at column {x}");
+            }
+            if cell.symbol() == "+" {
+                plus = Some((x, y));
+            }
+        }
+    }
+    assert!(red >= 4, "{red} red cells\n{text}");
+    let (x, _) = plus.expect("the medial centroid is drawn");
+    assert!(x < 27, "{text}");
+    let word = |check: CrossCheck| {
+        let s = check.as_str();
+        (0..31).find_map(|y| {
+            let row: String = (0..53).map(|x| buf[(x, y)].symbol().to_owned()).collect();
+            row.find(&format!(" {s}"))
+                .map(|col| (row[..col].chars().count() as u16 + 1, y))
+        })
+    };
+    let checks = img.contact.cross_check;
+    let (x, y) = word(checks[0]).unwrap_or_else(|| panic!("{checks:?}\n{text}"));
+    assert_eq!(buf[(x, y)].fg, ui::contact::check_colour(checks[0]));
+}
+
+#[test]
 fn trajectory_panel() {
     let app = fixed_app();
     for (name, w, h) in SIZES {
@@ -140,6 +199,20 @@ fn whole_screen() {
     insta::assert_snapshot!("screen_80x24_camera", screen(&app, 80, 24));
     app.compact_view = CompactView::Trajectory;
     insta::assert_snapshot!("screen_80x24_trajectory", screen(&app, 80, 24));
+    app.on_event(&key(KeyCode::Tab));
+    assert_eq!(
+        app.compact_view,
+        CompactView::Contact,
+        "Tab: trajectory → contact"
+    );
+    insta::assert_snapshot!("screen_80x24_contact", screen(&app, 80, 24));
+    app.on_event(&key(KeyCode::Tab));
+    assert_eq!(
+        app.compact_view,
+        CompactView::Platform,
+        "Tab: contact → platform"
+    );
+    app.compact_view = CompactView::Trajectory;
     app.on_event(&key(KeyCode::Char('?')));
     insta::assert_snapshot!("screen_80x24_help", screen(&app, 80, 24));
     app.on_event(&key(KeyCode::Char('x')));

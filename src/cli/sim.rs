@@ -109,6 +109,9 @@ pub struct SimArgs {
     /// "roll,ty,tz" (°, mm, mm)
     #[arg(long, env = "KNEEBENCH_SIM_RIG_OFFSET", value_parser = parse_rig_offset, allow_hyphen_values = true)]
     pub rig_offset: Option<[f64; 3]>,
+    /// A wiring fault: two force channels' sensors swapped, "A,B" (0–5)
+    #[arg(long, env = "KNEEBENCH_SIM_SWAP_WIRES", value_parser = parse_swap_wires)]
+    pub swap_wires: Option<(usize, usize)>,
     /// Write a capture here (`.zst`: zstd-compressed) instead of serving live.
     #[arg(long, env = "KNEEBENCH_SIM_OUT")]
     pub out: Option<PathBuf>,
@@ -215,7 +218,26 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
             truncate: args.truncate,
         },
         rig_offset: args.rig_offset.unwrap_or_default(),
+        swap_wires: args.swap_wires,
     })
+}
+
+/// `--swap-wires A,B`: two different force channels, 0–5.
+pub fn parse_swap_wires(text: &str) -> std::result::Result<(usize, usize), String> {
+    let v: Vec<usize> = text
+        .split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("{:?} is not a channel number", t.trim()))
+        })
+        .collect::<std::result::Result<_, _>>()?;
+    match v[..] {
+        [a, b] if a < 6 && b < 6 && a != b => Ok((a, b)),
+        _ => Err(format!(
+            "{text:?}: expected two different channels A,B of 0–5"
+        )),
+    }
 }
 
 /// `--rig-offset roll,ty,tz`: degrees and mm, each within what a rig can be off.

@@ -114,6 +114,9 @@ pub struct SweepArgs {
     /// (°, mm, mm).
     #[arg(long, value_parser = super::sim::parse_rig_offset, allow_hyphen_values = true)]
     pub rig_offset: Option<[f64; 3]>,
+    /// With --simulate: two force channels' sensors wired the wrong way round, "A,B"
+    #[arg(long, value_parser = super::sim::parse_swap_wires)]
+    pub swap_wires: Option<(usize, usize)>,
     /// The receiver, without --simulate.
     #[command(flatten)]
     pub link: LinkArgs,
@@ -204,6 +207,7 @@ fn simulate(
         plan: crate::sim::platform::Plan::settings(&list),
         frames_per_setting: args.frames_per_setting,
         rig_offset: args.rig_offset.unwrap_or_default(),
+        swap_wires: args.swap_wires,
         ..SimConfig::default()
     };
     let mut platform = SimPlatform::new(profile, &config)?;

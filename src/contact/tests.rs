@@ -1,3 +1,4 @@
+#![allow(clippy::float_cmp)] // signs and areas are exact multiples: they compare exactly
 use super::*;
 use crate::geometry::rotation_from_euler;
 use nalgebra::Vector3;

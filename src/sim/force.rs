@@ -1,19 +1,23 @@
 //! The six force sensors: compartment loads to ADC codes (`receiver-protocol.md` §3–4,
 //! `reference-device.md` §4).
 //!
-//! Each condyle rests on its compartment at the point straight under its axis (a
-//! cylinder on a plane touches along the line below the axis): the middle of the
-//! condyle, `x_F = ±(inner + outer) / 2` on the axis, carried into C by the pose.
-//! The three sensors under a compartment are a statically determinate support, so a
-//! load at the contact point splits over them by the contact's barycentric
-//! coordinates in their triangle (clamped to the triangle when the contact lies
-//! outside it). Forces become codes by `code = offset + F / gain` (the inverse of
-//! `F = gain · (code − offset)`), with Gaussian noise, and saturate at the range.
+//! The forces follow the contact (`contact.md` §4): each compartment's load acts at
+//! its contact centroid at the frame's pose, and the three sensors under it are a
+//! statically determinate support, so the load splits over them by the centroid's
+//! barycentric coordinates in their triangle (negative shares set to zero and the
+//! rest scaled to the load when the centroid lies outside it); a compartment without
+//! contact carries nothing. A profile whose insert the contact model refuses falls
+//! back to a contact straight under the condyle's axis, at its middle
+//! `x_F = ±(inner + outer) / 2`. Forces become codes by `code = offset + F / gain`
+//! (the inverse of `F = gain · (code − offset)`), with Gaussian noise, and saturate
+//! at the range. Two sensors' wires may be swapped ([`ForceModel::swap_wires`]): a
+//! fault the cross-check must catch.
 
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
+use crate::contact::ContactModel;
 use crate::geometry::Pose;
 use crate::profile::Profile;
 use crate::protocol::force::{CHANNELS, CODE_MAX, CODE_MIN, ForceSample};
@@ -47,6 +51,10 @@ pub struct ForceModel {
     medial: [bool; CHANNELS],
     range_n: f64,
     condyle_mid_x: f64,
+    /// where the loads act: at the contact centroids (`contact.md` §4)
+    contact: Option<ContactModel>,
+    /// two channels whose sensors' wires are swapped
+    swapped: Option<(usize, usize)>,
     /// σ of each channel's noise, N
     pub noise_n: f64,
 }
@@ -64,8 +72,18 @@ impl ForceModel {
             medial: std::array::from_fn(|i| profile.is_medial(i)),
             range_n: profile.force.range_n,
             condyle_mid_x: f64::midpoint(f.condyle_inner_x_mm, f.condyle_outer_x_mm),
+            contact: ContactModel::new(profile).ok(),
+            swapped: None,
             noise_n: noise_n.max(0.0),
         }
+    }
+
+    /// The same sensors with channels `a` and `b`'s wires swapped: what sensor `a`
+    /// measures arrives on channel `b` and the other way round.
+    #[must_use]
+    pub fn swap_wires(mut self, a: usize, b: usize) -> Self {
+        self.swapped = (a < CHANNELS && b < CHANNELS && a != b).then_some((a, b));
+        self
     }
 
     /// Where each condyle touches the spacer, `(x, y)` in C: `[x < 0 side, x > 0 side]`.
@@ -79,9 +97,13 @@ impl ForceModel {
         if a.0 <= b.0 { [a, b] } else { [b, a] }
     }
 
-    /// The noise-free force on each channel, N (before saturation).
+    /// The noise-free force on each sensor, N (before saturation and before any
+    /// swapped wires).
     #[must_use]
     pub fn channel_forces(&self, loads: Loads, pose: &Pose) -> [f64; CHANNELS] {
+        if let Some(m) = &self.contact {
+            return m.forces_following(&m.contact(pose), [loads.medial_n, loads.lateral_n]);
+        }
         let contacts = self.contacts(pose);
         let mut out = [0.0; CHANNELS];
         for (side, &contact) in contacts.iter().enumerate() {
@@ -155,6 +177,10 @@ impl ForceModel {
         forces: [f64; CHANNELS],
         rng: &mut R,
     ) -> ForceSample {
+        let mut forces = forces;
+        if let Some((a, b)) = self.swapped {
+            forces.swap(a, b);
+        }
         let codes = std::array::from_fn(|i| {
             let noise: f64 = if self.noise_n > 0.0 {
                 rng.sample::<f64, _>(StandardNormal) * self.noise_n
@@ -226,6 +252,35 @@ mod tests {
             ..pose
         };
         assert!(m.channel_forces(loads, &fwd)[0] > f[0]);
+    }
+
+    #[test]
+    fn forces_follow_the_contact_and_a_lifted_condyle_carries_nothing() {
+        let p = Profile::reference();
+        let m = ForceModel::new(&p, 0.0);
+        let contact = ContactModel::reference();
+        let loads = Loads {
+            medial_n: 40.0,
+            lateral_n: 25.0,
+        };
+        // rolled 2°: the medial condyle presses in, the lateral one lifts 0.61 mm
+        let rolled = Pose {
+            rotation: crate::geometry::rotation_from_euler(0.0, 0.0, 2f64.to_radians()),
+            translation: Vector3::new(0.0, 0.0, 37.0),
+        };
+        let f = m.channel_forces(loads, &rolled);
+        assert_eq!(&f[3..], &[0.0; 3], "{f:?}");
+        let (load, cop) = contact.centre_of_pressure(&f);
+        let centroid = contact.contact(&rolled)[0].centroid_mm.unwrap();
+        let q = cop[0].unwrap();
+        assert!((load[0] - 40.0).abs() < 1e-9);
+        assert!((q.0 - centroid.0).abs() < 1e-9 && (q.1 - centroid.1).abs() < 1e-9);
+        // swapped wires: sensor 0's force arrives on channel 1
+        let swapped = ForceModel::new(&p, 0.0).swap_wires(0, 1);
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let s = swapped.sample(0, loads, &rolled, &mut rng);
+        assert!((p.force_n(1, f64::from(s.codes[1])) - f[0]).abs() < 1e-4);
+        assert!((p.force_n(0, f64::from(s.codes[0])) - f[1]).abs() < 1e-4);
     }
 
     #[test]

@@ -66,6 +66,9 @@ pub struct SimConfig {
     pub damage: Damage,
     /// the rig's true seat off the nominal: roll φ (degrees), `t_y`, `t_z` (mm)
     pub rig_offset: [f64; 3],
+    /// two force channels whose sensors' wires are swapped (a fault the
+    /// force–vision cross-check must catch)
+    pub swap_wires: Option<(usize, usize)>,
 }
 
 impl Default for SimConfig {
@@ -89,6 +92,7 @@ impl Default for SimConfig {
             repeat: false,
             damage: Damage::default(),
             rig_offset: [0.0; 3],
+            swap_wires: None,
         }
     }
 }
@@ -247,7 +251,10 @@ impl Simulator {
         let w = config.resolution as usize;
         let sim = Self {
             renderer: Renderer::new(profile, &camera, appearance),
-            force: ForceModel::new(profile, noise),
+            force: match config.swap_wires {
+                Some((a, b)) => ForceModel::new(profile, noise).swap_wires(a, b),
+                None => ForceModel::new(profile, noise),
+            },
             platform,
             receiver,
             damager: Damager::new(config.damage, config.seed),
@@ -394,14 +401,14 @@ impl Simulator {
             self.frame_time_us(self.frame_index - 1) + 1
         };
         let mut samples: Vec<ForceSample> = Vec::new();
+        // the pose holds through the frame: its sensors' forces once
+        let forces = self.force.channel_forces(state.loads, &state.pose);
         while Self::sample_time_us(self.sample_index) <= t_frame {
             if Self::sample_time_us(self.sample_index) >= prev {
                 let seq = (self.sample_index & 0xFFFF) as u16;
                 samples.push(match self.weights {
                     Some(w) => self.force.sample_forces(seq, w, &mut self.force_rng),
-                    None => self
-                        .force
-                        .sample(seq, state.loads, &state.pose, &mut self.force_rng),
+                    None => self.force.sample_forces(seq, forces, &mut self.force_rng),
                 });
             }
             self.sample_index += 1;

@@ -61,6 +61,8 @@ pub enum CompactView {
     Camera,
     /// the trajectory of P
     Trajectory,
+    /// the contact map on the spacer
+    Contact,
 }
 
 /// Where one setting of the plan stands.
@@ -350,7 +352,8 @@ impl App {
                 self.compact_view = match self.compact_view {
                     CompactView::Platform => CompactView::Camera,
                     CompactView::Camera => CompactView::Trajectory,
-                    CompactView::Trajectory => CompactView::Platform,
+                    CompactView::Trajectory => CompactView::Contact,
+                    CompactView::Contact => CompactView::Platform,
                 };
                 Vec::new()
             }

@@ -250,6 +250,7 @@ mod tests {
             undistorted_points: Vec::new(),
             preprocess_error: None,
             no_pose: None,
+            ..FrameImage::default()
         };
         let (p, pts, note) = picture(&img, CameraView::Retinex);
         assert_eq!((p.pixels, pts.len(), note), (&[3u8, 4][..], 1, None));

@@ -17,17 +17,22 @@
 //! ┌ camera ────────────────┐┌ trajectory of P ────────────┐┌ test platform ─────────┐
 //! │ MSR / undistorted / G  ││ YOZ        │ XOY            ││ plan, next, progress   │
 //! │ half-blocks, points on ││            │                ││ scale readings form    │
-//! │ top                    ││ verdict, value/limit        ││ error summary per axis │
+//! └────────────────────────┘│                             ││ error summary per axis │
+//! ┌ contact ≤0.5 mm ───────┐│                             ││                        │
+//! │ gap maps, + centroid,  ││                             ││                        │
+//! │ × centre of pressure   ││                             ││                        │
+//! │ M/L area, gap, check   ││ verdict, value/limit        ││                        │
 //! └────────────────────────┘└─────────────────────────────┘└────────────────────────┘
 //!  keys
 //! ```
 //!
 //! Compact layout (80×24 and anything smaller than wide): a two-line header, link and
-//! forces on the left, pose and one switchable panel (test platform, camera or
-//! trajectory: `Tab`) on the right, one line of keys.
+//! forces on the left, pose and one switchable panel (test platform, camera,
+//! trajectory or contact: `Tab`) on the right, one line of keys.
 
 pub mod app;
 pub mod camera;
+pub mod contact;
 pub mod forces;
 pub mod form;
 pub mod format;
@@ -97,7 +102,11 @@ impl Widget for &App {
                 Constraint::Ratio(1, 3),
             ])
             .areas(bottom);
+            // the two pictures share the left column: the camera above, contact below
+            let [c, m] =
+                Layout::vertical([Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)]).areas(c);
             camera::render(self, c, buf);
+            contact::render(self, m, buf);
             trajectory::render(self, t, buf);
             platform::render(self, s, buf);
             overlay::keys(self, keys, buf);
@@ -127,6 +136,7 @@ impl Widget for &App {
                 CompactView::Platform => platform::render(self, rest, buf),
                 CompactView::Camera => camera::render(self, rest, buf),
                 CompactView::Trajectory => trajectory::render(self, rest, buf),
+                CompactView::Contact => contact::render(self, rest, buf),
             }
             overlay::keys(self, keys, buf);
         }

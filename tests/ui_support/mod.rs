@@ -116,9 +116,24 @@ pub fn write_capture_with(path: &Path, n: u32, annotated: bool) {
 }
 
 /// A solved frame, built by hand.
+/// The fixed frames' forces, N.
+pub const FIXED_FORCES_N: [f64; 6] = [12.5, 8.25, 4.0, 30.75, 2.5, 41.0];
+
+/// The pose of the fixed picture's contact map.
+pub fn contact_pose() -> kneebench::geometry::Pose {
+    kneebench::geometry::Pose {
+        rotation: kneebench::geometry::rotation_from_euler(
+            20f64.to_radians(),
+            (-4.87f64).to_radians(),
+            2.5f64.to_radians(),
+        ),
+        translation: nalgebra::Vector3::new(1.0, -0.42, 37.0),
+    }
+}
+
 pub fn fixed_frame(seq: u32, pitch: f64) -> FrameRecord {
     let profile = Profile::reference();
-    let channel_n = [12.5, 8.25, 4.0, 30.75, 2.5, 41.0];
+    let channel_n = FIXED_FORCES_N;
     let medial_n: f64 = (0..6)
         .filter(|&c| profile.is_medial(c))
         .map(|c| channel_n[c])
@@ -247,6 +262,10 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
         })
         .collect();
     let enhanced = green.iter().map(|g| 255 - g).collect();
+    // the picture's contact: the medial condyle pressed in (rolled 2.5°),
+    // the lateral one lifting; the fixed forces' centres of pressure
+    let contact = kneebench::contact::ContactModel::reference();
+    let contact_pose = contact_pose();
     let id = |pair, right| ControlPointId { pair, right };
     Snapshot {
         link_state: LinkState::Streaming,
@@ -275,6 +294,8 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
             undistorted_points: Vec::new(),
             preprocess_error: None,
             no_pose: None,
+            contact_map: Some(contact.map(&contact_pose)),
+            contact: contact.frame(Some(&contact_pose), Some(&FIXED_FORCES_N), None),
         })),
         kinetic: Some(Arc::new(fixed_verdict(false))),
         source_annotates: false,
