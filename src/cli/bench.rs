@@ -107,6 +107,8 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             ..PreprocessConfig::default()
         })?;
         let mut scratch = Preprocessed::default();
+        let contact_model = crate::contact::ContactModel::new(&profile).ok();
+        let (mut contact, mut map) = (Stage::default(), crate::contact::ContactMap::default());
         for (k, bytes) in packets.iter().enumerate() {
             let mut payload = Vec::new();
             Stage::time(&mut parse, || {
@@ -156,8 +158,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
                 constraint: None,
             };
             let _ = Stage::time(&mut p4p, || pose::solve(&input));
+            if let Some(m) = &contact_model {
+                contact.time(|| m.map_into(&tracked.pose, &mut map));
+            }
         }
-        let stages: [(&str, &Stage); 12] = [
+        let stages: [(&str, &Stage); 13] = [
             ("simulator: render + encode", &render),
             ("parse (sync, CRC, views)", &parse),
             ("G channel + validity", &gray),
@@ -170,6 +175,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             ("track: a tracked frame, whole", &tracked_frame),
             ("chain: parse → pose, tracking", &chain),
             ("pose: paper P4P (measured centres)", &p4p),
+            ("contact: gap maps of both compartments", &contact),
         ];
         for (i, (name, s)) in stages.iter().enumerate() {
             if rows.len() <= i {

@@ -5,7 +5,10 @@
 //!   paper's Figure 16);
 //! - `imbalance.png`: measured against applied imbalance (Figure 17), when loads exist;
 //! - `trajectory.png`: the kinetic trajectory of P, YOZ and XOY views (Figure 18);
-//! - `heatmap_pitch_tx.png`, `heatmap_pitch_yaw.png`: mean |pitch error| over the grid.
+//! - `heatmap_pitch_tx.png`, `heatmap_pitch_yaw.png`: mean |pitch error| over the grid;
+//! - `contact.png`: each compartment's contact centroid and force centre of pressure
+//!   (`contact.md` §2–3), `x` and `y`, frame by frame over the run (a sweep or a
+//!   kinetic segment), where they agree and where they part.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -53,6 +56,10 @@ pub struct PlotRow {
     pub imbalance: Option<f64>,
     /// applied imbalance
     pub gt_imbalance: Option<f64>,
+    /// contact centroid per compartment, `[medial, lateral]`, mm
+    pub centroid: [Option<(f64, f64)>; 2],
+    /// centre of pressure per compartment, `[medial, lateral]`, mm
+    pub cop: [Option<(f64, f64)>; 2],
 }
 
 impl From<&FrameRecord> for PlotRow {
@@ -75,6 +82,8 @@ impl From<&FrameRecord> for PlotRow {
             gt_imbalance: setting
                 .and_then(|s| s.medial_n.zip(s.lateral_n))
                 .map(|(m, l)| m - l),
+            centroid: [0, 1].map(|k| r.contact.contact.and_then(|c| c[k].centroid_mm)),
+            cop: r.contact.cop_mm,
         }
     }
 }
@@ -285,6 +294,16 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
         written.push(path);
     }
 
+    // contact centroid and centre of pressure, frame by frame
+    if rows
+        .iter()
+        .any(|r| r.centroid.iter().chain(&r.cop).any(Option::is_some))
+    {
+        let path = dir.join("contact.png");
+        contact_plot(rows, &path)?;
+        written.push(path);
+    }
+
     // accuracy heat maps over the grid
     for (name, other, label, key) in [
         (
@@ -396,4 +415,75 @@ fn cell_label(values: &[i64], at: f64) -> String {
     values
         .get(i as usize)
         .map_or(String::new(), |v| format!("{}", *v as f64 / 100.0))
+}
+
+/// `contact.png`: a panel per compartment and axis, the centroid and the centre of
+/// pressure against the frame's place in the log.
+fn contact_plot(rows: &[PlotRow], path: &Path) -> Result<(), PlotError> {
+    let (w, h) = (1400u32, 800u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(path)(&e))?;
+        let panels = root.split_evenly((2, 2));
+        for (i, panel) in panels.iter().enumerate() {
+            let (axis, k) = (i / 2, i % 2);
+            let pick = |p: Option<(f64, f64)>| p.map(|q| if axis == 0 { q.0 } else { q.1 });
+            let centroid: Pts = rows
+                .iter()
+                .enumerate()
+                .filter_map(|(n, r)| pick(r.centroid[k]).map(|v| (n as f64, v)))
+                .collect();
+            let cop: Pts = rows
+                .iter()
+                .enumerate()
+                .filter_map(|(n, r)| pick(r.cop[k]).map(|v| (n as f64, v)))
+                .collect();
+            let side = if k == 0 { "medial" } else { "lateral" };
+            let xy = if axis == 0 { "x" } else { "y" };
+            let (x0, x1) = range(centroid.iter().chain(&cop).map(|p| p.0), 0.02);
+            let (y0, y1) = range(centroid.iter().chain(&cop).map(|p| p.1), 0.1);
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    format!("{side}: contact centroid and centre of pressure, {xy}"),
+                    ("sans-serif", 18),
+                )
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(55)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(|e| draw_err(path)(&e))?;
+            chart
+                .configure_mesh()
+                .x_desc("frame")
+                .y_desc(format!("{xy} (mm)"))
+                .draw()
+                .map_err(|e| draw_err(path)(&e))?;
+            chart
+                .draw_series(
+                    centroid
+                        .iter()
+                        .map(|&(x, y)| Circle::new((x, y), 2, BLUE.mix(0.7).filled())),
+                )
+                .map_err(|e| draw_err(path)(&e))?
+                .label("contact centroid")
+                .legend(|(x, y)| Circle::new((x, y), 3, BLUE.filled()));
+            chart
+                .draw_series(
+                    cop.iter()
+                        .map(|&(x, y)| Cross::new((x, y), 3, RED.mix(0.7))),
+                )
+                .map_err(|e| draw_err(path)(&e))?
+                .label("centre of pressure")
+                .legend(|(x, y)| Cross::new((x, y), 3, RED));
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| draw_err(path)(&e))?;
+        }
+        root.present().map_err(|e| draw_err(path)(&e))?;
+    }
+    save(&buf, w, h, path)
 }
