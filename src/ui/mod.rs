@@ -36,6 +36,7 @@ pub mod contact;
 pub mod forces;
 pub mod form;
 pub mod format;
+pub mod graphics;
 pub mod header;
 pub mod link;
 pub mod overlay;

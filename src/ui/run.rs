@@ -131,6 +131,12 @@ pub fn run(options: ConsoleOptions) -> Result<()> {
     app.source_note = source_note;
     app.replay = replay;
     tracing::info!(source = %app.snap.source, "console starting");
+    // the pictures are half-blocks everywhere; the protocol is logged for the record
+    let graphics = super::graphics::detect(&super::graphics::ProcessEnvironment);
+    tracing::info!(
+        protocol = graphics.name(),
+        "terminal graphics (pictures drawn in half-blocks)"
+    );
 
     let mut terminal = ratatui::try_init()?;
     let (tx, rx) = mpsc::channel::<UiEvent>();

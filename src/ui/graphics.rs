@@ -1,0 +1,119 @@
+//! Which graphics protocol the terminal speaks, for the pictures (camera, contact).
+//!
+//! Terminals that show images inline say so in their environment: kitty (and the
+//! terminals speaking its protocol: WezTerm, Ghostty), iTerm2, and the sixel ones
+//! (foot, mlterm, a `TERM` naming sixel). The detection reads the environment
+//! through [`Environment`], so it is tested without touching the process's own.
+//! The pictures are drawn in half-blocks on every terminal: the panels render into
+//! ratatui's cell buffer, which carries no image escapes; a protocol image would be
+//! written after the frame, over the panel's area.
+
+/// A terminal graphics protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Protocol {
+    /// kitty's graphics protocol
+    Kitty,
+    /// DEC sixel
+    Sixel,
+    /// iTerm2's inline images
+    Iterm2,
+    /// none: Unicode half-blocks, two pixels a cell, in 24-bit colour
+    #[default]
+    HalfBlocks,
+}
+
+impl Protocol {
+    /// Its name, for the log.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Kitty => "kitty",
+            Self::Sixel => "sixel",
+            Self::Iterm2 => "iTerm2",
+            Self::HalfBlocks => "half-blocks",
+        }
+    }
+}
+
+/// Where the detection reads the terminal's variables.
+pub trait Environment {
+    /// The variable's value, when set.
+    fn var(&self, name: &str) -> Option<String>;
+}
+
+/// The process's own environment.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ProcessEnvironment;
+
+impl Environment for ProcessEnvironment {
+    fn var(&self, name: &str) -> Option<String> {
+        std::env::var(name).ok()
+    }
+}
+
+/// The protocol the terminal of `env` speaks. Inside tmux or screen, half-blocks:
+/// images would need the multiplexer's passthrough, which is often off.
+#[must_use]
+pub fn detect(env: &dyn Environment) -> Protocol {
+    let term = env.var("TERM").unwrap_or_default().to_lowercase();
+    let program = env.var("TERM_PROGRAM").unwrap_or_default().to_lowercase();
+    if env.var("TMUX").is_some() || term.starts_with("screen") || term.starts_with("tmux") {
+        return Protocol::HalfBlocks;
+    }
+    if env.var("KITTY_WINDOW_ID").is_some()
+        || term.contains("kitty")
+        || term.contains("ghostty")
+        || program == "wezterm"
+        || program == "ghostty"
+    {
+        return Protocol::Kitty;
+    }
+    if program == "iterm.app" || env.var("LC_TERMINAL").is_some_and(|t| t == "iTerm2") {
+        return Protocol::Iterm2;
+    }
+    if term.contains("sixel") || term.starts_with("foot") || term.starts_with("mlterm") {
+        return Protocol::Sixel;
+    }
+    Protocol::HalfBlocks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Vars(&'static [(&'static str, &'static str)]);
+
+    impl Environment for Vars {
+        fn var(&self, name: &str) -> Option<String> {
+            self.0
+                .iter()
+                .find(|(k, _)| *k == name)
+                .map(|(_, v)| (*v).to_owned())
+        }
+    }
+
+    #[test]
+    fn each_terminal_gets_its_protocol() {
+        for (vars, want) in [
+            (&[("TERM", "xterm-kitty")][..], Protocol::Kitty),
+            (
+                &[("TERM", "xterm-256color"), ("KITTY_WINDOW_ID", "1")],
+                Protocol::Kitty,
+            ),
+            (&[("TERM_PROGRAM", "WezTerm")], Protocol::Kitty),
+            (&[("TERM_PROGRAM", "iTerm.app")], Protocol::Iterm2),
+            (&[("LC_TERMINAL", "iTerm2")], Protocol::Iterm2),
+            (&[("TERM", "foot")], Protocol::Sixel),
+            (&[("TERM", "mlterm")], Protocol::Sixel),
+            (&[("TERM", "xterm-256color")], Protocol::HalfBlocks),
+            (
+                &[("TERM", "xterm-kitty"), ("TMUX", "/tmp/tmux-0/default")],
+                Protocol::HalfBlocks,
+            ),
+            (&[("TERM", "screen-256color")], Protocol::HalfBlocks),
+            (&[], Protocol::HalfBlocks),
+        ] {
+            assert_eq!(detect(&Vars(vars)), want, "{vars:?}");
+        }
+    }
+}
