@@ -420,8 +420,8 @@ impl ContactModel {
         })
     }
 
-    /// Calls `cell(index, gap)` for every cell of compartment `k` at `pose` (§2).
-    fn for_each_gap(&self, pose: &Pose, k: usize, mut cell: impl FnMut(usize, f64)) {
+    /// Calls `cell(index, x, y, gap)` for every cell of compartment `k` at `pose` (§2).
+    fn for_each_gap(&self, pose: &Pose, k: usize, mut cell: impl FnMut(usize, f64, f64, f64)) {
         let r = &pose.rotation;
         // p(z) = R ((x, y, z) − t) = x·c0 + y·c1 + z·d + q along the vertical line
         let c0 = r.column(0);
@@ -435,8 +435,10 @@ impl ContactModel {
         let g = &self.grid;
         if a < 1e-12 {
             // the cylinder's axis is vertical: no vertical line meets it once
-            for idx in 0..g.cells() {
-                cell(idx, f64::INFINITY);
+            for (j, &y) in g.y.iter().enumerate() {
+                for (i, &ax) in g.abs_x.iter().enumerate() {
+                    cell(j * g.nx + i, sign * ax, y, f64::INFINITY);
+                }
             }
             return;
         }
@@ -463,7 +465,7 @@ impl ContactModel {
                         f64::INFINITY
                     }
                 };
-                cell(row + i, gap);
+                cell(row + i, x, y, gap);
             }
         }
     }
@@ -477,7 +479,7 @@ impl ContactModel {
             m.gaps.clear();
             m.gaps.resize(self.grid.cells(), f64::INFINITY);
             let gaps = &mut m.gaps;
-            self.for_each_gap(pose, k, |idx, d| gaps[idx] = d);
+            self.for_each_gap(pose, k, |idx, _, _, d| gaps[idx] = d);
         }
     }
 
@@ -509,11 +511,7 @@ impl ContactModel {
     pub fn contact(&self, pose: &Pose) -> [Compartment; 2] {
         [0, 1].map(|k| {
             let mut acc = Accumulator::default();
-            let nx = self.grid.nx;
-            let sign = self.signs[k];
-            self.for_each_gap(pose, k, |idx, d| {
-                acc.push(sign * self.grid.abs_x[idx % nx], self.grid.y[idx / nx], d);
-            });
+            self.for_each_gap(pose, k, |_, x, y, d| acc.push(x, y, d));
             acc.finish()
         })
     }

@@ -683,6 +683,45 @@ mod tests {
         }
     }
 
+    /// The ill-fitted plan lifts a condyle off now and then: its compartment unloads
+    /// (the forces follow the contact, `contact.md` §4) while the other carries on.
+    #[test]
+    fn on_the_ill_fitted_plan_a_lifted_condyle_unloads_its_compartment() {
+        let profile = Profile::reference();
+        let contact = crate::contact::ContactModel::reference();
+        let force = super::super::force::ForceModel::new(&profile, 0.0);
+        let pl = Platform::new(
+            &profile,
+            &Plan::Kinetic(Fit::Bad),
+            &PlatformConfig::default(),
+        )
+        .unwrap();
+        let (mut one_side, mut lifted) = (0, 0);
+        for k in 0..pl.len() {
+            let f = pl.frame(k).unwrap();
+            let c = contact.contact(&f.pose);
+            let forces = force.channel_forces(f.loads, &f.pose);
+            let load = [
+                forces[..3].iter().sum::<f64>(),
+                forces[3..].iter().sum::<f64>(),
+            ];
+            for side in 0..2 {
+                if c[side].gap_mm.is_some_and(|g| g > 0.6) {
+                    lifted += 1;
+                    assert!(
+                        load[side].abs() < 1e-12,
+                        "frame {k}: a lifted condyle carries nothing"
+                    );
+                    if c[1 - side].cells > 0 && load[1 - side] > 5.0 {
+                        one_side += 1;
+                    }
+                }
+            }
+        }
+        assert!(lifted >= 10, "{lifted} lifted compartments");
+        assert!(one_side >= 5, "{one_side} frames loaded on one side only");
+    }
+
     #[test]
     fn kinetic_plans_move_in_six_degrees_of_freedom_within_their_ranges() {
         for (fit, rock, slide, lift) in [

@@ -18,7 +18,8 @@ def f(x):
     return float(x) if x != "" else None
 
 
-errors = {q: [] for q in ["pitch", "yaw", "roll", "tx", "ty", "tz", "medial", "lateral", "imbalance"]}
+CONTACT = [f"contact_{side}_{q}" for side in ("medial", "lateral") for q in ("area", "x", "y")]
+errors = {q: [] for q in ["pitch", "yaw", "roll", "tx", "ty", "tz", "medial", "lateral", "imbalance"] + CONTACT}
 no_pose = 0
 for r in rows:
     if r["gt_kind"] != "setting":
@@ -31,6 +32,17 @@ for r in rows:
                            ("tz", "tz_mm", seated)]:
             if gt is not None:
                 errors[q].append(f(r[est]) - gt)
+        # contact at the pose against contact at the setting's pose (contact.md): the
+        # area always, the centroid where both have one
+        for side in ("medial", "lateral"):
+            area, gt_area = r.get(f"contact_{side}_mm2", ""), r.get(f"gt_contact_{side}_mm2", "")
+            if area == "" or gt_area == "":
+                continue
+            errors[f"contact_{side}_area"].append(f(area) - f(gt_area))
+            for q in ("x", "y"):
+                est, gt = r[f"contact_{side}_{q}_mm"], r[f"gt_contact_{side}_{q}_mm"]
+                if est != "" and gt != "":
+                    errors[f"contact_{side}_{q}"].append(f(est) - f(gt))
     if r["medial_n"] != "":
         gm, gl = f(r["gt_medial_n"]), f(r["gt_lateral_n"])
         if gm is not None:
