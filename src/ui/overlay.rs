@@ -23,7 +23,7 @@ pub const KEYS: [(&str, &str); 15] = [
     ("a", "annotate a setting off the plan"),
     ("m", "annotate: the platform is moving"),
     ("v", "camera: pre-processed (MSR) / undistorted / raw G"),
-    ("Tab", "compact layout: platform / camera / trajectory"),
+    ("Tab", "compact: platform / camera / trajectory / contact"),
     ("Esc", "close the form or this help"),
 ];
 
