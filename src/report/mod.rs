@@ -2,6 +2,9 @@
 //! append-only, flushed per row so a crash or unplug loses nothing measured) and
 //! `summary.csv` (the statistics of `reference-device.md` §6).
 //!
+//! `frames.csv` carries the contact columns of `contact.md` §5 (and, under a setting,
+//! the contact at the setting's pose, the truth of the summary's contact rows).
+//!
 //! Numbers are plain decimals (Rust's `Display` never writes exponents) rounded to
 //! 6 places; angles in degrees, lengths in millimetres, forces in newtons.
 

@@ -552,8 +552,10 @@ impl Platform {
         let n = (motion.duration_s * c.fps).ceil() as usize;
         for j in 0..=n {
             let m = motion.at(j as f64 / c.fps);
-            // lift-off unloads a compartment: the one the condyle rocks off
-            // (roll φ > 0 lifts the x < 0 side) and both as the component lifts
+            // the load eases as the component rocks and lifts: less on the
+            // compartment the condyle rocks off (roll φ > 0 lifts the x < 0 side) and
+            // on both as it lifts; a condyle lifted clear carries nothing at all, as
+            // the sensors' forces follow the contact (`contact.md` §4, sim::force)
             let mut f = loads;
             let tilt = m.roll_deg / KINETIC_ROCK_DEG;
             let lift = m.lift_mm / KINETIC_LIFT_MM;
