@@ -10,7 +10,7 @@ use crate::analysis::{Forces, FrameRecord, GroundTruth, PoseOutcome, PoseRecord,
 use crate::contact::{CELL_MM, Compartment, CrossCheck, FrameContact};
 use crate::protocol::{FrameHeader, Setting};
 
-use super::{Error, Result};
+use super::{Error, FRAME_COLUMNS, Result};
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
     move |source| Error::Io {
@@ -148,7 +148,7 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
             "not a frames.csv: no status or pitch_deg column",
         )));
     }
-    let contact_cols: Vec<Option<usize>> = CONTACT_COLUMNS.iter().map(|n| col(n)).collect();
+    let contact_cols: Vec<Option<usize>> = contact_columns().map(col).collect();
     let mut out = Vec::new();
     for rec in rdr.records() {
         let Ok(rec) = rec else { break };
@@ -224,31 +224,20 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
     Ok(out)
 }
 
-/// The contact columns [`contact_of`] reads, in its order.
-const CONTACT_COLUMNS: [&str; 20] = [
-    "contact_medial_mm2",
-    "contact_medial_x_mm",
-    "contact_medial_y_mm",
-    "gap_medial_mm",
-    "contact_lateral_mm2",
-    "contact_lateral_x_mm",
-    "contact_lateral_y_mm",
-    "gap_lateral_mm",
-    "cop_medial_x_mm",
-    "cop_medial_y_mm",
-    "cop_lateral_x_mm",
-    "cop_lateral_y_mm",
-    "cross_check_medial",
-    "cross_check_lateral",
-    "gt_contact_medial_mm2",
-    "gt_contact_medial_x_mm",
-    "gt_contact_medial_y_mm",
-    "gt_contact_lateral_mm2",
-    "gt_contact_lateral_x_mm",
-    "gt_contact_lateral_y_mm",
-];
+/// The contact columns [`contact_of`] reads, in its order: `frames.csv`'s fourteen
+/// from `contact_medial_mm2` on, then its six from `gt_contact_medial_mm2` on.
+fn contact_columns() -> impl Iterator<Item = &'static str> {
+    let run = |first: &str, n: usize| {
+        let at = FRAME_COLUMNS
+            .iter()
+            .position(|c| *c == first)
+            .unwrap_or(FRAME_COLUMNS.len());
+        FRAME_COLUMNS[at..].iter().take(n).copied()
+    };
+    run("contact_medial_mm2", 14).chain(run("gt_contact_medial_mm2", 6))
+}
 
-/// A row's contact, from its cells in [`CONTACT_COLUMNS`] order.
+/// A row's contact, from its cells in [`contact_columns`] order.
 fn contact_of(cell: &dyn Fn(usize) -> String) -> FrameContact {
     let f = |i: usize| cell(i).parse::<f64>().ok();
     let compartment = |area: usize, gap: Option<usize>| {

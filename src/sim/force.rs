@@ -120,7 +120,7 @@ impl ForceModel {
             } else {
                 loads.lateral_n
             };
-            let weights = split(
+            let weights = crate::contact::statics(
                 &chans.iter().map(|&i| self.positions[i]).collect::<Vec<_>>(),
                 contact,
             );
@@ -193,28 +193,6 @@ impl ForceModel {
         });
         ForceSample { sample_seq, codes }
     }
-}
-
-/// Barycentric split of a unit load at `c` over three supports (clamped into the
-/// triangle); for any other count, an even split.
-fn split(supports: &[(f64, f64)], c: (f64, f64)) -> Vec<f64> {
-    if supports.len() != 3 {
-        let n = supports.len() as f64;
-        return vec![1.0 / n; supports.len()];
-    }
-    let [(x1, y1), (x2, y2), (x3, y3)] = [supports[0], supports[1], supports[2]];
-    let det = (y2 - y3) * (x1 - x3) + (x3 - x2) * (y1 - y3);
-    if det.abs() < 1e-9 {
-        return vec![1.0 / 3.0; 3];
-    }
-    let l1 = ((y2 - y3) * (c.0 - x3) + (x3 - x2) * (c.1 - y3)) / det;
-    let l2 = ((y3 - y1) * (c.0 - x3) + (x1 - x3) * (c.1 - y3)) / det;
-    let mut l = [l1, l2, 1.0 - l1 - l2].map(|v| v.max(0.0));
-    let sum: f64 = l.iter().sum();
-    for v in &mut l {
-        *v /= sum;
-    }
-    l.to_vec()
 }
 
 #[cfg(test)]
