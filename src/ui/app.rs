@@ -165,6 +165,9 @@ pub fn setting_label(pitch: f64, yaw: f64, tx: f64) -> String {
 pub struct App {
     /// the device
     pub profile: Profile,
+    /// the terminal's graphics protocol for the camera picture, when it has one
+    /// (kitty, sixel, iTerm2); `None` draws it in half-blocks
+    pub picker: Option<ratatui_image::picker::Picker>,
     /// the latest snapshot of the live path
     pub snap: Arc<Snapshot>,
     /// how the console came to this source, e.g. "no receiver found: replaying …"
@@ -211,6 +214,7 @@ impl App {
         let plan = profile.sweep_grid();
         let frames_under_truth = u64::from(snap.last_frame.is_some());
         Self {
+            picker: None,
             profile,
             snap,
             source_note: None,

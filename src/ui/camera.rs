@@ -6,11 +6,14 @@
 //! same remapped to an undistorted perspective view, and the raw G channel. The live
 //! path renders them for the frame shown ([`FrameImage`]); this file only draws.
 
+use image::{DynamicImage, Rgb, RgbImage};
 use ratatui::buffer::Buffer;
-use ratatui::layout::Rect;
+use ratatui::layout::{Rect, Size};
 use ratatui::style::{Color, Style, Stylize};
 use ratatui::text::Line;
 use ratatui::widgets::Widget;
+use ratatui_image::picker::Picker;
+use ratatui_image::{Image, Resize};
 
 use crate::live::FrameImage;
 use crate::profile::ControlPointId;
@@ -121,15 +124,65 @@ fn sample(pic: &Picture<'_>, x0: f64, y0: f64, scale: f64) -> u8 {
     (sum / n.max(1)) as u8
 }
 
-/// Draws `pic` into `area` in half-blocks, and `points` `(id, u, v)` (full-frame
-/// pixels) over it.
+/// The colour of the control points burnt into a protocol picture.
+const POINT_RGB: Rgb<u8> = Rgb([255, 215, 0]);
+
+/// Draws `pic` into `area` through `picker`'s graphics protocol, `points`
+/// `(id, u, v)` (full-frame pixels) burnt into its pixels as small crosses (no
+/// text shows over a protocol image); `false` when the protocol could not encode
+/// it.
+fn draw_protocol_picture(
+    pic: &Picture<'_>,
+    points: &[(ControlPointId, f64, f64)],
+    area: Rect,
+    buf: &mut Buffer,
+    picker: &Picker,
+) -> bool {
+    let (w, h) = (pic.width as u32, pic.height as u32);
+    let mut rgb = RgbImage::new(w, h);
+    for (p, &g) in rgb.pixels_mut().zip(pic.pixels) {
+        *p = Rgb([g, g, g]);
+    }
+    for (_, u, v) in points {
+        let (x, y) = (u.round() as i64, (v - pic.origin_row as f64).round() as i64);
+        for d in -3..=3 {
+            for (px, py) in [(x + d, y), (x, y + d)] {
+                if px >= 0 && py >= 0 && (px as u32) < w && (py as u32) < h {
+                    rgb.put_pixel(px as u32, py as u32, POINT_RGB);
+                }
+            }
+        }
+    }
+    match picker.new_protocol(
+        DynamicImage::ImageRgb8(rgb),
+        Size::new(area.width, area.height),
+        Resize::Fit(None),
+    ) {
+        Ok(protocol) => {
+            Image::new(&protocol).render(area, buf);
+            true
+        }
+        Err(e) => {
+            tracing::debug!("camera picture through the graphics protocol: {e}");
+            false
+        }
+    }
+}
+
+/// Draws `pic` into `area` — through the terminal's graphics protocol when
+/// `picker` gives one, else in half-blocks — and `points` `(id, u, v)`
+/// (full-frame pixels) on it.
 pub fn draw_picture(
     pic: &Picture<'_>,
     points: &[(ControlPointId, f64, f64)],
     area: Rect,
     buf: &mut Buffer,
+    picker: Option<&Picker>,
 ) {
     if pic.height == 0 || pic.width == 0 || pic.pixels.len() < pic.width * pic.height {
+        return;
+    }
+    if picker.is_some_and(|p| draw_protocol_picture(pic, points, area, buf, p)) {
         return;
     }
     let (r, scale) = fit(pic, area);
@@ -182,7 +235,7 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     match &app.snap.image {
         Some(img) => {
             let (pic, points, note) = picture(img, app.camera_view);
-            draw_picture(&pic, points, inner, buf);
+            draw_picture(&pic, points, inner, buf, app.picker.as_ref());
             // under the picture: why the view is not the one asked for, or why no
             // points are drawn (the frame has no pose)
             let last = Rect::new(inner.x, inner.bottom().saturating_sub(1), inner.width, 1);
@@ -221,7 +274,7 @@ mod tests {
             pair: 3,
             right: false,
         };
-        draw_picture(&pic, &[(id, 200.0, 84.0)], area, &mut buf);
+        draw_picture(&pic, &[(id, 200.0, 84.0)], area, &mut buf, None);
         assert_eq!(buf[(0, 0)].fg, Color::Rgb(0, 0, 0));
         assert_eq!(buf[(59, 0)].bg, Color::Rgb(255, 255, 255));
         assert_eq!(buf[(0, 0)].symbol(), "▀");
@@ -230,6 +283,45 @@ mod tests {
         assert_eq!(buf[(52, 10)].symbol(), "L");
         // 236 image rows at 4 px a half cell: 29 rows, the last row of the area unused
         assert_eq!(buf[(10, 29)].symbol(), " ");
+    }
+
+    #[test]
+    fn a_terminal_graphics_protocol_carries_the_picture_in_its_escapes() {
+        use ratatui_image::picker::ProtocolType;
+        let (w, h) = (240usize, 236usize);
+        let pixels: Vec<u8> = (0..w * h).map(|i| (i % 251) as u8).collect();
+        let pic = Picture {
+            width: w,
+            height: h,
+            origin_row: 4,
+            pixels: &pixels,
+        };
+        let id = ControlPointId {
+            pair: 1,
+            right: true,
+        };
+        let area = Rect::new(2, 1, 40, 20);
+        for (kind, opening) in [
+            (ProtocolType::Kitty, "\x1b_G"),
+            (ProtocolType::Sixel, "\x1bP"),
+            (ProtocolType::Iterm2, "\x1b]1337;File="),
+        ] {
+            let mut picker = Picker::halfblocks();
+            picker.set_protocol_type(kind);
+            let mut buf = Buffer::empty(Rect::new(0, 0, 44, 22));
+            draw_picture(&pic, &[(id, 120.0, 100.0)], area, &mut buf, Some(&picker));
+            let text: String = buf
+                .content()
+                .iter()
+                .map(ratatui::buffer::Cell::symbol)
+                .collect();
+            assert!(
+                text.contains(opening),
+                "{kind:?}: no {opening:?} in the buffer"
+            );
+            // no half-block drawn: the picture is the protocol's
+            assert!(!text.contains('▀'), "{kind:?}");
+        }
     }
 
     #[test]

@@ -4,9 +4,10 @@
 //! terminals speaking its protocol: WezTerm, Ghostty), iTerm2, and the sixel ones
 //! (foot, mlterm, a `TERM` naming sixel). The detection reads the environment
 //! through [`Environment`], so it is tested without touching the process's own.
-//! The pictures are drawn in half-blocks on every terminal: the panels render into
-//! ratatui's cell buffer, which carries no image escapes; a protocol image would be
-//! written after the frame, over the panel's area.
+//! Where the environment names a protocol, the console asks the terminal to confirm
+//! it (and its font size, through `ratatui-image`'s picker) and the camera picture
+//! goes through it; the contact map stays in half-blocks (its cells carry the
+//! contact marks and the centroids as characters).
 
 /// A terminal graphics protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

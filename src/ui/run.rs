@@ -16,6 +16,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use ratatui::crossterm::event::{self, Event};
+use ratatui_image::picker::{Picker, ProtocolType};
 
 use crate::capture::Compression;
 use crate::link::{Connector, LinkState};
@@ -131,14 +132,22 @@ pub fn run(options: ConsoleOptions) -> Result<()> {
     app.source_note = source_note;
     app.replay = replay;
     tracing::info!(source = %app.snap.source, "console starting");
-    // the pictures are half-blocks everywhere; the protocol is logged for the record
     let graphics = super::graphics::detect(&super::graphics::ProcessEnvironment);
-    tracing::info!(
-        protocol = graphics.name(),
-        "terminal graphics (pictures drawn in half-blocks)"
-    );
-
     let mut terminal = ratatui::try_init()?;
+    // a terminal whose environment names a graphics protocol is asked for it and
+    // its font size, before the input thread reads the replies away (others are not
+    // asked: the query waits for replies that never come, and would swallow keys
+    // typed meanwhile); the camera picture goes through the protocol it confirms
+    if graphics != super::graphics::Protocol::HalfBlocks {
+        app.picker = Picker::from_query_stdio()
+            .ok()
+            .filter(|p| p.protocol_type() != ProtocolType::Halfblocks);
+    }
+    tracing::info!(
+        environment = graphics.name(),
+        queried = ?app.picker.as_ref().map(Picker::protocol_type),
+        "terminal graphics (the contact map is drawn in half-blocks)"
+    );
     let (tx, rx) = mpsc::channel::<UiEvent>();
     let stop = Arc::new(AtomicBool::new(false));
     let input = spawn_input(tx.clone(), stop.clone());
