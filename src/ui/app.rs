@@ -165,7 +165,7 @@ pub fn setting_label(pitch: f64, yaw: f64, tx: f64) -> String {
 pub struct App {
     /// the device
     pub profile: Profile,
-    /// the terminal's graphics protocol for the camera picture, when it has one
+    /// the terminal's graphics protocol for the pictures, when it has one
     /// (kitty, sixel, iTerm2); `None` draws it in half-blocks
     pub picker: Option<ratatui_image::picker::Picker>,
     /// the latest snapshot of the live path

@@ -19,11 +19,14 @@
 //! The map is made on the processing thread for the frame the screen shows
 //! ([`crate::live::FrameImage::contact_map`]); this file only draws.
 
+use image::{DynamicImage, Rgb, RgbImage};
 use ratatui::buffer::Buffer;
-use ratatui::layout::Rect;
+use ratatui::layout::{Rect, Size};
 use ratatui::style::{Color, Style, Stylize};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::Widget;
+use ratatui_image::picker::Picker;
+use ratatui_image::{Image, Resize};
 
 use crate::contact::{CELL_MM, CONTACT_MM, CompartmentMap, ContactMap, CrossCheck, FrameContact};
 use crate::profile::InsertSection;
@@ -233,6 +236,73 @@ fn draw_map(grid: &Cells, maps: &ContactMap, view: &View, buf: &mut Buffer) {
     }
 }
 
+/// Draws the heat picture into `area` through `picker`'s graphics protocol, a
+/// pixel a grid cell (`contact.md` §2), the contact centroids white and the
+/// centres of pressure cyan as small crosses; `false` when the protocol could not
+/// encode it.
+fn draw_protocol_map(
+    insert: &InsertSection,
+    maps: &ContactMap,
+    contact: &FrameContact,
+    area: Rect,
+    buf: &mut Buffer,
+    picker: &Picker,
+) -> bool {
+    let grid = Cells::of(insert);
+    let (outer, half) = (insert.footprint_x_mm[1], insert.footprint_half_depth_mm);
+    let w = ((2.0 * outer / CELL_MM).round() as u32).max(1);
+    let h = ((2.0 * half / CELL_MM).round() as u32).max(1);
+    // pixel (0, 0) at (−outer, +half): medial… lateral left to right, anterior up
+    let to_rgb = |c: Color| match c {
+        Color::Rgb(r, g, b) => Rgb([r, g, b]),
+        _ => Rgb([0, 0, 0]),
+    };
+    let mut img = RgbImage::new(w, h);
+    for (px, py, p) in img.enumerate_pixels_mut() {
+        let xa = -outer + f64::from(px) * CELL_MM;
+        let yb = half - f64::from(py) * CELL_MM;
+        let g = pixel_gap(&grid, maps, xa, xa + CELL_MM, yb - CELL_MM, yb);
+        *p = if g.is_nan() {
+            Rgb([0, 0, 0])
+        } else {
+            to_rgb(gap_colour(g))
+        };
+    }
+    let mut cross = |at: (f64, f64), colour: Rgb<u8>| {
+        let x = ((at.0 + outer) / CELL_MM).round() as i64;
+        let y = ((half - at.1) / CELL_MM).round() as i64;
+        for d in -6..=6 {
+            for (cx, cy) in [(x + d, y), (x, y + d)] {
+                if cx >= 0 && cy >= 0 && (cx as u32) < w && (cy as u32) < h {
+                    img.put_pixel(cx as u32, cy as u32, colour);
+                }
+            }
+        }
+    };
+    for k in 0..2 {
+        if let Some(c) = contact.contact.and_then(|m| m[k].centroid_mm) {
+            cross(c, Rgb([255, 255, 255]));
+        }
+        if let Some(p) = contact.cop_mm[k] {
+            cross(p, Rgb([0, 230, 230]));
+        }
+    }
+    match picker.new_protocol(
+        DynamicImage::ImageRgb8(img),
+        Size::new(area.width, area.height),
+        Resize::Fit(None),
+    ) {
+        Ok(protocol) => {
+            Image::new(&protocol).render(area, buf);
+            true
+        }
+        Err(e) => {
+            tracing::debug!("contact picture through the graphics protocol: {e}");
+            false
+        }
+    }
+}
+
 /// Puts a marker over the half-block at a point (mm), keeping the cell's colours.
 fn mark(view: &View, at: (f64, f64), symbol: char, colour: Color, buf: &mut Buffer) {
     if let Some((x, y, _)) = view.cell_of(at.0, at.1) {
@@ -309,6 +379,13 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
         );
         return;
     };
+    if app
+        .picker
+        .as_ref()
+        .is_some_and(|p| draw_protocol_map(&app.profile.insert, maps, &contact, pic_area, buf, p))
+    {
+        return;
+    }
     let view = View::fit(&app.profile.insert, pic_area);
     draw_map(&Cells::of(&app.profile.insert), maps, &view, buf);
     for k in 0..2 {
@@ -317,6 +394,48 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
         }
         if let Some(p) = contact.cop_mm[k] {
             mark(&view, p, '×', Color::Cyan, buf);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ratatui_image::picker::ProtocolType;
+
+    use super::*;
+    use crate::contact::ContactModel;
+    use crate::geometry::Pose;
+    use crate::profile::Profile;
+
+    #[test]
+    fn a_terminal_graphics_protocol_carries_the_gap_maps_in_its_escapes() {
+        let model = ContactModel::reference();
+        let maps = model.map(&Pose::from_setting(0.0, 0.0, 0.0, 37.0));
+        let insert = Profile::reference().insert;
+        for (kind, opening) in [
+            (ProtocolType::Kitty, "\x1b_G"),
+            (ProtocolType::Sixel, "\x1bP"),
+            (ProtocolType::Iterm2, "\x1b]1337;File="),
+        ] {
+            let mut picker = Picker::halfblocks();
+            picker.set_protocol_type(kind);
+            let area = Rect::new(1, 1, 40, 12);
+            let mut buf = Buffer::empty(Rect::new(0, 0, 42, 14));
+            let drawn = draw_protocol_map(
+                &insert,
+                &maps,
+                &FrameContact::default(),
+                area,
+                &mut buf,
+                &picker,
+            );
+            let text: String = buf
+                .content()
+                .iter()
+                .map(ratatui::buffer::Cell::symbol)
+                .collect();
+            assert!(drawn && text.contains(opening), "{kind:?}");
+            assert!(!text.contains('▀'), "{kind:?}");
         }
     }
 }

@@ -5,9 +5,8 @@
 //! (foot, mlterm, a `TERM` naming sixel). The detection reads the environment
 //! through [`Environment`], so it is tested without touching the process's own.
 //! Where the environment names a protocol, the console asks the terminal to confirm
-//! it (and its font size, through `ratatui-image`'s picker) and the camera picture
-//! goes through it; the contact map stays in half-blocks (its cells carry the
-//! contact marks and the centroids as characters).
+//! it (and its font size, through `ratatui-image`'s picker), and both pictures go
+//! through it; elsewhere they are half-blocks.
 
 /// A terminal graphics protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -137,7 +137,7 @@ pub fn run(options: ConsoleOptions) -> Result<()> {
     // a terminal whose environment names a graphics protocol is asked for it and
     // its font size, before the input thread reads the replies away (others are not
     // asked: the query waits for replies that never come, and would swallow keys
-    // typed meanwhile); the camera picture goes through the protocol it confirms
+    // typed meanwhile); the pictures go through the protocol it confirms
     if graphics != super::graphics::Protocol::HalfBlocks {
         app.picker = Picker::from_query_stdio()
             .ok()
@@ -146,7 +146,7 @@ pub fn run(options: ConsoleOptions) -> Result<()> {
     tracing::info!(
         environment = graphics.name(),
         queried = ?app.picker.as_ref().map(Picker::protocol_type),
-        "terminal graphics (the contact map is drawn in half-blocks)"
+        "terminal graphics"
     );
     let (tx, rx) = mpsc::channel::<UiEvent>();
     let stop = Arc::new(AtomicBool::new(false));
