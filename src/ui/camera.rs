@@ -6,14 +6,13 @@
 //! same remapped to an undistorted perspective view, and the raw G channel. The live
 //! path renders them for the frame shown ([`FrameImage`]); this file only draws.
 
-use image::{DynamicImage, Rgb, RgbImage};
+use image::{Rgb, RgbImage};
 use ratatui::buffer::Buffer;
-use ratatui::layout::{Rect, Size};
+use ratatui::layout::Rect;
 use ratatui::style::{Color, Style, Stylize};
 use ratatui::text::Line;
 use ratatui::widgets::Widget;
 use ratatui_image::picker::Picker;
-use ratatui_image::{Image, Resize};
 
 use crate::live::FrameImage;
 use crate::profile::ControlPointId;
@@ -144,29 +143,10 @@ fn draw_protocol_picture(
         *p = Rgb([g, g, g]);
     }
     for (_, u, v) in points {
-        let (x, y) = (u.round() as i64, (v - pic.origin_row as f64).round() as i64);
-        for d in -3..=3 {
-            for (px, py) in [(x + d, y), (x, y + d)] {
-                if px >= 0 && py >= 0 && (px as u32) < w && (py as u32) < h {
-                    rgb.put_pixel(px as u32, py as u32, POINT_RGB);
-                }
-            }
-        }
+        let at = (u.round() as i64, (v - pic.origin_row as f64).round() as i64);
+        super::graphics::burn_cross(&mut rgb, at, 3, POINT_RGB);
     }
-    match picker.new_protocol(
-        DynamicImage::ImageRgb8(rgb),
-        Size::new(area.width, area.height),
-        Resize::Fit(None),
-    ) {
-        Ok(protocol) => {
-            Image::new(&protocol).render(area, buf);
-            true
-        }
-        Err(e) => {
-            tracing::debug!("camera picture through the graphics protocol: {e}");
-            false
-        }
-    }
+    super::graphics::draw_image(picker, rgb, area, buf, "camera picture")
 }
 
 /// Draws `pic` into `area` — through the terminal's graphics protocol when

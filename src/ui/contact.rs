@@ -19,14 +19,13 @@
 //! The map is made on the processing thread for the frame the screen shows
 //! ([`crate::live::FrameImage::contact_map`]); this file only draws.
 
-use image::{DynamicImage, Rgb, RgbImage};
+use image::{Rgb, RgbImage};
 use ratatui::buffer::Buffer;
-use ratatui::layout::{Rect, Size};
+use ratatui::layout::Rect;
 use ratatui::style::{Color, Style, Stylize};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::Widget;
 use ratatui_image::picker::Picker;
-use ratatui_image::{Image, Resize};
 
 use crate::contact::{CELL_MM, CONTACT_MM, CompartmentMap, ContactMap, CrossCheck, FrameContact};
 use crate::profile::InsertSection;
@@ -271,13 +270,7 @@ fn draw_protocol_map(
     let mut cross = |at: (f64, f64), colour: Rgb<u8>| {
         let x = ((at.0 + outer) / CELL_MM).round() as i64;
         let y = ((half - at.1) / CELL_MM).round() as i64;
-        for d in -6..=6 {
-            for (cx, cy) in [(x + d, y), (x, y + d)] {
-                if cx >= 0 && cy >= 0 && (cx as u32) < w && (cy as u32) < h {
-                    img.put_pixel(cx as u32, cy as u32, colour);
-                }
-            }
-        }
+        super::graphics::burn_cross(&mut img, (x, y), 6, colour);
     };
     for k in 0..2 {
         if let Some(c) = contact.contact.and_then(|m| m[k].centroid_mm) {
@@ -287,20 +280,7 @@ fn draw_protocol_map(
             cross(p, Rgb([0, 230, 230]));
         }
     }
-    match picker.new_protocol(
-        DynamicImage::ImageRgb8(img),
-        Size::new(area.width, area.height),
-        Resize::Fit(None),
-    ) {
-        Ok(protocol) => {
-            Image::new(&protocol).render(area, buf);
-            true
-        }
-        Err(e) => {
-            tracing::debug!("contact picture through the graphics protocol: {e}");
-            false
-        }
-    }
+    super::graphics::draw_image(picker, img, area, buf, "contact picture")
 }
 
 /// Puts a marker over the half-block at a point (mm), keeping the cell's colours.

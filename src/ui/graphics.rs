@@ -8,6 +8,13 @@
 //! it (and its font size, through `ratatui-image`'s picker), and both pictures go
 //! through it; elsewhere they are half-blocks.
 
+use image::{DynamicImage, Rgb, RgbImage};
+use ratatui::buffer::Buffer;
+use ratatui::layout::{Rect, Size};
+use ratatui::widgets::Widget;
+use ratatui_image::picker::Picker;
+use ratatui_image::{Image, Resize};
+
 /// A terminal graphics protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Protocol {
@@ -75,6 +82,44 @@ pub fn detect(env: &dyn Environment) -> Protocol {
         return Protocol::Sixel;
     }
     Protocol::HalfBlocks
+}
+
+/// Draws `img` into `area` through `picker`'s protocol, fitted; `false` (and a
+/// debug line naming `what`) when the protocol could not encode it.
+pub(crate) fn draw_image(
+    picker: &Picker,
+    img: RgbImage,
+    area: Rect,
+    buf: &mut Buffer,
+    what: &str,
+) -> bool {
+    match picker.new_protocol(
+        DynamicImage::ImageRgb8(img),
+        Size::new(area.width, area.height),
+        Resize::Fit(None),
+    ) {
+        Ok(protocol) => {
+            Image::new(&protocol).render(area, buf);
+            true
+        }
+        Err(e) => {
+            tracing::debug!("{what} through the graphics protocol: {e}");
+            false
+        }
+    }
+}
+
+/// Burns a cross of arms `arm` px at `(x, y)` into `img` (the marks a protocol
+/// picture carries in its pixels: no text shows over it).
+pub(crate) fn burn_cross(img: &mut RgbImage, (x, y): (i64, i64), arm: i64, colour: Rgb<u8>) {
+    let (w, h) = img.dimensions();
+    for d in -arm..=arm {
+        for (px, py) in [(x + d, y), (x, y + d)] {
+            if px >= 0 && py >= 0 && (px as u32) < w && (py as u32) < h {
+                img.put_pixel(px as u32, py as u32, colour);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
