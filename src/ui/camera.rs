@@ -267,7 +267,6 @@ mod tests {
 
     #[test]
     fn a_terminal_graphics_protocol_carries_the_picture_in_its_escapes() {
-        use ratatui_image::picker::ProtocolType;
         let (w, h) = (240usize, 236usize);
         let pixels: Vec<u8> = (0..w * h).map(|i| (i % 251) as u8).collect();
         let pic = Picture {
@@ -281,26 +280,13 @@ mod tests {
             right: true,
         };
         let area = Rect::new(2, 1, 40, 20);
-        for (kind, opening) in [
-            (ProtocolType::Kitty, "\x1b_G"),
-            (ProtocolType::Sixel, "\x1bP"),
-            (ProtocolType::Iterm2, "\x1b]1337;File="),
-        ] {
-            let mut picker = Picker::halfblocks();
-            picker.set_protocol_type(kind);
+        for (picker, opening) in super::super::graphics::testing::pickers() {
             let mut buf = Buffer::empty(Rect::new(0, 0, 44, 22));
             draw_picture(&pic, &[(id, 120.0, 100.0)], area, &mut buf, Some(&picker));
-            let text: String = buf
-                .content()
-                .iter()
-                .map(ratatui::buffer::Cell::symbol)
-                .collect();
-            assert!(
-                text.contains(opening),
-                "{kind:?}: no {opening:?} in the buffer"
-            );
+            let text = super::super::graphics::testing::text(&buf);
+            assert!(text.contains(opening), "no {opening:?} in the buffer");
             // no half-block drawn: the picture is the protocol's
-            assert!(!text.contains('▀'), "{kind:?}");
+            assert!(!text.contains('▀'), "{opening:?}");
         }
     }
 

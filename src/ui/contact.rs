@@ -380,8 +380,6 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
 
 #[cfg(test)]
 mod tests {
-    use ratatui_image::picker::ProtocolType;
-
     use super::*;
     use crate::contact::ContactModel;
     use crate::geometry::Pose;
@@ -392,13 +390,7 @@ mod tests {
         let model = ContactModel::reference();
         let maps = model.map(&Pose::from_setting(0.0, 0.0, 0.0, 37.0));
         let insert = Profile::reference().insert;
-        for (kind, opening) in [
-            (ProtocolType::Kitty, "\x1b_G"),
-            (ProtocolType::Sixel, "\x1bP"),
-            (ProtocolType::Iterm2, "\x1b]1337;File="),
-        ] {
-            let mut picker = Picker::halfblocks();
-            picker.set_protocol_type(kind);
+        for (picker, opening) in super::super::graphics::testing::pickers() {
             let area = Rect::new(1, 1, 40, 12);
             let mut buf = Buffer::empty(Rect::new(0, 0, 42, 14));
             let drawn = draw_protocol_map(
@@ -409,13 +401,9 @@ mod tests {
                 &mut buf,
                 &picker,
             );
-            let text: String = buf
-                .content()
-                .iter()
-                .map(ratatui::buffer::Cell::symbol)
-                .collect();
-            assert!(drawn && text.contains(opening), "{kind:?}");
-            assert!(!text.contains('▀'), "{kind:?}");
+            let text = super::super::graphics::testing::text(&buf);
+            assert!(drawn && text.contains(opening), "{opening:?}");
+            assert!(!text.contains('▀'), "{opening:?}");
         }
     }
 }

@@ -122,6 +122,36 @@ pub(crate) fn burn_cross(img: &mut RgbImage, (x, y): (i64, i64), arm: i64, colou
     }
 }
 
+/// A picker for each protocol, with how its escapes open, and a buffer's text:
+/// for the pictures' tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use ratatui::buffer::Buffer;
+    use ratatui_image::picker::{Picker, ProtocolType};
+
+    pub(crate) fn pickers() -> Vec<(Picker, &'static str)> {
+        [
+            (ProtocolType::Kitty, "\x1b_G"),
+            (ProtocolType::Sixel, "\x1bP"),
+            (ProtocolType::Iterm2, "\x1b]1337;File="),
+        ]
+        .into_iter()
+        .map(|(kind, opening)| {
+            let mut picker = Picker::halfblocks();
+            picker.set_protocol_type(kind);
+            (picker, opening)
+        })
+        .collect()
+    }
+
+    pub(crate) fn text(buf: &Buffer) -> String {
+        buf.content()
+            .iter()
+            .map(ratatui::buffer::Cell::symbol)
+            .collect()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
