@@ -11,6 +11,8 @@
 //!   0.6 mm) shows no contact, one in contact (gap under 0.4 mm) shows contact, on at
 //!   least 95 % of the posed frames.
 
+mod logs;
+
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -23,19 +25,6 @@ use kneebench::profile::Profile;
 use kneebench::session::Session;
 use kneebench::sim::platform::{Fit, Plan};
 use kneebench::sim::{Emitted, SimConfig, Simulator};
-
-fn rows(path: &Path) -> Vec<HashMap<String, String>> {
-    let mut r = csv::Reader::from_path(path).unwrap();
-    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
-    r.records()
-        .map(|rec| {
-            head.iter()
-                .cloned()
-                .zip(rec.unwrap().iter().map(str::to_owned))
-                .collect()
-        })
-        .collect()
-}
 
 /// Every `step`-th setting of the reference grid.
 fn plan(dir: &Path, step: usize) -> std::path::PathBuf {
@@ -77,7 +66,7 @@ fn sweep_checks(dir: &Path, name: &str, extra: &[&str]) -> (usize, usize, usize)
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let mut n = (0, 0, 0);
-    for r in rows(&out.join("frames.csv"))
+    for r in logs::rows(&out.join("frames.csv"))
         .iter()
         .filter(|r| r["gt_kind"] == "setting")
     {

@@ -4,6 +4,8 @@
 //! Replayed, no frame may take a wrong pair, and the poses must be as accurate as
 //! the harsh preset allows.
 
+mod logs;
+
 use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
@@ -29,16 +31,7 @@ fn frames(capture: &Path, out: &Path) -> Vec<HashMap<String, String>> {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let mut r = csv::Reader::from_path(out.join("frames.csv")).unwrap();
-    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
-    r.records()
-        .map(|rec| {
-            head.iter()
-                .cloned()
-                .zip(rec.unwrap().iter().map(str::to_owned))
-                .collect()
-        })
-        .collect()
+    logs::rows(&out.join("frames.csv"))
 }
 
 #[test]

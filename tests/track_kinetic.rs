@@ -3,25 +3,14 @@
 //! lift-off, well and ill fitted) at 240² and 480², and the trajectory verdict that
 //! `kneebench replay` writes for them.
 
+mod logs;
+
 use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
 
 fn kneebench() -> Command {
     Command::new(env!("CARGO_BIN_EXE_kneebench"))
-}
-
-fn rows(path: &Path) -> Vec<HashMap<String, String>> {
-    let mut r = csv::Reader::from_path(path).unwrap();
-    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
-    r.records()
-        .map(|rec| {
-            head.iter()
-                .cloned()
-                .zip(rec.unwrap().iter().map(str::to_owned))
-                .collect()
-        })
-        .collect()
 }
 
 fn run(args: &[&str]) {
@@ -54,7 +43,7 @@ fn kinetic(preset: &str, dir: &Path) -> Vec<HashMap<String, String>> {
         "--jobs",
         "2",
     ]);
-    rows(&out.join("kinetic.csv"))
+    logs::rows(&out.join("kinetic.csv"))
 }
 
 /// Checks every run of `rows` (each fit and resolution): a pose on at least
@@ -113,7 +102,7 @@ fn verdict(capture: &Path, out: &Path) -> (String, usize, usize) {
         "--out",
         out.to_str().unwrap(),
     ]);
-    let r = rows(&out.join("trajectory.csv"));
+    let r = logs::rows(&out.join("trajectory.csv"));
     assert_eq!(r.len(), 1, "one kinetic segment: {r:?}");
     let n = |k: &str| r[0][k].parse::<usize>().unwrap();
     // every value is given with its limit

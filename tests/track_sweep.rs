@@ -3,23 +3,12 @@
 //! its free pose), with the rig's seat off the nominal one, and on the harsh
 //! preset. The errors are read from the sweeps' `summary.csv` and `frames.csv`.
 
+mod logs;
+
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::process::Command;
-
-fn rows(path: &Path) -> Vec<HashMap<String, String>> {
-    let mut r = csv::Reader::from_path(path).unwrap();
-    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
-    r.records()
-        .map(|rec| {
-            head.iter()
-                .cloned()
-                .zip(rec.unwrap().iter().map(str::to_owned))
-                .collect()
-        })
-        .collect()
-}
 
 /// Every seventh setting of the reference grid (pitch 0°–90°, yaw ±15°, `t_x` ±15
 /// mm: 70 settings).
@@ -64,11 +53,11 @@ fn sweep(dir: &Path, name: &str, extra: &[&str]) -> (HashMap<String, Row>, Vec<R
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let summary = rows(&out.join("summary.csv"))
+    let summary = logs::rows(&out.join("summary.csv"))
         .into_iter()
         .map(|r| (r["quantity"].clone(), r))
         .collect();
-    let frames = rows(&out.join("frames.csv"))
+    let frames = logs::rows(&out.join("frames.csv"))
         .into_iter()
         .filter(|r| r["gt_kind"] == "setting")
         .collect();

@@ -11,6 +11,8 @@
 //!   verdict → screen): the screen shows the processor's verdict for the segment, and
 //!   when detection solves enough frames for the checks to run, the same answer.
 
+mod logs;
+
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -211,19 +213,6 @@ fn through_the_live_path_the_screen_shows_the_processors_verdict() {
     }
 }
 
-fn csv_rows(path: &std::path::Path) -> Vec<HashMap<String, String>> {
-    let mut r = csv::Reader::from_path(path).unwrap();
-    let head: Vec<String> = r.headers().unwrap().iter().map(str::to_owned).collect();
-    r.records()
-        .map(|rec| {
-            head.iter()
-                .cloned()
-                .zip(rec.unwrap().iter().map(str::to_owned))
-                .collect()
-        })
-        .collect()
-}
-
 #[test]
 fn stepping_the_good_capture_the_pose_and_camera_are_those_of_frames_csv() {
     let dir = tempfile::tempdir().unwrap();
@@ -254,7 +243,7 @@ fn stepping_the_good_capture_the_pose_and_camera_are_those_of_frames_csv() {
             std::thread::sleep(Duration::from_millis(5));
         };
         app.on_snapshot(snap);
-        let rows = csv_rows(&log.join("frames.csv"));
+        let rows = logs::rows(&log.join("frames.csv"));
         let row = &rows[k as usize];
         assert_eq!(row["frame_seq"], k.to_string());
         let text = screen_text(&app, 160, 48);
