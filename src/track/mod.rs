@@ -224,6 +224,19 @@ pub struct Tracker {
     noise_scratch: Vec<f32>,
 }
 
+/// The [`Sight`] of the tracker's camera, view and contours on `px`, borrowing
+/// the fields alone (the fits borrow the scratch buffers mutably beside it).
+macro_rules! sight {
+    ($tracker:expr, $px:expr) => {
+        Sight {
+            camera: &$tracker.camera,
+            view: &$tracker.view,
+            model: &$tracker.model,
+            px: $px,
+        }
+    };
+}
+
 impl Tracker {
     /// A tracker for `camera` and the component of `profile`.
     pub fn new(profile: &Profile, camera: &Camera, config: TrackConfig) -> Result<Self> {
@@ -386,27 +399,12 @@ impl Tracker {
         let outline_reaches = self.reaches(&self.config.track_outline_reaches);
         let held = [false, true, true, true, true, true, true, true];
         let plan = self.plan(&outline_reaches, model::Which::OUTLINE, held, None, noise);
-        let mut q = fit::fit(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px: *px,
-            },
-            start,
-            &plan,
-            &mut self.fit_scratch,
-        )
-        .filter(|f| f.supported[0] >= self.config.min_outline_edges)
-        .map_or(*start, |f| f.q);
+        let mut q = fit::fit(&sight!(self, *px), start, &plan, &mut self.fit_scratch)
+            .filter(|f| f.supported[0] >= self.config.min_outline_edges)
+            .map_or(*start, |f| f.q);
         let mut samples = std::mem::take(&mut self.fit_scratch.samples);
         let pitch = acquire::sharpen_pitch(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px: *px,
-            },
+            &sight!(self, *px),
             &q,
             self.config.track_sharpen_deg,
             (self.px(self.config.sample_spacing_px), self.px(1.0)),
@@ -416,17 +414,7 @@ impl Tracker {
         q[0] = pitch.to_radians();
         let reaches = self.reaches(&self.config.track_reaches);
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], prior, noise);
-        fit::fit(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px: *px,
-            },
-            &q,
-            &plan,
-            &mut self.fit_scratch,
-        )
+        fit::fit(&sight!(self, *px), &q, &plan, &mut self.fit_scratch)
     }
 
     /// Whether a fit passes its own test.
@@ -587,12 +575,7 @@ impl Tracker {
         for _attempt in 0..2 {
             let t = ThreadTime::now();
             let verdict = self.identity.check(
-                &Sight {
-                    camera: &self.camera,
-                    view: &self.view,
-                    model: &self.model,
-                    px: *px,
-                },
+                &sight!(self, *px),
                 &self.rays,
                 &cand.fit.q,
                 &plan,
@@ -634,17 +617,8 @@ impl Tracker {
             start[0] += best.shift;
             let reaches = self.reaches(&self.config.refine_reaches);
             let fplan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], prior, noise);
-            let Some(f) = fit::fit(
-                &Sight {
-                    camera: &self.camera,
-                    view: &self.view,
-                    model: &self.model,
-                    px: *px,
-                },
-                &start,
-                &fplan,
-                &mut self.fit_scratch,
-            ) else {
+            let Some(f) = fit::fit(&sight!(self, *px), &start, &fplan, &mut self.fit_scratch)
+            else {
                 return Err("the better labelling's fit failed".to_owned());
             };
             if !self.passes(&f) {
@@ -708,12 +682,7 @@ impl Tracker {
             .unwrap_or(2)];
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], None, noise);
         let points = fit::marker_centres(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px: *px,
-            },
+            &sight!(self, *px),
             &cand.fit.q,
             &plan,
             &mut self.fit_scratch,
@@ -762,12 +731,7 @@ impl Tracker {
             prior,
         };
         let r = photo::refine(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px: *px,
-            },
+            &sight!(self, *px),
             &f.q,
             f.offsets,
             &plan,
@@ -821,17 +785,8 @@ impl Tracker {
             offset_px: self.px(c.grid_offset_px),
         };
         let mut samples = std::mem::take(&mut self.fit_scratch.samples);
-        let coarse = acquire::outline_candidates(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px: *px,
-            },
-            &grid,
-            c.grid_keep,
-            &mut samples,
-        );
+        let coarse =
+            acquire::outline_candidates(&sight!(self, *px), &grid, c.grid_keep, &mut samples);
         self.fit_scratch.samples = samples;
         // the outline alone: pitch held, the rest free
         let reaches = self.reaches(&c.acquire_reaches);
@@ -839,17 +794,7 @@ impl Tracker {
         let plan = self.plan(&reaches, model::Which::OUTLINE, outline_free, None, noise);
         let mut outlines: Vec<fit::FitResult> = Vec::new();
         for q in &coarse {
-            if let Some(f) = fit::fit(
-                &Sight {
-                    camera: &self.camera,
-                    view: &self.view,
-                    model: &self.model,
-                    px: *px,
-                },
-                q,
-                &plan,
-                &mut self.fit_scratch,
-            ) {
+            if let Some(f) = fit::fit(&sight!(self, *px), q, &plan, &mut self.fit_scratch) {
                 if f.supported[0] >= c.min_outline_edges && f.scale_px <= self.px(c.max_scale_px) {
                     outlines.push(f);
                 }
@@ -864,28 +809,14 @@ impl Tracker {
         let mut best: Option<(Accepted, usize)> = None;
         let mut why = String::from("no pitch found for the outline");
         for o in &outlines {
-            let peaks = acquire::pitch_candidates(
-                &Sight {
-                    camera: &self.camera,
-                    view: &self.view,
-                    model: &self.model,
-                    px: *px,
-                },
-                &o.q,
-                c.pitch_scan_deg,
-                c.pitch_keep,
-            );
+            let peaks =
+                acquire::pitch_candidates(&sight!(self, *px), &o.q, c.pitch_scan_deg, c.pitch_keep);
             for (pitch, _) in peaks {
                 let mut peak = o.q;
                 peak[0] = pitch.to_radians();
                 let mut samples = std::mem::take(&mut self.fit_scratch.samples);
                 let pitch = acquire::sharpen_pitch(
-                    &Sight {
-                        camera: &self.camera,
-                        view: &self.view,
-                        model: &self.model,
-                        px: *px,
-                    },
+                    &sight!(self, *px),
                     &peak,
                     c.pitch_sharpen_deg,
                     (self.px(c.sample_spacing_px), self.px(1.0)),
@@ -895,17 +826,8 @@ impl Tracker {
                 let mut start = o.q;
                 start[0] = pitch.to_radians();
                 let plan = self.plan(&refine, model::Which::ALL, [true; fit::NP], prior, noise);
-                let Some(f) = fit::fit(
-                    &Sight {
-                        camera: &self.camera,
-                        view: &self.view,
-                        model: &self.model,
-                        px: *px,
-                    },
-                    &start,
-                    &plan,
-                    &mut self.fit_scratch,
-                ) else {
+                let Some(f) = fit::fit(&sight!(self, *px), &start, &plan, &mut self.fit_scratch)
+                else {
                     continue;
                 };
                 if !self.passes(&f) {
@@ -967,12 +889,7 @@ impl Tracker {
             noise,
         );
         let f = fit::fit(
-            &Sight {
-                camera: &self.camera,
-                view: &self.view,
-                model: &self.model,
-                px,
-            },
+            &sight!(self, px),
             &params_of(&tracked.pose),
             &plan,
             &mut self.fit_scratch,
