@@ -75,6 +75,9 @@ pub struct LiveOptions {
     /// the rig's seat as the frames of an earlier run measured it (a resumed
     /// sweep: [`crate::report::resume::seat_samples`])
     pub seat: Vec<[f64; 3]>,
+    /// the last frame's pose as an earlier run logged it, where the track starts
+    /// (a resumed sweep: [`crate::report::resume::last_pose`])
+    pub last_pose: Option<crate::pipeline::LoggedPose>,
 }
 
 impl LiveOptions {
@@ -89,6 +92,7 @@ impl LiveOptions {
             silence_timeout: Duration::from_secs(3),
             backoff: (Duration::from_millis(100), Duration::from_secs(2)),
             seat: Vec::new(),
+            last_pose: None,
         }
     }
 }
@@ -579,9 +583,10 @@ impl Processor {
             options.log_dir.as_deref(),
             options.append,
         )?;
-        if !options.seat.is_empty() {
+        if !options.seat.is_empty() || options.last_pose.is_some() {
             let mut stage = crate::pipeline::VisionPose::new(crate::pose::Method::Refined);
             stage.seed_seat(options.seat.iter().copied());
+            stage.seed_last_pose(options.last_pose);
             *session.analyzer_mut() = crate::pipeline::analyzer_of(options.profile.clone(), stage);
         }
         Ok(Self {

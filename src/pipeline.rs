@@ -21,7 +21,8 @@
 use std::collections::HashMap;
 
 use crate::analysis::{Analyzer, FrameSolver, PoseOutcome, PoseRecord, SolveContext};
-use crate::pose::seat::SeatEstimate;
+use crate::geometry::{Pose, rotation_from_euler};
+use crate::pose::seat::{SeatEstimate, as_logged};
 use crate::pose::{self, ImagePoint, Method, PoseInput};
 use crate::profile::Profile;
 use crate::protocol::FrameView;
@@ -63,6 +64,41 @@ pub fn image_points(tracked: &TrackedPose) -> Vec<ImagePoint> {
         .collect()
 }
 
+/// A frame's pose as `frames.csv` logs it (6 decimals): where the track starts
+/// again after an annotation, the same whether the stream starts there (a
+/// resumed sweep, which reads it back from the log) or not.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoggedPose {
+    /// the frame's device time, s
+    pub time_s: f64,
+    /// pitch, yaw, roll, degrees
+    pub euler_deg: [f64; 3],
+    /// `t_CF`, mm
+    pub t_mm: [f64; 3],
+}
+
+impl LoggedPose {
+    /// The pose of `record` at `device_time_us`, rounded as `frames.csv` prints it.
+    #[must_use]
+    pub fn of(record: &PoseRecord, device_time_us: u64) -> Self {
+        Self {
+            time_s: device_time_us as f64 * 1e-6,
+            euler_deg: [record.pitch_deg, record.yaw_deg, record.roll_deg].map(as_logged),
+            t_mm: record.t_mm.map(as_logged),
+        }
+    }
+
+    /// The rotation and translation.
+    #[must_use]
+    pub fn pose(&self) -> Pose {
+        let [pitch, yaw, roll] = self.euler_deg.map(f64::to_radians);
+        Pose {
+            rotation: rotation_from_euler(pitch, yaw, roll),
+            translation: self.t_mm.into(),
+        }
+    }
+}
+
 /// Tracking and pose, one tracker per resolution, and the rig's seat as measured
 /// over the frames under settings so far.
 pub struct VisionPose {
@@ -70,6 +106,8 @@ pub struct VisionPose {
     trackers: HashMap<(u32, u32), Tracker>,
     /// the annotation segment of the last frame, and whether it was a setting
     segment: Option<(u64, bool)>,
+    /// the last frame's pose as logged, `None` when it had none
+    last: Option<LoggedPose>,
     seat: SeatEstimate,
     /// whether a setting's frames are refitted under the bench prior
     bench_prior: bool,
@@ -83,6 +121,7 @@ impl VisionPose {
             method,
             trackers: HashMap::new(),
             segment: None,
+            last: None,
             seat: SeatEstimate::default(),
             bench_prior: true,
         }
@@ -104,10 +143,37 @@ impl VisionPose {
             self.seat.push(r, y, z);
         }
     }
+
+    /// Starts from the last frame already logged (a resumed sweep): its pose, or
+    /// `None` when it had none.
+    pub fn seed_last_pose(&mut self, last: Option<LoggedPose>) {
+        self.last = last;
+    }
 }
 
 impl FrameSolver for VisionPose {
     fn solve(
+        &mut self,
+        frame: &FrameView<'_>,
+        profile: &Profile,
+        context: &SolveContext,
+    ) -> PoseOutcome {
+        let outcome = self.solve_frame(frame, profile, context);
+        match &outcome {
+            PoseOutcome::Pose(record) => {
+                self.last = Some(LoggedPose::of(record, frame.header.device_time_us));
+            }
+            PoseOutcome::NoPose(_) => self.last = None,
+            // a frame the stage cannot read is no frame of the track (as a frame
+            // the analyzer never hands over)
+            PoseOutcome::BadFrame(_) => {}
+        }
+        outcome
+    }
+}
+
+impl VisionPose {
+    fn solve_frame(
         &mut self,
         frame: &FrameView<'_>,
         profile: &Profile,
@@ -123,27 +189,33 @@ impl FrameSolver for VisionPose {
                 profile.name
             ));
         };
-        // a new annotation starts a new track — but for a setting right after the
+        // a new annotation starts a new track from the last frame's pose as logged
+        // (the global search when it had none) — but for a setting right after the
         // platform's move to it, which follows the move: a stretch from one move
         // to the next is tracked the same whether the stream starts there (a
-        // resumed sweep starts at a setting's move) or not
-        if self.segment.is_none_or(|(seg, _)| seg != context.segment) {
-            let settled = context.under_setting && self.segment.is_some_and(|(_, set)| !set);
-            if !settled {
-                for t in self.trackers.values_mut() {
-                    t.reset();
+        // resumed sweep starts at a setting's move, from the log's last pose) or not
+        let restart = self.segment.is_none_or(|(seg, _)| seg != context.segment)
+            && !(context.under_setting && self.segment.is_some_and(|(_, set)| !set));
+        self.segment = Some((context.segment, context.under_setting));
+        if let std::collections::hash_map::Entry::Vacant(v) = self.trackers.entry((w, h)) {
+            match Tracker::new(profile, &camera, TrackConfig::default()) {
+                Ok(t) => {
+                    v.insert(t);
                 }
+                Err(e) => return PoseOutcome::BadFrame(e.to_string()),
             }
-            self.segment = Some((context.segment, context.under_setting));
         }
-        let tracker = match self.trackers.entry((w, h)) {
-            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(v) => {
-                match Tracker::new(profile, &camera, TrackConfig::default()) {
-                    Ok(t) => v.insert(t),
-                    Err(e) => return PoseOutcome::BadFrame(e.to_string()),
+        if restart {
+            let start = self.last.map(|l| (l.pose(), l.time_s));
+            for t in self.trackers.values_mut() {
+                match &start {
+                    Some((pose, time_s)) => t.restart_from(pose, *time_s),
+                    None => t.reset(),
                 }
             }
+        }
+        let Some(tracker) = self.trackers.get_mut(&(w, h)) else {
+            return PoseOutcome::BadFrame(format!("no tracker for {w}x{h}"));
         };
         let image = match GrayImage::from_frame(frame) {
             Ok(i) => i,

@@ -223,6 +223,7 @@ fn simulate(
     }
     // the seat as the frames logged before measured it
     stage.seed_seat(resume::seat_samples(&args.out.join("frames.csv"))?);
+    stage.seed_last_pose(resume::last_pose(&args.out.join("frames.csv"))?);
     *session.analyzer_mut() = crate::pipeline::analyzer_of(profile.clone(), stage);
     session
         .analyzer_mut()
@@ -319,6 +320,7 @@ fn live(
     options.log_dir = Some(args.out.clone());
     options.append = resuming;
     options.seat = resume::seat_samples(&args.out.join("frames.csv"))?;
+    options.last_pose = resume::last_pose(&args.out.join("frames.csv"))?;
     options.record = args
         .capture
         .as_ref()

@@ -51,7 +51,8 @@ pub struct SeatEstimate {
 }
 
 /// A number as `frames.csv` prints it (6 decimals).
-fn as_logged(x: f64) -> f64 {
+#[must_use]
+pub fn as_logged(x: f64) -> f64 {
     format!("{x:.6}").parse().unwrap_or(x)
 }
 

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use crate::analysis::{Forces, FrameRecord, GroundTruth, PoseOutcome, PoseRecord, SweepSummary};
 use crate::contact::{CELL_MM, Compartment, CrossCheck, FrameContact};
+use crate::pipeline::LoggedPose;
 use crate::protocol::{FrameHeader, Setting};
 
 use super::{Error, FRAME_COLUMNS, Result};
@@ -93,6 +94,60 @@ pub fn seat_samples(frames_csv: &Path) -> Result<Vec<[f64; 3]>> {
         }
     }
     Ok(out)
+}
+
+/// The pose of the last frame logged in `frames.csv` that the pose stage saw
+/// (rows `ok` or `no_pose`; `None` for a `no_pose` one or an empty log): where a
+/// resumed sweep's track starts.
+pub fn last_pose(frames_csv: &Path) -> Result<Option<LoggedPose>> {
+    if !frames_csv.exists() {
+        return Ok(None);
+    }
+    let mut rdr = csv::Reader::from_path(frames_csv).map_err(csv_err(frames_csv))?;
+    let headers = rdr.headers().map_err(csv_err(frames_csv))?.clone();
+    let col = |n: &str| {
+        headers.iter().position(|h| h == n).ok_or_else(|| {
+            io(frames_csv)(std::io::Error::other(format!(
+                "not a frames.csv: no {n:?} column"
+            )))
+        })
+    };
+    let status = col("status")?;
+    let time = col("device_time_us")?;
+    let pose = [
+        "pitch_deg",
+        "yaw_deg",
+        "roll_deg",
+        "tx_mm",
+        "ty_mm",
+        "tz_mm",
+    ]
+    .map(col)
+    .into_iter()
+    .collect::<Result<Vec<usize>>>()?;
+    let mut last = None;
+    let mut rec = csv::StringRecord::new();
+    while let Ok(true) = rdr.read_record(&mut rec) {
+        if rec.len() != headers.len() {
+            break; // torn
+        }
+        match &rec[status] {
+            "ok" => {
+                let v: Vec<f64> = pose.iter().filter_map(|&i| rec[i].parse().ok()).collect();
+                last = match (rec[time].parse::<u64>(), v.as_slice()) {
+                    (Ok(us), &[pitch, yaw, roll, tx, ty, tz]) => Some(LoggedPose {
+                        time_s: us as f64 * 1e-6,
+                        euler_deg: [pitch, yaw, roll],
+                        t_mm: [tx, ty, tz],
+                    }),
+                    _ => None,
+                };
+            }
+            "no_pose" => last = None,
+            _ => {}
+        }
+    }
+    Ok(last)
 }
 
 /// Cuts a torn last line off a CSV log (a crash in the middle of a write).

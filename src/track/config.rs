@@ -56,6 +56,10 @@ pub struct TrackConfig {
     pub acquire_reaches: Vec<usize>,
     /// of the full fit after the pitch scan
     pub refine_reaches: Vec<usize>,
+    /// of the refit under the bench prior ([`super::Tracker::refit`]): it starts
+    /// from the frame's free pose, on its edges already, and the prior moves it
+    /// by the seat's spread, hundredths of a millimetre
+    pub held_reaches: Vec<usize>,
     /// Gauss-Newton steps per round
     pub steps_per_round: usize,
     /// a fit passes its own test with at least this many outline samples whose
@@ -160,6 +164,7 @@ impl Default for TrackConfig {
             min_kept_edges: 0.6,
             acquire_reaches: vec![8, 5, 3, 2],
             refine_reaches: vec![6, 4, 3, 2],
+            held_reaches: vec![2],
             steps_per_round: 4,
             min_outline_edges: 30,
             min_marker_edges: 16,

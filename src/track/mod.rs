@@ -161,6 +161,9 @@ pub struct Tracked {
     pub noise: f64,
     /// per-stage times
     pub timings: TrackTimings,
+    /// why the track from the previous frames was given up for the global
+    /// search, when there was one to follow
+    pub lost: Option<String>,
 }
 
 /// The track so far: the last poses and whether their labelling was clear.
@@ -338,6 +341,19 @@ impl Tracker {
         self.state = None;
     }
 
+    /// Starts a new track at `pose`, seen at `time_s`: the next frame is fitted
+    /// from it (no velocity, no labelling carried over, no edge counts to keep
+    /// up with) and found by the global search only when that fit fails its
+    /// test or its labelling is not clear on the frame alone.
+    pub fn restart_from(&mut self, pose: &Pose, time_s: f64) {
+        self.state = Some(TrackState {
+            last: (time_s, params_of(pose)),
+            before: None,
+            identified: false,
+            supported: [0, 0],
+        });
+    }
+
     /// The camera it was built for.
     #[must_use]
     pub fn camera(&self) -> &Camera {
@@ -449,6 +465,7 @@ impl Tracker {
         let mut timings = TrackTimings::default();
         let t0 = ThreadTime::now();
         let mut chosen: Option<Candidate> = None;
+        let mut lost = None;
         if let Some(state) = self.state {
             let (t1, q1) = state.last;
             let predicted = match state.before {
@@ -485,14 +502,27 @@ impl Tracker {
                     });
                     break;
                 }
+                lost = Some(format!(
+                    "the fit kept {} outline and {} marker edges (the last frame {} and {})",
+                    f.supported[0], f.supported[1], state.supported[0], state.supported[1]
+                ));
+            }
+            if chosen.is_some() {
+                lost = None;
+            } else if lost.is_none() {
+                lost = Some("the fit from the prediction failed".to_owned());
             }
         }
         timings.track = t0.elapsed();
         // the tracked pose, identified; else the global search's
+        let chosen_found = chosen.as_ref().map(|c| c.found);
         let mut outcome = match chosen {
             Some(c) => self.identified(&px, c, noise, prior.as_ref(), &mut timings),
             None => Err("nothing tracked".to_owned()),
         };
+        if let (Err(why), Some(_)) = (&outcome, chosen_found) {
+            lost = Some(why.clone());
+        }
         if outcome.is_err() {
             let t = ThreadTime::now();
             outcome = self.acquire(&px, noise, prior.as_ref(), &mut timings);
@@ -534,6 +564,7 @@ impl Tracker {
             pose: outcome,
             noise,
             timings,
+            lost,
         })
     }
 
@@ -880,7 +911,7 @@ impl Tracker {
         edges::usable_rows(image, self.config.max_filled_rows, &mut usable);
         let px = edges::Pixels::new(image, &usable);
         let prior = prior.to_params();
-        let reaches = self.reaches(&self.config.refine_reaches);
+        let reaches = self.reaches(&self.config.held_reaches);
         let plan = self.plan(
             &reaches,
             model::Which::ALL,
