@@ -189,11 +189,14 @@ impl VisionPose {
                 profile.name
             ));
         };
-        // a new annotation starts a new track from the last frame's pose as logged
-        // (the global search when it had none) — but for a setting right after the
+        // a new annotation starts a new track — but for a setting right after the
         // platform's move to it, which follows the move: a stretch from one move
         // to the next is tracked the same whether the stream starts there (a
-        // resumed sweep starts at a setting's move, from the log's last pose) or not
+        // resumed sweep starts at a setting's move) or not. On the bench platform
+        // the new track starts from the last frame's pose as logged (a resumed
+        // sweep reads it back from the log), the global search when it had none;
+        // a kinetic stretch starts with the global search (the knee may have been
+        // handled between stretches)
         let restart = self.segment.is_none_or(|(seg, _)| seg != context.segment)
             && !(context.under_setting && self.segment.is_some_and(|(_, set)| !set));
         self.segment = Some((context.segment, context.under_setting));
@@ -206,10 +209,10 @@ impl VisionPose {
             }
         }
         if restart {
-            let start = self.last.map(|l| (l.pose(), l.time_s));
+            let start = self.last.filter(|_| context.on_platform);
             for t in self.trackers.values_mut() {
                 match &start {
-                    Some((pose, time_s)) => t.restart_from(pose, *time_s),
+                    Some(l) => t.restart_from(&l.pose(), l.time_s),
                     None => t.reset(),
                 }
             }

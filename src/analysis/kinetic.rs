@@ -117,12 +117,7 @@ impl KineticWindow {
 
     /// Takes one frame's record.
     pub fn push(&mut self, record: &FrameRecord) {
-        let platform = match &record.truth {
-            GroundTruth::Setting(_) => true,
-            GroundTruth::Moving(label) => label.as_deref() == Some(PLATFORM_MOVING),
-            GroundTruth::None => false,
-        };
-        if platform {
+        if record.truth.of_the_platform() {
             // a static hold or the platform moving: the segment before it has ended
             self.ended = self.truth.is_some();
             return;
@@ -216,16 +211,6 @@ impl KineticWindow {
     }
 }
 
-/// Whether a record is of the bench platform (a setting, or the platform moving
-/// between settings) rather than of kinetic motion.
-fn of_the_platform(record: &FrameRecord) -> bool {
-    match &record.truth {
-        GroundTruth::Setting(_) => true,
-        GroundTruth::Moving(label) => label.as_deref() == Some(PLATFORM_MOVING),
-        GroundTruth::None => false,
-    }
-}
-
 /// One kinetic segment, judged whole when it ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentVerdict {
@@ -258,7 +243,7 @@ impl SegmentLog {
 
     /// Takes one frame's record; a segment it ends is judged.
     pub fn push(&mut self, record: &FrameRecord) {
-        let kinetic = !of_the_platform(record);
+        let kinetic = !record.truth.of_the_platform();
         let same = self.window.truth.as_ref() == Some(&record.truth) && !self.window.ended;
         if self.open.is_some() && !(kinetic && same) {
             self.close();

@@ -91,6 +91,9 @@ pub struct SolveContext {
     /// a platform `setting` is in force (the bench rig holds φ, t_y, t_z), as opposed
     /// to kinetic motion or a moving platform
     pub under_setting: bool,
+    /// the frame is of the bench platform: under a setting or moving between
+    /// settings ([`GroundTruth::of_the_platform`])
+    pub on_platform: bool,
     /// how many annotations came before: a stage that carries state from frame to
     /// frame restarts it when this changes, so a stretch under one annotation is
     /// processed the same whether the stream starts there (a resumed sweep) or not
@@ -122,6 +125,18 @@ pub enum GroundTruth {
 }
 
 impl GroundTruth {
+    /// Whether it is of the bench platform (a setting, or the platform moving
+    /// between settings, [`kinetic::PLATFORM_MOVING`]) rather than of kinetic
+    /// motion.
+    #[must_use]
+    pub fn of_the_platform(&self) -> bool {
+        match self {
+            Self::Setting(_) => true,
+            Self::Moving(label) => label.as_deref() == Some(kinetic::PLATFORM_MOVING),
+            Self::None => false,
+        }
+    }
+
     /// The setting, when one is in force.
     #[must_use]
     pub fn setting(&self) -> Option<&Setting> {
@@ -452,6 +467,7 @@ impl Analyzer {
                     &self.profile,
                     &SolveContext {
                         under_setting: matches!(self.truth, GroundTruth::Setting(_)),
+                        on_platform: self.truth.of_the_platform(),
                         segment: self.annotations,
                     },
                 ),

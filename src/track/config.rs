@@ -122,6 +122,11 @@ pub struct TrackConfig {
     pub pitch_range_deg: (f64, f64),
     /// a frame this much later than the last pose is predicted without velocity, s
     pub max_velocity_gap_s: f64,
+    /// a frame this much later than the last pose is not tracked from it but
+    /// found by the global search, s: a knee flexing at 30°/s turns half a pair
+    /// spacing in that time, and a start further off may lie nearer a
+    /// relabelled pose than the true one
+    pub max_start_age_s: f64,
     /// the pose's reported σ are those of the fit's information times this: the
     /// samples' profiles overlap and share what the model leaves (the shading, a
     /// limb's shape), so their errors are not independent (measured on the
@@ -189,6 +194,7 @@ impl Default for TrackConfig {
             track_sharpen_deg: (4.0, 0.5),
             pitch_range_deg: (-20.0, 150.0),
             max_velocity_gap_s: 0.5,
+            max_start_age_s: 0.5,
             sigma_inflation: 2.0,
             sigma_floor: [0.01, 0.005, 0.005, 0.003, 0.005, 0.03],
             photometric: true,

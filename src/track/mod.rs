@@ -25,8 +25,12 @@
 //!    every relabelling by a pair shift is a hypothesis scored on the same
 //!    pixels, by classifying each place's footprint (which marker kind, or none).
 //!    A frame whose labellings do not separate is *ambiguous*: it keeps the
-//!    tracked labelling when the track's last frame was identified, and gets no
-//!    pose otherwise — a pair is never guessed.
+//!    tracked labelling when the track's frames before identified it, and gets
+//!    no pose otherwise — a pair is never guessed. The labelling belongs to the
+//!    track (a knee cannot turn by a pair spacing in a frame interval): a frame
+//!    that prefers another overturns it only with a larger margin than the
+//!    track's last clear one, and the global search then decides; a smaller
+//!    contrary margin is taken off the track's.
 //! 4. **Acquire** ([`acquire`]) when there is nothing to track from or the
 //!    tracked fit fails its test: the outline is found first by a coarse search
 //!    and outline-only fits, then pitch by a scan of the markers' darkness, and
@@ -171,7 +175,9 @@ pub struct Tracked {
 struct TrackState {
     last: (f64, Params),
     before: Option<(f64, Params)>,
-    identified: bool,
+    /// by how much (χ²) the frames so far prefer the track's labelling to the
+    /// next: 0 when no frame has separated them
+    evidence: f64,
     /// the last pose's supporting edges: outline, markers
     supported: [usize; 2],
 }
@@ -224,6 +230,8 @@ pub struct Tracker {
     fit_scratch: fit::FitScratch,
     id_scratch: identity::Scratch,
     photo_scratch: photo::PhotoScratch,
+    /// the labelling evidence of the pose being accepted, for the track
+    evidence: f64,
     noise_scratch: Vec<f32>,
 }
 
@@ -332,6 +340,7 @@ impl Tracker {
             fit_scratch: fit::FitScratch::default(),
             id_scratch: identity::Scratch::default(),
             photo_scratch: photo::PhotoScratch::default(),
+            evidence: 0.0,
             noise_scratch: Vec::new(),
         })
     }
@@ -349,7 +358,7 @@ impl Tracker {
         self.state = Some(TrackState {
             last: (time_s, params_of(pose)),
             before: None,
-            identified: false,
+            evidence: 0.0,
             supported: [0, 0],
         });
     }
@@ -466,6 +475,13 @@ impl Tracker {
         let t0 = ThreadTime::now();
         let mut chosen: Option<Candidate> = None;
         let mut lost = None;
+        if let Some(s) = self.state {
+            let age = input.time_s - s.last.0;
+            if age > self.config.max_start_age_s {
+                self.state = None;
+                lost = Some(format!("the last pose is {age:.2} s old"));
+            }
+        }
         if let Some(state) = self.state {
             let (t1, q1) = state.last;
             let predicted = match state.before {
@@ -544,18 +560,15 @@ impl Tracker {
                 self.state = Some(TrackState {
                     last: (input.time_s, q),
                     before: self.state.map(|s| s.last),
-                    identified: p.identity_margin.is_some(),
+                    evidence: p.identity_margin.unwrap_or(self.evidence),
                     supported: p.supported,
                 });
             }
             Err(_) => {
                 // a lost frame keeps the last pose as a start for the next, without
-                // velocity, until the gap is too long
+                // velocity, while it is recent enough
                 if let Some(s) = self.state.as_mut() {
                     s.before = None;
-                    if input.time_s - s.last.0 > 4.0 * self.config.max_velocity_gap_s {
-                        self.state = None;
-                    }
                 }
             }
         }
@@ -616,13 +629,13 @@ impl Tracker {
             let (best, margin) = verdict.best();
             let clear = margin >= self.config.identity_margin;
             if best.shift == 0.0 || !clear {
-                let keep_track = !clear
-                    && cand.found == Found::Tracked
-                    && self.state.is_some_and(|s| s.identified);
+                let track_evidence = self.state.map_or(0.0, |s| s.evidence);
+                let keep_track = !clear && cand.found == Found::Tracked && track_evidence > 0.0;
                 // the χ² sum over a place's pixels, as many as the lattice reads
                 let per_240 = self.scale / plan.stride as f64;
                 let max_cost = self.config.max_identity_cost * per_240 * per_240;
                 if (clear || keep_track) && best.cost <= max_cost {
+                    self.evidence = if clear { margin } else { track_evidence };
                     return self.accepted(
                         px,
                         noise,
@@ -643,7 +656,28 @@ impl Tracker {
                     self.config.identity_margin, verdict.places_seen
                 ));
             }
-            // another labelling is clearly better: refit there
+            // another labelling is clearly better. A track cannot turn by a pair
+            // spacing in a frame interval, so either it slipped or the frame
+            // misleads the check: the global search decides among all
+            // candidates. A candidate of the global search is refitted there.
+            if cand.found == Found::Tracked {
+                // the labelling belongs to the track: a frame overturns it only
+                // with more evidence than the frames before gave it, and weakens
+                // it by what it says against
+                let track_evidence = self.state.map_or(0.0, |s| s.evidence);
+                let own = verdict.hypotheses.first().map_or(f64::INFINITY, |h| h.cost);
+                let per_240 = self.scale / plan.stride as f64;
+                if track_evidence > margin
+                    && own <= self.config.max_identity_cost * per_240 * per_240
+                {
+                    self.evidence = track_evidence - margin;
+                    return self.accepted(px, noise, &cand, &verdict, None, own);
+                }
+                return Err(format!(
+                    "the track's labelling is not the frame's best (a pair shift of {:.0}° is better by χ² {margin:.1})",
+                    best.shift.to_degrees()
+                ));
+            }
             let mut start = cand.fit.q;
             start[0] += best.shift;
             let reaches = self.reaches(&self.config.refine_reaches);
