@@ -106,6 +106,8 @@ pub struct Snapshot {
     pub last_frame: Option<Arc<FrameRecord>>,
     /// the error summary so far
     pub summary: SweepSummary,
+    /// the rig as registered by the frames under settings so far
+    pub rig: crate::pose::seat::Rig,
     /// the receiver's identity
     pub info: Option<Info>,
     /// bytes written to the capture
@@ -178,6 +180,7 @@ impl Snapshot {
             link: LinkStats::default(),
             last_frame: None,
             summary: SweepSummary::default(),
+            rig: crate::pose::seat::RigEstimate::default().rig(),
             info: None,
             recorded_bytes: 0,
             losses: 0,
@@ -688,6 +691,7 @@ impl Processor {
         self.snap.source_annotates |= a.annotations() > self.operator_annotations;
         self.snap.link = a.link.clone();
         self.snap.summary = a.summary.clone();
+        self.snap.rig = a.rig.rig();
         self.snap.info.clone_from(&a.info);
         self.snap.recorded_bytes = self.session.recorded_bytes()
             + self.recording.as_ref().map_or(0, CaptureWriter::written);
@@ -703,6 +707,7 @@ impl Processor {
         self.snap.recorded_bytes = recorded;
         self.snap.link = analyzer.link.clone();
         self.snap.summary = analyzer.summary.clone();
+        self.snap.rig = analyzer.rig.rig();
         Ok(self.snap)
     }
 }

@@ -5,9 +5,11 @@
 //! the row of `frames.csv`, and what the screen shows for that frame — while
 //! keeping [`LinkStats`] and the [`SweepSummary`] up to date.
 
+pub mod agreement;
 mod by_setting;
 pub mod kinetic;
 mod link;
+pub mod registration;
 mod summary;
 
 pub use by_setting::{BySetting, SettingRow};
@@ -17,6 +19,7 @@ pub use summary::{Quantity, SweepSummary};
 
 use crate::contact::{ContactModel, FrameContact};
 use crate::geometry::{Pose, rotation_from_euler};
+use crate::pose::seat::RigEstimate;
 use crate::profile::Profile;
 use crate::protocol::{
     Annotation, ForceBlock, ForceBlockError, ForceSampleTracker, FrameHeader, FrameView, Info,
@@ -269,6 +272,8 @@ pub struct Analyzer {
     pub link: LinkStats,
     /// error statistics under settings
     pub summary: SweepSummary,
+    /// the rig as registered by the frames under settings so far
+    pub rig: RigEstimate,
     /// the receiver's identity, once seen
     pub info: Option<Info>,
     /// ANNOTATION packets that could not be understood
@@ -301,6 +306,7 @@ impl Analyzer {
             pending_host_time: None,
             link: LinkStats::default(),
             summary: SweepSummary::default(),
+            rig: RigEstimate::default(),
             info: None,
             bad_annotations: 0,
             annotations: 0,
@@ -502,6 +508,11 @@ impl Analyzer {
         self.link.on_frame(&record);
         self.summary
             .on_frame(&record, self.profile.platform.seated_height_mm);
+        registration::register(
+            &mut self.rig,
+            &record,
+            self.profile.platform.seated_height_mm,
+        );
         self.by_setting
             .on_frame(&record, self.profile.platform.seated_height_mm);
         record

@@ -157,6 +157,7 @@ fn one_sweep(
         platform: "manual".to_owned(),
         bench_prior: args.bench_prior,
         rig_offset: args.rig_offset,
+        scale_offset: None,
         swap_wires: None,
         link: LinkArgs {
             port: None,

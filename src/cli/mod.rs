@@ -6,6 +6,7 @@
 mod accuracy;
 mod bench;
 mod calibrate;
+mod certificate;
 mod console;
 mod cut;
 mod devices;
@@ -56,8 +57,13 @@ pub enum Command {
     Record(record::RecordArgs),
     /// List receivers (serial and vendor bulk) and other serial ports.
     Devices(devices::DevicesArgs),
-    /// Plots (PNG) from the logs in DIR: errors per setting, imbalance, trajectory, heat maps.
+    /// Plots (PNG) from the logs in DIR: errors per setting, imbalance, trajectory, heat maps,
+    /// force agreement.
     Report(report::ReportArgs),
+    /// The commissioning certificate of a sweep's run in DIR: certificate.html (one
+    /// self-contained page) and certificate.json, PASS / FAIL against the profile's
+    /// [acceptance] limits.
+    Certificate(certificate::CertificateArgs),
     /// Simulate the spacer, receiver and test platform: write a capture or serve live.
     Sim(Box<sim::SimArgs>),
     /// Run a bench sweep (against the simulator with --simulate); resumes in --out.
@@ -89,6 +95,7 @@ pub fn main() -> ExitCode {
         Some(Command::Record(a)) => record::run(&a),
         Some(Command::Devices(a)) => devices::run(&a),
         Some(Command::Report(a)) => report::run(&a),
+        Some(Command::Certificate(a)) => certificate::run(&a),
         Some(Command::Sim(a)) => sim::run(&a),
         Some(Command::Sweep(a)) => sweep::run(&a),
         Some(Command::Bench(a)) => bench::run(&a),

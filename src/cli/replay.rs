@@ -20,7 +20,7 @@ use clap::Args;
 use crate::analysis::FrameStatus;
 use crate::capture::CaptureReader;
 use crate::profile::{Profile, ProfileSource};
-use crate::report::run::{Damage, FrameCounts, RunInfo, Version, sha256_hex};
+use crate::report::run::{Damage, FrameCounts, RunInfo};
 use crate::session::Session;
 
 use super::sweep::PoseMethod;
@@ -309,25 +309,18 @@ fn replay_into(
     let (analyzer, _) = session.finish()?;
     let damage = Damage::new(&report, analyzer.link.force_blocks_rejected);
     let info = RunInfo {
-        version: Version::current(),
-        command: "replay".to_owned(),
         capture: job.capture.display().to_string(),
         capture_sha256: report.sha256.clone().unwrap_or_default(),
         capture_bytes: report.file_bytes,
         capture_compressed: report.compressed,
-        profile: args.profile.clone(),
-        profile_path: source.path.display().to_string(),
-        profile_sha256: sha256_hex(source.text.as_bytes()),
-        method: args.method.name().to_owned(),
-        options: BTreeMap::from([
-            ("method".to_owned(), args.method.name().to_owned()),
-            ("profile".to_owned(), args.profile.clone()),
-        ]),
+        receiver: analyzer.info.clone(),
         started_utc: crate::calibrate::provenance::rfc3339_utc(started),
         elapsed_s: clock.elapsed().as_secs_f64(),
         frames: counts,
         damage,
+        ..RunInfo::new("replay", &args.profile, profile, source, args.method.name())
     };
+    crate::report::rig::write(&job.out, profile.platform.seated_height_mm)?;
     info.write(&job.out)?;
     Ok(summary_line(&job.capture, &job.out, &info))
 }

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context as _;
 use clap::Args;
 
 use crate::report::plots;
@@ -16,8 +17,14 @@ pub struct ReportArgs {
 
 /// Makes the plots.
 pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
-    let rows = plots::read_frames(&args.dir.join("frames.csv"))?;
-    let written = plots::make_all(&rows, &args.dir)?;
+    let records = crate::report::resume::records(&args.dir.join("frames.csv"))?;
+    let rows: Vec<plots::PlotRow> = records.iter().map(plots::PlotRow::from).collect();
+    let mut written = plots::make_all(&rows, &args.dir)?;
+    if let Some(png) = plots::agreement_png(&records)? {
+        let path = args.dir.join(plots::AGREEMENT_PNG);
+        std::fs::write(&path, png).with_context(|| format!("plot {path:?}"))?;
+        written.push(path);
+    }
     let names: Vec<String> = written
         .iter()
         .filter_map(|p| p.file_name())

@@ -109,6 +109,13 @@ pub struct SimArgs {
     /// "roll,ty,tz" (°, mm, mm)
     #[arg(long, env = "KNEEBENCH_SIM_RIG_OFFSET", value_parser = parse_rig_offset, allow_hyphen_values = true)]
     pub rig_offset: Option<[f64; 3]>,
+    /// The zero offsets of the platform's pitch, yaw and translation scales: the
+    /// true setting minus the scale's reading, "pitch,yaw,tx" (°, °, mm).
+    #[arg(long, env = "KNEEBENCH_SIM_SCALE_OFFSET", value_parser = parse_scale_offset, allow_hyphen_values = true)]
+    pub scale_offset: Option<[f64; 3]>,
+    /// σ of the platform's load-cell readings of the applied loads, N (0: exact).
+    #[arg(long, env = "KNEEBENCH_SIM_LOAD_CELL_NOISE")]
+    pub load_cell_noise: Option<f64>,
     /// A wiring fault: two force channels' sensors swapped, "A,B" (0–5)
     #[arg(long, env = "KNEEBENCH_SIM_SWAP_WIRES", value_parser = parse_swap_wires)]
     pub swap_wires: Option<(usize, usize)>,
@@ -218,6 +225,8 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
             truncate: args.truncate,
         },
         rig_offset: args.rig_offset.unwrap_or_default(),
+        scale_offset: args.scale_offset.unwrap_or_default(),
+        load_cell_noise_n: args.load_cell_noise.unwrap_or(0.0),
         swap_wires: args.swap_wires,
     })
 }
@@ -242,6 +251,17 @@ pub fn parse_swap_wires(text: &str) -> std::result::Result<(usize, usize), Strin
 
 /// `--rig-offset roll,ty,tz`: degrees and mm, each within what a rig can be off.
 pub fn parse_rig_offset(text: &str) -> std::result::Result<[f64; 3], String> {
+    parse_three(text, "roll,ty,tz (°, mm, mm)", [10.0, 5.0, 5.0])
+}
+
+/// `--scale-offset pitch,yaw,tx`: the zero offsets of the platform's scales,
+/// degrees, degrees and mm.
+pub fn parse_scale_offset(text: &str) -> std::result::Result<[f64; 3], String> {
+    parse_three(text, "pitch,yaw,tx (°, °, mm)", [5.0, 5.0, 5.0])
+}
+
+/// Three comma-separated numbers, each within `±limit`.
+fn parse_three(text: &str, form: &str, limit: [f64; 3]) -> std::result::Result<[f64; 3], String> {
     let v: Vec<f64> = text
         .split(',')
         .map(|t| {
@@ -250,13 +270,16 @@ pub fn parse_rig_offset(text: &str) -> std::result::Result<[f64; 3], String> {
                 .map_err(|_| format!("{:?} is not a number", t.trim()))
         })
         .collect::<std::result::Result<_, _>>()?;
-    let [roll, ty, tz] = v[..] else {
-        return Err(format!("{text:?}: expected roll,ty,tz (°, mm, mm)"));
+    let [a, b, c] = v[..] else {
+        return Err(format!("{text:?}: expected {form}"));
     };
-    if !(roll.abs() <= 10.0 && ty.abs() <= 5.0 && tz.abs() <= 5.0) {
-        return Err(format!("{text:?}: a rig is off by at most 10°, 5 mm, 5 mm"));
+    if !(a.abs() <= limit[0] && b.abs() <= limit[1] && c.abs() <= limit[2]) {
+        return Err(format!(
+            "{text:?}: a rig is off by at most {}, {}, {} in {form}",
+            limit[0], limit[1], limit[2]
+        ));
     }
-    Ok([roll, ty, tz])
+    Ok([a, b, c])
 }
 
 /// Runs `kneebench sim`.

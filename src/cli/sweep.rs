@@ -7,7 +7,9 @@
 //! setting and reads its scales. Either way every setting gets a `moving` annotation
 //! while the platform moves and a `setting` one with the values read, and K frames are
 //! taken under it. Logs go to `--out DIR` (frames.csv, by_setting.csv, summary.csv),
-//! flushed row by row; running the same command again resumes where it stopped.
+//! flushed row by row; running the same command again resumes where it stopped. At
+//! the end the rig is registered over frames.csv (rig.csv, registered.csv) and the
+//! run's provenance written (run.json).
 
 use std::collections::HashSet;
 use std::io::IsTerminal;
@@ -24,8 +26,10 @@ use crate::capture::Compression;
 use crate::live::{Live, LiveOptions};
 use crate::profile::Profile;
 use crate::protocol::Annotation;
+use crate::report::run::{Damage, RunInfo, sha256_file};
 use crate::report::{resume, write_summary};
 use crate::session::Session;
+use crate::sim::force::Loads;
 use crate::sim::{Emitted, Preset, SimConfig};
 use crate::sweep::sim_platform::SimPlatform;
 use crate::sweep::stage::{ManualPlatform, PlatformDriver, Reading, StagePlatform};
@@ -114,6 +118,10 @@ pub struct SweepArgs {
     /// (°, mm, mm).
     #[arg(long, value_parser = super::sim::parse_rig_offset, allow_hyphen_values = true)]
     pub rig_offset: Option<[f64; 3]>,
+    /// With --simulate: the zero offsets of the rig's pitch, yaw and translation
+    /// scales, "pitch,yaw,tx" (°, °, mm): the true setting minus the scale's reading.
+    #[arg(long, value_parser = super::sim::parse_scale_offset, allow_hyphen_values = true)]
+    pub scale_offset: Option<[f64; 3]>,
     /// With --simulate: two force channels' sensors wired the wrong way round, "A,B"
     #[arg(long, value_parser = super::sim::parse_swap_wires)]
     pub swap_wires: Option<(usize, usize)>,
@@ -132,7 +140,8 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<ExitCode> {
 /// Runs the sweep (or resumes it) and writes `summary.csv`: the summary, computed from
 /// `frames.csv`, and the one line `run` prints.
 pub fn sweep(args: &SweepArgs) -> anyhow::Result<(SweepSummary, String)> {
-    let profile = Profile::find(&args.profile)?;
+    let (profile, source) = Profile::find_with_source(&args.profile)?;
+    let started = std::time::SystemTime::now();
     let plan = match &args.plan {
         Some(p) => SweepPlan::load(p)?,
         None => SweepPlan::grid(&profile),
@@ -146,7 +155,7 @@ pub fn sweep(args: &SweepArgs) -> anyhow::Result<(SweepSummary, String)> {
     let kept = resume::truncate_frames(&frames_csv, &done)?;
     let resuming = frames_csv.exists() || by_setting.exists();
     let start = Instant::now();
-    let taken = if args.simulate {
+    let ran = if args.simulate {
         simulate(args, &profile, &plan, &done, resuming)?
     } else if args.method != PoseMethod::Refined {
         bail!(
@@ -158,6 +167,9 @@ pub fn sweep(args: &SweepArgs) -> anyhow::Result<(SweepSummary, String)> {
     };
     let summary = resume::summary_from_frames(&frames_csv, profile.platform.seated_height_mm)?;
     write_summary(&args.out.join("summary.csv"), &summary)?;
+    crate::report::rig::write(&args.out, profile.platform.seated_height_mm)?;
+    run_info(args, &profile, &source, &ran, started, start)?.write(&args.out)?;
+    let taken = ran.frames;
     let pitch = summary.get(crate::analysis::Quantity::Pitch).summary();
     let line = format!(
         "sweep {:?}: {} settings ({} done before, {} frames kept), {} frames now, {} without pose, max |pitch error| {}, in {:.1} s",
@@ -172,6 +184,79 @@ pub fn sweep(args: &SweepArgs) -> anyhow::Result<(SweepSummary, String)> {
     );
     Ok((summary, line))
 }
+
+/// What a sweep's stream told besides its logs.
+struct Ran {
+    /// frames taken now
+    frames: u64,
+    /// the receiver's identity, from its INFO
+    receiver: Option<crate::protocol::Info>,
+    /// the stream's damage
+    damage: Damage,
+}
+
+/// The sweep's `run.json`: its provenance (the capture it recorded, if any, hashed
+/// as it lies on disk) and the counts of its `frames.csv`.
+fn run_info(
+    args: &SweepArgs,
+    profile: &Profile,
+    source: &crate::profile::ProfileSource,
+    ran: &Ran,
+    started: std::time::SystemTime,
+    clock: Instant,
+) -> anyhow::Result<RunInfo> {
+    let mut info = RunInfo::new("sweep", &args.profile, profile, source, args.method.name());
+    if let Some(c) = &args.capture {
+        info.capture = c.display().to_string();
+        info.capture_sha256 = sha256_file(c)?;
+        info.capture_bytes = std::fs::metadata(c)
+            .with_context(|| format!("capture {c:?}"))?
+            .len();
+        info.capture_compressed = matches!(Compression::for_path(c), Compression::Zstd(_));
+    }
+    let mut options = vec![
+        (
+            "bench_prior",
+            format!("{:?}", args.bench_prior).to_lowercase(),
+        ),
+        ("frames_per_setting", args.frames_per_setting.to_string()),
+        ("simulate", args.simulate.to_string()),
+    ];
+    if args.simulate {
+        let three = |v: Option<[f64; 3]>| {
+            let v = v.unwrap_or_default();
+            format!("{},{},{}", v[0], v[1], v[2])
+        };
+        options.extend([
+            ("preset", args.preset.clone()),
+            ("resolution", args.resolution.to_string()),
+            ("seed", args.seed.to_string()),
+            ("rig_offset", three(args.rig_offset)),
+            ("scale_offset", three(args.scale_offset)),
+        ]);
+    }
+    info.options
+        .extend(options.into_iter().map(|(k, v)| (k.to_owned(), v)));
+    info.receiver.clone_from(&ran.receiver);
+    info.damage = ran.damage.clone();
+    info.frames = resume::frame_counts(&args.out.join("frames.csv"))?;
+    info.started_utc = crate::calibrate::provenance::rfc3339_utc(started);
+    info.elapsed_s = clock.elapsed().as_secs_f64();
+    Ok(info)
+}
+
+/// The simulated platform's loads, cycled over the settings: both compartments
+/// between 25 and 70 N, so the force agreement spans a range (its slope is
+/// determined).
+const BENCH_LOADS: [(f64, f64); 5] = [
+    (40.0, 35.0),
+    (60.0, 30.0),
+    (25.0, 55.0),
+    (70.0, 65.0),
+    (30.0, 25.0),
+];
+/// σ of the simulated platform's load cells, N.
+const LOAD_CELL_NOISE_N: f64 = 0.1;
 
 fn progress_bar(len: usize, done: usize) -> Option<indicatif::ProgressBar> {
     std::io::stderr().is_terminal().then(|| {
@@ -192,7 +277,7 @@ fn simulate(
     plan: &SweepPlan,
     done: &HashSet<String>,
     resuming: bool,
-) -> anyhow::Result<u64> {
+) -> anyhow::Result<Ran> {
     let preset: Preset = args.preset.parse().map_err(anyhow::Error::msg)?;
     let list: Vec<(f64, f64, f64)> = plan
         .settings
@@ -207,6 +292,15 @@ fn simulate(
         plan: crate::sim::platform::Plan::settings(&list),
         frames_per_setting: args.frames_per_setting,
         rig_offset: args.rig_offset.unwrap_or_default(),
+        scale_offset: args.scale_offset.unwrap_or_default(),
+        loads: BENCH_LOADS
+            .iter()
+            .map(|&(medial_n, lateral_n)| Loads {
+                medial_n,
+                lateral_n,
+            })
+            .collect(),
+        load_cell_noise_n: LOAD_CELL_NOISE_N,
         swap_wires: args.swap_wires,
         ..SimConfig::default()
     };
@@ -268,8 +362,12 @@ fn simulate(
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    session.finish()?;
-    Ok(frames)
+    let (analyzer, _) = session.finish()?;
+    Ok(Ran {
+        frames,
+        receiver: analyzer.info.clone(),
+        damage: Damage::of_stream(&analyzer.link.parse, analyzer.link.force_blocks_rejected),
+    })
 }
 
 /// The label the simulated platform gives a setting.
@@ -289,7 +387,7 @@ fn live(
     plan: &SweepPlan,
     done: &HashSet<String>,
     resuming: bool,
-) -> anyhow::Result<u64> {
+) -> anyhow::Result<Ran> {
     let connector = match args.link.choose()? {
         Choice::Connector(c) => c,
         Choice::None => bail!("no receiver found: give --port or --usb, or --simulate"),
@@ -356,6 +454,10 @@ fn live(
     live.annotate(Annotation::Moving {
         label: Some("sweep finished".into()),
     });
-    live.stop()?;
-    Ok(taken)
+    let last = live.stop()?;
+    Ok(Ran {
+        frames: taken,
+        receiver: last.info.clone(),
+        damage: Damage::of_stream(&last.link.parse, last.link.force_blocks_rejected),
+    })
 }

@@ -407,6 +407,34 @@ impl Profile {
                 );
             }
         }
+        let a = &self.acceptance;
+        for (k, v) in [
+            ("acceptance.pitch-max-abs-deg", a.pitch_max_abs_deg),
+            ("acceptance.pitch-rms-deg", a.pitch_rms_deg),
+            ("acceptance.yaw-max-abs-deg", a.yaw_max_abs_deg),
+            ("acceptance.yaw-rms-deg", a.yaw_rms_deg),
+            ("acceptance.tx-max-abs-mm", a.tx_max_abs_mm),
+            ("acceptance.tx-rms-mm", a.tx_rms_mm),
+            ("acceptance.rig-max-deg", a.rig_max_deg),
+            ("acceptance.rig-max-mm", a.rig_max_mm),
+            ("acceptance.force-bias-max-n", a.force_bias_max_n),
+            ("acceptance.force-loa-max-n", a.force_loa_max_n),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(k, format!("'{v}' must be a positive limit"));
+            }
+        }
+        for (k, v) in [
+            ("acceptance.posed-min-percent", a.posed_min_percent),
+            (
+                "acceptance.contact-ok-min-percent",
+                a.contact_ok_min_percent,
+            ),
+        ] {
+            if !(0.0..=100.0).contains(&v) {
+                return bad(k, format!("'{v}' must be a percentage, 0 to 100"));
+            }
+        }
         // the insert surface and the cross-check limit (contact.md §1, §3)
         if let Err(e) = crate::contact::ContactModel::new(self) {
             return bad(e.key(), e.reason().to_owned());

@@ -30,6 +30,9 @@ pub struct Profile {
     /// the force–vision cross-check (optional section)
     #[serde(default)]
     pub contact: ContactSection,
+    /// the limits of the commissioning certificate (optional section)
+    #[serde(default)]
+    pub acceptance: AcceptanceSection,
     /// how sections were measured, written by `kneebench calibrate` (optional)
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub provenance: Vec<Provenance>,
@@ -323,6 +326,58 @@ impl Default for ContactSection {
     fn default() -> Self {
         Self {
             cross_check_limit_mm: 3.0,
+        }
+    }
+}
+
+/// `[acceptance]`: the limits `kneebench certificate` judges a commissioning sweep
+/// against, one PASS / FAIL per line; every key is optional. The pose limits apply
+/// to the errors after registration (the rig's scale zero offsets removed).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", default)]
+pub struct AcceptanceSection {
+    /// largest |pitch error| (Table 2's max), degrees
+    pub pitch_max_abs_deg: f64,
+    /// largest RMS pitch error (Table 1), degrees
+    pub pitch_rms_deg: f64,
+    /// largest |yaw error|, degrees
+    pub yaw_max_abs_deg: f64,
+    /// largest RMS yaw error, degrees
+    pub yaw_rms_deg: f64,
+    /// largest |mediolateral translation error|, mm
+    pub tx_max_abs_mm: f64,
+    /// largest RMS mediolateral translation error, mm
+    pub tx_rms_mm: f64,
+    /// fewest frames under settings with a pose, percent
+    pub posed_min_percent: f64,
+    /// largest |offset| of the rig's angles (roll, pitch0, yaw0), degrees
+    pub rig_max_deg: f64,
+    /// largest |offset| of the rig's lengths (t_y, t_z off the seat, tx0), mm
+    pub rig_max_mm: f64,
+    /// largest |bias| of a compartment force against its load cell, N
+    pub force_bias_max_n: f64,
+    /// largest |limit of agreement| of a compartment force, N
+    pub force_loa_max_n: f64,
+    /// fewest cross-checks of force against contact called `ok`, percent of those
+    /// decided
+    pub contact_ok_min_percent: f64,
+}
+
+impl Default for AcceptanceSection {
+    fn default() -> Self {
+        Self {
+            pitch_max_abs_deg: 0.5,
+            pitch_rms_deg: 0.25,
+            yaw_max_abs_deg: 0.5,
+            yaw_rms_deg: 0.25,
+            tx_max_abs_mm: 0.25,
+            tx_rms_mm: 0.1,
+            posed_min_percent: 99.0,
+            rig_max_deg: 1.0,
+            rig_max_mm: 1.0,
+            force_bias_max_n: 1.0,
+            force_loa_max_n: 2.0,
+            contact_ok_min_percent: 95.0,
         }
     }
 }

@@ -49,6 +49,30 @@ fn template_parses_to_the_reference_device() {
     assert_eq!(t.camera.calibration[0], r.camera.calibration[0]);
     assert_eq!((t.platform, t.sweep), (r.platform, r.sweep));
     assert_eq!((t.insert, t.contact), (r.insert, r.contact));
+    assert_eq!(t.acceptance, r.acceptance);
+    assert_eq!(t.acceptance, crate::profile::AcceptanceSection::default());
+}
+
+#[test]
+fn acceptance_limits_are_checked_and_unknown_keys_refused() {
+    let text = TEMPLATE.replace("pitch-rms-deg = 0.25", "pitch-rms-deg = -1.0");
+    let e = Profile::from_toml(&text, Path::new("a.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("acceptance.pitch-rms-deg") && e.contains("'-1'"),
+        "{e}"
+    );
+    let text = TEMPLATE.replace("posed-min-percent = 99.0", "posed-min-percent = 120.0");
+    let e = Profile::from_toml(&text, Path::new("a.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("acceptance.posed-min-percent"), "{e}");
+    let text = TEMPLATE.replace("tx-rms-mm = 0.1", "tx-rms-mm = 0.1\ntx-rms-um = 3.0");
+    let e = Profile::from_toml(&text, Path::new("a.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("tx-rms-um"), "{e}");
 }
 
 #[test]

@@ -249,7 +249,7 @@ impl Status {
 }
 
 /// The receiver's INFO packet (`0x03`).
-#[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Info {
     /// serial number, ASCII (NUL padding removed)
     pub serial: String,

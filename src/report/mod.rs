@@ -8,9 +8,11 @@
 //! Numbers are plain decimals (Rust's `Display` never writes exponents) rounded to
 //! 6 places; angles in degrees, lengths in millimetres, forces in newtons.
 
+pub mod certificate;
 pub mod diff;
 pub mod plots;
 pub mod resume;
+pub mod rig;
 pub mod run;
 
 use std::fs::File;
@@ -405,28 +407,7 @@ pub fn summary_rows(s: &SweepSummary) -> Vec<Vec<String>> {
         if q.is_force() && !s.settings_with_loads {
             continue;
         }
-        let mut row = vec![q.name().to_owned(), q.unit().to_owned()];
-        match s.get(q).summary() {
-            Some(m) => row.extend([
-                m.n.to_string(),
-                num(m.max_abs),
-                num(m.mean_abs),
-                num(m.mean),
-                opt(m.std),
-                num(m.rms),
-                num(m.worst),
-            ]),
-            None => row.extend([
-                "0".to_owned(),
-                String::new(),
-                String::new(),
-                String::new(),
-                String::new(),
-                String::new(),
-                String::new(),
-            ]),
-        }
-        rows.push(row);
+        rows.push(summary_row(q.name(), q.unit(), s.get(q).summary()));
     }
     let mut last = vec![
         "no_pose".to_owned(),
@@ -438,9 +419,37 @@ pub fn summary_rows(s: &SweepSummary) -> Vec<Vec<String>> {
     rows
 }
 
+/// One row in [`SUMMARY_COLUMNS`]: `n` 0 and empty cells without samples.
+#[must_use]
+pub fn summary_row(quantity: &str, unit: &str, m: Option<crate::stats::Summary>) -> Vec<String> {
+    let mut row = vec![quantity.to_owned(), unit.to_owned()];
+    match m.filter(|m| m.n > 0) {
+        Some(m) => row.extend([
+            m.n.to_string(),
+            num(m.max_abs),
+            num(m.mean_abs),
+            num(m.mean),
+            opt(m.std),
+            num(m.rms),
+            num(m.worst),
+        ]),
+        None => {
+            row.push("0".to_owned());
+            row.extend(std::iter::repeat_n(String::new(), 6));
+        }
+    }
+    row
+}
+
 /// Writes `summary.csv` whole (it is small and rewritten as a sweep goes on); written
 /// to a temporary file and renamed so a reader never sees half of it.
 pub fn write_summary(path: &Path, s: &SweepSummary) -> Result<()> {
+    write_rows(path, &summary_rows(s))
+}
+
+/// Writes a small CSV file whole, through a temporary file renamed into place, so a
+/// reader never sees half of it.
+pub fn write_rows(path: &Path, rows: &[Vec<String>]) -> Result<()> {
     let io = |source| Error::Io {
         path: path.to_owned(),
         source,
@@ -448,8 +457,8 @@ pub fn write_summary(path: &Path, s: &SweepSummary) -> Result<()> {
     let tmp = path.with_extension("csv.tmp");
     {
         let mut w = csv::Writer::from_path(&tmp).map_err(|e| io(e.into()))?;
-        for row in summary_rows(s) {
-            w.write_record(&row).map_err(|e| io(e.into()))?;
+        for row in rows {
+            w.write_record(row).map_err(|e| io(e.into()))?;
         }
         w.flush().map_err(io)?;
         w.into_inner()
@@ -459,6 +468,19 @@ pub fn write_summary(path: &Path, s: &SweepSummary) -> Result<()> {
     }
     std::fs::rename(&tmp, path).map_err(io)?;
     Ok(())
+}
+
+/// Writes `path` whole through a temporary file beside it, renamed into place.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let io = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)
 }
 
 /// Flushes a writer, mapping the error to this module's.

@@ -6,6 +6,8 @@
 //! - `imbalance.png`: measured against applied imbalance (Figure 17), when loads exist;
 //! - `trajectory.png`: the kinetic trajectory of P, YOZ and XOY views (Figure 18);
 //! - `heatmap_pitch_tx.png`, `heatmap_pitch_yaw.png`: mean |pitch error| over the grid;
+//! - `force_agreement.png`: Bland–Altman of the compartment forces against the
+//!   platform's load cells, when settings carry loads ([`agreement_png`]);
 //! - `contact.png`: each compartment's contact centroid and force centre of pressure
 //!   (`contact.md` §2–3), `x` and `y`, frame by frame over the run (a sweep or a
 //!   kinetic segment), where they agree and where they part.
@@ -106,15 +108,20 @@ fn register_font() {
     });
 }
 
+/// The PNG of an RGB buffer (`path` names it in errors). The encoder is given
+/// the same pixels and settings every time, so the same buffer gives the same bytes.
+fn png(buf: &[u8], w: u32, h: u32, path: &Path) -> Result<Vec<u8>, PlotError> {
+    use image::ImageEncoder as _;
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(buf, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| draw_err(path)(&e))?;
+    Ok(out)
+}
+
 fn save(buf: &[u8], w: u32, h: u32, path: &Path) -> Result<(), PlotError> {
-    let img = image::RgbImage::from_raw(w, h, buf.to_vec()).ok_or_else(|| PlotError::Draw {
-        path: path.to_owned(),
-        message: "buffer size".into(),
-    })?;
-    img.save(path).map_err(|e| PlotError::Draw {
-        path: path.to_owned(),
-        message: e.to_string(),
-    })
+    let bytes = png(buf, w, h, path)?;
+    std::fs::write(path, bytes).map_err(|e| draw_err(path)(&e))
 }
 
 fn draw_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
@@ -149,18 +156,18 @@ fn scatter<DB: DrawingBackend>(
     xlabel: &str,
     ylabel: &str,
     pts: &Pts,
-    line: Option<&Pts>,
+    lines: &[Pts],
 ) -> Result<(), String> {
     let (x0, x1) = range(
         pts.iter()
             .map(|p| p.0)
-            .chain(line.into_iter().flatten().map(|p| p.0)),
+            .chain(lines.iter().flatten().map(|p| p.0)),
         0.05,
     );
     let (y0, y1) = range(
         pts.iter()
             .map(|p| p.1)
-            .chain(line.into_iter().flatten().map(|p| p.1)),
+            .chain(lines.iter().flatten().map(|p| p.1)),
         0.1,
     );
     let mut chart = ChartBuilder::on(area)
@@ -176,7 +183,7 @@ fn scatter<DB: DrawingBackend>(
         .y_desc(ylabel)
         .draw()
         .map_err(|e| e.to_string())?;
-    if let Some(l) = line {
+    for l in lines {
         chart
             .draw_series(LineSeries::new(l.iter().copied(), &BLACK))
             .map_err(|e| e.to_string())?;
@@ -222,7 +229,7 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
             } else {
                 "error (°)"
             };
-            scatter(panel, title, xl, unit, &pts, None).map_err(|e| draw_err(&path)(&e))?;
+            scatter(panel, title, xl, unit, &pts, &[]).map_err(|e| draw_err(&path)(&e))?;
         }
         root.present().map_err(|e| draw_err(&path)(&e))?;
     }
@@ -249,7 +256,7 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
                 "applied medial − lateral (N)",
                 "measured (N)",
                 &imb,
-                Some(&ideal),
+                std::slice::from_ref(&ideal),
             )
             .map_err(|e| draw_err(&path)(&e))?;
             root.present().map_err(|e| draw_err(&path)(&e))?;
@@ -276,7 +283,7 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
                 "y (mm)",
                 "z (mm)",
                 &yoz,
-                Some(&yoz),
+                std::slice::from_ref(&yoz),
             )
             .map_err(|e| draw_err(&path)(&e))?;
             scatter(
@@ -285,7 +292,7 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
                 "x (mm)",
                 "y (mm)",
                 &xoy,
-                Some(&xoy),
+                std::slice::from_ref(&xoy),
             )
             .map_err(|e| draw_err(&path)(&e))?;
             root.present().map_err(|e| draw_err(&path)(&e))?;
@@ -305,6 +312,20 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
     }
 
     // accuracy heat maps over the grid
+    for (name, bytes) in heatmaps(rows)? {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).map_err(|e| draw_err(&path)(&e))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// The heat maps of mean |pitch error| over pitch × tx and pitch × yaw, by file
+/// name, as PNG (none where no frame under a setting has a pose).
+pub fn heatmaps(rows: &[PlotRow]) -> Result<Vec<(&'static str, Vec<u8>)>, PlotError> {
+    register_font();
+    let settled: Vec<&PlotRow> = rows.iter().filter(|r| r.under_setting).collect();
+    let mut out = Vec::new();
     for (name, other, label, key) in [
         (
             "heatmap_pitch_tx.png",
@@ -332,11 +353,59 @@ pub fn make_all(rows: &[PlotRow], dir: &Path) -> Result<Vec<PathBuf>, PlotError>
         if cells.is_empty() {
             continue;
         }
-        let path = dir.join(name);
-        heatmap(&cells, other, label, &path)?;
-        written.push(path);
+        out.push((name, heatmap(&cells, other, label, Path::new(name))?));
     }
-    Ok(written)
+    Ok(out)
+}
+
+/// The name of the force agreement plot.
+pub const AGREEMENT_PNG: &str = "force_agreement.png";
+
+/// The Bland–Altman plot of the compartment forces against the load cells
+/// ([`crate::analysis::agreement`]): per compartment the difference (spacer − load
+/// cell) against the mean of the two, with the bias, the 95 % limits of agreement
+/// and the proportional-bias line; `None` where no setting carried loads.
+pub fn agreement_png(records: &[FrameRecord]) -> Result<Option<Vec<u8>>, PlotError> {
+    use crate::analysis::agreement::{COMPARTMENTS, bland_altman, force_pairs};
+    let pairs = force_pairs(records);
+    if pairs.iter().all(Vec::is_empty) {
+        return Ok(None);
+    }
+    register_font();
+    let path = Path::new(AGREEMENT_PNG);
+    let (w, h) = (1200u32, 520u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(path)(&e))?;
+        let panels = root.split_evenly((1, 2));
+        for ((panel, name), p) in panels.iter().zip(COMPARTMENTS).zip(&pairs) {
+            let pts: Pts = p.iter().map(|(a, b)| ((a + b) / 2.0, a - b)).collect();
+            let mut lines = Vec::new();
+            if let Some(ba) = bland_altman(name, p) {
+                let (x0, x1) = range(pts.iter().map(|q| q.0), 0.0);
+                let level = |y: f64| vec![(x0, y), (x1, y)];
+                lines.push(level(ba.difference.mean));
+                lines.extend(ba.loa_low.map(level));
+                lines.extend(ba.loa_high.map(level));
+                if let (Some(b), Some(a)) = (ba.slope, ba.intercept) {
+                    lines.push(vec![(x0, a + b * x0), (x1, a + b * x1)]);
+                }
+            }
+            let title = format!("{name}: spacer − load cell (bias, 95 % limits, slope)");
+            scatter(
+                panel,
+                &title,
+                "mean of the two (N)",
+                "difference (N)",
+                &pts,
+                &lines,
+            )
+            .map_err(|e| draw_err(path)(&e))?;
+        }
+        root.present().map_err(|e| draw_err(path)(&e))?;
+    }
+    png(&buf, w, h, path).map(Some)
 }
 
 fn heatmap(
@@ -344,7 +413,7 @@ fn heatmap(
     other: &str,
     label: &str,
     path: &Path,
-) -> Result<(), PlotError> {
+) -> Result<Vec<u8>, PlotError> {
     let xs: Vec<i64> = {
         let mut v: Vec<i64> = cells.keys().map(|k| k.0).collect();
         v.dedup();
@@ -403,7 +472,7 @@ fn heatmap(
             .map_err(|e| draw_err(path)(&e))?;
         root.present().map_err(|e| draw_err(path)(&e))?;
     }
-    save(&buf, w, h, path)
+    png(&buf, w, h, path)
 }
 
 /// The grid value of a cell index, for tick labels at cell centres.

@@ -66,6 +66,9 @@ pub fn truncate_frames<S: std::hash::BuildHasher>(
     Ok(kept)
 }
 
+/// The columns of a frame's measure of the seat, in the order of `PoseRecord::seat`.
+const SEAT_COLUMNS: [&str; 3] = ["seat_roll_deg", "seat_ty_mm", "seat_tz_mm"];
+
 /// The rig's seat as each frame under a setting measured it, in stream order
 /// (`seat_roll_deg`, `seat_ty_mm`, `seat_tz_mm` of `frames.csv`): what a resumed
 /// sweep's seat estimate starts from ([`crate::pose::seat`]). Rows without them
@@ -77,8 +80,7 @@ pub fn seat_samples(frames_csv: &Path) -> Result<Vec<[f64; 3]>> {
     let mut rdr = csv::Reader::from_path(frames_csv).map_err(csv_err(frames_csv))?;
     let headers = rdr.headers().map_err(csv_err(frames_csv))?.clone();
     let col = |n: &str| headers.iter().position(|h| h == n);
-    let (Some(r), Some(y), Some(z)) = (col("seat_roll_deg"), col("seat_ty_mm"), col("seat_tz_mm"))
-    else {
+    let [Some(r), Some(y), Some(z)] = SEAT_COLUMNS.map(col) else {
         return Ok(Vec::new());
     };
     let mut out = Vec::new();
@@ -93,6 +95,28 @@ pub fn seat_samples(frames_csv: &Path) -> Result<Vec<[f64; 3]>> {
         }
     }
     Ok(out)
+}
+
+/// The rows of `frames.csv` by status (a torn last line ends it).
+pub fn frame_counts(frames_csv: &Path) -> Result<super::run::FrameCounts> {
+    let mut rdr = csv::Reader::from_path(frames_csv).map_err(csv_err(frames_csv))?;
+    let headers = rdr.headers().map_err(csv_err(frames_csv))?.clone();
+    let Some(status) = headers.iter().position(|h| h == "status") else {
+        return Err(io(frames_csv)(std::io::Error::other(
+            "not a frames.csv: no status column",
+        )));
+    };
+    let mut c = super::run::FrameCounts::default();
+    for rec in rdr.records() {
+        let Ok(rec) = rec else { break };
+        c.total += 1;
+        match &rec[status] {
+            "ok" => c.ok += 1,
+            "bad_frame" => c.bad_frame += 1,
+            _ => c.no_pose += 1,
+        }
+    }
+    Ok(c)
 }
 
 /// Cuts a torn last line off a CSV log (a crash in the middle of a write).
@@ -141,6 +165,7 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
     ]
     .iter()
     .chain(super::sigma_columns())
+    .chain(&SEAT_COLUMNS)
     .map(|n| col(n))
     .collect();
     if cols[1].is_none() || cols[2].is_none() {
@@ -160,6 +185,8 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
         });
         let s = |i: usize| cols[i].and_then(|c| rec.get(c)).unwrap_or("");
         let f = |i: usize| s(i).parse::<f64>().ok();
+        // `n` numbers from column `from` on, when the row has them all
+        let all = |from: usize, n: usize| -> Option<Vec<f64>> { (from..from + n).map(f).collect() };
         let outcome = if s(1) == "ok" {
             PoseOutcome::Pose(PoseRecord {
                 pitch_deg: f(2).unwrap_or(f64::NAN),
@@ -176,10 +203,9 @@ pub fn records(frames_csv: &Path) -> Result<Vec<FrameRecord>> {
                     f(19).unwrap_or(f64::NAN),
                 ],
                 // the σ when the row has them all (the error summary's calibration)
-                sigma: (20..26)
-                    .map(f)
-                    .collect::<Option<Vec<f64>>>()
-                    .and_then(|v| <[f64; 6]>::try_from(v).ok()),
+                sigma: all(20, 6).and_then(|v| <[f64; 6]>::try_from(v).ok()),
+                // the frame's measure of the seat (the rig's registration)
+                seat: all(26, 3).and_then(|v| <[f64; 3]>::try_from(v).ok()),
                 ..PoseRecord::default()
             })
         } else {

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::{Error, Result};
 
@@ -14,7 +14,7 @@ pub const RUN_FILE: &str = "run.json";
 
 /// The build: the crate's version and the git commit it was built from (unknown
 /// when built outside a repository).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Version {
     /// `CARGO_PKG_VERSION`
     #[serde(rename = "crate")]
@@ -35,7 +35,7 @@ impl Version {
 }
 
 /// Frames by status.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FrameCounts {
     /// rows of `frames.csv`
     pub total: u64,
@@ -48,7 +48,7 @@ pub struct FrameCounts {
 }
 
 /// What went wrong in the stream, counted (never fatal).
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Damage {
     /// every damage event of the parser (garbage bytes apart)
     pub events: u64,
@@ -76,7 +76,15 @@ impl Damage {
     /// From the reader's counters and the analyzer's force-block count.
     #[must_use]
     pub fn new(read: &crate::capture::ReadReport, force_blocks_rejected: u64) -> Self {
-        let p = &read.parse;
+        Self {
+            compressed_stream_cut: read.compression_damage.clone(),
+            ..Self::of_stream(&read.parse, force_blocks_rejected)
+        }
+    }
+
+    /// From a live stream's parser counters and the analyzer's force-block count.
+    #[must_use]
+    pub fn of_stream(p: &crate::protocol::ParseStats, force_blocks_rejected: u64) -> Self {
         Self {
             events: p.damage_events(),
             bad_crc: p.bad_crc,
@@ -87,13 +95,13 @@ impl Damage {
             truncated: p.truncated,
             garbage_bytes: p.garbage_bytes,
             force_blocks_rejected,
-            compressed_stream_cut: read.compression_damage.clone(),
+            compressed_stream_cut: None,
         }
     }
 }
 
 /// The contents of `run.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunInfo {
     /// the build that made the run
     pub version: Version,
@@ -113,6 +121,22 @@ pub struct RunInfo {
     pub profile_path: String,
     /// SHA-256 of the profile's text
     pub profile_sha256: String,
+    /// the profile's own name (`name` in it)
+    #[serde(default)]
+    pub profile_name: String,
+    /// how the profile's sections were measured (its `[[provenance]]`: the camera's
+    /// and the force sensors' calibration residuals)
+    #[serde(default)]
+    pub provenance: Vec<crate::profile::Provenance>,
+    /// the limits the profile declares for a commissioning certificate
+    #[serde(default)]
+    pub acceptance: crate::profile::AcceptanceSection,
+    /// the profile's seated height of the platform, mm (the `t_z` of a setting)
+    #[serde(default)]
+    pub seated_height_mm: Option<f64>,
+    /// the receiver's identity from its last INFO (serial, firmware, paired device)
+    #[serde(default)]
+    pub receiver: Option<crate::protocol::Info>,
     /// the pose method
     pub method: String,
     /// every option of the command line that is not a path of the run itself
@@ -128,19 +152,93 @@ pub struct RunInfo {
 }
 
 impl RunInfo {
+    /// A run of `command` by this build on `profile` (named `profile_arg` on the
+    /// command line, found as `source`) with `method`; the capture, options, times and
+    /// counts are the caller's to fill in.
+    #[must_use]
+    pub fn new(
+        command: &str,
+        profile_arg: &str,
+        profile: &crate::profile::Profile,
+        source: &crate::profile::ProfileSource,
+        method: &str,
+    ) -> Self {
+        Self {
+            version: Version::current(),
+            command: command.to_owned(),
+            capture: String::new(),
+            capture_sha256: String::new(),
+            capture_bytes: 0,
+            capture_compressed: false,
+            profile: profile_arg.to_owned(),
+            profile_path: source.path.display().to_string(),
+            profile_sha256: sha256_hex(source.text.as_bytes()),
+            profile_name: profile.name.clone(),
+            provenance: profile.provenance.clone(),
+            acceptance: profile.acceptance,
+            seated_height_mm: Some(profile.platform.seated_height_mm),
+            receiver: None,
+            method: method.to_owned(),
+            options: BTreeMap::from([
+                ("method".to_owned(), method.to_owned()),
+                ("profile".to_owned(), profile_arg.to_owned()),
+            ]),
+            started_utc: String::new(),
+            elapsed_s: 0.0,
+            frames: FrameCounts::default(),
+            damage: Damage::default(),
+        }
+    }
+
     /// Writes `dir/run.json` (through a temporary file, so a reader never sees half).
     pub fn write(&self, dir: &Path) -> Result<()> {
+        write_json(&dir.join(RUN_FILE), self)
+    }
+
+    /// Reads `dir/run.json`.
+    pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join(RUN_FILE);
-        let io = |source| Error::Io {
+        let text = std::fs::read_to_string(&path).map_err(|source| Error::Io {
             path: path.clone(),
             source,
-        };
-        let mut text = serde_json::to_string_pretty(self).map_err(|e| io(e.into()))?;
-        text.push('\n');
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, text).map_err(io)?;
-        std::fs::rename(&tmp, &path).map_err(io)
+        })?;
+        serde_json::from_str(&text).map_err(|e| Error::Io {
+            path,
+            source: std::io::Error::other(e),
+        })
     }
+}
+
+/// Writes `value` as pretty JSON with a final newline, whole (through a temporary
+/// file renamed into place).
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(value).map_err(|e| Error::Io {
+        path: path.to_owned(),
+        source: e.into(),
+    })?;
+    text.push('\n');
+    super::write_atomic(path, text.as_bytes())
+}
+
+/// SHA-256 of a file, read in pieces (captures are large), lowercase hex.
+pub fn sha256_file(path: &Path) -> Result<String> {
+    use sha2::Digest as _;
+    use std::io::Read as _;
+    let io = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 18];
+    loop {
+        let n = f.read(&mut buf).map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(crate::capture::hex(&h.finalize()))
 }
 
 /// SHA-256 of bytes, lowercase hex.

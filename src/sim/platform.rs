@@ -181,6 +181,12 @@ pub struct PlatformConfig {
     /// how the rig's true seat differs from the nominal one a setting stands for:
     /// roll φ (degrees), `t_y` and `t_z` (mm); zero on a perfect rig
     pub rig_offset: [f64; 3],
+    /// the zero offsets of the platform's scales: the true pitch, yaw (degrees)
+    /// and `t_x` (mm) minus what the scales read; zero on a perfect rig
+    pub scale_offset: [f64; 3],
+    /// σ of the platform's load cells, N: a setting's `medial_n`, `lateral_n` are
+    /// the loads applied read with this noise (0: read exactly)
+    pub load_cell_noise_n: f64,
 }
 
 impl Default for PlatformConfig {
@@ -199,6 +205,8 @@ impl Default for PlatformConfig {
             flexion_speed_dps: 30.0,
             seed: 1,
             rig_offset: [0.0; 3],
+            scale_offset: [0.0; 3],
+            load_cell_noise_n: 0.0,
         }
     }
 }
@@ -380,16 +388,19 @@ impl KineticMotion {
     }
 }
 
-/// The pose the rig holds for `(pitch, yaw, tx)`: the setting's, on the rig's true
-/// seat (`offset`: roll φ in degrees, `t_y`, `t_z` in mm off the nominal seat).
-fn seat_pose(pitch_deg: f64, yaw_deg: f64, tx_mm: f64, seated: f64, offset: [f64; 3]) -> Pose {
+/// The pose the rig holds for `(pitch, yaw, tx)` read on its scales: the setting's
+/// off by the scales' zero offsets, on the rig's true seat (`c.rig_offset`: roll φ
+/// in degrees, `t_y`, `t_z` in mm off the nominal seat).
+fn seat_pose(pitch_deg: f64, yaw_deg: f64, tx_mm: f64, seated: f64, c: &PlatformConfig) -> Pose {
+    let [p0, y0, t0] = c.scale_offset;
+    let offset = c.rig_offset;
     Pose {
         rotation: rotation_from_euler(
-            pitch_deg.to_radians(),
-            yaw_deg.to_radians(),
+            (pitch_deg + p0).to_radians(),
+            (yaw_deg + y0).to_radians(),
             offset[0].to_radians(),
         ),
-        translation: nalgebra::Vector3::new(tx_mm, offset[1], seated + offset[2]),
+        translation: nalgebra::Vector3::new(tx_mm + t0, offset[1], seated + offset[2]),
     }
 }
 
@@ -468,6 +479,17 @@ impl Platform {
 
     fn lay_out_settings(&mut self, list: &[SettingSpec], c: &PlatformConfig, seated: f64) {
         let mut prev: Option<(SettingSpec, Loads)> = None;
+        // the load cells' readings, rounded to the 0.01 N they display
+        let mut cells = ChaCha8Rng::seed_from_u64(c.seed ^ 0x10AD_CE11);
+        let sigma = c.load_cell_noise_n;
+        let cell_noise = |rng: &mut ChaCha8Rng| {
+            if sigma > 0.0 {
+                let z: f64 = rng.sample(rand_distr::StandardNormal);
+                (sigma * z * 100.0).round() / 100.0
+            } else {
+                0.0
+            }
+        };
         for (k, s) in list.iter().enumerate() {
             let loads = s.loads.unwrap_or(c.loads[k % c.loads.len()]);
             if let Some((from, from_loads)) = prev {
@@ -501,16 +523,20 @@ impl Platform {
                             lerp(from.yaw_deg, s.yaw_deg),
                             lerp(from.tx_mm, s.tx_mm),
                             seated,
-                            c.rig_offset,
+                            c,
                         ),
                         loads: from_loads.lerp(loads, f),
                         segment: seg,
                     });
                 }
             }
-            self.annotations.push(Self::setting_annotation(s, loads));
+            let read = Loads {
+                medial_n: loads.medial_n + cell_noise(&mut cells),
+                lateral_n: loads.lateral_n + cell_noise(&mut cells),
+            };
+            self.annotations.push(Self::setting_annotation(s, read));
             let seg = self.annotations.len() - 1;
-            let pose = seat_pose(s.pitch_deg, s.yaw_deg, s.tx_mm, seated, c.rig_offset);
+            let pose = seat_pose(s.pitch_deg, s.yaw_deg, s.tx_mm, seated, c);
             for _ in 0..c.frames_per_setting {
                 self.frames.push(FrameState {
                     pose,
@@ -532,7 +558,7 @@ impl Platform {
         };
         self.annotations
             .push(Self::setting_annotation(&start, loads));
-        let pose0 = seat_pose(0.0, 0.0, 0.0, seated, c.rig_offset);
+        let pose0 = seat_pose(0.0, 0.0, 0.0, seated, c);
         for _ in 0..c.frames_per_setting {
             self.frames.push(FrameState {
                 pose: pose0,

@@ -66,6 +66,10 @@ pub struct SimConfig {
     pub damage: Damage,
     /// the rig's true seat off the nominal: roll φ (degrees), `t_y`, `t_z` (mm)
     pub rig_offset: [f64; 3],
+    /// the zero offsets of the platform's pitch, yaw (degrees) and `t_x` (mm) scales
+    pub scale_offset: [f64; 3],
+    /// σ of the platform's load-cell readings, N
+    pub load_cell_noise_n: f64,
     /// two force channels whose sensors' wires are swapped (a fault the
     /// force–vision cross-check must catch)
     pub swap_wires: Option<(usize, usize)>,
@@ -92,6 +96,8 @@ impl Default for SimConfig {
             repeat: false,
             damage: Damage::default(),
             rig_offset: [0.0; 3],
+            scale_offset: [0.0; 3],
+            load_cell_noise_n: 0.0,
             swap_wires: None,
         }
     }
@@ -231,6 +237,8 @@ impl Simulator {
                 loads: config.loads.clone(),
                 seed: config.seed,
                 rig_offset: config.rig_offset,
+                scale_offset: config.scale_offset,
+                load_cell_noise_n: config.load_cell_noise_n,
                 ..PlatformConfig::default()
             },
         )?;

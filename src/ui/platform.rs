@@ -1,6 +1,7 @@
 //! The test platform: the sweep plan from the profile's grid, the setting to dial
 //! next, the entry form for the scale readings, the capture progress of the setting,
-//! and the live error summary (the paper's Table 2 plus RMS) per axis.
+//! the live error summary (the paper's Table 2 plus RMS) per axis, and the rig as
+//! registered so far (its seat off the nominal one, its scales' zero offsets).
 
 use ratatui::buffer::Buffer;
 use ratatui::layout::{Constraint, Layout, Rect};
@@ -9,6 +10,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Paragraph, Widget};
 
 use crate::analysis::{GroundTruth, Quantity};
+use crate::pose::seat::Rig;
 
 use super::format::{count, fixed, signed};
 use super::{App, Mode};
@@ -90,7 +92,45 @@ fn summary_lines(app: &App, width: u16, rows: usize) -> Vec<Line<'static>> {
         count(s.no_pose, 6),
         s.frames_under_settings
     )));
+    // the rig as registered so far, below the summary while it fits
+    let room = rows.saturating_sub(out.len());
+    out.extend(rig_lines(&app.snap.rig, wide).into_iter().take(room));
     out
+}
+
+/// The running registration of the rig: its seat off the nominal one, and its
+/// scales' zero offsets (`-` until enough frames are in).
+fn rig_lines(rig: &Rig, wide: bool) -> Vec<Line<'static>> {
+    let v = |name: &str| rig.get(name).and_then(|q| q.estimate);
+    let f = |name: &str| {
+        if wide {
+            signed(v(name), 7, 3)
+        } else {
+            signed(v(name), 6, 2)
+        }
+    };
+    let (seat, zero) = if wide {
+        (
+            format!(
+                "rig seat  roll {} deg ty {} tz {} mm",
+                f("roll"),
+                f("ty"),
+                f("tz")
+            ),
+            format!(
+                "rig zero  pitch {} yaw {} deg tx {} mm",
+                f("pitch0"),
+                f("yaw0"),
+                f("tx0")
+            ),
+        )
+    } else {
+        (
+            format!("rig φ {}° ty {} tz {}", f("roll"), f("ty"), f("tz")),
+            format!("zero p {}° y {}° tx {}", f("pitch0"), f("yaw0"), f("tx0")),
+        )
+    };
+    vec![Line::from(seat), Line::from(zero)]
 }
 
 /// The head lines while the source drives its own platform (a simulator's plan, a

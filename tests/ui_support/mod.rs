@@ -225,6 +225,17 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
     }
     summary.frames_under_settings = 5;
     summary.no_pose = 1;
+    // a rig registered over eight frames: seat 0.3° rolled, 0.3 mm back, 0.5 mm high;
+    // pitch scale 0.1° off
+    let mut rig = kneebench::pose::seat::RigEstimate::default();
+    for i in 0..8 {
+        let w = f64::from(i % 2) * 0.01;
+        rig.push(
+            [10.1 + w, -5.0 + w, 2.0 - w],
+            [Some(10.0), Some(-5.0), Some(2.0)],
+            [0.3 + w, 0.3 - w, 0.5 + w],
+        );
+    }
     // LinkStats keeps private marks: start from the default and set what shows
     let mut link = LinkStats::default();
     link.frames = frames;
@@ -273,6 +284,7 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
         link,
         last_frame: Some(Arc::new(frame)),
         summary,
+        rig: rig.rig(),
         info: Some(Info {
             serial: "KBRX-0001".into(),
             firmware: [1, 0, 3],
