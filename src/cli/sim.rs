@@ -113,7 +113,9 @@ pub struct SimArgs {
     /// true setting minus the scale's reading, "pitch,yaw,tx" (°, °, mm).
     #[arg(long, env = "KNEEBENCH_SIM_SCALE_OFFSET", value_parser = parse_scale_offset, allow_hyphen_values = true)]
     pub scale_offset: Option<[f64; 3]>,
-    /// σ of the platform's load-cell readings of the applied loads, N (0: exact).
+    /// The platform's load cells in the load path, with this σ, N: the settings
+    /// carry what each compartment bears at the setting's pose (without: the loads
+    /// applied).
     #[arg(long, env = "KNEEBENCH_SIM_LOAD_CELL_NOISE")]
     pub load_cell_noise: Option<f64>,
     /// A wiring fault: two force channels' sensors swapped, "A,B" (0–5)
@@ -226,7 +228,7 @@ fn config(args: &SimArgs, profile: &Profile, live: bool) -> Result<SimConfig> {
         },
         rig_offset: args.rig_offset.unwrap_or_default(),
         scale_offset: args.scale_offset.unwrap_or_default(),
-        load_cell_noise_n: args.load_cell_noise.unwrap_or(0.0),
+        load_cell_noise_n: args.load_cell_noise,
         swap_wires: args.swap_wires,
     })
 }

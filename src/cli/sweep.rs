@@ -245,17 +245,17 @@ fn run_info(
     Ok(info)
 }
 
-/// The simulated platform's loads, cycled over the settings: both compartments
-/// between 25 and 70 N, so the force agreement spans a range (its slope is
-/// determined).
+/// The simulated platform's loads, cycled over the settings: each compartment
+/// between 20 and 45 N (within what one sensor can carry alone), so the force
+/// agreement spans a range and its slope is determined.
 const BENCH_LOADS: [(f64, f64); 5] = [
-    (40.0, 35.0),
-    (60.0, 30.0),
-    (25.0, 55.0),
-    (70.0, 65.0),
-    (30.0, 25.0),
+    (35.0, 30.0),
+    (45.0, 20.0),
+    (20.0, 40.0),
+    (30.0, 45.0),
+    (25.0, 25.0),
 ];
-/// σ of the simulated platform's load cells, N.
+/// σ of the simulated platform's load cells (in the load path), N.
 const LOAD_CELL_NOISE_N: f64 = 0.1;
 
 fn progress_bar(len: usize, done: usize) -> Option<indicatif::ProgressBar> {
@@ -300,7 +300,7 @@ fn simulate(
                 lateral_n,
             })
             .collect(),
-        load_cell_noise_n: LOAD_CELL_NOISE_N,
+        load_cell_noise_n: Some(LOAD_CELL_NOISE_N),
         swap_wires: args.swap_wires,
         ..SimConfig::default()
     };

@@ -97,6 +97,12 @@ impl ForceModel {
         if a.0 <= b.0 { [a, b] } else { [b, a] }
     }
 
+    /// Whether channel `i` is under the medial compartment.
+    #[must_use]
+    pub fn is_medial(&self, i: usize) -> bool {
+        self.medial.get(i).copied().unwrap_or(false)
+    }
+
     /// The noise-free force on each sensor, N (before saturation and before any
     /// swapped wires).
     #[must_use]

@@ -184,9 +184,11 @@ pub struct PlatformConfig {
     /// the zero offsets of the platform's scales: the true pitch, yaw (degrees)
     /// and `t_x` (mm) minus what the scales read; zero on a perfect rig
     pub scale_offset: [f64; 3],
-    /// σ of the platform's load cells, N: a setting's `medial_n`, `lateral_n` are
-    /// the loads applied read with this noise (0: read exactly)
-    pub load_cell_noise_n: f64,
+    /// the platform's load cells in the load path, with this σ in newtons: a
+    /// setting's `medial_n`, `lateral_n` are then what each compartment carries at
+    /// the setting's true pose (nothing where its condyle lifts clear) read with
+    /// this noise; `None`: the loads applied, exactly
+    pub load_cell_noise_n: Option<f64>,
 }
 
 impl Default for PlatformConfig {
@@ -206,7 +208,7 @@ impl Default for PlatformConfig {
             seed: 1,
             rig_offset: [0.0; 3],
             scale_offset: [0.0; 3],
-            load_cell_noise_n: 0.0,
+            load_cell_noise_n: None,
         }
     }
 }
@@ -458,7 +460,10 @@ impl Platform {
                         }
                     }
                 }
-                p.lay_out_settings(list, config, seated);
+                let cells = config
+                    .load_cell_noise_n
+                    .map(|sigma| (super::force::ForceModel::new(profile, 0.0), sigma));
+                p.lay_out_settings(list, config, seated, cells.as_ref());
             }
             Plan::Kinetic(fit) => p.lay_out_kinetic(*fit, config, seated),
         }
@@ -477,17 +482,34 @@ impl Platform {
         })
     }
 
-    fn lay_out_settings(&mut self, list: &[SettingSpec], c: &PlatformConfig, seated: f64) {
+    /// Lays out a list of settings; with `cells` (the sensors' statics and the
+    /// load cells' σ) a setting's loads are read by the platform's load cells.
+    fn lay_out_settings(
+        &mut self,
+        list: &[SettingSpec],
+        c: &PlatformConfig,
+        seated: f64,
+        cells: Option<&(super::force::ForceModel, f64)>,
+    ) {
         let mut prev: Option<(SettingSpec, Loads)> = None;
-        // the load cells' readings, rounded to the 0.01 N they display
-        let mut cells = ChaCha8Rng::seed_from_u64(c.seed ^ 0x10AD_CE11);
-        let sigma = c.load_cell_noise_n;
-        let cell_noise = |rng: &mut ChaCha8Rng| {
-            if sigma > 0.0 {
+        let mut rng = ChaCha8Rng::seed_from_u64(c.seed ^ 0x10AD_CE11);
+        // what the load cells read at a pose, rounded to the 0.01 N they display
+        let mut read = |loads: Loads, pose: &Pose| -> Loads {
+            let Some((model, sigma)) = cells else {
+                return loads;
+            };
+            let carried = model.channel_forces(loads, pose);
+            let mut out = [0.0; 2];
+            for (i, f) in carried.iter().enumerate() {
+                out[usize::from(!model.is_medial(i))] += f;
+            }
+            let [medial_n, lateral_n] = out.map(|f| {
                 let z: f64 = rng.sample(rand_distr::StandardNormal);
-                (sigma * z * 100.0).round() / 100.0
-            } else {
-                0.0
+                ((f + sigma * z) * 100.0).round() / 100.0
+            });
+            Loads {
+                medial_n,
+                lateral_n,
             }
         };
         for (k, s) in list.iter().enumerate() {
@@ -530,13 +552,10 @@ impl Platform {
                     });
                 }
             }
-            let read = Loads {
-                medial_n: loads.medial_n + cell_noise(&mut cells),
-                lateral_n: loads.lateral_n + cell_noise(&mut cells),
-            };
-            self.annotations.push(Self::setting_annotation(s, read));
-            let seg = self.annotations.len() - 1;
             let pose = seat_pose(s.pitch_deg, s.yaw_deg, s.tx_mm, seated, c);
+            self.annotations
+                .push(Self::setting_annotation(s, read(loads, &pose)));
+            let seg = self.annotations.len() - 1;
             for _ in 0..c.frames_per_setting {
                 self.frames.push(FrameState {
                     pose,

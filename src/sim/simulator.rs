@@ -68,8 +68,10 @@ pub struct SimConfig {
     pub rig_offset: [f64; 3],
     /// the zero offsets of the platform's pitch, yaw (degrees) and `t_x` (mm) scales
     pub scale_offset: [f64; 3],
-    /// σ of the platform's load-cell readings, N
-    pub load_cell_noise_n: f64,
+    /// the platform's load cells in the load path, with this σ, N
+    /// ([`super::platform::PlatformConfig::load_cell_noise_n`]); `None`: the
+    /// settings carry the loads applied
+    pub load_cell_noise_n: Option<f64>,
     /// two force channels whose sensors' wires are swapped (a fault the
     /// force–vision cross-check must catch)
     pub swap_wires: Option<(usize, usize)>,
@@ -97,7 +99,7 @@ impl Default for SimConfig {
             damage: Damage::default(),
             rig_offset: [0.0; 3],
             scale_offset: [0.0; 3],
-            load_cell_noise_n: 0.0,
+            load_cell_noise_n: None,
             swap_wires: None,
         }
     }
