@@ -158,7 +158,8 @@ fn trajectory_panel() {
 #[test]
 fn platform_panel() {
     let mut app = fixed_app();
-    for (name, w, h) in SIZES {
+    // and wide enough for the summary's every column and the rig in words
+    for (name, w, h) in SIZES.into_iter().chain([("broad", 72, 31)]) {
         insta::assert_snapshot!(
             format!("platform_{name}"),
             panel(w, h, |a, b| ui::platform::render(&app, a, b))

@@ -126,8 +126,18 @@ fn rig_lines(rig: &Rig, wide: bool) -> Vec<Line<'static>> {
         )
     } else {
         (
-            format!("rig φ {}° ty {} tz {}", f("roll"), f("ty"), f("tz")),
-            format!("zero p {}° y {}° tx {}", f("pitch0"), f("yaw0"), f("tx0")),
+            format!(
+                "rig seat (°, mm)    φ {} ty {} tz {}",
+                f("roll"),
+                f("ty"),
+                f("tz")
+            ),
+            format!(
+                "rig zero (°, °, mm) p {} y {} tx {}",
+                f("pitch0"),
+                f("yaw0"),
+                f("tx0")
+            ),
         )
     };
     vec![Line::from(seat), Line::from(zero)]
