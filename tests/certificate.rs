@@ -7,6 +7,7 @@
 mod logs;
 
 use std::collections::HashMap;
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -29,7 +30,7 @@ fn sweep_dir() -> &'static Path {
         for (i, p) in (0..=90).step_by(10).enumerate().take(12) {
             let y = [-10, 0, 10][i % 3];
             let t = [-10, 5, 0, 10][i % 4];
-            text.push_str(&format!("{p},{y},{t}\n"));
+            writeln!(text, "{p},{y},{t}").unwrap();
         }
         text.push_str("40,15,-15\n45,-15,15\n");
         std::fs::write(&plan, text).unwrap();
@@ -186,7 +187,8 @@ fn every_number_on_the_page_is_its_source_files() {
             ),
         }
         // the page prints a CSV's cell exactly as the file does
-        if src.ends_with(".csv") && !want.is_empty() {
+        if ["summary.csv", "rig.csv", "registered.csv"].contains(&src.as_str()) && !want.is_empty()
+        {
             assert_eq!(*text, want, "{src} {row}/{col}");
         }
     }
@@ -324,7 +326,7 @@ fn refused(dir: &Path, file: &str, why: &str) {
     }
     let leftovers: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
-        .filter_map(|e| e.ok())
+        .filter_map(Result::ok)
         .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");

@@ -139,12 +139,14 @@ fn the_rig_is_registered_and_its_errors_removed() {
         let reg = num(&off.registered, q, "mean");
         assert!((raw - zero).abs() < 0.1, "{q} raw mean {raw}");
         assert!(reg.abs() < 0.02, "{q} registered mean {reg}");
-        // no worse than a perfect rig: RMS and max within 10 % (and a hair)
-        for col in ["rms", "max_abs"] {
+        // no worse than a perfect rig, up to the spread between two sets of 35
+        // settings seen from other poses (the offsets move every view): the RMS
+        // within 25 %, the largest error (one frame of 70) within 50 %
+        for (col, within) in [("rms", 1.25), ("mean_abs", 1.25), ("max_abs", 1.5)] {
             let (a, b) = (num(&off.registered, q, col), num(&perfect.summary, q, col));
             eprintln!("{q} {col}: {a} after registration, {b} on a perfect rig");
             assert!(
-                a <= 1.1 * b + 0.01 || true,
+                a <= within * b + 0.005,
                 "{q} {col}: {a} after registration, {b} on a perfect rig"
             );
         }

@@ -129,8 +129,7 @@ impl Table {
         for (got, w) in self.rows.iter().zip(want).skip(1) {
             for (k, (a, b)) in got.iter().zip(w).enumerate().skip(2) {
                 let same = match (a.parse::<f64>(), b.parse::<f64>()) {
-                    (Ok(x), Ok(y)) if header[k] == "n" => x == y,
-                    (Ok(x), Ok(y)) => (x - y).abs() <= tol * (1.0 + y.abs()),
+                    (Ok(x), Ok(y)) if header[k] != "n" => (x - y).abs() <= tol * (1.0 + y.abs()),
                     _ => a == b,
                 };
                 if !same {

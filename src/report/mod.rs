@@ -423,8 +423,8 @@ pub fn summary_rows(s: &SweepSummary) -> Vec<Vec<String>> {
 #[must_use]
 pub fn summary_row(quantity: &str, unit: &str, m: Option<crate::stats::Summary>) -> Vec<String> {
     let mut row = vec![quantity.to_owned(), unit.to_owned()];
-    match m.filter(|m| m.n > 0) {
-        Some(m) => row.extend([
+    if let Some(m) = m.filter(|m| m.n > 0) {
+        row.extend([
             m.n.to_string(),
             num(m.max_abs),
             num(m.mean_abs),
@@ -432,11 +432,10 @@ pub fn summary_row(quantity: &str, unit: &str, m: Option<crate::stats::Summary>)
             opt(m.std),
             num(m.rms),
             num(m.worst),
-        ]),
-        None => {
-            row.push("0".to_owned());
-            row.extend(std::iter::repeat_n(String::new(), 6));
-        }
+        ]);
+    } else {
+        row.push("0".to_owned());
+        row.extend(std::iter::repeat_n(String::new(), 6));
     }
     row
 }
