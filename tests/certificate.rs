@@ -5,19 +5,13 @@
 //! whose logs disagree, gets a one-line error naming the file and nothing written.
 
 mod logs;
+mod sweeps;
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
-
-fn kneebench(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_kneebench"))
-        .args(args)
-        .output()
-        .unwrap()
-}
 
 /// One small simulated sweep (12 settings, 2 frames each, its capture recorded),
 /// shared by the tests of this file.
@@ -36,19 +30,7 @@ fn sweep_dir() -> &'static Path {
         std::fs::write(&plan, text).unwrap();
         let out = tmp.path().join("run");
         let capture = tmp.path().join("sweep.kcap.zst");
-        let o = kneebench(&[
-            "sweep",
-            "--simulate",
-            "--plan",
-            plan.to_str().unwrap(),
-            "-k",
-            "2",
-            "--capture",
-            capture.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        sweeps::sweep(&plan, 2, &out, &["--capture", capture.to_str().unwrap()]);
         (tmp, out)
     })
     .1
@@ -67,8 +49,13 @@ fn copy_of_run(name: &str) -> (tempfile::TempDir, PathBuf) {
     (tmp, dir)
 }
 
+/// `kneebench certificate DIR`, whatever its outcome.
 fn certify(dir: &Path) -> std::process::Output {
-    kneebench(&["certificate", dir.to_str().unwrap()])
+    Command::new(env!("CARGO_BIN_EXE_kneebench"))
+        .arg("certificate")
+        .arg(dir)
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -387,15 +374,7 @@ fn a_replay_of_the_sweeps_capture_registers_the_same_rig() {
     let capture = run.parent().unwrap().join("sweep.kcap.zst");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("replay");
-    let o = kneebench(&[
-        "replay",
-        capture.to_str().unwrap(),
-        "--profile",
-        "reference",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    sweeps::replay(&capture, &out);
     for f in ["rig.csv", "registered.csv"] {
         let a = std::fs::read_to_string(run.join(f)).unwrap();
         let b = std::fs::read_to_string(out.join(f)).unwrap();

@@ -12,11 +12,10 @@
 //!   least 95 % of the posed frames.
 
 mod logs;
+mod sweeps;
 
 use std::collections::HashMap;
-use std::fmt::Write as _;
 use std::path::Path;
-use std::process::Command;
 
 use kneebench::analysis::FrameRecord;
 use kneebench::contact::ContactModel;
@@ -26,45 +25,11 @@ use kneebench::session::Session;
 use kneebench::sim::platform::{Fit, Plan};
 use kneebench::sim::{Emitted, SimConfig, Simulator};
 
-/// Every `step`-th setting of the reference grid.
-fn plan(dir: &Path, step: usize) -> std::path::PathBuf {
-    let mut text = String::from("pitch_deg,yaw_deg,tx_mm\n");
-    let mut k = 0;
-    for p in (0..=90).step_by(10) {
-        for y in (-15..=15).step_by(5) {
-            for t in (-15..=15).step_by(5) {
-                if k % step == step / 2 {
-                    writeln!(text, "{p},{y},{t}").unwrap();
-                }
-                k += 1;
-            }
-        }
-    }
-    let path = dir.join("plan.csv");
-    std::fs::write(&path, text).unwrap();
-    path
-}
-
 /// The cross-check words of a simulated sweep's frames under settings: (ok,
 /// disagree, unchecked).
 fn sweep_checks(dir: &Path, name: &str, extra: &[&str]) -> (usize, usize, usize) {
     let out = dir.join(name);
-    let plan = plan(dir, 7);
-    let mut args = vec![
-        "sweep",
-        "--simulate",
-        "--plan",
-        plan.to_str().unwrap(),
-        "-k",
-        "2",
-    ];
-    args.extend_from_slice(&["--out", out.to_str().unwrap()]);
-    args.extend_from_slice(extra);
-    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
-        .args(&args)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    sweeps::sweep(&sweeps::grid_plan(dir, 7), 2, &out, extra);
     let mut n = (0, 0, 0);
     for r in logs::rows(&out.join("frames.csv"))
         .iter()

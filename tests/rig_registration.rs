@@ -5,30 +5,11 @@
 //! and the errors after registration are no worse than the perfect rig's.
 
 mod logs;
+mod sweeps;
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::Path;
-use std::process::Command;
-
-/// Every fourteenth setting of the reference grid (35 settings).
-fn plan(dir: &Path) -> std::path::PathBuf {
-    let mut text = String::from("pitch_deg,yaw_deg,tx_mm\n");
-    let mut k = 0;
-    for p in (0..=90).step_by(10) {
-        for y in (-15..=15).step_by(5) {
-            for t in (-15..=15).step_by(5) {
-                if k % 14 == 5 {
-                    writeln!(text, "{p},{y},{t}").unwrap();
-                }
-                k += 1;
-            }
-        }
-    }
-    let path = dir.join("plan.csv");
-    std::fs::write(&path, text).unwrap();
-    path
-}
 
 type Rows = HashMap<String, HashMap<String, String>>;
 
@@ -49,23 +30,8 @@ fn by_quantity(path: &Path) -> Rows {
 
 fn sweep(dir: &Path, name: &str, extra: &[&str]) -> Run {
     let out = dir.join(name);
-    let plan = plan(dir);
-    let mut args = vec![
-        "sweep",
-        "--simulate",
-        "--plan",
-        plan.to_str().unwrap(),
-        "-k",
-        "2",
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
-        .args(&args)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // every fourteenth setting of the reference grid: 35 settings
+    sweeps::sweep(&sweeps::grid_plan(dir, 14), 2, &out, extra);
     let frames: Vec<_> = logs::rows(&out.join("frames.csv"))
         .into_iter()
         .filter(|r| r["gt_kind"] == "setting")

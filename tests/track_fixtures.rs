@@ -5,10 +5,10 @@
 //! the harsh preset allows.
 
 mod logs;
+mod sweeps;
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::process::Command;
 
 const FIXTURES: [&str; 5] = [
     "harsh-cut-markers-240",
@@ -19,18 +19,7 @@ const FIXTURES: [&str; 5] = [
 ];
 
 fn frames(capture: &Path, out: &Path) -> Vec<HashMap<String, String>> {
-    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
-        .args([
-            "replay",
-            capture.to_str().unwrap(),
-            "--profile",
-            "reference",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    sweeps::replay(capture, out);
     logs::rows(&out.join("frames.csv"))
 }
 

@@ -4,6 +4,7 @@
 //! `kneebench replay` writes for them.
 
 mod logs;
+mod sweeps;
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -94,14 +95,7 @@ fn free_motion_is_tracked_on_every_frame_within_the_accuracy_asked() {
 /// The trajectory verdict of a replayed capture: `(verdict, frames, poses)` of
 /// its one kinetic segment.
 fn verdict(capture: &Path, out: &Path) -> (String, usize, usize) {
-    run(&[
-        "replay",
-        capture.to_str().unwrap(),
-        "--profile",
-        "reference",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    sweeps::replay(capture, out);
     let r = logs::rows(&out.join("trajectory.csv"));
     assert_eq!(r.len(), 1, "one kinetic segment: {r:?}");
     let n = |k: &str| r[0][k].parse::<usize>().unwrap();

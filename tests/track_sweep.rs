@@ -4,31 +4,10 @@
 //! preset. The errors are read from the sweeps' `summary.csv` and `frames.csv`.
 
 mod logs;
+mod sweeps;
 
 use std::collections::HashMap;
-use std::fmt::Write as _;
 use std::path::Path;
-use std::process::Command;
-
-/// Every seventh setting of the reference grid (pitch 0°–90°, yaw ±15°, `t_x` ±15
-/// mm: 70 settings).
-fn plan(dir: &Path) -> std::path::PathBuf {
-    let mut text = String::from("pitch_deg,yaw_deg,tx_mm\n");
-    let mut k = 0;
-    for p in (0..=90).step_by(10) {
-        for y in (-15..=15).step_by(5) {
-            for t in (-15..=15).step_by(5) {
-                if k % 7 == 3 {
-                    writeln!(text, "{p},{y},{t}").unwrap();
-                }
-                k += 1;
-            }
-        }
-    }
-    let path = dir.join("plan.csv");
-    std::fs::write(&path, text).unwrap();
-    path
-}
 
 type Row = HashMap<String, String>;
 
@@ -36,23 +15,8 @@ type Row = HashMap<String, String>;
 /// `frames.csv` under settings.
 fn sweep(dir: &Path, name: &str, extra: &[&str]) -> (HashMap<String, Row>, Vec<Row>) {
     let out = dir.join(name);
-    let plan = plan(dir);
-    let mut args = vec![
-        "sweep",
-        "--simulate",
-        "--plan",
-        plan.to_str().unwrap(),
-        "-k",
-        "2",
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let o = Command::new(env!("CARGO_BIN_EXE_kneebench"))
-        .args(&args)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // every seventh setting of the reference grid: 70 settings
+    sweeps::sweep(&sweeps::grid_plan(dir, 7), 2, &out, extra);
     let summary = logs::rows(&out.join("summary.csv"))
         .into_iter()
         .map(|r| (r["quantity"].clone(), r))
