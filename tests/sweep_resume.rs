@@ -46,7 +46,13 @@ fn killed_and_resumed_sweep_equals_straight_run() {
         let _ = child.wait();
         let o = sweep(&plan, &resumed).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        for f in ["frames.csv", "by_setting.csv", "summary.csv"] {
+        for f in [
+            "frames.csv",
+            "by_setting.csv",
+            "summary.csv",
+            "rig.csv",
+            "registered.csv",
+        ] {
             let a = std::fs::read_to_string(straight.join(f)).unwrap();
             let b = std::fs::read_to_string(resumed.join(f)).unwrap();
             assert!(

@@ -556,3 +556,39 @@ fn contact_plot(rows: &[PlotRow], path: &Path) -> Result<(), PlotError> {
     }
     save(&buf, w, h, path)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The certificate inlines the heat maps and must be the same bytes run after
+    /// run: the same rows draw the same pixels and encode to the same PNG.
+    #[test]
+    fn the_same_rows_give_the_same_png_bytes() {
+        let rows: Vec<PlotRow> = (0..40)
+            .map(|i| {
+                let gp = f64::from(i % 10) * 10.0;
+                let go = f64::from(i / 10) * 5.0 - 10.0;
+                PlotRow {
+                    under_setting: true,
+                    pitch: Some(gp + 0.01 * f64::from(i % 7)),
+                    gt_pitch: Some(gp),
+                    gt_yaw: Some(go),
+                    gt_tx: Some(go),
+                    ..PlotRow::default()
+                }
+            })
+            .collect();
+        let a = heatmaps(&rows).unwrap();
+        let b = heatmaps(&rows).unwrap();
+        assert_eq!(a.len(), 2);
+        for ((na, pa), (nb, pb)) in a.iter().zip(&b) {
+            assert_eq!(na, nb);
+            assert!(pa.starts_with(b"\x89PNG") && pa == pb, "{na}");
+        }
+        // and other rows another picture
+        let mut other = rows.clone();
+        other[3].pitch = Some(35.0);
+        assert_ne!(heatmaps(&other).unwrap()[0].1, a[0].1);
+    }
+}
