@@ -2,7 +2,8 @@
 //! on a perfect rig every offset is about zero; with the seat 0.5 mm high, 0.3 mm
 //! back and rolled 0.3°, and the scales' zeros off by known amounts, `rig.csv`
 //! finds each within 0.1 mm / 0.1°, the frames under settings keep their pose,
-//! and the errors after registration are no worse than the perfect rig's.
+//! the scales' offsets leave the errors after registration, and those are no
+//! worse than the perfect rig's up to the spread between two sets of views.
 
 mod logs;
 mod sweeps;
