@@ -181,6 +181,14 @@ pub struct PlatformConfig {
     /// how the rig's true seat differs from the nominal one a setting stands for:
     /// roll φ (degrees), `t_y` and `t_z` (mm); zero on a perfect rig
     pub rig_offset: [f64; 3],
+    /// the zero offsets of the platform's scales: the true pitch, yaw (degrees)
+    /// and `t_x` (mm) minus what the scales read; zero on a perfect rig
+    pub scale_offset: [f64; 3],
+    /// the platform's load cells in the load path, with this σ in newtons: a
+    /// setting's `medial_n`, `lateral_n` are then what each compartment carries at
+    /// the setting's true pose (nothing where its condyle lifts clear) read with
+    /// this noise; `None`: the loads applied, exactly
+    pub load_cell_noise_n: Option<f64>,
 }
 
 impl Default for PlatformConfig {
@@ -199,6 +207,8 @@ impl Default for PlatformConfig {
             flexion_speed_dps: 30.0,
             seed: 1,
             rig_offset: [0.0; 3],
+            scale_offset: [0.0; 3],
+            load_cell_noise_n: None,
         }
     }
 }
@@ -380,16 +390,19 @@ impl KineticMotion {
     }
 }
 
-/// The pose the rig holds for `(pitch, yaw, tx)`: the setting's, on the rig's true
-/// seat (`offset`: roll φ in degrees, `t_y`, `t_z` in mm off the nominal seat).
-fn seat_pose(pitch_deg: f64, yaw_deg: f64, tx_mm: f64, seated: f64, offset: [f64; 3]) -> Pose {
+/// The pose the rig holds for `(pitch, yaw, tx)` read on its scales: the setting's
+/// off by the scales' zero offsets, on the rig's true seat (`c.rig_offset`: roll φ
+/// in degrees, `t_y`, `t_z` in mm off the nominal seat).
+fn seat_pose(pitch_deg: f64, yaw_deg: f64, tx_mm: f64, seated: f64, c: &PlatformConfig) -> Pose {
+    let [p0, y0, t0] = c.scale_offset;
+    let offset = c.rig_offset;
     Pose {
         rotation: rotation_from_euler(
-            pitch_deg.to_radians(),
-            yaw_deg.to_radians(),
+            (pitch_deg + p0).to_radians(),
+            (yaw_deg + y0).to_radians(),
             offset[0].to_radians(),
         ),
-        translation: nalgebra::Vector3::new(tx_mm, offset[1], seated + offset[2]),
+        translation: nalgebra::Vector3::new(tx_mm + t0, offset[1], seated + offset[2]),
     }
 }
 
@@ -447,7 +460,10 @@ impl Platform {
                         }
                     }
                 }
-                p.lay_out_settings(list, config, seated);
+                let cells = config
+                    .load_cell_noise_n
+                    .map(|sigma| (super::force::ForceModel::new(profile, 0.0), sigma));
+                p.lay_out_settings(list, config, seated, cells.as_ref());
             }
             Plan::Kinetic(fit) => p.lay_out_kinetic(*fit, config, seated),
         }
@@ -466,8 +482,36 @@ impl Platform {
         })
     }
 
-    fn lay_out_settings(&mut self, list: &[SettingSpec], c: &PlatformConfig, seated: f64) {
+    /// Lays out a list of settings; with `cells` (the sensors' statics and the
+    /// load cells' σ) a setting's loads are read by the platform's load cells.
+    fn lay_out_settings(
+        &mut self,
+        list: &[SettingSpec],
+        c: &PlatformConfig,
+        seated: f64,
+        cells: Option<&(super::force::ForceModel, f64)>,
+    ) {
         let mut prev: Option<(SettingSpec, Loads)> = None;
+        let mut rng = ChaCha8Rng::seed_from_u64(c.seed ^ 0x10AD_CE11);
+        // what the load cells read at a pose, rounded to the 0.01 N they display
+        let mut read = |loads: Loads, pose: &Pose| -> Loads {
+            let Some((model, sigma)) = cells else {
+                return loads;
+            };
+            let carried = model.channel_forces(loads, pose);
+            let mut out = [0.0; 2];
+            for (i, f) in carried.iter().enumerate() {
+                out[usize::from(!model.is_medial(i))] += f;
+            }
+            let [medial_n, lateral_n] = out.map(|f| {
+                let z: f64 = rng.sample(rand_distr::StandardNormal);
+                ((f + sigma * z) * 100.0).round() / 100.0
+            });
+            Loads {
+                medial_n,
+                lateral_n,
+            }
+        };
         for (k, s) in list.iter().enumerate() {
             let loads = s.loads.unwrap_or(c.loads[k % c.loads.len()]);
             if let Some((from, from_loads)) = prev {
@@ -501,16 +545,17 @@ impl Platform {
                             lerp(from.yaw_deg, s.yaw_deg),
                             lerp(from.tx_mm, s.tx_mm),
                             seated,
-                            c.rig_offset,
+                            c,
                         ),
                         loads: from_loads.lerp(loads, f),
                         segment: seg,
                     });
                 }
             }
-            self.annotations.push(Self::setting_annotation(s, loads));
+            let pose = seat_pose(s.pitch_deg, s.yaw_deg, s.tx_mm, seated, c);
+            self.annotations
+                .push(Self::setting_annotation(s, read(loads, &pose)));
             let seg = self.annotations.len() - 1;
-            let pose = seat_pose(s.pitch_deg, s.yaw_deg, s.tx_mm, seated, c.rig_offset);
             for _ in 0..c.frames_per_setting {
                 self.frames.push(FrameState {
                     pose,
@@ -532,7 +577,7 @@ impl Platform {
         };
         self.annotations
             .push(Self::setting_annotation(&start, loads));
-        let pose0 = seat_pose(0.0, 0.0, 0.0, seated, c.rig_offset);
+        let pose0 = seat_pose(0.0, 0.0, 0.0, seated, c);
         for _ in 0..c.frames_per_setting {
             self.frames.push(FrameState {
                 pose: pose0,
