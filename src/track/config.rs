@@ -169,7 +169,7 @@ impl Default for TrackConfig {
             min_kept_edges: 0.6,
             acquire_reaches: vec![8, 5, 3, 2],
             refine_reaches: vec![6, 4, 3, 2],
-            held_reaches: vec![2],
+            held_reaches: vec![3, 2],
             steps_per_round: 4,
             min_outline_edges: 30,
             min_marker_edges: 16,
