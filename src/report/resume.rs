@@ -116,17 +116,9 @@ pub fn last_pose(frames_csv: &Path) -> Result<Option<LoggedPose>> {
     };
     let status = col("status")?;
     let time = col("device_time_us")?;
-    let pose = [
-        "pitch_deg",
-        "yaw_deg",
-        "roll_deg",
-        "tx_mm",
-        "ty_mm",
-        "tz_mm",
-    ]
-    .map(col)
-    .into_iter()
-    .collect::<Result<Vec<usize>>>()?;
+    // pitch, yaw, roll, t_x, t_y, t_z: consecutive columns (console-interface.md)
+    let pitch = col("pitch_deg")?;
+    let pose: Vec<usize> = (pitch..pitch + 6).collect();
     let mut last = None;
     let mut rec = csv::StringRecord::new();
     while let Ok(true) = rdr.read_record(&mut rec) {
