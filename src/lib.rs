@@ -17,6 +17,7 @@ pub mod femoral;
 pub mod geometry;
 pub mod link;
 pub mod live;
+pub mod lsq;
 pub mod pipeline;
 pub mod pose;
 pub mod profile;

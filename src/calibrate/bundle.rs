@@ -6,14 +6,19 @@
 //! reprojection errors in pixels, two per corner. The Jacobian is analytic: the camera's
 //! own `∂(u, v)/∂P` ([`Camera::project_with_jacobian`]) times `∂P/∂δ = −[R p]×` and
 //! `∂P/∂t = I`, and the derivatives of [`Camera::distort`] with respect to each
-//! coefficient, written out below (tested against finite differences). The damping is
-//! Marquardt's (`λ · diag(JᵀJ)`), and the parameters' standard deviations come from
+//! coefficient, written out below (tested against finite differences). The fit is the
+//! crate's one damped least-squares core ([`lsq::minimise`], Marquardt's `λ · diag(JᵀJ)`
+//! damping) on the normal equations summed here, and the parameters' standard deviations come from
 //! `(JᵀJ)⁻¹ σ²` with `σ² = Σr² / (residuals − unknowns)` at the solution.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
 
 use super::{Board, BoardPose, Error, Result, rotation_exp};
 use crate::camera::{Camera, Distortion};
+use crate::lsq;
+
+/// The most Levenberg-Marquardt steps a calibration tries (it converges in tens).
+const MAX_ITERATIONS: usize = 300;
 
 /// The result of a bundle adjustment.
 #[derive(Debug, Clone, PartialEq)]
@@ -172,69 +177,49 @@ pub fn refine(
             need: n / (2 * pts.len()) + 1,
         });
     }
-    let mut cam = *initial;
-    let mut poses = poses.to_vec();
-    let mut current = cost(&cam, &poses, &pts, views).ok_or_else(|| {
+    let pts = &pts;
+    // χ² from the projections themselves, the normal equations alongside
+    let evaluate = |(cam, poses): &(Camera, Vec<BoardPose>)| {
+        let (h, g) = normal_equations(cam, poses, pts, views, ni, n)?;
+        let chi2 = cost(cam, poses, pts, views)?;
+        Some((lsq::Normal { h, g, chi2 }, ()))
+    };
+    let apply = |(cam, poses): &(Camera, Vec<BoardPose>), step: &DVector<f64>| {
+        let mut v = intrinsics(cam);
+        for (k, x) in v.iter_mut().enumerate() {
+            *x += step[k];
+        }
+        let poses = poses
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let o = ni + 6 * k;
+                let w = Vector3::new(step[o], step[o + 1], step[o + 2]);
+                BoardPose {
+                    rotation: rotation_exp(&w) * p.rotation,
+                    translation: p.translation
+                        + Vector3::new(step[o + 3], step[o + 4], step[o + 5]),
+                }
+            })
+            .collect();
+        (with_intrinsics(cam, &v), poses)
+    };
+    // converged when χ² or the step no longer moves
+    let converged = |step: &DVector<f64>, before: f64, after: f64| {
+        (before - after) / before.max(1e-300) <= 1e-14 || step.norm() <= 1e-12
+    };
+    let solution = lsq::minimise(
+        (*initial, poses.to_vec()),
+        MAX_ITERATIONS,
+        evaluate,
+        apply,
+        converged,
+    )
+    .ok_or_else(|| {
         Error::Numerical("a corner does not project with the initial estimate".into())
     })?;
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    let mut jtj = DMatrix::<f64>::zeros(n, n);
-    for it in 0..300 {
-        iterations = it + 1;
-        let (a, g) = normal_equations(&cam, &poses, &pts, views, ni, n).ok_or_else(|| {
-            Error::Numerical("a corner left the camera's field during the fit".into())
-        })?;
-        jtj.clone_from(&a);
-        let mut improved = false;
-        for _ in 0..12 {
-            let mut damped = a.clone();
-            for k in 0..n {
-                damped[(k, k)] += lambda * a[(k, k)].max(1e-12);
-            }
-            let Some(chol) = damped.cholesky() else {
-                lambda *= 10.0;
-                continue;
-            };
-            let step = chol.solve(&(-&g));
-            let mut v = intrinsics(&cam);
-            for (k, x) in v.iter_mut().enumerate() {
-                *x += step[k];
-            }
-            let trial_cam = with_intrinsics(&cam, &v);
-            let trial_poses: Vec<BoardPose> = poses
-                .iter()
-                .enumerate()
-                .map(|(k, p)| {
-                    let o = ni + 6 * k;
-                    let w = Vector3::new(step[o], step[o + 1], step[o + 2]);
-                    BoardPose {
-                        rotation: rotation_exp(&w) * p.rotation,
-                        translation: p.translation
-                            + Vector3::new(step[o + 3], step[o + 4], step[o + 5]),
-                    }
-                })
-                .collect();
-            match cost(&trial_cam, &trial_poses, &pts, views) {
-                Some(c) if c < current => {
-                    let rel = (current - c) / current.max(1e-300);
-                    cam = trial_cam;
-                    poses = trial_poses;
-                    current = c;
-                    lambda = (lambda / 3.0).max(1e-12);
-                    improved = rel > 1e-14 && step.norm() > 1e-12;
-                    break;
-                }
-                _ => lambda *= 4.0,
-            }
-        }
-        if !improved {
-            break;
-        }
-    }
-    if let Some((a, _)) = normal_equations(&cam, &poses, &pts, views, ni, n) {
-        jtj = a;
-    }
+    let ((cam, poses), jtj, current) = (solution.x, solution.normal.h, solution.normal.chi2);
+    let iterations = solution.iterations;
     let sigma2 = current / (m - n) as f64;
     let cov = jtj
         .clone()

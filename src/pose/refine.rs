@@ -8,13 +8,17 @@
 //! (R_x' R_y R_z)ᵀ p_F` and likewise for `φ, ψ`; `∂p_C/∂t = I`. Gimbal lock (`φ = ±90°`)
 //! is far outside a knee's range.
 //!
-//! A hand-written 6-parameter LM: the `levenberg-marquardt` crate pins nalgebra 0.34
-//! (crates.md) and the normal equations here are a 6×6 Cholesky.
+//! The LM itself is the crate's one damped least-squares core, [`lsq`], on the 6×6
+//! normal equations here.
 
-use nalgebra::{Matrix2x3, Matrix3, Matrix6, SMatrix, Vector2, Vector3, Vector6};
+use nalgebra::allocator::Allocator;
+use nalgebra::{
+    DefaultAllocator, Dim, Matrix2x3, Matrix3, Matrix6, SMatrix, Vector2, Vector3, Vector6,
+};
 
 use crate::camera::Camera;
 use crate::geometry::{Pose, rotation_from_euler};
+use crate::lsq::{self, Normal};
 
 /// One observation: a control point in F, its measured pixel and its 1σ (px).
 #[derive(Debug, Clone, Copy)]
@@ -190,24 +194,20 @@ pub fn normal_equations_of_some(
 ) -> Option<(Matrix6<f64>, Vector6<f64>, f64, f64)> {
     let [rt, dth, dps, dph] = rotation_and_derivatives(q);
     let t = Vector3::new(q[3], q[4], q[5]);
-    let mut h = Matrix6::zeros();
-    let mut g = Vector6::zeros();
-    let mut chi2 = 0.0;
+    let mut n = Normal::zeros(nalgebra::U6);
     let mut sq_px = 0.0;
     for (i, o) in obs.iter().enumerate() {
         let p = rt * o.position_f + t;
         let (uv, jp): (Vector2<f64>, Matrix2x3<f64>) = camera.project_with_jacobian_fused(&p)?;
         let r = o.whitened(uv - o.uv);
-        chi2 += r.norm_squared();
         sq_px += (uv - o.uv).norm_squared();
-        if !in_h(i) {
-            continue;
+        if in_h(i) {
+            n.add_block(&o.whitened_jacobian(&jp, [&dth, &dps, &dph]), &r);
+        } else {
+            n.chi2 += r.norm_squared();
         }
-        let j = o.whitened_jacobian(&jp, [&dth, &dps, &dph]);
-        h += j.transpose() * j;
-        g += j.transpose() * r;
     }
-    Some((h, g, chi2, sq_px))
+    Some((n.h, n.g, n.chi2, sq_px))
 }
 
 /// The paper P4P's σ and residual in one pass: the diagonal of `H⁻¹` (the variance of
@@ -344,21 +344,23 @@ impl ParamPrior {
         self.weight.iter().filter(|w| **w > 0.0).count()
     }
 
-    /// Adds the prior's terms to `H`, `g` and `χ²` at `q`.
-    fn add_to(&self, q: &Params, h: &mut Matrix6<f64>, g: &mut Vector6<f64>, chi2: &mut f64) {
+    /// Adds the prior's terms at `q` to normal equations whose first six parameters
+    /// are the pose's, its weights scaled by `scale` (a fit whose residuals are in
+    /// units of a robust scale's σ gives that scale, so the prior weighs as its own
+    /// σ says).
+    pub(crate) fn add_to<D: Dim>(&self, q: &Params, n: &mut Normal<D>, scale: f64)
+    where
+        DefaultAllocator: Allocator<D, D> + Allocator<D>,
+    {
         for k in 0..6 {
             let w = self.weight[k];
             if w > 0.0 {
                 let mut d = q[k] - self.mean[k];
                 if k < 3 {
                     // angles: the nearest turn
-                    d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                        - std::f64::consts::PI;
+                    d = wrap_angle(d);
                 }
-                let r = d * w;
-                h[(k, k)] += w * w;
-                g[k] += w * r;
-                *chi2 += r * r;
+                n.add_prior(k, d, w * scale);
             }
         }
     }
@@ -391,7 +393,8 @@ pub struct Refined {
     pub iterations: usize,
 }
 
-/// Levenberg-Marquardt from `start`; `None` when it cannot even evaluate the start.
+/// Levenberg-Marquardt ([`lsq::minimise`]) from `start`; `None` when it cannot even
+/// evaluate the start.
 #[must_use]
 pub fn levenberg_marquardt(
     camera: &Camera,
@@ -400,53 +403,25 @@ pub fn levenberg_marquardt(
     max_iterations: usize,
     prior: Option<&ParamPrior>,
 ) -> Option<Refined> {
-    // the cost: reprojection χ² plus the prior's, if any
+    // the cost: reprojection χ² plus the prior's, if any; the squared pixel error
+    // kept alongside
     let evaluate = |q: &Params| {
-        let (mut h, mut g, mut chi2, sq) = normal_equations(camera, obs, q)?;
+        let (h, g, chi2, sq) = normal_equations(camera, obs, q)?;
+        let mut n = Normal { h, g, chi2 };
         if let Some(p) = prior {
-            p.add_to(q, &mut h, &mut g, &mut chi2);
+            p.add_to(q, &mut n, 1.0);
         }
-        Some((h, g, chi2, sq))
+        Some((n, sq))
     };
-    let mut q = *start;
-    let (mut h, mut g, mut chi2, mut sq) = evaluate(&q)?;
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    while iterations < max_iterations {
-        iterations += 1;
-        let mut damped = h;
-        for i in 0..6 {
-            damped[(i, i)] += lambda * h[(i, i)].max(1e-12);
-        }
-        let Some(chol) = damped.cholesky() else {
-            lambda *= 10.0;
-            continue;
-        };
-        let step = chol.solve(&(-g));
-        let trial = q + step;
-        match evaluate(&trial) {
-            Some((h2, g2, chi2_new, sq2)) if chi2_new <= chi2 => {
-                let gain = chi2 - chi2_new;
-                q = trial;
-                (h, g, sq) = (h2, g2, sq2);
-                chi2 = chi2_new;
-                lambda = (lambda * 0.1).max(1e-12);
-                // converged when the step is far below any accuracy of interest
-                // (1e-9 rad, 1e-7 mm) or χ² no longer moves
-                let small_step =
-                    step.fixed_rows::<3>(0).amax() < 1e-9 && step.fixed_rows::<3>(3).amax() < 1e-7;
-                if small_step || gain <= 1e-12 * chi2.max(1e-300) {
-                    break;
-                }
-            }
-            _ => {
-                lambda *= 10.0;
-                if lambda > 1e12 {
-                    break;
-                }
-            }
-        }
-    }
+    // converged when the step is far below any accuracy of interest (1e-9 rad,
+    // 1e-7 mm) or χ² no longer moves
+    let converged = |step: &Params, before: f64, after: f64| {
+        let small_step =
+            step.fixed_rows::<3>(0).amax() < 1e-9 && step.fixed_rows::<3>(3).amax() < 1e-7;
+        small_step || before - after <= 1e-12 * after.max(1e-300)
+    };
+    let m = lsq::minimise(*start, max_iterations, evaluate, |q, d| q + d, converged)?;
+    let (mut q, mut h, mut chi2, mut sq) = (m.x, m.normal.h, m.normal.chi2, m.extra);
     // The canonical angles of the rotation (φ in [−90°, 90°], the others in (−180°,
     // 180°]), so candidates from different starts compare directly: (θ + π, π − φ,
     // ψ + π) is the same rotation. H is re-evaluated there (the φ column flips sign).
@@ -457,14 +432,15 @@ pub fn levenberg_marquardt(
     }
     if moved.amax() > 1e-12 {
         q = canonical;
-        (h, _, chi2, sq) = evaluate(&q)?;
+        let (n, s) = evaluate(&q)?;
+        (h, chi2, sq) = (n.h, n.chi2, s);
     }
     Some(Refined {
         params: q,
         information: h,
         chi2,
         rms_px: (sq / obs.len() as f64).sqrt(),
-        iterations,
+        iterations: m.iterations,
     })
 }
 

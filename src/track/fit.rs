@@ -5,12 +5,13 @@
 //! platform's) adds its own terms; parameters can also be held fixed (the
 //! outline alone says nothing of pitch).
 
-use nalgebra::{Matrix6, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{Const, Matrix6, SMatrix, SVector, Vector2, Vector3};
 
 use super::edges::{self, Kernel, Pixels};
 use super::model::{Feature, Sample, Sampling, Sight, Which, normal_jacobian};
 use crate::camera::Camera;
-use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives, wrap_angle};
+use crate::lsq::Normal;
+use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives};
 
 /// Tukey's biweight constant, in units of the residuals' scale (95 % efficiency
 /// on Gaussian residuals).
@@ -201,8 +202,7 @@ fn step(
 ) -> Option<(FitParams, FitMatrix)> {
     let q: Params = p.fixed_rows::<6>(0).into();
     let c = TUKEY_C * scale;
-    let mut h = FitMatrix::zeros();
-    let mut g = FitParams::zeros();
+    let mut n = Normal::zeros(Const::<NP>);
     for (o, &(r, j6)) in obs.iter().zip(rows) {
         if r.abs() >= c {
             continue;
@@ -214,44 +214,17 @@ fn step(
         if let Some(k) = offset_index(o.feature) {
             j[k] = 1.0;
         }
-        h += j * j.transpose() * w;
-        g += j * (w * r);
+        n.add_weighted(&j, r, w);
     }
     // the prior's terms are in units of its σ, the residuals in px of the
-    // scale's σ: scaled by the scale², they weigh as their σ says
+    // scale's σ: scaled by the scale, they weigh as their σ says
     if let Some(pr) = plan.prior {
-        let s2 = scale * scale;
-        for k in 0..6 {
-            let w = pr.weight[k];
-            if w > 0.0 {
-                let mut dq = q[k] - pr.mean[k];
-                if k < 3 {
-                    dq = wrap_angle(dq);
-                }
-                h[(k, k)] += w * w * s2;
-                g[k] += w * w * s2 * dq;
-            }
-        }
+        pr.add_to(&q, &mut n, scale);
     }
-    let info = h;
-    for k in 0..NP {
-        if !plan.free[k] || h[(k, k)] <= 0.0 {
-            for i in 0..NP {
-                h[(k, i)] = 0.0;
-                h[(i, k)] = 0.0;
-            }
-            h[(k, k)] = 1.0;
-            g[k] = 0.0;
-        }
-    }
+    let info = n.h;
+    n.hold_all_but(|k| plan.free[k]);
     // a little Levenberg damping keeps a poorly seen parameter from running off
-    for k in 0..NP {
-        h[(k, k)] += 1e-6 * h[(k, k)].max(1e-9);
-    }
-    let delta = h.cholesky()?.solve(&(-g));
-    if !delta.iter().all(|v| v.is_finite()) {
-        return None;
-    }
+    let delta = n.step(1e-6)?;
     Some((p + delta, info))
 }
 
@@ -382,18 +355,16 @@ pub(crate) fn marker_centres(
             let res: Vec<f64> = offsets.iter().map(|(n, b)| n.dot(&shift) - b).collect();
             scale = (1.4826 * median_abs(&res, &mut scratch.abs)).max(plan.scale_floor_px);
             let c = TUKEY_C * scale;
-            let mut h = nalgebra::Matrix2::zeros();
-            let mut g = Vector2::zeros();
+            // linear in the shift: the residual `νᵀs − b` is `−b` at 0, Jacobian `ν`
+            let mut normal = Normal::zeros(Const::<2>);
             for ((n, b), r) in offsets.iter().zip(&res) {
                 if r.abs() < c {
-                    let w = (1.0 - (r / c).powi(2)).powi(2);
-                    h += n * n.transpose() * w;
-                    g += n * (w * b);
+                    normal.add_weighted(n, -b, (1.0 - (r / c).powi(2)).powi(2));
                 }
             }
-            let Some(inv) = h.try_inverse() else { break };
-            shift = inv * g;
-            info = h;
+            let Some(s) = normal.step(0.0) else { break };
+            shift = s;
+            info = normal.h;
         }
         let Some(cov) = info.try_inverse() else {
             continue;

@@ -23,10 +23,11 @@
 //! This is the least-squares fit of the predicted appearance to the pixels; it
 //! needs a start within a pixel or so, which the edge fit gives.
 
-use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{Const, SMatrix, SVector, Vector2, Vector3};
 
 use super::model::{Feature, Sample, Sampling, Sight, Which, normal_jacobian};
-use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives, wrap_angle};
+use crate::lsq::Normal;
+use crate::pose::refine::{ParamPrior, Params, rotation_and_derivatives};
 
 /// The pose (6), the limbs' and outer ends' offsets (2), the blur of the
 /// printed and cut edges (markers, notch, ends) and the limbs' (2): a limb's
@@ -122,26 +123,26 @@ fn phi_and_pdf(x: f64) -> (f64, f64) {
 /// blurred step `Φ((k − o)/s)` at each of its points) and its residuals' sum of
 /// squares; `c` is held at 0 where the fit would make it negative.
 fn nuisances(values: &[f64], f: &[f64], half: usize) -> Option<([f64; 3], f64)> {
-    let mut h = Matrix3::<f64>::zeros();
-    let mut g = Vector3::<f64>::zeros();
-    let mut yy = 0.0;
+    // linear in the nuisances: the residual `xᵀβ − y` is `−y` at 0, Jacobian `x`
+    let mut n = Normal::zeros(Const::<3>);
     for (i, (&y, &f)) in values.iter().zip(f).enumerate().take(2 * half + 1) {
         let k = i as f64 - half as f64;
-        let x = Vector3::new(1.0, k, f);
-        h += x * x.transpose();
-        g += x * y;
-        yy += y * y;
+        n.add(&Vector3::new(1.0, k, f), -y);
     }
-    let beta = h.cholesky()?.solve(&g);
+    // the sum of squares at the solution: `yᵀy − βᵀXᵀy`
+    let beta = n.step(0.0)?;
     if beta[2] >= 0.0 {
-        let ssr = (yy - beta.dot(&g)).max(0.0);
+        let ssr = (n.chi2 + beta.dot(&n.g)).max(0.0);
         return Some(([beta[0], beta[1], beta[2]], ssr));
     }
     // no step of the predicted polarity: the line alone
-    let h2 = nalgebra::Matrix2::new(h[(0, 0)], h[(0, 1)], h[(1, 0)], h[(1, 1)]);
-    let g2 = Vector2::new(g[0], g[1]);
-    let b2 = h2.cholesky()?.solve(&g2);
-    let ssr = (yy - b2.dot(&g2)).max(0.0);
+    let line = Normal {
+        h: n.h.fixed_view::<2, 2>(0, 0).into_owned(),
+        g: n.g.fixed_rows::<2>(0).into_owned(),
+        chi2: n.chi2,
+    };
+    let b2 = line.step(0.0)?;
+    let ssr = (line.chi2 + b2.dot(&line.g)).max(0.0);
     Some(([b2[0], b2[1], 0.0], ssr))
 }
 
@@ -212,8 +213,8 @@ pub(crate) fn refine(
         let d = rotation_and_derivatives(&q);
         let t = Vector3::new(q[3], q[4], q[5]);
         rms_of.clear();
-        let mut h = PhotoMatrix::zeros();
-        let mut g = PhotoParams::zeros();
+        // residuals `m − v` (the model less the value read), whitened by the noise
+        let mut n = Normal::zeros(Const::<NP>);
         let (mut ssr_all, mut n_all) = (0.0, 0usize);
         for pr in &scratch.profiles {
             let (uv, j6) = normal_jacobian(camera, &d, &t, &pr.p_f, &pr.normal)?;
@@ -266,14 +267,14 @@ pub(crate) fn refine(
             let wn = w / (noise * noise * scale * scale);
             let bi = blur_index(pr.feature);
             // jo[bi] is 0: the blur is no pose parameter or offset
-            h += jo * jo.transpose() * (oo * wn);
+            n.h += jo * jo.transpose() * (oo * wn);
             for i in 0..NP {
-                h[(i, bi)] += jo[i] * os * wn;
-                h[(bi, i)] += jo[i] * os * wn;
+                n.h[(i, bi)] += jo[i] * os * wn;
+                n.h[(bi, i)] += jo[i] * os * wn;
             }
-            h[(bi, bi)] += ss * wn;
-            g += jo * (ro * wn);
-            g[bi] += rs * wn;
+            n.h[(bi, bi)] += ss * wn;
+            n.g -= jo * (ro * wn);
+            n.g[bi] -= rs * wn;
         }
         if n_all == 0 {
             return None;
@@ -289,38 +290,11 @@ pub(crate) fn refine(
             scale = m.max(1.0);
         }
         if let Some(pr) = plan.prior {
-            for k in 0..6 {
-                let w = pr.weight[k];
-                if w > 0.0 {
-                    let mut dq = q[k] - pr.mean[k];
-                    if k < 3 {
-                        dq = wrap_angle(dq);
-                    }
-                    h[(k, k)] += w * w;
-                    g[k] -= w * w * dq;
-                }
-            }
+            pr.add_to(&q, &mut n, 1.0);
         }
-        kept = Some((p, h, rms));
-        let mut hs = h;
-        for k in 0..NP {
-            let fixed = k < 6 && !plan.free[k];
-            if fixed || hs[(k, k)] <= 0.0 {
-                for i in 0..NP {
-                    hs[(k, i)] = 0.0;
-                    hs[(i, k)] = 0.0;
-                }
-                hs[(k, k)] = 1.0;
-                g[k] = 0.0;
-            }
-        }
-        for k in 0..NP {
-            hs[(k, k)] *= 1.0 + 1e-6;
-        }
-        let delta = hs.cholesky()?.solve(&g);
-        if !delta.iter().all(|v| v.is_finite()) {
-            return None;
-        }
+        kept = Some((p, n.h, rms));
+        n.hold_all_but(|k| k >= 6 || plan.free[k]);
+        let delta = n.step(1e-6)?;
         // a step is at most a pixel along any normal (the profiles were read
         // at the start) and the blur stays in reason
         p += delta;
