@@ -136,24 +136,18 @@ pub struct Snapshot {
 /// One frame's image rows for the screen: the G channel as received (lost rows filled
 /// from their neighbours) and after the pre-processing of [`crate::vision`]: denoising
 /// and the Multi-Scale Retinex (equations (1)–(4)), and that remapped to an undistorted
-/// perspective view.
+/// perspective view; each a [`GrayImage`], with what the screen draws over them.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FrameImage {
     /// the frame it came from
     pub frame_seq: u32,
-    /// px
-    pub width: usize,
-    /// image rows, px (the frame's height less the force block)
-    pub height: usize,
-    /// full-frame row of image row 0
-    pub origin_row: usize,
-    /// the G channel, row-major, 8 bits a pixel
-    pub green: Vec<u8>,
+    /// the G channel, its image rows (the frame's height less the force block)
+    pub green: GrayImage,
     /// after denoising and the Multi-Scale Retinex, same layout; `None` if it failed
-    pub enhanced: Option<Vec<u8>>,
+    pub enhanced: Option<GrayImage>,
     /// the enhanced image as an undistorted perspective view ([`VIEW_ZOOM`]), same
     /// layout; `None` without a camera model for the resolution
-    pub undistorted: Option<Vec<u8>>,
+    pub undistorted: Option<GrayImage>,
     /// the control points the frame's pose used, full-frame px
     pub points: Vec<(ControlPointId, f64, f64)>,
     /// the same points in the undistorted view's pixels
@@ -513,27 +507,24 @@ impl Display {
             };
             // a supported frame always has image rows; kept for safety
             if let Ok(gray) = GrayImage::from_frame(&view) {
-                snap.image = Some(Arc::new(self.image(profile, &gray, f)));
+                snap.image = Some(Arc::new(self.image(profile, gray, f)));
                 changed = true;
             }
         }
         changed
     }
 
-    fn image(&mut self, profile: &Profile, gray: &GrayImage, f: PendingFrame) -> FrameImage {
+    fn image(&mut self, profile: &Profile, gray: GrayImage, f: PendingFrame) -> FrameImage {
         let camera = profile.camera(u32::from(f.header.width), u32::from(f.header.height));
         let mut img = FrameImage {
             frame_seq: f.header.frame_seq,
-            width: gray.width,
-            height: gray.height,
-            origin_row: gray.origin_row,
-            green: gray.to_u8(),
+            green: gray,
             ..FrameImage::default()
         };
-        match self.pre.run(gray, camera.as_ref(), &mut self.out) {
+        match self.pre.run(&img.green, camera.as_ref(), &mut self.out) {
             Ok(()) => {
-                img.enhanced = Some(self.out.enhanced.to_u8());
-                img.undistorted = self.out.undistorted.as_ref().map(GrayImage::to_u8);
+                img.enhanced = Some(self.out.enhanced.clone());
+                img.undistorted.clone_from(&self.out.undistorted);
             }
             Err(e) => img.preprocess_error = Some(e.to_string()),
         }

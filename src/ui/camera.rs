@@ -16,6 +16,7 @@ use ratatui_image::picker::Picker;
 
 use crate::live::FrameImage;
 use crate::profile::ControlPointId;
+use crate::vision::GrayImage;
 
 use super::App;
 
@@ -53,50 +54,29 @@ impl CameraView {
     }
 }
 
-/// A picture of the image rows: `width × height` pixels, 8 bits, row-major.
-#[derive(Debug, Clone, Copy)]
-pub struct Picture<'a> {
-    /// px
-    pub width: usize,
-    /// px
-    pub height: usize,
-    /// full-frame row of its row 0 (the points are in full-frame pixels)
-    pub origin_row: usize,
-    /// the pixels
-    pub pixels: &'a [u8],
-}
-
 /// Control points `(id, u, v)` in full-frame pixels.
 pub type Points = [(ControlPointId, f64, f64)];
 
 /// The picture and points of `view`; the raw G channel (and a note why) when the
 /// view asked for is not available.
 #[must_use]
-pub fn picture(img: &FrameImage, view: CameraView) -> (Picture<'_>, &Points, Option<&'static str>) {
-    fn pic<'a>(img: &FrameImage, pixels: &'a [u8]) -> Picture<'a> {
-        Picture {
-            width: img.width,
-            height: img.height,
-            origin_row: img.origin_row,
-            pixels,
-        }
-    }
-    let raw = (pic(img, &img.green), img.points.as_slice());
+pub fn picture(img: &FrameImage, view: CameraView) -> (&GrayImage, &Points, Option<&'static str>) {
+    let raw = (&img.green, img.points.as_slice());
     match view {
         CameraView::Raw => (raw.0, raw.1, None),
         CameraView::Retinex => match &img.enhanced {
-            Some(e) => (pic(img, e), &img.points, None),
+            Some(e) => (e, &img.points, None),
             None => (raw.0, raw.1, Some("pre-processing failed: raw G")),
         },
         CameraView::Undistorted => match &img.undistorted {
-            Some(u) => (pic(img, u), &img.undistorted_points, None),
+            Some(u) => (u, &img.undistorted_points, None),
             None => (raw.0, raw.1, Some("no camera model: raw G")),
         },
     }
 }
 
 /// Where the picture lands in `area`: its cell rectangle and pixels per cell column.
-fn fit(pic: &Picture<'_>, area: Rect) -> (Rect, f64) {
+fn fit(pic: &GrayImage, area: Rect) -> (Rect, f64) {
     // a half-block cell is one pixel wide and two tall: square pixels
     let scale = (pic.width as f64 / f64::from(area.width.max(1)))
         .max(pic.height as f64 / (f64::from(area.height.max(1)) * 2.0));
@@ -106,8 +86,8 @@ fn fit(pic: &Picture<'_>, area: Rect) -> (Rect, f64) {
     (Rect::new(x, area.y, w, h), scale)
 }
 
-/// The mean of the pixels under one output pixel.
-fn sample(pic: &Picture<'_>, x0: f64, y0: f64, scale: f64) -> u8 {
+/// The mean of the pixels under one output pixel, quantised to 8 bits each.
+fn sample(pic: &GrayImage, x0: f64, y0: f64, scale: f64) -> u8 {
     let (x1, y1) = (
         ((x0 + scale) as usize).min(pic.width),
         ((y0 + scale) as usize).min(pic.height),
@@ -116,7 +96,7 @@ fn sample(pic: &Picture<'_>, x0: f64, y0: f64, scale: f64) -> u8 {
     let (mut sum, mut n) = (0u32, 0u32);
     for y in ya..y1.max(ya + 1).min(pic.height) {
         for x in xa..x1.max(xa + 1).min(pic.width) {
-            sum += u32::from(pic.pixels[y * pic.width + x]);
+            sum += u32::from(pic.get_u8(x, y));
             n += 1;
         }
     }
@@ -131,7 +111,7 @@ const POINT_RGB: Rgb<u8> = Rgb([255, 215, 0]);
 /// text shows over a protocol image); `false` when the protocol could not encode
 /// it.
 fn draw_protocol_picture(
-    pic: &Picture<'_>,
+    pic: &GrayImage,
     points: &[(ControlPointId, f64, f64)],
     area: Rect,
     buf: &mut Buffer,
@@ -139,7 +119,7 @@ fn draw_protocol_picture(
 ) -> bool {
     let (w, h) = (pic.width as u32, pic.height as u32);
     let mut rgb = RgbImage::new(w, h);
-    for (p, &g) in rgb.pixels_mut().zip(pic.pixels) {
+    for (p, g) in rgb.pixels_mut().zip(pic.to_u8()) {
         *p = Rgb([g, g, g]);
     }
     for (_, u, v) in points {
@@ -153,13 +133,13 @@ fn draw_protocol_picture(
 /// `picker` gives one, else in half-blocks — and `points` `(id, u, v)`
 /// (full-frame pixels) on it.
 pub fn draw_picture(
-    pic: &Picture<'_>,
+    pic: &GrayImage,
     points: &[(ControlPointId, f64, f64)],
     area: Rect,
     buf: &mut Buffer,
     picker: Option<&Picker>,
 ) {
-    if pic.height == 0 || pic.width == 0 || pic.pixels.len() < pic.width * pic.height {
+    if pic.height == 0 || pic.width == 0 || pic.data.len() < pic.width * pic.height {
         return;
     }
     if picker.is_some_and(|p| draw_protocol_picture(pic, points, area, buf, p)) {
@@ -203,8 +183,8 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
         Some(i) => format!(
             "camera {} {}×{} frame {:>7}",
             app.camera_view.name(),
-            i.width,
-            i.height + i.origin_row,
+            i.green.width,
+            i.green.height + i.green.origin_row,
             i.frame_seq
         ),
         None => "camera".to_owned(),
@@ -215,7 +195,7 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
     match &app.snap.image {
         Some(img) => {
             let (pic, points, note) = picture(img, app.camera_view);
-            draw_picture(&pic, points, inner, buf, app.picker.as_ref());
+            draw_picture(pic, points, inner, buf, app.picker.as_ref());
             // under the picture: why the view is not the one asked for, or why no
             // points are drawn (the frame has no pose)
             let last = Rect::new(inner.x, inner.bottom().saturating_sub(1), inner.width, 1);
@@ -234,6 +214,14 @@ pub fn render(app: &App, area: Rect, buf: &mut Buffer) {
 mod tests {
     use super::*;
 
+    /// 8-bit pixels as the image rows from full-frame row 4.
+    fn grey(w: usize, h: usize, pixels: &[u8]) -> GrayImage {
+        GrayImage {
+            origin_row: 4,
+            ..GrayImage::from_gray8(w, h, pixels).unwrap()
+        }
+    }
+
     #[test]
     fn half_blocks_keep_the_image_and_points_land_on_their_pixels() {
         // 240 × 236 image rows (full-frame rows 4…239), black with the right half white
@@ -241,12 +229,7 @@ mod tests {
         let pixels: Vec<u8> = (0..w * h)
             .map(|i| if i % w >= 120 { 255 } else { 0 })
             .collect();
-        let pic = Picture {
-            width: w,
-            height: h,
-            origin_row: 4,
-            pixels: &pixels,
-        };
+        let pic = grey(w, h, &pixels);
         let area = Rect::new(0, 0, 60, 30);
         let mut buf = Buffer::empty(area);
         // 4 px a cell column, 8 image rows a cell row: (200, 4 + 8·10) is cell (50, 10)
@@ -269,12 +252,7 @@ mod tests {
     fn a_terminal_graphics_protocol_carries_the_picture_in_its_escapes() {
         let (w, h) = (240usize, 236usize);
         let pixels: Vec<u8> = (0..w * h).map(|i| (i % 251) as u8).collect();
-        let pic = Picture {
-            width: w,
-            height: h,
-            origin_row: 4,
-            pixels: &pixels,
-        };
+        let pic = grey(w, h, &pixels);
         let id = ControlPointId {
             pair: 1,
             right: true,
@@ -298,11 +276,8 @@ mod tests {
         };
         let img = FrameImage {
             frame_seq: 9,
-            width: 2,
-            height: 1,
-            origin_row: 4,
-            green: vec![1, 2],
-            enhanced: Some(vec![3, 4]),
+            green: grey(2, 1, &[1, 2]),
+            enhanced: Some(grey(2, 1, &[3, 4])),
             undistorted: None,
             points: vec![(id, 1.0, 4.0)],
             undistorted_points: Vec::new(),
@@ -311,11 +286,11 @@ mod tests {
             ..FrameImage::default()
         };
         let (p, pts, note) = picture(&img, CameraView::Retinex);
-        assert_eq!((p.pixels, pts.len(), note), (&[3u8, 4][..], 1, None));
+        assert_eq!((&p.to_u8()[..], pts.len(), note), (&[3u8, 4][..], 1, None));
         let (p, _, note) = picture(&img, CameraView::Raw);
-        assert_eq!((p.pixels, note), (&[1u8, 2][..], None));
+        assert_eq!((&p.to_u8()[..], note), (&[1u8, 2][..], None));
         let (p, _, note) = picture(&img, CameraView::Undistorted);
-        assert_eq!(p.pixels, &[1u8, 2][..]);
+        assert_eq!(&p.to_u8()[..], &[1u8, 2][..]);
         assert!(note.is_some());
         let mut v = CameraView::default();
         for _ in 0..3 {

@@ -5,6 +5,12 @@ use super::{Error, Result};
 use crate::protocol::frame::{FORCE_ROWS, FrameView};
 use crate::protocol::rgb565::green8;
 
+/// A sample in `[0, 1]` as 8 bits.
+#[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // in 0..=255 by the clamp
+fn quantised(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
 /// A row-major `f32` grayscale image with a per-row validity mask.
 ///
 /// Row `y` of the image is row `origin_row + y` of the full frame, the coordinate
@@ -185,10 +191,13 @@ impl GrayImage {
     /// Quantised to 8 bits (for display, export and cross-check files).
     #[must_use]
     pub fn to_u8(&self) -> Vec<u8> {
-        self.data
-            .iter()
-            .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-            .collect()
+        self.data.iter().map(|&v| quantised(v)).collect()
+    }
+
+    /// The sample at `(x, y)` quantised to 8 bits, as [`Self::to_u8`] has it.
+    #[must_use]
+    pub fn get_u8(&self, x: usize, y: usize) -> u8 {
+        quantised(self.data[y * self.width + x])
     }
 
     /// A synthetic stand-in for a spacer image, for tests and benchmarks until the

@@ -137,9 +137,9 @@ fn display_layers(bencher: divan::Bencher, resolution: u32) {
     bencher.bench_local(|| {
         pre.run(&gray, Some(&camera), &mut out).unwrap();
         let layers = (
-            out.gray.to_u8(),
-            out.enhanced.to_u8(),
-            out.undistorted.as_ref().map(GrayImage::to_u8),
+            out.gray.clone(),
+            out.enhanced.clone(),
+            out.undistorted.clone(),
         );
         divan::black_box(layers);
     });

@@ -19,6 +19,7 @@ use kneebench::protocol::frame::{self, FrameHeader, bitmap_with_lost};
 use kneebench::protocol::rgb565::pack_rgb8;
 use kneebench::protocol::{Annotation, Info, Setting, Status};
 use kneebench::ui::App;
+use kneebench::vision::GrayImage;
 
 /// Frame period of the synthetic device, µs (8 fps).
 pub const PERIOD_US: u64 = 125_000;
@@ -261,7 +262,7 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
             }
         })
         .collect();
-    let enhanced = green.iter().map(|g| 255 - g).collect();
+    let enhanced: Vec<u8> = green.iter().map(|g| 255 - g).collect();
     // the picture's contact: the medial condyle pressed in (rolled 2.5°),
     // the lateral one lifting; the fixed forces' centres of pressure
     let contact = kneebench::contact::ContactModel::reference();
@@ -284,11 +285,8 @@ pub fn fixed_snapshot(frame: FrameRecord, frames: u64) -> Snapshot {
         last_frame_read_at: None,
         image: Some(Arc::new(FrameImage {
             frame_seq: 120,
-            width: w,
-            height: h,
-            origin_row: 4,
-            green,
-            enhanced: Some(enhanced),
+            green: image_rows(w, h, &green),
+            enhanced: Some(image_rows(w, h, &enhanced)),
             undistorted: None,
             points: vec![(id(2, false), 60.0, 120.0), (id(3, true), 180.0, 124.0)],
             undistorted_points: Vec::new(),
@@ -315,4 +313,12 @@ pub fn fixed_app() -> App {
         app.on_snapshot(Arc::new(s));
     }
     app
+}
+
+/// 8-bit pixels as a frame's image rows (full-frame rows 4 and down).
+fn image_rows(w: usize, h: usize, pixels: &[u8]) -> GrayImage {
+    GrayImage {
+        origin_row: 4,
+        ..GrayImage::from_gray8(w, h, pixels).expect("w × h pixels")
+    }
 }
