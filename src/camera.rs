@@ -108,8 +108,7 @@ impl Camera {
 
     /// Same as [`Self::project_with_jacobian`], in one pass for Kannala-Brandt (one `atan`
     /// and one polynomial instead of two): the pose refinement calls it for every point
-    /// of every iteration; measured 15 % faster per normal-equation pass
-    /// (`cargo bench --bench pose`, `parts_normal_equations_six_points`: 717 → 606 ns).
+    /// of every iteration (`cargo bench --bench pose`, `parts_normal_equations_six_points`).
     #[must_use]
     pub fn project_with_jacobian_fused(
         &self,
@@ -123,26 +122,7 @@ impl Camera {
         }
         let iz = 1.0 / p.z;
         let (a, b) = (p.x * iz, p.y * iz);
-        let r2 = a * a + b * b;
-        let r = r2.sqrt();
-        let (s, dd) = if r < 1e-9 {
-            (1.0, Matrix2::identity())
-        } else {
-            let t = r.atan();
-            let td = kb_theta_d(k, t);
-            let s = td / r;
-            let ds_dr = (kb_theta_d_derivative(k, t) / (1.0 + r2) - s) / r;
-            let (ar, br) = (a / r, b / r);
-            (
-                s,
-                Matrix2::new(
-                    s + a * ds_dr * ar,
-                    a * ds_dr * br,
-                    b * ds_dr * ar,
-                    s + b * ds_dr * br,
-                ),
-            )
-        };
+        let (s, dd) = kb_scale_and_jacobian(k, a, b);
         let uv = Vector2::new(self.fx * s * a + self.cx, self.fy * s * b + self.cy);
         let dab = Matrix2x3::new(iz, 0.0, -a * iz, 0.0, iz, -b * iz);
         let f = Matrix2::new(self.fx, 0.0, 0.0, self.fy);
@@ -153,27 +133,7 @@ impl Camera {
     #[must_use]
     pub fn distortion_jacobian(&self, a: f64, b: f64) -> Matrix2<f64> {
         match self.distortion {
-            Distortion::KannalaBrandt(k) => {
-                let r2 = a * a + b * b;
-                let r = r2.sqrt();
-                if r < 1e-9 {
-                    return Matrix2::identity();
-                }
-                let t = r.atan();
-                let td = kb_theta_d(k, t);
-                let dtd_dt = kb_theta_d_derivative(k, t);
-                // s(r) = ϑ_d(atan r) / r; ds/dr = (ϑ_d' /(1+r²) − s) / r
-                let s = td / r;
-                let ds_dr = (dtd_dt / (1.0 + r2) - s) / r;
-                // m = s·(a, b); ∂m/∂a = s e_a + (a, b)ᵀ ds/dr · a/r
-                let (ar, br) = (a / r, b / r);
-                Matrix2::new(
-                    s + a * ds_dr * ar,
-                    a * ds_dr * br,
-                    b * ds_dr * ar,
-                    s + b * ds_dr * br,
-                )
-            }
+            Distortion::KannalaBrandt(k) => kb_scale_and_jacobian(k, a, b).1,
             Distortion::BrownConrady { k1, k2, p1, p2, k3 } => {
                 let r2 = a * a + b * b;
                 let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
@@ -250,6 +210,31 @@ impl Camera {
             }
         }
     }
+}
+
+/// Kannala-Brandt's scale `s(r) = ϑ_d(atan r) / r` at the normalised point `(a, b)`
+/// (`r = |(a, b)|`) and the Jacobian `∂m/∂(a, b)` of `m = s·(a, b)`.
+#[inline]
+fn kb_scale_and_jacobian(k: [f64; 4], a: f64, b: f64) -> (f64, Matrix2<f64>) {
+    let r2 = a * a + b * b;
+    let r = r2.sqrt();
+    if r < 1e-9 {
+        return (1.0, Matrix2::identity());
+    }
+    let t = r.atan();
+    let s = kb_theta_d(k, t) / r;
+    // ds/dr = (ϑ_d' /(1+r²) − s) / r; ∂m/∂a = s e_a + (a, b)ᵀ ds/dr · a/r
+    let ds_dr = (kb_theta_d_derivative(k, t) / (1.0 + r2) - s) / r;
+    let (ar, br) = (a / r, b / r);
+    (
+        s,
+        Matrix2::new(
+            s + a * ds_dr * ar,
+            a * ds_dr * br,
+            b * ds_dr * ar,
+            s + b * ds_dr * br,
+        ),
+    )
 }
 
 fn kb_theta_d(k: [f64; 4], t: f64) -> f64 {

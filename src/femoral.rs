@@ -42,6 +42,27 @@ pub struct OutlinePoint {
     pub normal: (f64, f64),
 }
 
+/// The signed distance of [`Marker::sdf`] for a marker of `shape` and `size` (mm),
+/// at `(dx, ds)` from its centre: negative inside, zero on the outline, never more
+/// than the true distance outside.
+#[must_use]
+pub fn marker_sdf(shape: MarkerShape, size: f64, dx: f64, ds: f64) -> f64 {
+    match shape {
+        MarkerShape::Round => (dx * dx + ds * ds).sqrt() - size / 2.0,
+        MarkerShape::Square => dx.abs().max(ds.abs()) - size / 2.0,
+        MarkerShape::Triangle => {
+            // equilateral, centroid at the origin, apex towards +s (increasing α):
+            // three half-planes at the inradius a / (2√3), normals 120° apart
+            let r_in = size / (2.0 * 3f64.sqrt());
+            let (c, sn) = (0.5, 3f64.sqrt() / 2.0);
+            let base = -ds;
+            let right = sn * dx + c * ds;
+            let left = -sn * dx + c * ds;
+            base.max(right).max(left) - r_in
+        }
+    }
+}
+
 impl Marker {
     /// The triangle's corners relative to its centroid, apex towards increasing α.
     fn triangle(size: f64) -> [(f64, f64); 3] {
@@ -65,20 +86,7 @@ impl Marker {
     /// test for "the outline is within d").
     #[must_use]
     pub fn sdf(&self, x: f64, s: f64) -> f64 {
-        let (dx, ds) = (x - self.x, s - self.s);
-        match self.shape {
-            MarkerShape::Round => dx.hypot(ds) - self.size / 2.0,
-            MarkerShape::Square => dx.abs().max(ds.abs()) - self.size / 2.0,
-            MarkerShape::Triangle => {
-                // three half-planes at the inradius a / (2√3), normals 120° apart
-                let r_in = self.size / (2.0 * 3f64.sqrt());
-                let (c, sn) = (0.5, 3f64.sqrt() / 2.0);
-                let base = -ds;
-                let right = sn * dx + c * ds;
-                let left = -sn * dx + c * ds;
-                base.max(right).max(left) - r_in
-            }
-        }
+        marker_sdf(self.shape, self.size, x - self.x, s - self.s)
     }
 
     /// Points of its outline about `step_mm` apart along it, counter-clockwise;

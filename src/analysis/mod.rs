@@ -74,6 +74,21 @@ pub struct PoseRecord {
     pub seat: Option<[f64; 3]>,
 }
 
+impl PoseRecord {
+    /// `(θ, ψ, φ, t_x, t_y, t_z)`, degrees and mm, the order of [`Self::sigma`].
+    #[must_use]
+    pub fn components(&self) -> [f64; 6] {
+        [
+            self.pitch_deg,
+            self.yaw_deg,
+            self.roll_deg,
+            self.t_mm[0],
+            self.t_mm[1],
+            self.t_mm[2],
+        ]
+    }
+}
+
 /// The outcome of the vision and pose stages for one frame.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PoseOutcome {

@@ -25,18 +25,6 @@ pub fn flagged_views(view_rms_px: &[f64]) -> Vec<usize> {
         .collect()
 }
 
-fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        // plotters has no font of its own with `ab_glyph`: use a bundled one
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            epaint_default_fonts::UBUNTU_LIGHT,
-        );
-    });
-}
-
 /// Draws one bar per view (labelled by `names`), the overall RMS as a line, flagged
 /// views in red.
 pub fn view_errors_png(
@@ -45,7 +33,7 @@ pub fn view_errors_png(
     rms_px: f64,
     path: &Path,
 ) -> Result<()> {
-    register_font();
+    crate::report::plots::register_font();
     let err = |e: &dyn std::fmt::Display| Error::Chart {
         path: path.to_owned(),
         message: e.to_string(),

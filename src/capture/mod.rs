@@ -13,7 +13,7 @@
 
 mod writer;
 
-pub use writer::{CaptureWriter, Compression};
+pub use writer::{CaptureWriter, Compression, open_to_write};
 
 use std::fs::File;
 use std::io::{BufReader, Read, Seek};

@@ -20,6 +20,17 @@ pub enum Compression {
     Zstd(i32),
 }
 
+/// Opens `path` to write, created if missing: appended to when `append`, else
+/// emptied.
+pub fn open_to_write(path: &Path, append: bool) -> std::io::Result<File> {
+    OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(append)
+        .truncate(!append)
+        .open(path)
+}
+
 impl Compression {
     /// `Zstd(3)` for paths ending in `.zst`, else `Raw`.
     #[must_use]
@@ -85,13 +96,7 @@ impl CaptureWriter {
         if append && matches!(compression, Compression::Zstd(_)) && path.exists() {
             finish_cut_zstd_frame(path).map_err(io)?;
         }
-        let file = OpenOptions::new()
-            .create(true)
-            .write(true)
-            .append(append)
-            .truncate(!append)
-            .open(path)
-            .map_err(io)?;
+        let file = open_to_write(path, append).map_err(io)?;
         let buf = BufWriter::with_capacity(1 << 20, file);
         let sink = match compression {
             Compression::Raw => Sink::Raw(buf),

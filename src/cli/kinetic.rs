@@ -212,17 +212,7 @@ fn one_seed(
         let viewable = whole.len() >= 2;
         let t = params(&pose);
         let est = match &r.outcome {
-            PoseOutcome::Pose(p) => Some((
-                [
-                    p.pitch_deg,
-                    p.yaw_deg,
-                    p.roll_deg,
-                    p.t_mm[0],
-                    p.t_mm[1],
-                    p.t_mm[2],
-                ],
-                p.sigma,
-            )),
+            PoseOutcome::Pose(p) => Some((p.components(), p.sigma)),
             _ => None,
         };
         if let Some(w) = csv.as_mut() {

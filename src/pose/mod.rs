@@ -896,14 +896,7 @@ fn paper_solution(
     let euler = pose.euler();
     let t = pose.translation;
     // refine::params_of without computing the angles twice
-    let q = refine::Params::new(
-        euler.pitch.to_radians(),
-        euler.yaw.to_radians(),
-        euler.roll.to_radians(),
-        t.x,
-        t.y,
-        t.z,
-    );
+    let q = refine::params_of_parts(&euler, &t);
     // σ from the four points the pose used and their given σ, scaled by the reduced
     // χ² of all the points at the P4P pose when that exceeds 1. The analytic P4P is
     // not the least-squares pose of its four points, and its error is far more than

@@ -47,44 +47,39 @@ pub struct Coefficients {
     pub t2: [f64; 5],
 }
 
+/// One triangle's `(a, b, c, d, e)` of (A1) (or (A4)) and its row of (23) by (A2)–(A3)
+/// (or (A5)–(A6)), from its `a` and `d = r_k · r_3` and the cosines and sines² of the
+/// angles at C1: `cg`, `s` of its own side's ray, `cg2`, `s2` of the diagonal's.
+fn triangle(a: f64, dd: f64, cg: f64, cg2: f64, s2: f64, s: f64) -> ([f64; 5], [f64; 5]) {
+    let b = cg2 - cg * dd; // corrected: the text prints cos² γ2
+    let c = a * s2 - cg * cg2 * dd + cg2 * cg2 + cg * cg - 1.0;
+    let e = cg2 * dd - cg;
+    // (A2): k1² = a k2² + n, from (11)/(12)
+    let n = a * s2 - s;
+    // (A3): square (17) and use (A2)
+    let row = [
+        a * a - a * dd * dd,
+        2.0 * (a * b - a * dd * e),
+        b * b + 2.0 * a * c - a * e * e - n * dd * dd,
+        2.0 * (b * c - n * dd * e),
+        c * c - n * e * e,
+    ];
+    ([a, b, c, dd, e], row)
+}
+
 /// Appendix A: the coefficients of (17)–(22) from the rays and the rectangle's sides.
 #[must_use]
 pub fn coefficients(r: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Coefficients {
     let (cg1, cg2, cg3) = (r[0].dot(&r[1]), r[0].dot(&r[2]), r[0].dot(&r[3]));
     let (s1, s2, s3) = (1.0 - cg1 * cg1, 1.0 - cg2 * cg2, 1.0 - cg3 * cg3); // sin²
     let diag2 = d1_mm * d1_mm + d2_mm * d2_mm;
-    // (A1): triangle C1C2C3, from (16)
-    let a1 = d1_mm * d1_mm / diag2;
-    let dd1 = r[1].dot(&r[2]);
-    let b1 = cg2 - cg1 * dd1; // corrected: the text prints cos² γ2
-    let c1 = a1 * s2 - cg1 * cg2 * dd1 + cg2 * cg2 + cg1 * cg1 - 1.0;
-    let e1 = cg2 * dd1 - cg1;
-    // (A2): k1² = a1 k2² + n1, from (11)/(12)
-    let n1 = a1 * s2 - s1;
-    // (A3): square (17) and use (A2)
-    let row1 = [
-        a1 * a1 - a1 * dd1 * dd1,
-        2.0 * (a1 * b1 - a1 * dd1 * e1),
-        b1 * b1 + 2.0 * a1 * c1 - a1 * e1 * e1 - n1 * dd1 * dd1,
-        2.0 * (b1 * c1 - n1 * dd1 * e1),
-        c1 * c1 - n1 * e1 * e1,
-    ];
-    // (A4): triangle C1C4C3
-    let a2 = d2_mm * d2_mm / diag2; // corrected: the text prints D1²
-    let dd2 = r[3].dot(&r[2]);
-    let b2 = cg2 - cg3 * dd2; // corrected as b1
-    let c2 = a2 * s2 - cg3 * cg2 * dd2 + cg2 * cg2 + cg3 * cg3 - 1.0;
-    let e2 = cg2 * dd2 - cg3;
-    // (A5)
-    let n2 = a2 * s2 - s3;
-    // (A6)
-    let row2 = [
-        a2 * a2 - a2 * dd2 * dd2,
-        2.0 * (a2 * b2 - a2 * dd2 * e2),
-        b2 * b2 + 2.0 * a2 * c2 - a2 * e2 * e2 - n2 * dd2 * dd2,
-        2.0 * (b2 * c2 - n2 * dd2 * e2),
-        c2 * c2 - n2 * e2 * e2,
-    ];
+    // (A1)–(A3): triangle C1C2C3, from (16)
+    let (t1, row1) = triangle(d1_mm * d1_mm / diag2, r[1].dot(&r[2]), cg1, cg2, s2, s1);
+    // (A4)–(A6): triangle C1C4C3
+    // corrected: the text prints D1² in a2
+    let (t2, row2) = triangle(d2_mm * d2_mm / diag2, r[3].dot(&r[2]), cg3, cg2, s2, s3);
+    let [a1, b1, c1, dd1, e1] = t1;
+    let [a2, b2, c2, dd2, e2] = t2;
     // (A7), re-derived from (21)
     let m = r[1].dot(&r[3]);
     let n3 = cg3 * m - cg1;
@@ -106,8 +101,8 @@ pub fn coefficients(r: &[Vector3<f64>; 4], d1_mm: f64, d2_mm: f64) -> Coefficien
     ];
     Coefficients {
         rows: [row1, row2, row3],
-        t1: [a1, b1, c1, dd1, e1],
-        t2: [a2, b2, c2, dd2, e2],
+        t1,
+        t2,
     }
 }
 

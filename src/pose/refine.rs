@@ -17,7 +17,7 @@ use nalgebra::{
 };
 
 use crate::camera::Camera;
-use crate::geometry::{Pose, rotation_from_euler};
+use crate::geometry::{EulerDeg, Pose, rotation_from_euler};
 use crate::lsq::{self, Normal};
 
 /// One observation: a control point in F, its measured pixel and its 1σ (px).
@@ -131,8 +131,12 @@ pub type Params = Vector6<f64>;
 /// The parameters of a pose.
 #[must_use]
 pub fn params_of(pose: &Pose) -> Params {
-    let e = pose.euler();
-    let t = pose.translation;
+    params_of_parts(&pose.euler(), &pose.translation)
+}
+
+/// The parameters of a pose's angles and translation.
+#[must_use]
+pub fn params_of_parts(e: &EulerDeg, t: &Vector3<f64>) -> Params {
     Params::new(
         e.pitch.to_radians(),
         e.yaw.to_radians(),

@@ -316,13 +316,7 @@ impl CsvLog {
             path: path.to_owned(),
             source,
         };
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .write(true)
-            .append(append)
-            .truncate(!append)
-            .open(path)
-            .map_err(io)?;
+        let file = crate::capture::open_to_write(path, append).map_err(io)?;
         let empty = file.metadata().map_err(io)?.len() == 0;
         let mut csv = csv::WriterBuilder::new()
             .has_headers(false)

@@ -94,7 +94,8 @@ pub fn read_frames(path: &Path) -> Result<Vec<PlotRow>, PlotError> {
     Ok(records.iter().map(PlotRow::from).collect())
 }
 
-fn register_font() {
+/// Registers the bundled sans-serif font with plotters, once.
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // plotters has no font of its own with `ab_glyph`: use a bundled one

@@ -191,24 +191,30 @@ fn gaussian_blur(img: &mut [f64], w: usize, h: usize, sigma: f64) {
     let sum: f64 = k.iter().sum();
     let k: Vec<f64> = k.iter().map(|x| x / sum).collect();
     let mut tmp = vec![0.0; img.len()];
+    blur_pass(img, &mut tmp, (w, h), &k, (1, 0));
+    blur_pass(&tmp, img, (w, h), &k, (0, 1));
+}
+
+/// One pass of the centred kernel `k` along `(dx, dy)` from `src` into `dst`, edges
+/// clamped.
+fn blur_pass(
+    src: &[f64],
+    dst: &mut [f64],
+    (w, h): (usize, usize),
+    k: &[f64],
+    (dx, dy): (isize, isize),
+) {
+    let r = (k.len() / 2) as isize;
     for y in 0..h {
         for x in 0..w {
             let mut a = 0.0;
             for (o, kv) in k.iter().enumerate() {
-                let xx = (x as isize + o as isize - r).clamp(0, w as isize - 1) as usize;
-                a += kv * img[y * w + xx];
+                let d = o as isize - r;
+                let xx = (x as isize + d * dx).clamp(0, w as isize - 1) as usize;
+                let yy = (y as isize + d * dy).clamp(0, h as isize - 1) as usize;
+                a += kv * src[yy * w + xx];
             }
-            tmp[y * w + x] = a;
-        }
-    }
-    for y in 0..h {
-        for x in 0..w {
-            let mut a = 0.0;
-            for (o, kv) in k.iter().enumerate() {
-                let yy = (y as isize + o as isize - r).clamp(0, h as isize - 1) as usize;
-                a += kv * tmp[yy * w + x];
-            }
-            img[y * w + x] = a;
+            dst[y * w + x] = a;
         }
     }
 }

@@ -143,21 +143,7 @@ impl Marker {
     /// on the boundary, and never more than the true distance outside (so it is a
     /// safe test for "the boundary is within d").
     pub(crate) fn sdf(&self, x: f64, s: f64) -> f64 {
-        let (dx, ds) = (x - self.x, s - self.s);
-        match self.shape {
-            MarkerShape::Round => (dx * dx + ds * ds).sqrt() - self.size / 2.0,
-            MarkerShape::Square => dx.abs().max(ds.abs()) - self.size / 2.0,
-            MarkerShape::Triangle => {
-                // Equilateral, centroid at the origin, apex towards +s (increasing α):
-                // three half-planes at the inradius a / (2√3), normals 120° apart.
-                let r_in = self.size / (2.0 * 3f64.sqrt());
-                let (c, sn) = (0.5, 3f64.sqrt() / 2.0);
-                let base = -ds;
-                let right = sn * dx + c * ds;
-                let left = -sn * dx + c * ds;
-                base.max(right).max(left) - r_in
-            }
-        }
+        crate::femoral::marker_sdf(self.shape, self.size, x - self.x, s - self.s)
     }
 
     /// Points of its outline in surface coordinates, for projection.

@@ -69,6 +69,19 @@ pub struct PlannedSetting {
 }
 
 impl PlannedSetting {
+    /// The setting `(θ, ψ, t_x)` with no known loads and the label made from them.
+    #[must_use]
+    pub fn at(pitch_deg: f64, yaw_deg: f64, tx_mm: f64) -> Self {
+        Self {
+            pitch_deg,
+            yaw_deg,
+            tx_mm,
+            medial_n: None,
+            lateral_n: None,
+            label: None,
+        }
+    }
+
     /// `p30 y-5 t10`-style label, unless one was given.
     #[must_use]
     pub fn label(&self) -> String {
@@ -128,14 +141,7 @@ impl SweepPlan {
                     txs.clone()
                 };
                 for t in ts {
-                    settings.push(PlannedSetting {
-                        pitch_deg: p,
-                        yaw_deg: y,
-                        tx_mm: t,
-                        medial_n: None,
-                        lateral_n: None,
-                        label: None,
-                    });
+                    settings.push(PlannedSetting::at(p, y, t));
                 }
                 flip_tx = !flip_tx;
             }

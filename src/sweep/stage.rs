@@ -332,14 +332,7 @@ mod tests {
     use super::*;
 
     fn planned(p: f64, y: f64, t: f64) -> PlannedSetting {
-        PlannedSetting {
-            pitch_deg: p,
-            yaw_deg: y,
-            tx_mm: t,
-            medial_n: None,
-            lateral_n: None,
-            label: None,
-        }
+        PlannedSetting::at(p, y, t)
     }
 
     #[test]

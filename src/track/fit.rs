@@ -7,7 +7,7 @@
 
 use nalgebra::{Const, Matrix6, SMatrix, SVector, Vector2, Vector3};
 
-use super::edges::{self, Kernel, Pixels};
+use super::edges::{self, Kernel};
 use super::model::{Feature, Sample, Sampling, Sight, Which, normal_jacobian};
 use crate::camera::Camera;
 use crate::lsq::Normal;
@@ -97,18 +97,28 @@ pub(crate) struct FitScratch {
     abs: Vec<f64>,
 }
 
-/// Searches every sample's edge.
+/// Samples the features `which` at `q` and searches every sample's edge within
+/// `reach`, into `scratch.observations`.
 fn observe(
-    px: &Pixels<'_>,
-    samples: &[Sample],
+    sight: &Sight<'_>,
+    q: &Params,
+    which: Which,
     reach: usize,
-    kernel: Kernel,
-    min_strength: f64,
-    out: &mut Vec<Observation>,
+    plan: &FitPlan<'_>,
+    scratch: &mut FitScratch,
 ) {
+    sight.samples(q, plan.sampling(which), &mut scratch.samples);
+    let out = &mut scratch.observations;
     out.clear();
-    for s in samples {
-        if let Some(e) = edges::search(px, s.uv, s.normal, reach, kernel, min_strength) {
+    for s in &scratch.samples {
+        if let Some(e) = edges::search(
+            &sight.px,
+            s.uv,
+            s.normal,
+            reach,
+            plan.kernel,
+            plan.min_strength,
+        ) {
             out.push(Observation {
                 feature: s.feature,
                 p_f: s.p_f,
@@ -236,21 +246,13 @@ pub(crate) fn fit(
     plan: &FitPlan<'_>,
     scratch: &mut FitScratch,
 ) -> Option<FitResult> {
-    let (camera, px) = (sight.camera, &sight.px);
+    let camera = sight.camera;
     let mut p = FitParams::zeros();
     p.fixed_rows_mut::<6>(0).copy_from(start);
     let mut info = FitMatrix::zeros();
     for &reach in plan.reaches {
         let q: Params = p.fixed_rows::<6>(0).into();
-        sight.samples(&q, plan.sampling(plan.which), &mut scratch.samples);
-        observe(
-            px,
-            &scratch.samples,
-            reach,
-            plan.kernel,
-            plan.min_strength,
-            &mut scratch.observations,
-        );
+        observe(sight, &q, plan.which, reach, plan, scratch);
         if scratch.observations.len() < 8 {
             return None;
         }
@@ -307,21 +309,13 @@ pub(crate) fn marker_centres(
     plan: &FitPlan<'_>,
     scratch: &mut FitScratch,
 ) -> Vec<(u8, Vector2<f64>, f64)> {
-    let (camera, px, model) = (sight.camera, &sight.px, sight.model);
+    let (camera, model) = (sight.camera, sight.model);
     let which = Which {
         markers: true,
         outline: false,
     };
-    sight.samples(q, plan.sampling(which), &mut scratch.samples);
     let reach = plan.reaches.last().copied().unwrap_or(2);
-    observe(
-        px,
-        &scratch.samples,
-        reach,
-        plan.kernel,
-        plan.min_strength,
-        &mut scratch.observations,
-    );
+    observe(sight, q, which, reach, plan, scratch);
     let component = model.component();
     let d = rotation_and_derivatives(q);
     let t = Vector3::new(q[3], q[4], q[5]);

@@ -263,15 +263,7 @@ impl App {
             if let Some(f) = &snap.last_frame {
                 push(&mut self.rssi_history, f.header.rssi_dbm, RSSI_HISTORY);
                 if let Some(p) = f.pose() {
-                    let v = [
-                        p.pitch_deg,
-                        p.yaw_deg,
-                        p.roll_deg,
-                        p.t_mm[0],
-                        p.t_mm[1],
-                        p.t_mm[2],
-                    ];
-                    for (h, x) in self.pose_history.iter_mut().zip(v) {
+                    for (h, x) in self.pose_history.iter_mut().zip(p.components()) {
                         push(h, x, POSE_HISTORY);
                     }
                     push(&mut self.trajectory, p.p_mm, TRAJECTORY_POINTS);

@@ -316,24 +316,34 @@ pub fn gaussian_blur_direct(src: &[f32], w: usize, h: usize, sigma: f32) -> Vec<
     for v in &mut k {
         *v /= s;
     }
-    let mut tmp = vec![0.0f64; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            tmp[y * w + x] = k
-                .iter()
-                .enumerate()
-                .map(|(j, kv)| kv * f64::from(src[y * w + reflect(x as isize + j as isize - r, w)]))
-                .sum();
-        }
-    }
-    let mut out = vec![0.0f32; w * h];
+    let wide: Vec<f64> = src.iter().map(|&v| f64::from(v)).collect();
+    let rows = direct_pass(&wide, (w, h), &k, true);
+    direct_pass(&rows, (w, h), &k, false)
+        .into_iter()
+        .map(|v| v as f32)
+        .collect()
+}
+
+/// One pass of the centred kernel `k` along the rows (`along_x`) or the columns,
+/// reflected edges.
+fn direct_pass(src: &[f64], (w, h): (usize, usize), k: &[f64], along_x: bool) -> Vec<f64> {
+    let r = (k.len() / 2) as isize;
+    let mut out = vec![0.0f64; w * h];
     for y in 0..h {
         for x in 0..w {
             out[y * w + x] = k
                 .iter()
                 .enumerate()
-                .map(|(j, kv)| kv * tmp[reflect(y as isize + j as isize - r, h) * w + x])
-                .sum::<f64>() as f32;
+                .map(|(j, kv)| {
+                    let o = j as isize - r;
+                    let i = if along_x {
+                        y * w + reflect(x as isize + o, w)
+                    } else {
+                        reflect(y as isize + o, h) * w + x
+                    };
+                    kv * src[i]
+                })
+                .sum();
         }
     }
     out
