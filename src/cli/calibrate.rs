@@ -19,7 +19,7 @@ use crate::calibrate::corners::detect;
 use crate::calibrate::force::{self as cforce, Collector};
 use crate::calibrate::{self, Board, chart, provenance};
 use crate::capture::{CaptureReader, CaptureWriter, Compression};
-use crate::profile::{CameraModel, Profile, Provenance};
+use crate::profile::{CameraModel, InputFile, Profile, Provenance};
 use crate::protocol::frame::{FORCE_ROWS, FrameView};
 use crate::protocol::{PacketType, StreamParser};
 use crate::sim::Emitted;
@@ -194,9 +194,35 @@ fn warn(message: &str) {
     eprintln!("kneebench: warning: {message}");
 }
 
-/// Writes the profile with a header comment, then reads it back as any profile is read.
-fn write_profile(profile: &Profile, out: &Path, what: &str) -> Result<()> {
-    let body = toml::to_string(profile).context("profile does not serialise")?;
+/// The provenance of a calibration of `section` made now by this command line.
+fn made_now(
+    section: String,
+    input: Vec<InputFile>,
+    residuals: std::collections::BTreeMap<String, f64>,
+) -> Provenance {
+    Provenance {
+        section,
+        made_utc: provenance::rfc3339_utc(SystemTime::now()),
+        command: command_line(),
+        input,
+        residuals,
+    }
+}
+
+/// Records `made` in the profile, names it `name` (if given) and writes it with a
+/// header comment, after reading it back as any profile is read.
+fn write_profile(
+    mut profile: Profile,
+    made: Provenance,
+    name: Option<&str>,
+    out: &Path,
+    what: &str,
+) -> Result<()> {
+    provenance::record(&mut profile, made);
+    if let Some(n) = name {
+        n.clone_into(&mut profile.name);
+    }
+    let body = toml::to_string(&profile).context("profile does not serialise")?;
     let text = format!(
         "# kneebench device profile, {what} by `kneebench calibrate` ({}); see [[provenance]].\n{body}",
         provenance::rfc3339_utc(SystemTime::now())
@@ -393,20 +419,14 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     for (name, sd) in &solution.std_dev {
         residuals.insert(format!("sd-{name}"), *sd);
     }
-    provenance::record(
-        &mut profile,
-        Provenance {
-            section: format!("camera {w}x{h}"),
-            made_utc: provenance::rfc3339_utc(SystemTime::now()),
-            command: command_line(),
-            input: inputs,
-            residuals,
-        },
-    );
-    if let Some(n) = &args.name {
-        profile.name.clone_from(n);
-    }
-    write_profile(&profile, &args.out, "camera calibrated")?;
+    let made = made_now(format!("camera {w}x{h}"), inputs, residuals);
+    write_profile(
+        profile,
+        made,
+        args.name.as_deref(),
+        &args.out,
+        "camera calibrated",
+    )?;
     say!("wrote {:?} and {:?}", args.out, chart_path);
     Ok(ExitCode::SUCCESS)
 }
@@ -530,20 +550,14 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
             residuals.insert(format!("ch{c}-hysteresis-n"), h);
         }
     }
-    provenance::record(
-        &mut profile,
-        Provenance {
-            section: "force".into(),
-            made_utc: provenance::rfc3339_utc(SystemTime::now()),
-            command: command_line(),
-            input: inputs,
-            residuals,
-        },
-    );
-    if let Some(n) = &args.name {
-        profile.name.clone_from(n);
-    }
-    write_profile(&profile, &args.out, "force calibrated")?;
+    let made = made_now("force".into(), inputs, residuals);
+    write_profile(
+        profile,
+        made,
+        args.name.as_deref(),
+        &args.out,
+        "force calibrated",
+    )?;
     say!("wrote {:?}", args.out);
     Ok(ExitCode::SUCCESS)
 }
