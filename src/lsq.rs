@@ -5,9 +5,9 @@
 //!
 //! With residuals `r(x)` whitened by their σ, `χ² = Σ r²`; with `J = ∂r/∂x` the
 //! normal equations are `H = JᵀJ`, `g = Jᵀr`, and the Gauss-Newton step solves
-//! `H δ = −g`. Levenberg-Marquardt damps it, `(H + λ diag H) δ = −g` (Marquardt
-//! 1963, equation 23): large `λ` a short gradient step scaled per parameter, small
-//! `λ` Gauss-Newton. [`minimise`] accepts a step that does not raise `χ²` and lowers
+//! `H δ = −g`. Levenberg-Marquardt damps it, `(H + λ diag H) δ = −g` (Marquardt's
+//! scaling of the damping by the diagonal): large `λ` a short gradient step scaled per
+//! parameter, small `λ` Gauss-Newton. [`minimise`] accepts a step that does not raise `χ²` and lowers
 //! `λ` tenfold, else raises it tenfold and tries again.
 //!
 //! Generic over nalgebra's dimension: the fixed-size fits (six pose parameters, the
@@ -211,11 +211,11 @@ mod tests {
     use super::*;
 
     /// The Rosenbrock function as residuals `(10 (y − x²), 1 − x)`.
-    fn rosenbrock(p: &Vector2<f64>) -> Option<(Normal<Const<2>>, ())> {
+    fn rosenbrock(p: &Vector2<f64>) -> (Normal<Const<2>>, ()) {
         let mut n = Normal::zeros(Const::<2>);
         n.add(&Vector2::new(-20.0 * p.x, 10.0), 10.0 * (p.y - p.x * p.x));
         n.add(&Vector2::new(-1.0, 0.0), 1.0 - p.x);
-        Some((n, ()))
+        (n, ())
     }
 
     #[test]
@@ -223,7 +223,7 @@ mod tests {
         let m = minimise(
             Vector2::new(-1.2, 1.0),
             200,
-            rosenbrock,
+            |p| Some(rosenbrock(p)),
             |p, d| p + d,
             |d, _, _| d.amax() < 1e-12,
         )
@@ -267,6 +267,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::float_cmp)] // exact: a rejected step leaves the start as it was
     fn rejects_a_step_that_raises_chi2() {
         // χ² = (x − 1)² seen through normal equations whose gradient has the wrong
         // sign: every step goes uphill, none is accepted and the start stays
@@ -306,6 +307,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::float_cmp)] // exact: the held row is the identity's
     fn a_held_parameter_does_not_move() {
         let mut n = Normal::zeros(Const::<2>);
         n.h = Matrix2::new(4.0, 1.0, 1.0, 3.0);
