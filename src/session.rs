@@ -76,11 +76,24 @@ impl Session {
         &mut self,
         data: &[u8],
         host_time_us: Option<u64>,
-        mut on_frame: impl FnMut(&FrameRecord, &FrameView<'_>),
+        on_frame: impl FnMut(&FrameRecord, &FrameView<'_>),
     ) -> Result<()> {
         if let Some(w) = self.writer.as_mut() {
             w.received_at(data, host_time_us)?;
         }
+        let parsed = self.parse(host_time_us, on_frame, |p, f| p.feed(data, f));
+        self.analyzer.link.parse = *self.parser.stats();
+        parsed
+    }
+
+    /// Runs the parser (`run` calls its `feed` or `finish`) with every packet it gives
+    /// handled by [`on_packet`]; the first error, once the parser is done.
+    fn parse(
+        &mut self,
+        host_time_us: Option<u64>,
+        mut on_frame: impl FnMut(&FrameRecord, &FrameView<'_>),
+        run: impl FnOnce(&mut StreamParser, &mut dyn FnMut(RawPacket<'_>)),
+    ) -> Result<()> {
         let mut error = None;
         let Self {
             parser,
@@ -89,7 +102,7 @@ impl Session {
             pending_annotations,
             ..
         } = self;
-        parser.feed(data, |raw| {
+        run(parser, &mut |raw| {
             if let Err(e) = on_packet(
                 analyzer,
                 logs.as_mut(),
@@ -101,7 +114,6 @@ impl Session {
                 error.get_or_insert(e);
             }
         });
-        self.analyzer.link.parse = *self.parser.stats();
         error.map_or(Ok(()), Err)
     }
 
@@ -152,29 +164,7 @@ impl Session {
         if let Some(w) = self.writer.take() {
             recorded = w.finish()?;
         }
-        let mut error = None;
-        let Self {
-            parser,
-            analyzer,
-            logs,
-            pending_annotations,
-            ..
-        } = &mut self;
-        parser.finish(|raw| {
-            if let Err(e) = on_packet(
-                analyzer,
-                logs.as_mut(),
-                pending_annotations,
-                &raw,
-                None,
-                |_, _| {},
-            ) {
-                error.get_or_insert(e);
-            }
-        });
-        if let Some(e) = error {
-            return Err(e);
-        }
+        self.parse(None, |_, _| {}, |p, f| p.finish(f))?;
         self.analyzer.link.parse = *self.parser.stats();
         if let Some(logs) = self.logs.as_mut() {
             logs.settings(&self.analyzer.finish())?;

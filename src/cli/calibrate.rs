@@ -65,6 +65,20 @@ impl From<ModelArg> for CameraModel {
     }
 }
 
+/// The profile a calibration starts from and the one it writes.
+#[derive(Debug, Args)]
+pub struct ProfileOut {
+    /// Profile to start from (by name or path); its other sections are kept.
+    #[arg(long, default_value = "reference", env = "KNEEBENCH_PROFILE")]
+    pub profile: String,
+    /// Where to write the calibrated profile (TOML).
+    #[arg(long, env = "KNEEBENCH_OUT")]
+    pub out: PathBuf,
+    /// Name of the written profile (default: the starting profile's).
+    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
+    pub name: Option<String>,
+}
+
 /// Options of `calibrate camera`.
 #[derive(Debug, Args)]
 pub struct CameraArgs {
@@ -91,15 +105,8 @@ pub struct CameraArgs {
     /// Lens model to fit.
     #[arg(long, value_enum, env = "KNEEBENCH_CALIBRATE_MODEL")]
     pub model: ModelArg,
-    /// Profile to start from (by name or path); its other sections are kept.
-    #[arg(long, default_value = "reference", env = "KNEEBENCH_PROFILE")]
-    pub profile: String,
-    /// Where to write the calibrated profile (TOML).
-    #[arg(long, env = "KNEEBENCH_OUT")]
-    pub out: PathBuf,
-    /// Name of the written profile (default: the starting profile's).
-    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
-    pub name: Option<String>,
+    #[command(flatten)]
+    pub target: ProfileOut,
     /// Per-view error bar chart (PNG); default: next to --out, `NAME-views.png`.
     #[arg(long, env = "KNEEBENCH_CALIBRATE_CHART")]
     pub chart: Option<PathBuf>,
@@ -137,15 +144,8 @@ pub struct ForceArgs {
     /// Also write what was read (guided or simulated) to this capture.
     #[arg(long, env = "KNEEBENCH_CALIBRATE_RECORD")]
     pub record: Option<PathBuf>,
-    /// Profile to start from (by name or path); its other sections are kept.
-    #[arg(long, default_value = "reference", env = "KNEEBENCH_PROFILE")]
-    pub profile: String,
-    /// Where to write the calibrated profile (TOML).
-    #[arg(long, env = "KNEEBENCH_OUT")]
-    pub out: PathBuf,
-    /// Name of the written profile (default: the starting profile's).
-    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
-    pub name: Option<String>,
+    #[command(flatten)]
+    pub target: ProfileOut,
 }
 
 /// Options of `calibrate views`.
@@ -236,7 +236,7 @@ fn write_profile(
 
 fn camera(args: &CameraArgs) -> Result<ExitCode> {
     let board = Board::parse(&args.board, args.square_mm)?;
-    let mut profile = Profile::find(&args.profile)?;
+    let mut profile = Profile::find(&args.target.profile)?;
     let mut names = Vec::new();
     let mut corners: Vec<Vec<Vector2<f64>>> = Vec::new();
     let mut inputs = Vec::new();
@@ -401,10 +401,11 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     }
     let chart_path = args.chart.clone().unwrap_or_else(|| {
         let stem = args
+            .target
             .out
             .file_stem()
             .map_or_else(|| "profile".into(), |s| s.to_string_lossy().into_owned());
-        args.out.with_file_name(format!("{stem}-views.png"))
+        args.target.out.with_file_name(format!("{stem}-views.png"))
     });
     chart::view_errors_png(&names, &solution.view_rms_px, solution.rms_px, &chart_path)?;
     calibrate::apply_camera(&mut profile, c);
@@ -423,11 +424,11 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     write_profile(
         profile,
         made,
-        args.name.as_deref(),
-        &args.out,
+        args.target.name.as_deref(),
+        &args.target.out,
         "camera calibrated",
     )?;
-    say!("wrote {:?} and {:?}", args.out, chart_path);
+    say!("wrote {:?} and {:?}", args.target.out, chart_path);
     Ok(ExitCode::SUCCESS)
 }
 
@@ -447,7 +448,7 @@ fn parse_weights(text: &str) -> Result<Vec<f64>> {
 }
 
 fn force(args: &ForceArgs) -> Result<ExitCode> {
-    let mut profile = Profile::find(&args.profile)?;
+    let mut profile = Profile::find(&args.target.profile)?;
     let mut inputs = Vec::new();
     let mut collector = Collector::new(args.settle_samples);
     if let Some(cap) = &args.capture {
@@ -554,11 +555,11 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
     write_profile(
         profile,
         made,
-        args.name.as_deref(),
-        &args.out,
+        args.target.name.as_deref(),
+        &args.target.out,
         "force calibrated",
     )?;
-    say!("wrote {:?}", args.out);
+    say!("wrote {:?}", args.target.out);
     Ok(ExitCode::SUCCESS)
 }
 
