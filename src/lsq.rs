@@ -6,9 +6,9 @@
 //! With residuals `r(x)` whitened by their σ, `χ² = Σ r²`; with `J = ∂r/∂x` the
 //! normal equations are `H = JᵀJ`, `g = Jᵀr`, and the Gauss-Newton step solves
 //! `H δ = −g`. Levenberg-Marquardt damps it, `(H + λ diag H) δ = −g` (Marquardt's
-//! scaling of the damping by the diagonal): large `λ` a short gradient step scaled per
-//! parameter, small `λ` Gauss-Newton. [`minimise`] accepts a step that does not raise `χ²` and lowers
-//! `λ` tenfold, else raises it tenfold and tries again.
+//! scaling of the damping by the diagonal): large `λ` a short gradient step scaled
+//! per parameter, small `λ` Gauss-Newton. [`minimise`] accepts a step that does not
+//! raise `χ²` and lowers `λ` tenfold, else raises it tenfold and tries again.
 //!
 //! Generic over nalgebra's dimension: the fixed-size fits (six pose parameters, the
 //! tracker's eight and ten) keep their matrices on the stack, the bundle adjustment's

@@ -33,7 +33,7 @@ pub struct Solution {
     pub view_rms_px: Vec<f64>,
     /// standard deviation of each intrinsic, by name (`fx`, `fy`, `cx`, `cy`, `k1`…)
     pub std_dev: Vec<(&'static str, f64)>,
-    /// LM iterations taken
+    /// Levenberg-Marquardt steps tried
     pub iterations: usize,
 }
 
