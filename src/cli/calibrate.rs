@@ -19,7 +19,7 @@ use crate::calibrate::corners::detect;
 use crate::calibrate::force::{self as cforce, Collector};
 use crate::calibrate::{self, Board, chart, provenance};
 use crate::capture::{CaptureReader, CaptureWriter, Compression};
-use crate::profile::{CameraModel, Profile, Provenance};
+use crate::profile::{CameraModel, InputFile, Profile, Provenance};
 use crate::protocol::frame::{FORCE_ROWS, FrameView};
 use crate::protocol::{PacketType, StreamParser};
 use crate::sim::Emitted;
@@ -65,6 +65,20 @@ impl From<ModelArg> for CameraModel {
     }
 }
 
+/// The profile a calibration starts from and the one it writes.
+#[derive(Debug, Args)]
+pub struct ProfileOut {
+    /// Profile to start from (by name or path); its other sections are kept.
+    #[arg(long, default_value = "reference", env = "KNEEBENCH_PROFILE")]
+    pub profile: String,
+    /// Where to write the calibrated profile (TOML).
+    #[arg(long, env = "KNEEBENCH_OUT")]
+    pub out: PathBuf,
+    /// Name of the written profile (default: the starting profile's).
+    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
+    pub name: Option<String>,
+}
+
 /// Options of `calibrate camera`.
 #[derive(Debug, Args)]
 pub struct CameraArgs {
@@ -91,15 +105,8 @@ pub struct CameraArgs {
     /// Lens model to fit.
     #[arg(long, value_enum, env = "KNEEBENCH_CALIBRATE_MODEL")]
     pub model: ModelArg,
-    /// Profile to start from (by name or path); its other sections are kept.
-    #[arg(long, default_value = "reference", env = "KNEEBENCH_PROFILE")]
-    pub profile: String,
-    /// Where to write the calibrated profile (TOML).
-    #[arg(long, env = "KNEEBENCH_OUT")]
-    pub out: PathBuf,
-    /// Name of the written profile (default: the starting profile's).
-    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
-    pub name: Option<String>,
+    #[command(flatten)]
+    pub target: ProfileOut,
     /// Per-view error bar chart (PNG); default: next to --out, `NAME-views.png`.
     #[arg(long, env = "KNEEBENCH_CALIBRATE_CHART")]
     pub chart: Option<PathBuf>,
@@ -137,15 +144,8 @@ pub struct ForceArgs {
     /// Also write what was read (guided or simulated) to this capture.
     #[arg(long, env = "KNEEBENCH_CALIBRATE_RECORD")]
     pub record: Option<PathBuf>,
-    /// Profile to start from (by name or path); its other sections are kept.
-    #[arg(long, default_value = "reference", env = "KNEEBENCH_PROFILE")]
-    pub profile: String,
-    /// Where to write the calibrated profile (TOML).
-    #[arg(long, env = "KNEEBENCH_OUT")]
-    pub out: PathBuf,
-    /// Name of the written profile (default: the starting profile's).
-    #[arg(long, env = "KNEEBENCH_CALIBRATE_NAME")]
-    pub name: Option<String>,
+    #[command(flatten)]
+    pub target: ProfileOut,
 }
 
 /// Options of `calibrate views`.
@@ -194,9 +194,35 @@ fn warn(message: &str) {
     eprintln!("kneebench: warning: {message}");
 }
 
-/// Writes the profile with a header comment, then reads it back as any profile is read.
-fn write_profile(profile: &Profile, out: &Path, what: &str) -> Result<()> {
-    let body = toml::to_string(profile).context("profile does not serialise")?;
+/// The provenance of a calibration of `section` made now by this command line.
+fn made_now(
+    section: String,
+    input: Vec<InputFile>,
+    residuals: std::collections::BTreeMap<String, f64>,
+) -> Provenance {
+    Provenance {
+        section,
+        made_utc: provenance::rfc3339_utc(SystemTime::now()),
+        command: command_line(),
+        input,
+        residuals,
+    }
+}
+
+/// Records `made` in the profile, names it `name` (if given) and writes it with a
+/// header comment, after reading it back as any profile is read.
+fn write_profile(
+    mut profile: Profile,
+    made: Provenance,
+    name: Option<&str>,
+    out: &Path,
+    what: &str,
+) -> Result<()> {
+    provenance::record(&mut profile, made);
+    if let Some(n) = name {
+        n.clone_into(&mut profile.name);
+    }
+    let body = toml::to_string(&profile).context("profile does not serialise")?;
     let text = format!(
         "# kneebench device profile, {what} by `kneebench calibrate` ({}); see [[provenance]].\n{body}",
         provenance::rfc3339_utc(SystemTime::now())
@@ -210,7 +236,7 @@ fn write_profile(profile: &Profile, out: &Path, what: &str) -> Result<()> {
 
 fn camera(args: &CameraArgs) -> Result<ExitCode> {
     let board = Board::parse(&args.board, args.square_mm)?;
-    let mut profile = Profile::find(&args.profile)?;
+    let mut profile = Profile::find(&args.target.profile)?;
     let mut names = Vec::new();
     let mut corners: Vec<Vec<Vector2<f64>>> = Vec::new();
     let mut inputs = Vec::new();
@@ -375,10 +401,11 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     }
     let chart_path = args.chart.clone().unwrap_or_else(|| {
         let stem = args
+            .target
             .out
             .file_stem()
             .map_or_else(|| "profile".into(), |s| s.to_string_lossy().into_owned());
-        args.out.with_file_name(format!("{stem}-views.png"))
+        args.target.out.with_file_name(format!("{stem}-views.png"))
     });
     chart::view_errors_png(&names, &solution.view_rms_px, solution.rms_px, &chart_path)?;
     calibrate::apply_camera(&mut profile, c);
@@ -393,21 +420,15 @@ fn camera(args: &CameraArgs) -> Result<ExitCode> {
     for (name, sd) in &solution.std_dev {
         residuals.insert(format!("sd-{name}"), *sd);
     }
-    provenance::record(
-        &mut profile,
-        Provenance {
-            section: format!("camera {w}x{h}"),
-            made_utc: provenance::rfc3339_utc(SystemTime::now()),
-            command: command_line(),
-            input: inputs,
-            residuals,
-        },
-    );
-    if let Some(n) = &args.name {
-        profile.name.clone_from(n);
-    }
-    write_profile(&profile, &args.out, "camera calibrated")?;
-    say!("wrote {:?} and {:?}", args.out, chart_path);
+    let made = made_now(format!("camera {w}x{h}"), inputs, residuals);
+    write_profile(
+        profile,
+        made,
+        args.target.name.as_deref(),
+        &args.target.out,
+        "camera calibrated",
+    )?;
+    say!("wrote {:?} and {:?}", args.target.out, chart_path);
     Ok(ExitCode::SUCCESS)
 }
 
@@ -427,7 +448,7 @@ fn parse_weights(text: &str) -> Result<Vec<f64>> {
 }
 
 fn force(args: &ForceArgs) -> Result<ExitCode> {
-    let mut profile = Profile::find(&args.profile)?;
+    let mut profile = Profile::find(&args.target.profile)?;
     let mut inputs = Vec::new();
     let mut collector = Collector::new(args.settle_samples);
     if let Some(cap) = &args.capture {
@@ -530,21 +551,15 @@ fn force(args: &ForceArgs) -> Result<ExitCode> {
             residuals.insert(format!("ch{c}-hysteresis-n"), h);
         }
     }
-    provenance::record(
-        &mut profile,
-        Provenance {
-            section: "force".into(),
-            made_utc: provenance::rfc3339_utc(SystemTime::now()),
-            command: command_line(),
-            input: inputs,
-            residuals,
-        },
-    );
-    if let Some(n) = &args.name {
-        profile.name.clone_from(n);
-    }
-    write_profile(&profile, &args.out, "force calibrated")?;
-    say!("wrote {:?}", args.out);
+    let made = made_now("force".into(), inputs, residuals);
+    write_profile(
+        profile,
+        made,
+        args.target.name.as_deref(),
+        &args.target.out,
+        "force calibrated",
+    )?;
+    say!("wrote {:?}", args.target.out);
     Ok(ExitCode::SUCCESS)
 }
 
