@@ -60,17 +60,22 @@ pub(crate) fn outline_candidates(
     keep: usize,
     samples: &mut Vec<Sample>,
 ) -> Vec<Params> {
+    // a grid pose: mid-flexion (pitch does not move the outline), no roll, no
+    // slide, at the grid's height
+    let at = |tx: f64, yaw: f64| {
+        Params::new(
+            45f64.to_radians(),
+            yaw.to_radians(),
+            0.0,
+            tx,
+            0.0,
+            grid.tz_mm,
+        )
+    };
     let mut scored: Vec<(f64, f64, f64)> = Vec::new();
     for yaw in range(grid.yaw_deg) {
         for tx in range(grid.tx_mm) {
-            let q = Params::new(
-                45f64.to_radians(),
-                yaw.to_radians(),
-                0.0,
-                tx,
-                0.0,
-                grid.tz_mm,
-            );
+            let q = at(tx, yaw);
             let sampling = Sampling {
                 spacing_px: grid.spacing_px,
                 min_facing: 0.25,
@@ -97,18 +102,7 @@ pub(crate) fn outline_candidates(
             out.push((tx, yaw));
         }
     }
-    out.iter()
-        .map(|&(tx, yaw)| {
-            Params::new(
-                45f64.to_radians(),
-                yaw.to_radians(),
-                0.0,
-                tx,
-                0.0,
-                grid.tz_mm,
-            )
-        })
-        .collect()
+    out.iter().map(|&(tx, yaw)| at(tx, yaw)).collect()
 }
 
 /// The markers' darkness at pose `q`: per marker facing the lens, the ring's mean
