@@ -44,7 +44,7 @@
 //!   depth comes from a different subset of equations, and (17), (19) divide by terms
 //!   that can be near zero): on the reference sweep with 0.1 px noise at 240² it
 //!   refuses about 5 % of the frames and errs by up to ~13° in pitch
-//!   (`tests/pose_accuracy.rs` prints the table; on simulated frames, with the marker
+//!   (`tests/pose/accuracy.rs` prints the table; on simulated frames, with the marker
 //!   centres the tracker measures, `kneebench accuracy --method paper-p4p`).
 //! - [`Method::Refined`], beyond the paper: Levenberg-Marquardt over all identified points
 //!   on the reprojection error in the camera model ([`refine`], analytic Jacobians),
@@ -57,7 +57,7 @@
 //!
 //! Both report the ±1σ of `(θ, ψ, φ, t_x, t_y, t_z)` from `(JᵀWJ)⁻¹` (scaled by the
 //! reduced `χ²` when that exceeds one; calibrated within 10 % on Gaussian pixel noise,
-//! `tests/pose_noise.rs`), the RMS pixel error over all identified points, and the
+//! `tests/pose/noise.rs`), the RMS pixel error over all identified points, and the
 //! trajectory point P in C (equation 27). A pose whose RMS error exceeds
 //! [`Limits::max_rms_px_at_240`] (scaled with the image width) is refused with the reason.
 //!
@@ -376,7 +376,7 @@ impl Default for Limits {
     fn default() -> Self {
         // 3 px at 240²: the vision stage's centroid bias is up to 1.5 px (spec §3); a
         // wrong pair identity moves points by tens of pixels. Δχ² 9 (3σ): with 4, an
-        // eighth of the wrong picks went unflagged in tests/pose_noise.rs.
+        // eighth of the wrong picks went unflagged in tests/pose/noise.rs.
         Self {
             max_rms_px_at_240: 3.0,
             ambiguity_delta_chi2: 9.0,
@@ -958,7 +958,7 @@ fn refinement_starts(
     };
     // The paper's P4P pose is kept as a start next to the homography: on noisy rays it
     // often lands in the other basin of a two-pair frame, which the mirror of the
-    // homography pose does not always reach (tests/pose_noise.rs).
+    // homography pose does not always reach (tests/pose/noise.rs).
     if let Some((_, pose, idx)) = best {
         with_mirror(pose, idx);
     }

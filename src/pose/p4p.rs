@@ -8,7 +8,7 @@
 //! Then `OC2 = x (cos γ1 + k1) r2` and so on (equation 24).
 //!
 //! Corrections made here to the printed text (each checked on exact synthetic
-//! projections by `tests/pose_p4p.rs`):
+//! projections by `tests/pose/p4p.rs`):
 //! - (A1) `b1 = cos γ2 − cos γ1 (r2·r3)`: the text prints `cos² γ2`; (A4) likewise
 //!   `b2 = cos γ2 − cos γ3 (r4·r3)`.
 //! - (A4) `a2 = D2² / (D1² + D2²)`: the text repeats `D1²`; the angle at `C1` in the

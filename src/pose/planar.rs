@@ -3,7 +3,7 @@
 //!
 //! Why: the paper's chain (11)–(24) takes each corner's depth from a different subset of
 //! the equations, so pixel noise is amplified (0.5 px at 240² moves corners by several
-//! millimetres, `tests/pose_noise.rs`); the homography fits all four rays at once in a
+//! millimetres, `tests/pose/noise.rs`); the homography fits all four rays at once in a
 //! linear least-squares sense and is a far better start.
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};

@@ -456,7 +456,7 @@ pub fn levenberg_marquardt(
 /// counted as one (`H⁻¹`), the bench platform's 0.05° and 0.05 mm over-reported σ
 /// even for exact projections with independent noise of the σ given (RMS of
 /// error/σ 0.87 pitch, 0.94 yaw, 0.73 `t_x` over the reference sweep; now 0.97,
-/// 0.95, 0.97, `tests/pose_noise.rs`). Scaled by the reduced `χ²` of the
+/// 0.95, 0.97, `tests/pose/noise.rs`). Scaled by the reduced `χ²` of the
 /// residuals whitened by `C`, when that exceeds 1. With `C_w = C` and no
 /// constraint it is `H⁻¹`, [`covariance_diagonal`].
 #[must_use]

@@ -22,7 +22,7 @@
 //! rays through the pixel's corners, which over one pixel differ from the exact
 //! rays by far less than 0.001 px. A regular grid over the pixel makes the coverage
 //! an unbiased estimate of the area, so the marker centroids are unbiased (tested
-//! against forward projection of the markers in `tests/sim_render.rs`).
+//! against forward projection of the markers in `tests/sim/render.rs`).
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::Rng;

@@ -24,7 +24,7 @@ const PASSES: usize = 3;
 /// a coarse grid cannot carry, and the MSR's scales (σ = 10.6, 56.6 and 176.8 px at
 /// 240²) then cost a fraction of full-resolution passes. The cell average
 /// (variance `(f² − 1)/12`) and the bilinear upsampling (variance `f²/6`) are
-/// subtracted from σ² so the total is still σ²; `tests/vision_preprocess.rs`
+/// subtracted from σ² so the total is still σ²; `tests/vision/preprocess.rs`
 /// checks the result against a direct convolution.
 pub const DECIMATE_KEEP_SIGMA: f32 = 5.0;
 

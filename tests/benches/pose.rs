@@ -47,7 +47,7 @@ fn frame(width: u32, noise_px: f64) -> (Profile, kneebench::camera::Camera, Vec<
 
 #[divan::bench(args = [240, 480])]
 fn paper_p4p_solve(bencher: Bencher, width: u32) {
-    // exact points: the paper's chain refuses many noisy frames (tests/pose_noise.rs)
+    // exact points: the paper's chain refuses many noisy frames (tests/pose/noise.rs)
     let (profile, camera, points) = frame(width, 0.0);
     bencher.bench(|| {
         pose::solve(black_box(&PoseInput {

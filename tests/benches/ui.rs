@@ -4,7 +4,7 @@
 //!
 //! `cargo bench --bench ui`
 
-#[path = "../ui_support/mod.rs"]
+#[path = "../support/ui.rs"]
 mod ui_support;
 
 use kneebench::ui;

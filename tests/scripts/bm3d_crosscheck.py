@@ -5,11 +5,11 @@ Makes synthetic spacer-like frames (a dim vignetted surface with dark discs,
 squares and triangles, a notch, a highlight, black outside the image circle, and one
 textured variant), adds white Gaussian noise of sigma = 10/255 with fixed seeds,
 denoises them with `bm3d.bm3d(z, sigma_psd=10/255)` (both stages, default profile)
-and with kneebench (`cargo test --release --test vision_bm3d -- --ignored
+and with kneebench (`cargo test --release --test vision -- bm3d:: --ignored
 crosscheck_files`, which reads and writes raw little-endian f32 files in a
 temporary directory), and prints the PSNR table (peak 1).
 
-    python3 tests/scripts/bm3d_crosscheck.py [--write tests/vision_bm3d.md]
+    python3 tests/scripts/bm3d_crosscheck.py [--write tests/vision/bm3d.md]
 
 Installs numpy and bm3d with pip if they are missing.
 """

@@ -14,7 +14,7 @@
 //! Parameters follow the reference implementation (Python package `bm3d` 4.0, profile `np`,
 //! which for white noise uses `λ_3D = 3.0`): 8×8 blocks, Kaiser β = 2, `τ_match` 3000
 //! and 400, Haar across the stack. Where this differs, measured on the cross-check
-//! frames (`tests/scripts/bm3d_crosscheck.py`, table in `tests/vision_bm3d.md`):
+//! frames (`tests/scripts/bm3d_crosscheck.py`, table in `tests/vision/bm3d.md`):
 //! - the stage-1 block transform is the DCT rather than bior1.5 (both orthonormal;
 //!   the DCT lets both stages share the noisy image's precomputed block spectra);
 //! - the Wiener gain uses μ² = 1 (the 2007 paper), not the reference's 0.4, which

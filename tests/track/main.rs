@@ -1,0 +1,9 @@
+//! The 6-DOF tracker: bad input, the harsh fixtures, free motion, the bench.
+
+#[path = "../support/mod.rs"]
+mod support;
+
+mod bad_input;
+mod fixtures;
+mod kinetic;
+mod sweep;
