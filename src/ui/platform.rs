@@ -148,26 +148,24 @@ fn rig_lines(rig: &Rig, wide: bool) -> Vec<Line<'static>> {
 fn source_lines(app: &App, width: u16) -> (Line<'static>, Line<'static>, Line<'static>) {
     let truth = app.snap.last_frame.as_ref().map(|f| &f.truth);
     let now = match truth {
-        Some(GroundTruth::Setting(s)) if width >= 50 => Line::from(vec![
-            Span::raw("in force "),
-            Span::raw(format!(
-                "pitch {} deg yaw {} deg tx {} mm",
-                signed(s.pitch_deg, 6, 1),
-                signed(s.yaw_deg, 5, 1),
-                signed(s.tx_mm, 5, 1)
-            ))
-            .bold(),
-        ]),
-        Some(GroundTruth::Setting(s)) => Line::from(vec![
-            Span::raw("set "),
-            Span::raw(format!(
-                "p {} y {} deg tx {} mm",
-                signed(s.pitch_deg, 6, 1),
-                signed(s.yaw_deg, 5, 1),
-                signed(s.tx_mm, 5, 1)
-            ))
-            .bold(),
-        ]),
+        Some(GroundTruth::Setting(s)) => {
+            // the words in full where they fit
+            let (lead, pitch, pitch_unit, yaw) = if width >= 50 {
+                ("in force ", "pitch", " deg", "yaw")
+            } else {
+                ("set ", "p", "", "y")
+            };
+            Line::from(vec![
+                Span::raw(lead),
+                Span::raw(format!(
+                    "{pitch} {}{pitch_unit} {yaw} {} deg tx {} mm",
+                    signed(s.pitch_deg, 6, 1),
+                    signed(s.yaw_deg, 5, 1),
+                    signed(s.tx_mm, 5, 1)
+                ))
+                .bold(),
+            ])
+        }
         Some(GroundTruth::Moving(label)) => Line::from(format!(
             "moving   {}",
             label.as_deref().unwrap_or("(no label)")
