@@ -255,6 +255,32 @@ fn kneebench(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// `kneebench calibrate camera` on `source` (`--images DIR` or `--capture FILE`): a
+/// chessboard of `board` inner corners and 5 mm squares, the lens `model`, then
+/// `rest`.
+fn calibrate_command(
+    source: (&str, &Path),
+    board: &str,
+    model: &str,
+    rest: &[&str],
+) -> std::process::Output {
+    let file = source.1.to_str().unwrap();
+    let mut args = vec![
+        "calibrate",
+        "camera",
+        source.0,
+        file,
+        "--board",
+        board,
+        "--square-mm",
+        "5",
+        "--model",
+        model,
+    ];
+    args.extend_from_slice(rest);
+    kneebench(&args)
+}
+
 fn write_png(path: &Path, pixels: Vec<u8>, res: u32) {
     image::GrayImage::from_raw(res, res, pixels)
         .unwrap()
@@ -292,20 +318,12 @@ fn the_command_calibrates_a_png_directory_skips_bad_views_and_writes_a_profile_t
         240,
     );
     let out = dir.path().join("spacer.toml");
-    let o = kneebench(&[
-        "calibrate",
-        "camera",
-        "--images",
-        views.to_str().unwrap(),
-        "--board",
+    let o = calibrate_command(
+        ("--images", &views),
         "7x5",
-        "--square-mm",
-        "5",
-        "--model",
         "brown-conrady",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &["--out", out.to_str().unwrap()],
+    );
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -344,39 +362,26 @@ fn the_command_calibrates_a_png_directory_skips_bad_views_and_writes_a_profile_t
     let chart = image::open(dir.path().join("spacer-views.png")).unwrap();
     assert_eq!((chart.width(), chart.height()), (900, 450));
     // calibrating again replaces the camera's provenance instead of adding one
-    let o = kneebench(&[
-        "calibrate",
-        "camera",
-        "--images",
-        views.to_str().unwrap(),
-        "--board",
+    let o = calibrate_command(
+        ("--images", &views),
         "7x5",
-        "--square-mm",
-        "5",
-        "--model",
         "brown-conrady",
-        "--profile",
-        out.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &[
+            "--profile",
+            out.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
     assert!(o.status.success());
     assert_eq!(Profile::load(&out).unwrap().provenance.len(), 1);
     // bad input: one lowercase line quoting the value, exit 1
-    let o = kneebench(&[
-        "calibrate",
-        "camera",
-        "--images",
-        views.to_str().unwrap(),
-        "--board",
+    let o = calibrate_command(
+        ("--images", &views),
         "9y6",
-        "--square-mm",
-        "5",
-        "--model",
         "kannala-brandt",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &["--out", out.to_str().unwrap()],
+    );
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && stderr.contains("\"9y6\"") && stderr.trim().lines().count() == 1,
@@ -387,20 +392,12 @@ fn the_command_calibrates_a_png_directory_skips_bad_views_and_writes_a_profile_t
     std::fs::create_dir(&few).unwrap();
     std::fs::copy(views.join("v0.png"), few.join("a.png")).unwrap();
     std::fs::copy(views.join("zz-blank.png"), few.join("b.png")).unwrap();
-    let o = kneebench(&[
-        "calibrate",
-        "camera",
-        "--images",
-        few.to_str().unwrap(),
-        "--board",
+    let o = calibrate_command(
+        ("--images", &few),
         "7x5",
-        "--square-mm",
-        "5",
-        "--model",
         "kannala-brandt",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &["--out", out.to_str().unwrap()],
+    );
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && stderr.contains("1 usable views, at least 3 needed"),
@@ -442,20 +439,12 @@ fn the_command_calibrates_from_a_captures_frames() {
     let cap = dir.path().join("board.kcap");
     std::fs::write(&cap, &capture).unwrap();
     let out = dir.path().join("p.toml");
-    let o = kneebench(&[
-        "calibrate",
-        "camera",
-        "--capture",
-        cap.to_str().unwrap(),
-        "--board",
+    let o = calibrate_command(
+        ("--capture", &cap),
         "7x5",
-        "--square-mm",
-        "5",
-        "--model",
         "kannala-brandt",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &["--out", out.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let p = Profile::load(&out).unwrap();
     let c = p.camera(240, 240).unwrap();
@@ -547,20 +536,12 @@ fn the_views_command_renders_what_the_camera_command_calibrates() {
             .contains(&format!("fx: {}", truth.fx))
     );
     let out = dir.path().join("p.toml");
-    let o = kneebench(&[
-        "calibrate",
-        "camera",
-        "--images",
-        views.to_str().unwrap(),
-        "--board",
+    let o = calibrate_command(
+        ("--images", &views),
         "7x5",
-        "--square-mm",
-        "5",
-        "--model",
         "kannala-brandt",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+        &["--out", out.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let c = Profile::load(&out).unwrap().camera(240, 240).unwrap();
     assert!(
