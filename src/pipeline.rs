@@ -233,6 +233,12 @@ impl VisionPose {
             Ok(t) => t,
             Err(e) => return PoseOutcome::NoPose(e.to_string()),
         };
+        if let Some(why) = &tracked.lost {
+            tracing::debug!(
+                frame = frame.header.frame_seq,
+                "track given up for the global search: {why}"
+            );
+        }
         let free = match tracked.pose {
             Ok(p) => p,
             Err(why) => return PoseOutcome::NoPose(format!("track: {why}")),
