@@ -154,14 +154,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<ExitCode> {
             refine.push(again.timings.refine);
             let Ok(tracked) = again.pose else { continue };
             let points = crate::pipeline::image_points(&tracked);
-            let input = PoseInput {
-                points: &points,
-                camera: &camera,
-                profile: &profile,
-                method: Method::PaperP4p,
-                prior: None,
-                constraint: None,
-            };
+            let input = PoseInput::free(&points, &camera, &profile, Method::PaperP4p);
             let _ = Stage::time(&mut p4p, || pose::solve(&input));
             if let Some(m) = &contact_model {
                 contact.time(|| m.map_into(&tracked.pose, &mut map));

@@ -249,6 +249,26 @@ pub struct PoseInput<'a> {
     pub constraint: Option<&'a PosePrior>,
 }
 
+impl<'a> PoseInput<'a> {
+    /// A frame's input solved on its points alone: no other start, no prior.
+    #[must_use]
+    pub fn free(
+        points: &'a [ImagePoint],
+        camera: &'a Camera,
+        profile: &'a Profile,
+        method: Method,
+    ) -> Self {
+        Self {
+            points,
+            camera,
+            profile,
+            method,
+            prior: None,
+            constraint: None,
+        }
+    }
+}
+
 /// A Gaussian prior on pose parameters: the refinement then minimises reprojection `χ²`
 /// plus `Σ ((q_k − mean_k)/σ_k)²` and reports the posterior σ.
 ///

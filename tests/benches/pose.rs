@@ -50,14 +50,12 @@ fn paper_p4p_solve(bencher: Bencher, width: u32) {
     // exact points: the paper's chain refuses many noisy frames (tests/pose/noise.rs)
     let (profile, camera, points) = frame(width, 0.0);
     bencher.bench(|| {
-        pose::solve(black_box(&PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method: Method::PaperP4p,
-            prior: None,
-            constraint: None,
-        }))
+        pose::solve(black_box(&PoseInput::free(
+            &points,
+            &camera,
+            &profile,
+            Method::PaperP4p,
+        )))
         .unwrap()
     });
 }
@@ -67,14 +65,12 @@ fn paper_p4p_solve_noisy_240(bencher: Bencher) {
     // 0.1 px: the misfit polish of the P4P takes about twice the steps of exact points
     let (profile, camera, points) = frame(240, 0.1);
     bencher.bench(|| {
-        pose::solve(black_box(&PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method: Method::PaperP4p,
-            prior: None,
-            constraint: None,
-        }))
+        pose::solve(black_box(&PoseInput::free(
+            &points,
+            &camera,
+            &profile,
+            Method::PaperP4p,
+        )))
         .unwrap()
     });
 }
@@ -126,14 +122,12 @@ fn p4p_core(bencher: Bencher, noise_px: f64) {
 fn refined_solve(bencher: Bencher, width: u32) {
     let (profile, camera, points) = frame(width, 0.3);
     bencher.bench(|| {
-        pose::solve(black_box(&PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method: Method::Refined,
-            prior: None,
-            constraint: None,
-        }))
+        pose::solve(black_box(&PoseInput::free(
+            &points,
+            &camera,
+            &profile,
+            Method::Refined,
+        )))
         .unwrap()
     });
 }

@@ -39,14 +39,12 @@ fn report_takes_estimate_minus_setting_and_counts_missing_poses() {
     // the component actually sits 1° further in pitch and 0.5 mm further in x
     let actual = Pose::from_setting(41.0, -5.0, 10.5, 37.0);
     let points = visible_points(&profile, &camera, &actual, 0.5);
-    let ok = pose::solve(&PoseInput {
-        points: &points,
-        camera: &camera,
-        profile: &profile,
-        method: Method::Refined,
-        prior: None,
-        constraint: None,
-    });
+    let ok = pose::solve(&PoseInput::free(
+        &points,
+        &camera,
+        &profile,
+        Method::Refined,
+    ));
     let missing: Result<pose::PoseSolution, Error> = Err(Error::Degenerate {
         reason: "test".into(),
     });

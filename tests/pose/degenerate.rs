@@ -204,14 +204,7 @@ fn mirrored_image_is_refused() {
         })
         .collect();
     for m in METHODS {
-        let r = pose::solve(&PoseInput {
-            points: &p,
-            camera: &camera,
-            profile: &profile,
-            method: m,
-            prior: None,
-            constraint: None,
-        });
+        let r = pose::solve(&PoseInput::free(&p, &camera, &profile, m));
         assert!(r.is_err(), "{m:?}: {:?}", r.map(|s| s.euler));
     }
 }

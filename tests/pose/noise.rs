@@ -32,14 +32,7 @@ fn normalised_rms(
             continue;
         }
         let points = with_noise(&exact, sigma_px, &mut rng);
-        let input = PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method,
-            prior: None,
-            constraint: None,
-        };
+        let input = PoseInput::free(&points, &camera, &profile, method);
         let s: PoseSolution =
             pose::solve(&input).unwrap_or_else(|e| panic!("{:?}: {e}", truth.euler()));
         let (e, t) = (truth.euler(), truth.translation);
@@ -236,14 +229,7 @@ fn ambiguity_counts(tz_mm: f64, trials: usize, seed: u64) -> (usize, usize, usiz
         };
         n += 1;
         let points = with_noise(&exact, 0.5, &mut rng);
-        let input = PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method: Method::Refined,
-            prior: None,
-            constraint: None,
-        };
+        let input = PoseInput::free(&points, &camera, &profile, Method::Refined);
         let s = pose::solve(&input).unwrap_or_else(|e| panic!("{:?}: {e}", truth.euler()));
         flagged += usize::from(s.ambiguity_flag);
         let Some(alt) = s.alternative else {
@@ -293,15 +279,8 @@ fn refinement_is_more_accurate_than_the_papers_p4p() {
             (Method::Refined, &mut refined),
         ] {
             // the paper's chain may refuse a noisy frame; count it as a 90° error
-            let e = pose::solve(&PoseInput {
-                points: &points,
-                camera: &camera,
-                profile: &profile,
-                method,
-                prior: None,
-                constraint: None,
-            })
-            .map_or(90.0, |s| pose_error(&s.pose, &truth).0);
+            let e = pose::solve(&PoseInput::free(&points, &camera, &profile, method))
+                .map_or(90.0, |s| pose_error(&s.pose, &truth).0);
             out.push(e);
         }
     }
@@ -343,14 +322,7 @@ fn a_wrong_pair_identity_is_refused() {
             };
         }
         for method in [Method::PaperP4p, Method::Refined] {
-            let r = pose::solve(&PoseInput {
-                points: &points,
-                camera: &camera,
-                profile: &profile,
-                method,
-                prior: None,
-                constraint: None,
-            });
+            let r = pose::solve(&PoseInput::free(&points, &camera, &profile, method));
             assert!(
                 r.is_err(),
                 "{method:?} {:?}, pairs {a}<->{b} swapped: got a pose {:?}",
@@ -373,14 +345,7 @@ fn per_point_sigma_weights_the_refinement() {
     points[last].uv.x += 2.0;
     let solve_with_sigma = |sigma: f64, points: &mut Vec<ImagePoint>| {
         points[last].sigma_px = sigma;
-        let input = PoseInput {
-            points,
-            camera: &camera,
-            profile: &profile,
-            method: Method::Refined,
-            prior: None,
-            constraint: None,
-        };
+        let input = PoseInput::free(points, &camera, &profile, Method::Refined);
         let s = pose::solve(&input).unwrap();
         pose_error(&s.pose, &truth)
     };

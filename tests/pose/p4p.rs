@@ -95,14 +95,7 @@ fn recovers_exact(method: Method, width: u32, trials: usize, seed: u64) {
         if whole_pairs(&points) < 2 {
             continue;
         }
-        let input = PoseInput {
-            points: &points,
-            camera: &camera,
-            profile: &profile,
-            method,
-            prior: None,
-            constraint: None,
-        };
+        let input = PoseInput::free(&points, &camera, &profile, method);
         let s = pose::solve(&input).unwrap_or_else(|e| panic!("{truth:?}: {e}"));
         let (ang, mm) = pose_error(&s.pose, &truth);
         assert!(
@@ -139,14 +132,12 @@ fn p4p_uses_the_biggest_rectangle_and_reports_its_pairs() {
     let camera = profile.camera(240, 240).unwrap();
     let truth = Pose::from_setting(30.0, 0.0, 0.0, 37.0);
     let points = visible_points(&profile, &camera, &truth, 0.5);
-    let s = pose::solve(&PoseInput {
-        points: &points,
-        camera: &camera,
-        profile: &profile,
-        method: Method::PaperP4p,
-        prior: None,
-        constraint: None,
-    })
+    let s = pose::solve(&PoseInput::free(
+        &points,
+        &camera,
+        &profile,
+        Method::PaperP4p,
+    ))
     .unwrap();
     // the biggest image quadrilateral over all whole pairs, computed here independently
     let mut best = (0.0, (0, 0));
