@@ -130,7 +130,8 @@ pub struct TrackConfig {
     /// the pose's reported σ are those of the fit's information times this: the
     /// samples' profiles overlap and share what the model leaves (the shading, a
     /// limb's shape), so their errors are not independent (measured on the
-    /// simulated kinetic plans and sweep, `bench` preset: error / σ 1.5–2.5)
+    /// simulated kinetic plans, `bench` and `harsh` presets, with this factor:
+    /// RMS error / σ 0.8–1.05 in pitch, 0.55–1.05 in the rest)
     pub sigma_inflation: f64,
     /// and at least these, in quadrature (°, °, °, mm, mm, mm): what the contour
     /// model leaves in the pose whatever the noise (`t_z` is read off the

@@ -23,7 +23,7 @@
 //! This is the least-squares fit of the predicted appearance to the pixels; it
 //! needs a start within a pixel or so, which the edge fit gives.
 
-use nalgebra::{Const, SMatrix, SVector, Vector2, Vector3};
+use nalgebra::{Const, Matrix3, SMatrix, SVector, Vector2, Vector3};
 
 use super::model::{Feature, Sample, Sampling, Sight, Which, normal_jacobian};
 use crate::lsq::Normal;
@@ -120,9 +120,15 @@ fn phi_and_pdf(x: f64) -> (f64, f64) {
 }
 
 /// The nuisances `(a, b, c)` of one profile whose step takes the values `f` (the
-/// blurred step `Φ((k − o)/s)` at each of its points) and its residuals' sum of
-/// squares; `c` is held at 0 where the fit would make it negative.
-fn nuisances(values: &[f64], f: &[f64], half: usize) -> Option<([f64; 3], f64)> {
+/// blurred step `Φ((k − o)/s)` at each of its points), its residuals' sum of
+/// squares and `(XᵀX)⁻¹` of its design `X = [1, k, f]` (for the projection of the
+/// pose's derivatives, see [`refine`]); `c` is held at 0 where the fit would make
+/// it negative, and then there is no design to return.
+fn nuisances(
+    values: &[f64],
+    f: &[f64],
+    half: usize,
+) -> Option<([f64; 3], f64, Option<Matrix3<f64>>)> {
     // linear in the nuisances: the residual `xᵀβ − y` is `−y` at 0, Jacobian `x`
     let mut n = Normal::zeros(Const::<3>);
     for (i, (&y, &f)) in values.iter().zip(f).enumerate().take(2 * half + 1) {
@@ -133,7 +139,7 @@ fn nuisances(values: &[f64], f: &[f64], half: usize) -> Option<([f64; 3], f64)> 
     let beta = n.step(0.0)?;
     if beta[2] >= 0.0 {
         let ssr = (n.chi2 + beta.dot(&n.g)).max(0.0);
-        return Some(([beta[0], beta[1], beta[2]], ssr));
+        return Some(([beta[0], beta[1], beta[2]], ssr, n.h.try_inverse()));
     }
     // no step of the predicted polarity: the line alone
     let line = Normal {
@@ -143,7 +149,7 @@ fn nuisances(values: &[f64], f: &[f64], half: usize) -> Option<([f64; 3], f64)> 
     };
     let b2 = line.step(0.0)?;
     let ssr = (line.chi2 + b2.dot(&line.g)).max(0.0);
-    Some(([b2[0], b2[1], 0.0], ssr))
+    Some(([b2[0], b2[1], 0.0], ssr, None))
 }
 
 /// Refines the pose `q0` on the profiles read at it.
@@ -230,15 +236,15 @@ pub(crate) fn refine(
             for i in 0..points {
                 (step_f[i], step_pdf[i]) = phi_and_pdf((i as f64 - half as f64 - o) / s);
             }
-            let Some(([a, b, c], ssr)) = nuisances(&pr.values, &step_f, half) else {
+            let Some(([a, b, c], ssr, design)) = nuisances(&pr.values, &step_f, half) else {
                 continue;
             };
             let rms_i = (ssr / (points as f64 - 3.0)).sqrt() / noise;
             rms_of.push(rms_i);
             let u = rms_i / (TUKEY_C * scale);
-            if u >= 1.0 || c <= 0.0 {
+            let Some(xtx_inv) = design.filter(|_| u < 1.0 && c > 0.0) else {
                 continue;
-            }
+            };
             let w = (1.0 - u * u).powi(2);
             ssr_all += ssr;
             n_all += points;
@@ -250,8 +256,19 @@ pub(crate) fn refine(
             // every point's Jacobian is `jo ∂m/∂o + e_s ∂m/∂s` (`e_s` the blur's
             // unit vector), with ∂m/∂o = −c N(x)/s and ∂m/∂s = −c N(x) x/s: the
             // sums over the points are scalars, and the profile adds one
-            // outer product of `jo` and its cross terms with `e_s`
+            // outer product of `jo` and its cross terms with `e_s`.
+            //
+            // Variable projection (Golub and Pereyra) eliminates the nuisances:
+            // its Jacobian is the derivative projected off the design's columns,
+            // `P⊥ ∂m/∂o` with `P⊥ = I − X (XᵀX)⁻¹ Xᵀ` (Kaufman's simplification
+            // drops only the second-order term through β). Unprojected, the step
+            // of a blurred edge also "explains" what the level and the shading
+            // slope would take up, the information is overstated about twofold
+            // and each step falls short of the minimum by half: the fit then
+            // creeps towards it and the pose's σ come out too small. The
+            // residual is already orthogonal to the design, so `rᵀ P⊥ d = rᵀ d`.
             let (mut oo, mut os, mut ss, mut ro, mut rs) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            let (mut xo, mut xs) = (Vector3::zeros(), Vector3::zeros());
             for i in 0..points {
                 let k = i as f64 - half as f64;
                 let x = (k - o) / s;
@@ -263,7 +280,14 @@ pub(crate) fn refine(
                 ss += dm_ds * dm_ds;
                 ro += r * dm_do;
                 rs += r * dm_ds;
+                let row = Vector3::new(1.0, k, step_f[i]);
+                xo += row * dm_do;
+                xs += row * dm_ds;
             }
+            let (pxo, pxs) = (xtx_inv * xo, xtx_inv * xs);
+            oo -= xo.dot(&pxo);
+            os -= xo.dot(&pxs);
+            ss -= xs.dot(&pxs);
             let wn = w / (noise * noise * scale * scale);
             let bi = blur_index(pr.feature);
             // jo[bi] is 0: the blur is no pose parameter or offset
