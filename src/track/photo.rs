@@ -89,6 +89,8 @@ struct Profile {
 pub(crate) struct PhotoScratch {
     samples: Vec<Sample>,
     profiles: Vec<Profile>,
+    terms: Vec<ProfileTerms>,
+    rms: Vec<f64>,
 }
 
 fn blur_index(feature: Feature) -> usize {
@@ -107,9 +109,17 @@ fn offset_index(feature: Feature) -> Option<usize> {
     }
 }
 
+/// `1/√(2π)`
+const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
+
 /// `Φ(x)` and the normal density `N(x)`.
+#[cfg(test)]
 fn phi_and_pdf(x: f64) -> (f64, f64) {
-    let pdf = (-0.5 * x * x).exp() * 0.398_942_280_401_432_7;
+    phi_of(x, (-0.5 * x * x).exp() * INV_SQRT_TAU)
+}
+
+/// `Φ(x)` and `N(x)` from `N(x)` (Abramowitz & Stegun 26.2.17, |error| < 7.5e-8).
+fn phi_of(x: f64, pdf: f64) -> (f64, f64) {
     let t = 1.0 / (1.0 + 0.231_641_9 * x.abs());
     let tail = pdf
         * t
@@ -117,6 +127,38 @@ fn phi_and_pdf(x: f64) -> (f64, f64) {
             + t * (-0.356_563_782
                 + t * (1.781_477_937 + t * (-1.821_255_978 + t * 1.330_274_429))));
     (if x >= 0.0 { 1.0 - tail } else { tail }, pdf)
+}
+
+/// The blurred step `Φ((k − o)/s)` and its density at the profile's points
+/// `k = −half … half`. The densities of points `1/s` apart follow by
+/// multiplication, `N(x + h) = N(x) e^{−xh − h²/2}`, the factor itself by
+/// `e^{−h²}` each point, so a profile costs three exponentials instead of
+/// one per point; the recurrences run outwards from the point nearest the
+/// step, where the density is largest (a running product never underflows
+/// before the density it stands for).
+fn blurred_step(o: f64, s: f64, half: usize, f: &mut [f64], pdf: &mut [f64]) {
+    let points = 2 * half + 1;
+    let h = 1.0 / s;
+    let x_of = |i: usize| (i as f64 - half as f64 - o) * h;
+    let centre = ((half as f64 + o).round().max(0.0) as usize).min(points - 1);
+    let x0 = x_of(centre);
+    let n0 = (-0.5 * x0 * x0).exp() * INV_SQRT_TAU;
+    let step = (-h * h).exp();
+    (f[centre], pdf[centre]) = phi_of(x0, n0);
+    // forwards: N(x + h) = N(x) e^{−xh − h²/2}
+    let (mut n, mut r) = (n0, (-x0 * h - 0.5 * h * h).exp());
+    for i in centre + 1..points {
+        n *= r;
+        r *= step;
+        (f[i], pdf[i]) = phi_of(x_of(i), n);
+    }
+    // backwards: N(x − h) = N(x) e^{xh − h²/2}
+    let (mut n, mut r) = (n0, (x0 * h - 0.5 * h * h).exp());
+    for i in (0..centre).rev() {
+        n *= r;
+        r *= step;
+        (f[i], pdf[i]) = phi_of(x_of(i), n);
+    }
 }
 
 /// The nuisances `(a, b, c)` of one profile whose step takes the values `f` (the
@@ -150,6 +192,110 @@ fn nuisances(
     let b2 = line.step(0.0)?;
     let ssr = (line.chi2 + b2.dot(&line.g)).max(0.0);
     Some(([b2[0], b2[1], 0.0], ssr, None))
+}
+
+/// One profile's terms of the normal equations at the parameters `p`, before
+/// its robust weight.
+#[derive(Debug, Clone)]
+struct ProfileTerms {
+    /// `∂o/∂p`: the pose's row of the normal coordinate, and the offset's 1
+    jo: PhotoParams,
+    /// the index of the blur the profile's step has
+    blur: usize,
+    /// the sums over the profile's points of the projected derivatives' products
+    /// (`o` the step's place, `s` its blur, `r` the residual)
+    oo: f64,
+    os: f64,
+    ss: f64,
+    ro: f64,
+    rs: f64,
+    /// the residuals' sum of squares and its share per degree of freedom
+    ssr: f64,
+    ssr_per_point: f64,
+    points: usize,
+    /// whether the step has the predicted polarity (else only the line fits)
+    stepped: bool,
+}
+
+/// The terms of profile `pr` at `p`, whose pose puts its sample at `uv` with
+/// the normal coordinate's pose derivative `j6`; `None` when the step lies
+/// beyond the profile or its nuisances cannot be fitted.
+fn profile_terms(
+    pr: &Profile,
+    p: &PhotoParams,
+    uv: Vector2<f64>,
+    j6: [f64; 6],
+    half: usize,
+) -> Option<ProfileTerms> {
+    let k_off = offset_index(pr.feature);
+    let o = pr.normal.dot(&uv) - pr.base + k_off.map_or(0.0, |k| p[k]);
+    if o.abs() > half as f64 - 1.0 {
+        return None;
+    }
+    let bi = blur_index(pr.feature);
+    let s = p[bi];
+    // the step and its density at each point, once per profile and step
+    let points = 2 * half + 1;
+    let (mut step_f, mut step_pdf) = ([0.0; 2 * MAX_HALF + 1], [0.0; 2 * MAX_HALF + 1]);
+    blurred_step(o, s, half, &mut step_f, &mut step_pdf);
+    let ([a, b, c], ssr, design) = nuisances(&pr.values, &step_f, half)?;
+    let mut jo = PhotoParams::zeros();
+    jo.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
+    if let Some(k) = k_off {
+        jo[k] = 1.0;
+    }
+    let mut terms = ProfileTerms {
+        jo,
+        blur: bi,
+        oo: 0.0,
+        os: 0.0,
+        ss: 0.0,
+        ro: 0.0,
+        rs: 0.0,
+        ssr,
+        ssr_per_point: ssr / (points as f64 - 3.0),
+        points,
+        stepped: false,
+    };
+    let Some(xtx_inv) = design.filter(|_| c > 0.0) else {
+        return Some(terms);
+    };
+    // every point's Jacobian is `jo ∂m/∂o + e_s ∂m/∂s` (`e_s` the blur's unit
+    // vector), with ∂m/∂o = −c N(x)/s and ∂m/∂s = −c N(x) x/s: the sums over
+    // the points are scalars, and the profile adds one outer product of `jo`
+    // and its cross terms with `e_s`.
+    //
+    // Variable projection (Golub and Pereyra) eliminates the nuisances: its
+    // Jacobian is the derivative projected off the design's columns,
+    // `P⊥ ∂m/∂o` with `P⊥ = I − X (XᵀX)⁻¹ Xᵀ` (Kaufman's simplification drops
+    // only the second-order term through β). Unprojected, the step of a
+    // blurred edge also "explains" what the level and the shading slope would
+    // take up, the information is overstated about twofold and each step falls
+    // short of the minimum by half: the fit then creeps towards it and the
+    // pose's σ come out too small. The residual is already orthogonal to the
+    // design, so `rᵀ P⊥ d = rᵀ d`.
+    let (mut xo, mut xs) = (Vector3::zeros(), Vector3::zeros());
+    for i in 0..points {
+        let k = i as f64 - half as f64;
+        let x = (k - o) / s;
+        let r = pr.values[i] - (a + b * k + c * step_f[i]);
+        let dm_do = -c * step_pdf[i] / s;
+        let dm_ds = dm_do * x;
+        terms.oo += dm_do * dm_do;
+        terms.os += dm_do * dm_ds;
+        terms.ss += dm_ds * dm_ds;
+        terms.ro += r * dm_do;
+        terms.rs += r * dm_ds;
+        let row = Vector3::new(1.0, k, step_f[i]);
+        xo += row * dm_do;
+        xs += row * dm_ds;
+    }
+    let (pxo, pxs) = (xtx_inv * xo, xtx_inv * xs);
+    terms.oo -= xo.dot(&pxo);
+    terms.os -= xo.dot(&pxs);
+    terms.ss -= xs.dot(&pxs);
+    terms.stepped = true;
+    Some(terms)
 }
 
 /// Refines the pose `q0` on the profiles read at it.
@@ -205,11 +351,6 @@ pub(crate) fn refine(
     p[7] = offsets0[1];
     p[8] = plan.blur_px.max(0.3);
     p[9] = plan.blur_px.max(0.3);
-    // the samples' residual RMS in noise units, for the robust scale: the step
-    // model's own misfit (shading beyond a slope, a limb's shape) can exceed the
-    // noise, and must then set the scale
-    let mut scale = 1.0;
-    let mut rms_of = Vec::with_capacity(scratch.profiles.len());
     // the last pose evaluated that did not make the fit worse: a step that raises
     // the residual (the blur running off on profiles of two edges, say) is undone
     let mut kept: Option<(PhotoParams, PhotoMatrix, f64)> = None;
@@ -218,87 +359,55 @@ pub(crate) fn refine(
         let q: Params = p.fixed_rows::<6>(0).into();
         let d = rotation_and_derivatives(&q);
         let t = Vector3::new(q[3], q[4], q[5]);
-        rms_of.clear();
+        // every profile's terms at `p`, then their weights: the robust scale is
+        // the profiles' median residual RMS in noise units at `p` itself (the
+        // step model's own misfit, shading beyond a slope or a limb's shape,
+        // can exceed the noise, and must then set the scale: on a frame with
+        // little noise a scale of the noise alone would cut nearly every
+        // profile)
+        scratch.terms.clear();
+        for pr in &scratch.profiles {
+            let (uv, j6) = normal_jacobian(camera, &d, &t, &pr.p_f, &pr.normal)?;
+            if let Some(terms) = profile_terms(pr, &p, uv, j6, half) {
+                scratch.terms.push(terms);
+            }
+        }
+        scratch.rms.clear();
+        scratch.rms.extend(
+            scratch
+                .terms
+                .iter()
+                .map(|pt| pt.ssr_per_point.sqrt() / noise),
+        );
+        let scale = if scratch.rms.is_empty() {
+            1.0
+        } else {
+            let mid = scratch.rms.len() / 2;
+            let (_, m, _) = scratch.rms.select_nth_unstable_by(mid, f64::total_cmp);
+            m.max(1.0)
+        };
         // residuals `m − v` (the model less the value read), whitened by the noise
         let mut n = Normal::zeros(Const::<NP>);
         let (mut ssr_all, mut n_all) = (0.0, 0usize);
-        for pr in &scratch.profiles {
-            let (uv, j6) = normal_jacobian(camera, &d, &t, &pr.p_f, &pr.normal)?;
-            let k_off = offset_index(pr.feature);
-            let o = pr.normal.dot(&uv) - pr.base + k_off.map_or(0.0, |k| p[k]);
-            if o.abs() > half as f64 - 1.0 {
+        for pt in &scratch.terms {
+            let u = pt.ssr_per_point.sqrt() / noise / (TUKEY_C * scale);
+            if u >= 1.0 || !pt.stepped {
                 continue;
             }
-            let s = p[blur_index(pr.feature)];
-            // the step and its density at each point, once per profile and step
-            let points = 2 * half + 1;
-            let (mut step_f, mut step_pdf) = ([0.0; 2 * MAX_HALF + 1], [0.0; 2 * MAX_HALF + 1]);
-            for i in 0..points {
-                (step_f[i], step_pdf[i]) = phi_and_pdf((i as f64 - half as f64 - o) / s);
-            }
-            let Some(([a, b, c], ssr, design)) = nuisances(&pr.values, &step_f, half) else {
-                continue;
-            };
-            let rms_i = (ssr / (points as f64 - 3.0)).sqrt() / noise;
-            rms_of.push(rms_i);
-            let u = rms_i / (TUKEY_C * scale);
-            let Some(xtx_inv) = design.filter(|_| u < 1.0 && c > 0.0) else {
-                continue;
-            };
             let w = (1.0 - u * u).powi(2);
-            ssr_all += ssr;
-            n_all += points;
-            let mut jo = PhotoParams::zeros();
-            jo.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
-            if let Some(k) = k_off {
-                jo[k] = 1.0;
-            }
-            // every point's Jacobian is `jo ∂m/∂o + e_s ∂m/∂s` (`e_s` the blur's
-            // unit vector), with ∂m/∂o = −c N(x)/s and ∂m/∂s = −c N(x) x/s: the
-            // sums over the points are scalars, and the profile adds one
-            // outer product of `jo` and its cross terms with `e_s`.
-            //
-            // Variable projection (Golub and Pereyra) eliminates the nuisances:
-            // its Jacobian is the derivative projected off the design's columns,
-            // `P⊥ ∂m/∂o` with `P⊥ = I − X (XᵀX)⁻¹ Xᵀ` (Kaufman's simplification
-            // drops only the second-order term through β). Unprojected, the step
-            // of a blurred edge also "explains" what the level and the shading
-            // slope would take up, the information is overstated about twofold
-            // and each step falls short of the minimum by half: the fit then
-            // creeps towards it and the pose's σ come out too small. The
-            // residual is already orthogonal to the design, so `rᵀ P⊥ d = rᵀ d`.
-            let (mut oo, mut os, mut ss, mut ro, mut rs) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            let (mut xo, mut xs) = (Vector3::zeros(), Vector3::zeros());
-            for i in 0..points {
-                let k = i as f64 - half as f64;
-                let x = (k - o) / s;
-                let r = pr.values[i] - (a + b * k + c * step_f[i]);
-                let dm_do = -c * step_pdf[i] / s;
-                let dm_ds = dm_do * x;
-                oo += dm_do * dm_do;
-                os += dm_do * dm_ds;
-                ss += dm_ds * dm_ds;
-                ro += r * dm_do;
-                rs += r * dm_ds;
-                let row = Vector3::new(1.0, k, step_f[i]);
-                xo += row * dm_do;
-                xs += row * dm_ds;
-            }
-            let (pxo, pxs) = (xtx_inv * xo, xtx_inv * xs);
-            oo -= xo.dot(&pxo);
-            os -= xo.dot(&pxs);
-            ss -= xs.dot(&pxs);
+            ssr_all += pt.ssr;
+            n_all += pt.points;
             let wn = w / (noise * noise * scale * scale);
-            let bi = blur_index(pr.feature);
+            let (jo, bi) = (&pt.jo, pt.blur);
             // jo[bi] is 0: the blur is no pose parameter or offset
-            n.h += jo * jo.transpose() * (oo * wn);
+            n.h += jo * jo.transpose() * (pt.oo * wn);
             for i in 0..NP {
-                n.h[(i, bi)] += jo[i] * os * wn;
-                n.h[(bi, i)] += jo[i] * os * wn;
+                n.h[(i, bi)] += jo[i] * pt.os * wn;
+                n.h[(bi, i)] += jo[i] * pt.os * wn;
             }
-            n.h[(bi, bi)] += ss * wn;
-            n.g -= jo * (ro * wn);
-            n.g[bi] -= rs * wn;
+            n.h[(bi, bi)] += pt.ss * wn;
+            n.g -= jo * (pt.ro * wn);
+            n.g[bi] -= pt.rs * wn;
         }
         if n_all == 0 {
             return None;
@@ -308,11 +417,6 @@ pub(crate) fn refine(
             break;
         }
         steps_taken += 1;
-        if !rms_of.is_empty() {
-            let mid = rms_of.len() / 2;
-            let (_, m, _) = rms_of.select_nth_unstable_by(mid, f64::total_cmp);
-            scale = m.max(1.0);
-        }
         if let Some(pr) = plan.prior {
             pr.add_to(&q, &mut n, 1.0);
         }
@@ -338,4 +442,31 @@ pub(crate) fn refine(
         q: p.fixed_rows::<6>(0).into(),
         information: info.fixed_view::<6, 6>(0, 0).into_owned(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_blurred_step_by_recurrence_equals_its_direct_evaluation() {
+        for (o, s, half) in [
+            (0.0, 1.0, 4),
+            (-2.7, 0.3, 8),
+            (3.4, 2.5, 6),
+            (0.49, 0.8, 12),
+        ] {
+            let (mut f, mut pdf) = ([0.0; 2 * MAX_HALF + 1], [0.0; 2 * MAX_HALF + 1]);
+            blurred_step(o, s, half, &mut f, &mut pdf);
+            for i in 0..=2 * half {
+                let (f0, p0) = phi_and_pdf((i as f64 - half as f64 - o) / s);
+                assert!((f[i] - f0).abs() < 1e-12, "{o} {s} {i}: {} {f0}", f[i]);
+                assert!(
+                    (pdf[i] - p0).abs() <= 1e-12 * p0.max(1e-300) + 1e-300,
+                    "{o} {s} {i}: {} {p0}",
+                    pdf[i]
+                );
+            }
+        }
+    }
 }
