@@ -31,16 +31,57 @@ pub(crate) struct Edge {
 
 /// Read access to a frame for the edge search, in full-frame pixel coordinates
 /// (the camera's): the image rows of a [`GrayImage`] and which of them may be
-/// read ([`usable_rows`]).
+/// read ([`usable_rows`]: per image row, how many rows from it on may be read).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Pixels<'a> {
     image: &'a GrayImage,
-    usable: &'a [bool],
+    usable: &'a [u32],
 }
 
 impl<'a> Pixels<'a> {
-    pub(crate) fn new(image: &'a GrayImage, usable: &'a [bool]) -> Self {
+    pub(crate) fn new(image: &'a GrayImage, usable: &'a [u32]) -> Self {
         Self { image, usable }
+    }
+
+    /// Whether every bilinear read inside the full-frame box `u0..=u1`,
+    /// `v0..=v1` is on the image and on rows that may be read.
+    #[inline]
+    fn box_readable(&self, u0: f64, u1: f64, v0: f64, v1: f64) -> bool {
+        // a margin far above the rounding of the reads' own coordinates
+        const EPS: f64 = 1e-6;
+        let img = self.image;
+        let (y0, y1) = (v0 - img.origin_row as f64, v1 - img.origin_row as f64);
+        if !(u0 >= EPS
+            && y0 >= EPS
+            && u1 + EPS < (img.width - 1) as f64
+            && y1 + EPS < (img.height - 1) as f64)
+        {
+            return false;
+        }
+        // the rows read are ⌊y0⌋ … ⌊y1⌋ + 1
+        let (first, last) = (y0 as usize, y1 as usize + 1);
+        self.usable[first] as usize > last - first
+    }
+
+    /// Bilinear intensity at full-frame `(u, v)` known to be readable
+    /// ([`Self::box_readable`]).
+    #[inline]
+    fn at_readable(&self, u: f64, v: f64) -> f32 {
+        let img = self.image;
+        let y = v - img.origin_row as f64;
+        let (iu, iy) = (u as usize, y as usize);
+        let (fu, fy) = ((u - iu as f64) as f32, (y - iy as f64) as f32);
+        let w = img.width;
+        let i = iy * w + iu;
+        let (a, b, c, d) = (
+            img.data[i],
+            img.data[i + 1],
+            img.data[i + w],
+            img.data[i + w + 1],
+        );
+        let top = a + fu * (b - a);
+        let bottom = c + fu * (d - c);
+        top + fy * (bottom - top)
     }
 
     /// Bilinear intensity at full-frame `(u, v)`; `None` off the image or on a
@@ -59,7 +100,7 @@ impl<'a> Pixels<'a> {
         if iu + 1 >= img.width || iy + 1 >= img.height {
             return None;
         }
-        if !self.usable[iy] || !self.usable[iy + 1] {
+        if self.usable[iy] < 2 {
             return None;
         }
         let (fu, fy) = ((u - u0) as f32, (y - y0) as f32);
@@ -76,7 +117,7 @@ impl<'a> Pixels<'a> {
     pub(crate) fn pixel(&self, u: usize, v: usize) -> Option<f32> {
         let img = self.image;
         let y = v.checked_sub(img.origin_row)?;
-        (u < img.width && y < img.height && self.usable[y]).then(|| img.data[y * img.width + u])
+        (u < img.width && y < img.height && self.usable[y] > 0).then(|| img.data[y * img.width + u])
     }
 
     /// The full-frame size: width, and height counting the rows above the image.
@@ -92,9 +133,13 @@ impl<'a> Pixels<'a> {
 /// would otherwise be lost whole; a filled row is only as sharp as its
 /// neighbours, which the fits' robust weights absorb. Longer runs (and rows
 /// filled from one side only) may not be read.
-pub(crate) fn usable_rows(image: &GrayImage, max_gap: usize, out: &mut Vec<bool>) {
+///
+/// `out[y]` is how many consecutive rows from image row `y` on may be read (0:
+/// row `y` may not), so a read spanning rows `a ..= b` is allowed when
+/// `out[a] > b − a`.
+pub(crate) fn usable_rows(image: &GrayImage, max_gap: usize, out: &mut Vec<u32>) {
     out.clear();
-    out.extend_from_slice(&image.row_valid);
+    out.extend(image.row_valid.iter().map(|&v| u32::from(v)));
     let h = image.height;
     let mut y = 0;
     while y < h {
@@ -107,8 +152,14 @@ pub(crate) fn usable_rows(image: &GrayImage, max_gap: usize, out: &mut Vec<bool>
             y += 1;
         }
         if start > 0 && y < h && y - start <= max_gap {
-            out[start..y].fill(true);
+            out[start..y].fill(1);
         }
+    }
+    // the runs, from the bottom up
+    let mut run = 0;
+    for r in out.iter_mut().rev() {
+        run = if *r > 0 { run + 1 } else { 0 };
+        *r = run;
     }
 }
 
@@ -146,6 +197,29 @@ fn profile(
     let tangent = Vector2::new(-normal.y, normal.x);
     let first = -0.5 * (kernel.reads as f64 - 1.0);
     let inv = 1.0 / kernel.reads as f32;
+    // the reads' box, from the four extreme reads: when it is readable whole,
+    // no read needs its own test (most profiles lie well inside the image)
+    let (a, b) = (normal * half as f64, tangent * first);
+    let corners = [uv - a + b, uv - a - b, uv + a + b, uv + a - b];
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for c in &corners {
+        u0 = u0.min(c.x);
+        u1 = u1.max(c.x);
+        v0 = v0.min(c.y);
+        v1 = v1.max(c.y);
+    }
+    if px.box_readable(u0, u1, v0, v1) {
+        for (i, slot) in out.iter_mut().enumerate().take(2 * half + 1) {
+            let c = uv + normal * (i as f64 - half as f64);
+            let mut sum = 0.0;
+            for j in 0..kernel.reads {
+                let p = c + tangent * (first + j as f64);
+                sum += px.at_readable(p.x, p.y);
+            }
+            *slot = Some(sum * inv);
+        }
+        return;
+    }
     for (i, slot) in out.iter_mut().enumerate().take(2 * half + 1) {
         let k = i as f64 - half as f64;
         let c = uv + normal * k;
@@ -359,7 +433,11 @@ mod tests {
         let img = step_image(20.0, 1.0, &[0, 1, 39]);
         let mut usable = Vec::new();
         usable_rows(&img, 5, &mut usable);
-        assert!(!usable[0] && !usable[1] && !usable[39] && usable[2] && usable[38]);
+        assert!(
+            usable[0] == 0 && usable[1] == 0 && usable[39] == 0 && usable[2] > 0 && usable[38] > 0
+        );
+        // rows 2 … 38 may be read, counted from each
+        assert_eq!((usable[2], usable[38]), (37, 1));
     }
 
     #[test]

@@ -103,9 +103,10 @@ pub(crate) struct IdentityPlan {
     /// component the pixels say nothing of a marker's shape, and the background
     /// model cannot follow them
     pub(crate) surface_facing: f64,
-    /// the footprints are read on a lattice of this step, px: a classification
-    /// needs as many pixels as a 240² footprint has, and a 480² one, four times
-    /// as many, would only cost four times the time
+    /// the footprints are read on a lattice of this step, px (the χ² sums
+    /// over fewer pixels are smaller in proportion): a 480² footprint has four
+    /// times the pixels a classification needs, which would only cost four
+    /// times the time
     pub(crate) stride: usize,
 }
 
@@ -432,12 +433,31 @@ fn classify(
     for poly in polys {
         convex_sides(poly, Vector2::new(cu, cv), &mut s.sides);
         let reach = 4.0 * plan.blur_px;
+        // a pixel within the polygon's inscribed circle less the blur's reach
+        // is inside every side by more than the reach: covered whole, without
+        // the sides (the centre's distance from every side line is at least the
+        // inradius, and moving `ρ` changes a side's distance by at most `ρ`)
+        let centre = polygon_centre(poly, Vector2::new(cu, cv));
+        let inradius = s
+            .sides
+            .iter()
+            .map(|&(n, c)| c - n.dot(&centre))
+            .fold(f64::INFINITY, f64::min);
+        let inside_r2 = (inradius - reach).max(0.0).powi(2);
         for &(x, y, _) in &s.pixels {
-            let d = s
-                .sides
-                .iter()
-                .map(|&(n, c)| n.x * x + n.y * y - c)
-                .fold(f64::NEG_INFINITY, f64::max);
+            if inradius > reach && (Vector2::new(x, y) - centre).norm_squared() < inside_r2 {
+                s.covers.push(1.0);
+                continue;
+            }
+            // the signed distance is the largest over the sides; once past the
+            // reach it is uncovered whatever the other sides say
+            let mut d = f64::NEG_INFINITY;
+            for &(n, c) in &s.sides {
+                d = d.max(n.x * x + n.y * y - c);
+                if d >= reach {
+                    break;
+                }
+            }
             s.covers.push(if d >= reach {
                 0.0
             } else if d <= -reach {
@@ -690,6 +710,13 @@ fn convex_sides(poly: &[Vector2<f64>], origin: Vector2<f64>, out: &mut Vec<(Vect
         let normal = Vector2::new(e.y, -e.x) * (orient / len);
         out.push((normal, normal.dot(&a)));
     }
+}
+
+/// The mean of a polygon's vertices about `origin` (inside a convex one).
+fn polygon_centre(poly: &[Vector2<f64>], origin: Vector2<f64>) -> Vector2<f64> {
+    poly.iter()
+        .fold(Vector2::zeros(), |acc, p| acc + (p - origin))
+        / poly.len().max(1) as f64
 }
 
 /// The standard normal CDF (Abramowitz & Stegun 26.2.17, |error| < 7.5e-8).

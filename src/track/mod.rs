@@ -222,7 +222,7 @@ pub struct Tracker {
     /// each pixel's unit line of sight in C (`z = −2`: none)
     rays: Vec<[f32; 3]>,
     /// the frame's rows the searches may read ([`edges::usable_rows`])
-    usable: Vec<bool>,
+    usable: Vec<u32>,
     component: Component,
     /// the layout's pair shifts, rad ([`Component::pair_shifts`])
     shifts: Vec<f64>,
@@ -594,12 +594,14 @@ impl Tracker {
     }
 
     /// The identity check's pixel lattice step: a tracked pose's labelling is
-    /// read on a lattice of the frame's scale over 240² (as many pixels as a
-    /// 240² footprint has), an acquired one's, with no track to fall back on,
-    /// on every pixel.
+    /// read on a lattice of twice the frame's scale over 240² (a quarter of a
+    /// 240² footprint's pixels: the track holds a labelling already, and on
+    /// a quarter of the pixels the right labelling still leads by over a
+    /// hundred in χ² on the simulator's `bench` frames), an acquired one's,
+    /// with no track to fall back on, on every pixel.
     fn identity_stride(&self, found: Found) -> usize {
         match found {
-            Found::Tracked => (self.scale.round() as usize).max(1),
+            Found::Tracked => (2.0 * self.scale).round() as usize,
             Found::Acquired => 1,
         }
     }
