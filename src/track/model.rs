@@ -196,11 +196,13 @@ struct Walk<'a> {
 impl Walk<'_> {
     /// Samples one curve (`facing` false: no facing test, for the limbs).
     ///
-    /// Each projection strides to where the image should have moved 90 % of the
-    /// spacing, then point by point until it has moved the spacing (denser
-    /// contours measure no better; sparser ones lose accuracy on oblique
-    /// views); points off the view are passed over at the last stride (a sample
-    /// may be lost where the curve comes back into view).
+    /// Each projection strides to where the image should have moved the
+    /// spacing at the curve's image speed there, then, where it has moved
+    /// less (the image speeding up), point by point until it has: samples are
+    /// never closer than the spacing (denser contours measure no better;
+    /// sparser ones lose accuracy on oblique views), and where the speed holds
+    /// one projection places each. Points off the view are passed over at the
+    /// last stride (a sample may be lost where the curve comes back into view).
     fn curve(
         &self,
         feature: Feature,
@@ -235,7 +237,7 @@ impl Walk<'_> {
             let tau = jp * (self.rt * cp.along);
             let speed = tau.norm() * step_mm;
             stride = if speed > 1e-9 {
-                (0.9 * self.spacing_px / speed).floor().max(1.0) as usize
+                (self.spacing_px / speed).ceil().max(1.0) as usize
             } else {
                 1
             };
