@@ -64,7 +64,7 @@ impl<'a> Pixels<'a> {
     }
 
     /// Bilinear intensity at full-frame `(u, v)` known to be readable
-    /// ([`Self::box_readable`]).
+    /// ([`Self::box_readable`], or [`Self::at`]'s tests).
     #[inline]
     fn at_readable(&self, u: f64, v: f64) -> f32 {
         let img = self.image;
@@ -96,20 +96,10 @@ impl<'a> Pixels<'a> {
         // both are non-negative here, so truncation is the floor (and a cast is
         // far cheaper than `f64::floor` on a baseline x86-64 target)
         let (iu, iy) = (u as usize, y as usize);
-        let (u0, y0) = (iu as f64, iy as f64);
-        if iu + 1 >= img.width || iy + 1 >= img.height {
+        if iu + 1 >= img.width || iy + 1 >= img.height || self.usable[iy] < 2 {
             return None;
         }
-        if self.usable[iy] < 2 {
-            return None;
-        }
-        let (fu, fy) = ((u - u0) as f32, (y - y0) as f32);
-        let w = img.width;
-        let row0 = &img.data[iy * w + iu..iy * w + iu + 2];
-        let row1 = &img.data[(iy + 1) * w + iu..(iy + 1) * w + iu + 2];
-        let top = row0[0] + fu * (row0[1] - row0[0]);
-        let bottom = row1[0] + fu * (row1[1] - row1[0]);
-        Some(top + fy * (bottom - top))
+        Some(self.at_readable(u, v))
     }
 
     /// The pixel at full-frame `(u, v)`, if its row may be read.
