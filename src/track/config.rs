@@ -43,9 +43,13 @@ pub struct TrackConfig {
     pub scale_floor_px: f64,
     /// a sample supports a fit when its edge lies this close at the end, px
     pub support_px: f64,
-    /// search reaches, px, round by round, of a fit from the predicted pose: the
-    /// first covers a frame's motion the prediction misses (an 8 fps frame of a
-    /// knee flexing at 30°/s moves a marker about 7 px; the prediction takes most)
+    /// search reaches, px, round by round, of the full fit of a tracked frame:
+    /// the outline fit and the pitch sharpening before it have taken up the
+    /// frame's motion the prediction misses (an 8 fps frame of a knee flexing
+    /// at 30°/s moves a marker about 7 px; the prediction takes most), and the
+    /// photometric refinement after it places the contours finer than a
+    /// second, shorter round would (the kinetic plans' RMS errors are the same
+    /// with one)
     pub track_reaches: Vec<usize>,
     /// of the outline's fit that starts a tracked frame (pitch held)
     pub track_outline_reaches: Vec<usize>,
@@ -165,7 +169,7 @@ impl Default for TrackConfig {
             min_edge_strength: 0.004,
             scale_floor_px: 0.2,
             support_px: 1.0,
-            track_reaches: vec![3, 2],
+            track_reaches: vec![3],
             track_outline_reaches: vec![8, 4],
             min_kept_edges: 0.6,
             acquire_reaches: vec![8, 5, 3, 2],
