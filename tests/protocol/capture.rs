@@ -189,6 +189,23 @@ fn parse(data: &[u8]) -> (Packets, ParseStats) {
     (got, st)
 }
 
+/// Records `received` into a zstd capture at `path`, `chunk` bytes at a time as a
+/// link delivers them; after each, the file's length and how many packets the
+/// stream had completed (from `(0, 0)` on).
+fn record_zstd(path: &std::path::Path, received: &[u8], chunk: usize) -> Vec<(u64, usize)> {
+    let mut w = CaptureWriter::create(path, Compression::Zstd(1), false).unwrap();
+    let mut flushed = vec![(0u64, 0usize)];
+    let mut model = StreamParser::new();
+    let mut complete = 0;
+    for piece in received.chunks(chunk) {
+        w.received(piece).unwrap();
+        model.feed(piece, |_| complete += 1);
+        flushed.push((std::fs::metadata(path).unwrap().len(), complete));
+    }
+    w.finish().unwrap();
+    flushed
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
 
@@ -270,16 +287,7 @@ fn zstd_capture_cut_mid_file_keeps_every_packet_before_the_cut() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("crash.kcap.zst");
     let received = session(300, 9);
-    let mut w = CaptureWriter::create(&path, Compression::Zstd(1), false).unwrap();
-    let mut flushed = vec![(0u64, 0usize)]; // (file length, packets complete)
-    let mut model = StreamParser::new();
-    let mut complete = 0;
-    for chunk in received.chunks(97) {
-        w.received(chunk).unwrap();
-        model.feed(chunk, |_| complete += 1);
-        flushed.push((std::fs::metadata(&path).unwrap().len(), complete));
-    }
-    w.finish().unwrap();
+    let flushed = record_zstd(&path, &received, 97);
     let whole = std::fs::read(&path).unwrap();
     let (all, _) = parse(&received);
     assert_eq!(all.len(), 300);
@@ -466,16 +474,7 @@ fn a_damaged_zstd_capture_keeps_the_packets_before_the_damage() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("c.kcap.zst");
     let received = session(3000, 8);
-    let mut w = CaptureWriter::create(&path, Compression::Zstd(1), false).unwrap();
-    let mut flushed = vec![(0u64, 0usize)];
-    let mut model = StreamParser::new();
-    let mut complete = 0;
-    for chunk in received.chunks(1000) {
-        w.received(chunk).unwrap();
-        model.feed(chunk, |_| complete += 1);
-        flushed.push((std::fs::metadata(&path).unwrap().len(), complete));
-    }
-    w.finish().unwrap();
+    let flushed = record_zstd(&path, &received, 1000);
     let whole = std::fs::read(&path).unwrap();
     let (all, _) = parse(&received);
     let mut detected = 0;

@@ -189,21 +189,28 @@ fn foreign_capture_replays_and_counts_match_the_checker() {
     assert_eq!(ours["receiver"]["serial"], "KBRX-FOREIGN");
 }
 
-#[test]
-fn unusable_input_fails_with_one_line() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("o");
+/// Replays `capture` with `profile` into `out`, which must fail with one line on
+/// standard error; that line.
+fn replay_fails(capture: &str, profile: &str, out: &std::path::Path) -> String {
     let o = kneebench(&[
         "replay",
-        "/no/such/capture.kcap",
+        capture,
         "--profile",
-        "reference",
+        profile,
         "--out",
         out.to_str().unwrap(),
     ]);
     assert!(!o.status.success());
     let err = String::from_utf8(o.stderr).unwrap();
     assert_eq!(err.lines().count(), 1, "{err}");
+    err
+}
+
+#[test]
+fn unusable_input_fails_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let err = replay_fails("/no/such/capture.kcap", "reference", &out);
     assert!(err.contains("/no/such/capture.kcap"), "{err}");
     assert_eq!(
         err.matches("os error 2").count(),
@@ -212,17 +219,7 @@ fn unusable_input_fails_with_one_line() {
     );
     let cap = dir.path().join("empty.kcap");
     std::fs::write(&cap, b"").unwrap();
-    let o = kneebench(&[
-        "replay",
-        cap.to_str().unwrap(),
-        "--profile",
-        "no-such-profile",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!o.status.success());
-    let err = String::from_utf8(o.stderr).unwrap();
-    assert_eq!(err.lines().count(), 1, "{err}");
+    let err = replay_fails(cap.to_str().unwrap(), "no-such-profile", &out);
     assert!(err.contains("\"no-such-profile\" not found"), "{err}");
     // an empty capture is a valid, empty replay
     let o = kneebench(&[

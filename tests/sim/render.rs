@@ -80,6 +80,22 @@ struct Deviation {
     label: String,
 }
 
+/// The marker whose rendered footprint lies farthest from its projected outline,
+/// checked to lie within `limit_px`.
+fn worst_outline(dev: &[Deviation], limit_px: f64) -> &Deviation {
+    let worst = dev
+        .iter()
+        .max_by(|a, b| a.to_outline.total_cmp(&b.to_outline))
+        .expect("markers seen");
+    assert!(
+        worst.to_outline < limit_px,
+        "{}: {:.4} px from the projected marker",
+        worst.label,
+        worst.to_outline
+    );
+    worst
+}
+
 fn deviations(profile: &Profile, camera: &Camera, poses: &[(f64, f64, f64)]) -> Vec<Deviation> {
     let mut renderer = Renderer::new(profile, camera, Preset::Clean.appearance());
     let mut out = Vec::new();
@@ -131,16 +147,7 @@ fn rendered_marker_centroids_land_on_the_projected_markers_at_480_clean() {
     let camera = profile.camera(480, 480).unwrap();
     let dev = deviations(&profile, &camera, &grid_sample(&profile));
     assert!(dev.len() > 200, "{} visible markers", dev.len());
-    let worst = dev
-        .iter()
-        .max_by(|a, b| a.to_outline.total_cmp(&b.to_outline))
-        .unwrap();
-    assert!(
-        worst.to_outline < 0.1,
-        "{}: {:.4} px from the projected marker",
-        worst.label,
-        worst.to_outline
-    );
+    let worst = worst_outline(&dev, 0.1);
     // The control point itself: a marker seen face-on images with its centroid on the
     // projected control point; seen obliquely (or far off the axis, where the fisheye
     // compresses), the area centroid drifts from it, mostly towards the image centre:
@@ -199,19 +206,10 @@ fn across_the_whole_reference_grid_at_240_the_markers_land_where_projected() {
         "at least two pairs per setting: {}",
         dev.len()
     );
-    let worst = dev
-        .iter()
-        .max_by(|a, b| a.to_outline.total_cmp(&b.to_outline))
-        .unwrap();
     // The 0.1 px requirement is at 480² (tested above, where the worst is about
     // 0.03 px). At 240² the obliquely seen markers are slivers two pixels wide, and
     // the 8 × 8 sub-pixel grid's quantisation shows: a little more room here.
-    assert!(
-        worst.to_outline < 0.12,
-        "{}: {:.4} px",
-        worst.label,
-        worst.to_outline
-    );
+    let worst = worst_outline(&dev, 0.12);
     let drift = dev.iter().map(|d| d.to_point).fold(0.0, f64::max);
     assert!(
         drift < 1.65,
@@ -255,16 +253,7 @@ fn brown_conrady_cameras_render_as_they_project() {
         ],
     );
     assert!(dev.len() >= 8, "{}", dev.len());
-    let worst = dev
-        .iter()
-        .max_by(|a, b| a.to_outline.total_cmp(&b.to_outline))
-        .unwrap();
-    assert!(
-        worst.to_outline < 0.1,
-        "{}: {:.4} px",
-        worst.label,
-        worst.to_outline
-    );
+    worst_outline(&dev, 0.1);
 }
 
 /// Mean G over the 3 × 3 pixels about `(u, v)` (so noise does not decide).
