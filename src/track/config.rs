@@ -150,7 +150,12 @@ pub struct TrackConfig {
     pub photo_reads: usize,
     /// the blur σ it starts from, px (fitted)
     pub photo_blur_px: f64,
-    /// its Gauss-Newton steps
+    /// its Gauss-Newton steps. The fit converges linearly, not quadratically:
+    /// the limbs' and outer ends' offsets creep on with roll (a limb's profile
+    /// is no step, its misfit is no noise, and Gauss-Newton on a fit with
+    /// systematic residuals converges at a rate). On the harsh kinetic plans
+    /// four steps leave single frames' roll 0.1° from where six end, five
+    /// change no RMS error
     pub photo_steps: usize,
 }
 
@@ -206,7 +211,7 @@ impl Default for TrackConfig {
             photo_half_px: 4.0,
             photo_reads: 3,
             photo_blur_px: 1.0,
-            photo_steps: 6,
+            photo_steps: 5,
         }
     }
 }

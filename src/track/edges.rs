@@ -44,11 +44,11 @@ impl<'a> Pixels<'a> {
     }
 
     /// Whether every bilinear read inside the full-frame box `u0..=u1`,
-    /// `v0..=v1` is on the image and on rows that may be read.
+    /// `v0..=v1`, widened by [`BOX_MARGIN_PX`], is on the image and on rows
+    /// that may be read.
     #[inline]
     fn box_readable(&self, u0: f64, u1: f64, v0: f64, v1: f64) -> bool {
-        // a margin far above the rounding of the reads' own coordinates
-        const EPS: f64 = 1e-6;
+        const EPS: f64 = BOX_MARGIN_PX;
         let img = self.image;
         let (y0, y1) = (v0 - img.origin_row as f64, v1 - img.origin_row as f64);
         if !(u0 >= EPS
@@ -58,9 +58,86 @@ impl<'a> Pixels<'a> {
         {
             return false;
         }
-        // the rows read are ⌊y0⌋ … ⌊y1⌋ + 1
-        let (first, last) = (y0 as usize, y1 as usize + 1);
+        // the rows read are at most ⌊y0 − ε⌋ … ⌊y1 + ε⌋ + 1
+        let (first, last) = ((y0 - EPS) as usize, (y1 + EPS) as usize + 1);
         self.usable[first] as usize > last - first
+    }
+
+    /// The means of `reads` bilinear reads one pixel apart along `tangent`
+    /// (centred on each point) at `steps` points one pixel apart along `normal`
+    /// from `start` (full frame), into `out`; `false`, with nothing read, unless
+    /// every read is known readable.
+    ///
+    /// The reads walk the image in 16.16 fixed point: a profile's positions are
+    /// sums of its start and its two unit steps, and the floor and fraction of
+    /// each read are then a shift and a mask. Callgrind counted the saturating
+    /// float-to-integer casts of a read's own floor at about a third of the edge
+    /// search's instructions. The fixed-point steps carry at most 2⁻¹⁶ px of
+    /// truncation each, under 10⁻³ px over the longest profile, which the box's
+    /// margin covers.
+    #[inline]
+    pub(crate) fn box_means(
+        &self,
+        start: Vector2<f64>,
+        normal: Vector2<f64>,
+        tangent: Vector2<f64>,
+        steps: usize,
+        reads: usize,
+        out: &mut [f32],
+    ) -> bool {
+        const ONE: f64 = 65_536.0;
+        const FRACTION: f32 = 1.0 / 65_536.0;
+        let first = -0.5 * (reads as f64 - 1.0);
+        let (a, b) = (normal * (steps as f64 - 1.0), tangent * first);
+        let corners = [start + b, start - b, start + a + b, start + a - b];
+        let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for c in &corners {
+            u0 = u0.min(c.x);
+            u1 = u1.max(c.x);
+            v0 = v0.min(c.y);
+            v1 = v1.max(c.y);
+        }
+        if !self.box_readable(u0, u1, v0, v1) {
+            return false;
+        }
+        let img = self.image;
+        let w = img.width;
+        // the first read of the first point, image rows
+        let p0 = start + b;
+        let (su, sv) = (
+            (p0.x * ONE) as i32,
+            ((p0.y - img.origin_row as f64) * ONE) as i32,
+        );
+        let (nu, nv) = ((normal.x * ONE) as i32, (normal.y * ONE) as i32);
+        let (tu, tv) = ((tangent.x * ONE) as i32, (tangent.y * ONE) as i32);
+        let inv = 1.0 / reads as f32;
+        let (mut pu, mut pv) = (su, sv);
+        for slot in out.iter_mut().take(steps) {
+            let (mut ru, mut rv) = (pu, pv);
+            let mut sum = 0.0;
+            for _ in 0..reads {
+                // non-negative inside the box: the shift is the floor
+                let (iu, iy) = ((ru >> 16) as usize, (rv >> 16) as usize);
+                let fu = (ru & 0xffff) as f32 * FRACTION;
+                let fy = (rv & 0xffff) as f32 * FRACTION;
+                let i = iy * w + iu;
+                let (p00, p01, p10, p11) = (
+                    img.data[i],
+                    img.data[i + 1],
+                    img.data[i + w],
+                    img.data[i + w + 1],
+                );
+                let top = p00 + fu * (p01 - p00);
+                let bottom = p10 + fu * (p11 - p10);
+                sum += top + fy * (bottom - top);
+                ru += tu;
+                rv += tv;
+            }
+            *slot = sum * inv;
+            pu += nu;
+            pv += nv;
+        }
+        true
     }
 
     /// Bilinear intensity at full-frame `(u, v)` known to be readable
@@ -69,10 +146,14 @@ impl<'a> Pixels<'a> {
     fn at_readable(&self, u: f64, v: f64) -> f32 {
         let img = self.image;
         let y = v - img.origin_row as f64;
-        let (iu, iy) = (u as usize, y as usize);
-        let (fu, fy) = ((u - iu as f64) as f32, (y - iy as f64) as f32);
+        // through `i32`: truncation is the floor of these non-negative values,
+        // and the signed conversions are single instructions where the
+        // unsigned `usize` ones are not (callgrind counted these casts at
+        // about a third of the edge search's instructions)
+        let (iu, iy) = (u as i32, y as i32);
+        let (fu, fy) = ((u - f64::from(iu)) as f32, (y - f64::from(iy)) as f32);
         let w = img.width;
-        let i = iy * w + iu;
+        let i = iy as usize * w + iu as usize;
         let (a, b, c, d) = (
             img.data[i],
             img.data[i + 1],
@@ -95,7 +176,7 @@ impl<'a> Pixels<'a> {
         }
         // both are non-negative here, so truncation is the floor (and a cast is
         // far cheaper than `f64::floor` on a baseline x86-64 target)
-        let (iu, iy) = (u as usize, y as usize);
+        let (iu, iy) = (u as i32 as usize, y as i32 as usize);
         if iu + 1 >= img.width || iy + 1 >= img.height || self.usable[iy] < 2 {
             return None;
         }
@@ -153,6 +234,10 @@ pub(crate) fn usable_rows(image: &GrayImage, max_gap: usize, out: &mut Vec<u32>)
     }
 }
 
+/// The margin round a box of reads that [`Pixels::box_means`] asks to be
+/// readable, px: far above the rounding of its fixed-point steps.
+const BOX_MARGIN_PX: f64 = 1e-3;
+
 /// How the profile along a normal is read and differentiated.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Kernel {
@@ -187,26 +272,19 @@ fn profile(
     let tangent = Vector2::new(-normal.y, normal.x);
     let first = -0.5 * (kernel.reads as f64 - 1.0);
     let inv = 1.0 / kernel.reads as f32;
-    // the reads' box, from the four extreme reads: when it is readable whole,
-    // no read needs its own test (most profiles lie well inside the image)
-    let (a, b) = (normal * half as f64, tangent * first);
-    let corners = [uv - a + b, uv - a - b, uv + a + b, uv + a - b];
-    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for c in &corners {
-        u0 = u0.min(c.x);
-        u1 = u1.max(c.x);
-        v0 = v0.min(c.y);
-        v1 = v1.max(c.y);
-    }
-    if px.box_readable(u0, u1, v0, v1) {
-        for (i, slot) in out.iter_mut().enumerate().take(2 * half + 1) {
-            let c = uv + normal * (i as f64 - half as f64);
-            let mut sum = 0.0;
-            for j in 0..kernel.reads {
-                let p = c + tangent * (first + j as f64);
-                sum += px.at_readable(p.x, p.y);
-            }
-            *slot = Some(sum * inv);
+    // most profiles lie well inside the image, and no read needs its own test
+    let mut means = [0.0; PROFILE_LEN];
+    let steps = 2 * half + 1;
+    if px.box_means(
+        uv - normal * half as f64,
+        normal,
+        tangent,
+        steps,
+        kernel.reads,
+        &mut means,
+    ) {
+        for (slot, &m) in out.iter_mut().zip(&means).take(steps) {
+            *slot = Some(m);
         }
         return;
     }
@@ -428,6 +506,57 @@ mod tests {
         );
         // rows 2 … 38 may be read, counted from each
         assert_eq!((usable[2], usable[38]), (37, 1));
+    }
+
+    #[test]
+    fn fixed_point_box_reads_equal_the_checked_reads_and_refuse_what_they_cannot_read() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (w, h) = (64, 60);
+        let data: Vec<f32> = (0..w * h).map(|_| rng.random::<f32>()).collect();
+        let mut img = GrayImage::from_data(w, h, data).unwrap();
+        img.origin_row = 4;
+        img.mark_lost([30]);
+        let mut usable = Vec::new();
+        usable_rows(&img, 0, &mut usable);
+        let px = Pixels::new(&img, &usable);
+        let (mut inside, mut refused) = (0, 0);
+        for _ in 0..500 {
+            let angle = rng.random::<f64>() * std::f64::consts::TAU;
+            let normal = Vector2::new(angle.cos(), angle.sin());
+            let tangent = Vector2::new(-normal.y, normal.x);
+            let start = Vector2::new(rng.random::<f64>() * 70.0 - 3.0, rng.random::<f64>() * 70.0);
+            let (steps, reads) = (1 + rng.random_range(0..25), 1 + rng.random_range(0..4));
+            let mut out = [0.0f32; 32];
+            // what the checked reads give, if every one is readable
+            let first = -0.5 * (reads as f64 - 1.0);
+            let checked: Option<Vec<f32>> = (0..steps)
+                .map(|i| {
+                    let c = start + normal * i as f64;
+                    (0..reads)
+                        .map(|j| {
+                            let p = c + tangent * (first + j as f64);
+                            px.at(p.x, p.y)
+                        })
+                        .sum::<Option<f32>>()
+                        .map(|s| s / reads as f32)
+                })
+                .collect();
+            if px.box_means(start, normal, tangent, steps, reads, &mut out) {
+                inside += 1;
+                let checked = checked.expect("a box read whole is readable read by read");
+                // the fixed-point walk is off by under 2⁻¹⁶ px a step along
+                // each axis, and these pixels change by at most 1 per pixel
+                let tol = 2.0 * (steps + reads) as f32 / 65_536.0 + 1e-6;
+                for (a, b) in out.iter().zip(&checked) {
+                    assert!((a - b).abs() <= tol, "{a} {b}");
+                }
+            } else {
+                refused += 1;
+            }
+        }
+        // both kinds occur: the test reads across the edges and the lost row
+        assert!(inside > 50 && refused > 50, "{inside} {refused}");
     }
 
     #[test]

@@ -82,6 +82,7 @@ struct Profile {
     /// `νᵀ u` at the starting pose
     base: f64,
     values: [f64; 2 * MAX_HALF + 1],
+    sums: ValueSums,
 }
 
 /// Reused buffers.
@@ -161,37 +162,78 @@ fn blurred_step(o: f64, s: f64, half: usize, f: &mut [f64], pdf: &mut [f64]) {
     }
 }
 
+/// A profile's sums that no step changes: `Σ y`, `Σ k y`, `Σ y²` over its
+/// points, and `Σ k²` (`Σ 1` is the point count, `Σ k` is 0).
+#[derive(Debug, Clone, Copy)]
+struct ValueSums {
+    y: f64,
+    ky: f64,
+    yy: f64,
+    kk: f64,
+}
+
+impl ValueSums {
+    fn of(values: &[f64], half: usize) -> Self {
+        let (mut y, mut ky, mut yy) = (0.0, 0.0, 0.0);
+        for (i, &v) in values.iter().enumerate().take(2 * half + 1) {
+            let k = i as f64 - half as f64;
+            y += v;
+            ky += k * v;
+            yy += v * v;
+        }
+        let h = half as f64;
+        Self {
+            y,
+            ky,
+            yy,
+            kk: h * (h + 1.0) * (2.0 * h + 1.0) / 3.0,
+        }
+    }
+}
+
 /// The nuisances `(a, b, c)` of one profile whose step takes the values `f` (the
 /// blurred step `Φ((k − o)/s)` at each of its points), its residuals' sum of
 /// squares and `(XᵀX)⁻¹` of its design `X = [1, k, f]` (for the projection of the
 /// pose's derivatives, see [`refine`]); `c` is held at 0 where the fit would make
-/// it negative, and then there is no design to return.
+/// it negative, and then there is no design to return. The normal equations
+/// are assembled from the profile's fixed sums and the four that involve the
+/// step: `XᵀX` has `Σ 1`, `Σ k = 0` and `Σ k²` known beforehand.
 fn nuisances(
     values: &[f64],
+    sums: &ValueSums,
     f: &[f64],
     half: usize,
 ) -> Option<([f64; 3], f64, Option<Matrix3<f64>>)> {
-    // linear in the nuisances: the residual `xᵀβ − y` is `−y` at 0, Jacobian `x`
-    let mut n = Normal::zeros(Const::<3>);
+    let (mut sf, mut skf, mut sff, mut sfy) = (0.0, 0.0, 0.0, 0.0);
     for (i, (&y, &f)) in values.iter().zip(f).enumerate().take(2 * half + 1) {
         let k = i as f64 - half as f64;
-        n.add(&Vector3::new(1.0, k, f), -y);
+        sf += f;
+        skf += k * f;
+        sff += f * f;
+        sfy += f * y;
     }
-    // the sum of squares at the solution: `yᵀy − βᵀXᵀy`
-    let beta = n.step(0.0)?;
+    let points = (2 * half + 1) as f64;
+    let xtx = Matrix3::new(
+        points, 0.0, sf, //
+        0.0, sums.kk, skf, //
+        sf, skf, sff,
+    );
+    let xty = Vector3::new(sums.y, sums.ky, sfy);
+    let chol = xtx.cholesky()?;
+    let beta = chol.solve(&xty);
+    if !beta.iter().all(|v| v.is_finite()) {
+        return None;
+    }
     if beta[2] >= 0.0 {
-        let ssr = (n.chi2 + beta.dot(&n.g)).max(0.0);
-        return Some(([beta[0], beta[1], beta[2]], ssr, n.h.try_inverse()));
+        // the sum of squares at the solution: `yᵀy − βᵀXᵀy`
+        let ssr = (sums.yy - beta.dot(&xty)).max(0.0);
+        return Some(([beta[0], beta[1], beta[2]], ssr, Some(chol.inverse())));
     }
-    // no step of the predicted polarity: the line alone
-    let line = Normal {
-        h: n.h.fixed_view::<2, 2>(0, 0).into_owned(),
-        g: n.g.fixed_rows::<2>(0).into_owned(),
-        chi2: n.chi2,
-    };
-    let b2 = line.step(0.0)?;
-    let ssr = (line.chi2 + b2.dot(&line.g)).max(0.0);
-    Some(([b2[0], b2[1], 0.0], ssr, None))
+    // no step of the predicted polarity: the line alone (its design's columns
+    // are orthogonal)
+    let (a, b) = (sums.y / points, sums.ky / sums.kk);
+    let ssr = (sums.yy - a * sums.y - b * sums.ky).max(0.0);
+    Some(([a, b, 0.0], ssr, None))
 }
 
 /// One profile's terms of the normal equations at the parameters `p`, before
@@ -202,6 +244,8 @@ struct ProfileTerms {
     jo: PhotoParams,
     /// the index of the blur the profile's step has
     blur: usize,
+    /// the index of the offset the profile's place has, if any
+    offset: Option<usize>,
     /// the sums over the profile's points of the projected derivatives' products
     /// (`o` the step's place, `s` its blur, `r` the residual)
     oo: f64,
@@ -238,7 +282,7 @@ fn profile_terms(
     let points = 2 * half + 1;
     let (mut step_f, mut step_pdf) = ([0.0; 2 * MAX_HALF + 1], [0.0; 2 * MAX_HALF + 1]);
     blurred_step(o, s, half, &mut step_f, &mut step_pdf);
-    let ([a, b, c], ssr, design) = nuisances(&pr.values, &step_f, half)?;
+    let ([a, b, c], ssr, design) = nuisances(&pr.values, &pr.sums, &step_f, half)?;
     let mut jo = PhotoParams::zeros();
     jo.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
     if let Some(k) = k_off {
@@ -247,6 +291,7 @@ fn profile_terms(
     let mut terms = ProfileTerms {
         jo,
         blur: bi,
+        offset: k_off,
         oo: 0.0,
         os: 0.0,
         ss: 0.0,
@@ -275,11 +320,12 @@ fn profile_terms(
     // pose's σ come out too small. The residual is already orthogonal to the
     // design, so `rᵀ P⊥ d = rᵀ d`.
     let (mut xo, mut xs) = (Vector3::zeros(), Vector3::zeros());
+    let inv_s = 1.0 / s;
     for i in 0..points {
         let k = i as f64 - half as f64;
-        let x = (k - o) / s;
+        let x = (k - o) * inv_s;
         let r = pr.values[i] - (a + b * k + c * step_f[i]);
-        let dm_do = -c * step_pdf[i] / s;
+        let dm_do = -c * step_pdf[i] * inv_s;
         let dm_ds = dm_do * x;
         terms.oo += dm_do * dm_do;
         terms.os += dm_do * dm_ds;
@@ -317,26 +363,36 @@ pub(crate) fn refine(
     sight.samples(q0, sampling, &mut scratch.samples);
     scratch.profiles.clear();
     let first = -0.5 * (plan.reads as f64 - 1.0);
+    let points = 2 * half + 1;
     'samples: for smp in &scratch.samples {
         let tangent = Vector2::new(-smp.normal.y, smp.normal.x);
         let mut values = [0.0; 2 * MAX_HALF + 1];
-        for (i, v) in values.iter_mut().enumerate().take(2 * half + 1) {
-            let c = smp.uv + smp.normal * (i as f64 - half as f64);
-            let mut sum = 0.0;
-            for j in 0..plan.reads {
-                let p = c + tangent * (first + j as f64);
-                let Some(x) = px.at(p.x, p.y) else {
-                    continue 'samples;
-                };
-                sum += f64::from(x);
+        let mut means = [0.0f32; 2 * MAX_HALF + 1];
+        let start = smp.uv - smp.normal * half as f64;
+        if px.box_means(start, smp.normal, tangent, points, plan.reads, &mut means) {
+            for (v, &m) in values.iter_mut().zip(&means).take(points) {
+                *v = f64::from(m);
             }
-            *v = sum / plan.reads as f64;
+        } else {
+            for (i, v) in values.iter_mut().enumerate().take(points) {
+                let c = smp.uv + smp.normal * (i as f64 - half as f64);
+                let mut sum = 0.0;
+                for j in 0..plan.reads {
+                    let p = c + tangent * (first + j as f64);
+                    let Some(x) = px.at(p.x, p.y) else {
+                        continue 'samples;
+                    };
+                    sum += f64::from(x);
+                }
+                *v = sum / plan.reads as f64;
+            }
         }
         scratch.profiles.push(Profile {
             feature: smp.feature,
             p_f: smp.p_f,
             normal: smp.normal,
             base: smp.normal.dot(&smp.uv),
+            sums: ValueSums::of(&values, half),
             values,
         });
     }
@@ -355,7 +411,19 @@ pub(crate) fn refine(
     // the residual (the blur running off on profiles of two edges, say) is undone
     let mut kept: Option<(PhotoParams, PhotoMatrix, f64)> = None;
     let mut steps_taken = 0;
-    for _ in 0..=plan.steps {
+    // the size of the last step (rotation, rad; translation, mm), and whether it
+    // was no longer than the one before it
+    let mut last_step: Option<[f64; 2]> = None;
+    let mut contracting = false;
+    for round in 0..=plan.steps {
+        // the last step is taken without an evaluation of its own when the fit
+        // contracts: one more evaluation of every profile would only confirm it
+        if round == plan.steps && contracting {
+            if let Some(k) = kept.as_mut() {
+                k.0 = p;
+            }
+            break;
+        }
         let q: Params = p.fixed_rows::<6>(0).into();
         let d = rotation_and_derivatives(&q);
         let t = Vector3::new(q[3], q[4], q[5]);
@@ -398,15 +466,24 @@ pub(crate) fn refine(
             ssr_all += pt.ssr;
             n_all += pt.points;
             let wn = w / (noise * noise * scale * scale);
+            // `jo` is zero but for the pose's six and the profile's offset, and
+            // the blur is neither: only those rows and columns take terms
             let (jo, bi) = (&pt.jo, pt.blur);
-            // jo[bi] is 0: the blur is no pose parameter or offset
-            n.h += jo * jo.transpose() * (pt.oo * wn);
-            for i in 0..NP {
-                n.h[(i, bi)] += jo[i] * pt.os * wn;
-                n.h[(bi, i)] += jo[i] * pt.os * wn;
+            let (idx, used) = match pt.offset {
+                Some(k) => ([0, 1, 2, 3, 4, 5, k], 7),
+                None => ([0, 1, 2, 3, 4, 5, 0], 6),
+            };
+            let (oo, os) = (pt.oo * wn, pt.os * wn);
+            for &i in &idx[..used] {
+                let ji = jo[i];
+                for &j in &idx[..used] {
+                    n.h[(i, j)] += ji * jo[j] * oo;
+                }
+                n.h[(i, bi)] += ji * os;
+                n.h[(bi, i)] += ji * os;
+                n.g[i] -= ji * pt.ro * wn;
             }
             n.h[(bi, bi)] += pt.ss * wn;
-            n.g -= jo * (pt.ro * wn);
             n.g[bi] -= pt.rs * wn;
         }
         if n_all == 0 {
@@ -423,15 +500,20 @@ pub(crate) fn refine(
         kept = Some((p, n.h, rms));
         n.hold_all_but(|k| k >= 6 || plan.free[k]);
         let delta = n.step(1e-6)?;
-        // a step is at most a pixel along any normal (the profiles were read
-        // at the start) and the blur stays in reason
+        // the blurs stay in reason
         p += delta;
         for k in [8, 9] {
             p[k] = p[k].clamp(0.3, 0.6 * half as f64);
         }
-        if delta.fixed_rows::<3>(0).amax() < 1e-7 && delta.fixed_rows::<3>(3).amax() < 1e-5 {
+        let size = [
+            delta.fixed_rows::<3>(0).amax(),
+            delta.fixed_rows::<3>(3).amax(),
+        ];
+        if size[0] < 1e-7 && size[1] < 1e-5 {
             break;
         }
+        contracting = last_step.is_some_and(|l| size[0] <= l[0] && size[1] <= l[1]);
+        last_step = Some(size);
     }
     // not even the first step held: the start (the blur guessed) is no refinement
     if steps_taken < 2 {
@@ -447,6 +529,46 @@ pub(crate) fn refine(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_nuisances_from_the_profile_sums_equal_a_direct_least_squares_fit() {
+        let half = 5;
+        let points = 2 * half + 1;
+        let (mut f, mut pdf) = ([0.0; 2 * MAX_HALF + 1], [0.0; 2 * MAX_HALF + 1]);
+        blurred_step(0.7, 1.3, half, &mut f, &mut pdf);
+        for (level, slope, contrast) in [(0.2, 0.01, 0.4), (0.5, -0.02, -0.3)] {
+            let mut values = [0.0; 2 * MAX_HALF + 1];
+            for (i, v) in values.iter_mut().enumerate().take(points) {
+                let k = i as f64 - half as f64;
+                // a little misfit, so that the sum of squares is not zero
+                *v = level + slope * k + contrast * f[i] + 0.01 * (k * 1.7).sin();
+            }
+            let sums = ValueSums::of(&values, half);
+            let (beta, ssr, design) = nuisances(&values, &sums, &f, half).unwrap();
+            // the same fit from the normal equations of every point
+            let mut n = Normal::zeros(Const::<3>);
+            for i in 0..points {
+                n.add(&Vector3::new(1.0, i as f64 - half as f64, f[i]), -values[i]);
+            }
+            let direct = n.step(0.0).unwrap();
+            if direct[2] >= 0.0 {
+                for k in 0..3 {
+                    assert!((beta[k] - direct[k]).abs() < 1e-10, "{beta:?} {direct}");
+                }
+                let direct_ssr = n.chi2 + direct.dot(&n.g);
+                assert!((ssr - direct_ssr).abs() < 1e-12, "{ssr} {direct_ssr}");
+                let inv = n.h.try_inverse().unwrap();
+                assert!((design.unwrap() - inv).amax() < 1e-9);
+            } else {
+                // a step of the wrong polarity: the line alone, and no design
+                assert!(beta[2].abs() < f64::MIN_POSITIVE);
+                assert!(design.is_none());
+                let k2: f64 = (0..points).map(|i| (i as f64 - half as f64).powi(2)).sum();
+                let ky: f64 = (0..points).map(|i| (i as f64 - half as f64) * values[i]).sum();
+                assert!((beta[1] - ky / k2).abs() < 1e-12);
+            }
+        }
+    }
 
     #[test]
     fn the_blurred_step_by_recurrence_equals_its_direct_evaluation() {
