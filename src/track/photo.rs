@@ -564,7 +564,9 @@ mod tests {
                 assert!(beta[2].abs() < f64::MIN_POSITIVE);
                 assert!(design.is_none());
                 let k2: f64 = (0..points).map(|i| (i as f64 - half as f64).powi(2)).sum();
-                let ky: f64 = (0..points).map(|i| (i as f64 - half as f64) * values[i]).sum();
+                let ky: f64 = (0..points)
+                    .map(|i| (i as f64 - half as f64) * values[i])
+                    .sum();
                 assert!((beta[1] - ky / k2).abs() < 1e-12);
             }
         }
