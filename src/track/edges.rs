@@ -51,7 +51,11 @@ impl<'a> Pixels<'a> {
         const EPS: f64 = BOX_MARGIN_PX;
         let img = self.image;
         let (y0, y1) = (v0 - img.origin_row as f64, v1 - img.origin_row as f64);
-        if !(u0 >= EPS
+        // `u0 <= u1` also refuses the box of non-finite corners (whose minimum
+        // and maximum stay at their starting extremes)
+        if !(u0 <= u1
+            && y0 <= y1
+            && u0 >= EPS
             && y0 >= EPS
             && u1 + EPS < (img.width - 1) as f64
             && y1 + EPS < (img.height - 1) as f64)
@@ -557,6 +561,11 @@ mod tests {
         }
         // both kinds occur: the test reads across the edges and the lost row
         assert!(inside > 50 && refused > 50, "{inside} {refused}");
+        // a position that is no number is refused, not read
+        let mut out = [0.0f32; 8];
+        let nan = Vector2::new(f64::NAN, 20.0);
+        assert!(!px.box_means(nan, EAST, Vector2::new(0.0, 1.0), 5, 3, &mut out));
+        assert!(!px.box_means(Vector2::new(20.0, 20.0), nan, EAST, 5, 3, &mut out));
     }
 
     #[test]
