@@ -124,16 +124,7 @@ impl<'a> Pixels<'a> {
                 let (iu, iy) = ((ru >> 16) as usize, (rv >> 16) as usize);
                 let fu = (ru & 0xffff) as f32 * FRACTION;
                 let fy = (rv & 0xffff) as f32 * FRACTION;
-                let i = iy * w + iu;
-                let (p00, p01, p10, p11) = (
-                    img.data[i],
-                    img.data[i + 1],
-                    img.data[i + w],
-                    img.data[i + w + 1],
-                );
-                let top = p00 + fu * (p01 - p00);
-                let bottom = p10 + fu * (p11 - p10);
-                sum += top + fy * (bottom - top);
+                sum += self.bilinear(iy * w + iu, fu, fy);
                 ru += tu;
                 rv += tv;
             }
@@ -156,14 +147,15 @@ impl<'a> Pixels<'a> {
         // about a third of the edge search's instructions)
         let (iu, iy) = (u as i32, y as i32);
         let (fu, fy) = ((u - f64::from(iu)) as f32, (y - f64::from(iy)) as f32);
-        let w = img.width;
-        let i = iy as usize * w + iu as usize;
-        let (a, b, c, d) = (
-            img.data[i],
-            img.data[i + 1],
-            img.data[i + w],
-            img.data[i + w + 1],
-        );
+        self.bilinear(iy as usize * img.width + iu as usize, fu, fy)
+    }
+
+    /// The bilinear interpolation at fractions `(fu, fy)` between the pixel at
+    /// index `i` of the image's data, its right neighbour and the two below.
+    #[inline]
+    fn bilinear(&self, i: usize, fu: f32, fy: f32) -> f32 {
+        let (data, w) = (&self.image.data, self.image.width);
+        let (a, b, c, d) = (data[i], data[i + 1], data[i + w], data[i + w + 1]);
         let top = a + fu * (b - a);
         let bottom = c + fu * (d - c);
         top + fy * (bottom - top)
