@@ -135,6 +135,40 @@ impl<'a> Pixels<'a> {
         true
     }
 
+    /// As [`Self::box_means`], each mean `None` where one of its reads is not
+    /// readable: the box's fixed-point walk where the whole box is readable
+    /// (most profiles lie well inside the image), else read by read.
+    pub(crate) fn means(
+        &self,
+        start: Vector2<f64>,
+        normal: Vector2<f64>,
+        tangent: Vector2<f64>,
+        steps: usize,
+        reads: usize,
+        out: &mut [Option<f32>],
+    ) {
+        let mut box_out = [0.0; MAX_MEANS];
+        let steps = steps.min(MAX_MEANS).min(out.len());
+        if self.box_means(start, normal, tangent, steps, reads, &mut box_out) {
+            for (slot, &m) in out.iter_mut().zip(&box_out).take(steps) {
+                *slot = Some(m);
+            }
+            return;
+        }
+        let first = -0.5 * (reads as f64 - 1.0);
+        let inv = 1.0 / reads as f32;
+        for (i, slot) in out.iter_mut().enumerate().take(steps) {
+            let c = start + normal * i as f64;
+            *slot = (0..reads)
+                .map(|j| {
+                    let p = c + tangent * (first + j as f64);
+                    self.at(p.x, p.y)
+                })
+                .sum::<Option<f32>>()
+                .map(|sum| sum * inv);
+        }
+    }
+
     /// Bilinear intensity at full-frame `(u, v)` known to be readable
     /// ([`Self::box_readable`], or [`Self::at`]'s tests).
     #[inline]
@@ -266,45 +300,23 @@ fn profile(
     out: &mut [Option<f32>; PROFILE_LEN],
 ) {
     let tangent = Vector2::new(-normal.y, normal.x);
-    let first = -0.5 * (kernel.reads as f64 - 1.0);
-    let inv = 1.0 / kernel.reads as f32;
-    // most profiles lie well inside the image, and no read needs its own test
-    let mut means = [0.0; PROFILE_LEN];
-    let steps = 2 * half + 1;
-    if px.box_means(
+    px.means(
         uv - normal * half as f64,
         normal,
         tangent,
-        steps,
+        2 * half + 1,
         kernel.reads,
-        &mut means,
-    ) {
-        for (slot, &m) in out.iter_mut().zip(&means).take(steps) {
-            *slot = Some(m);
-        }
-        return;
-    }
-    for (i, slot) in out.iter_mut().enumerate().take(2 * half + 1) {
-        let k = i as f64 - half as f64;
-        let c = uv + normal * k;
-        let mut sum = 0.0;
-        let mut ok = true;
-        for j in 0..kernel.reads {
-            let p = c + tangent * (first + j as f64);
-            if let Some(v) = px.at(p.x, p.y) {
-                sum += v;
-            } else {
-                ok = false;
-                break;
-            }
-        }
-        *slot = ok.then_some(sum * inv);
-    }
+        out,
+    );
 }
+
+/// The most means [`Pixels::means`] reads along one normal.
+const MAX_MEANS: usize = 64;
 
 /// The longest derivative span.
 pub(crate) const MAX_SPAN: usize = 4;
 const PROFILE_LEN: usize = 2 * (MAX_REACH_PX + MAX_SPAN + 1) + 1;
+const _: () = assert!(PROFILE_LEN <= MAX_MEANS);
 
 /// The strongest edge of the predicted polarity within `reach` px of `uv` along
 /// `normal`, stronger than `min_strength`.

@@ -240,8 +240,9 @@ fn nuisances(
 /// its robust weight.
 #[derive(Debug, Clone)]
 struct ProfileTerms {
-    /// `∂o/∂p`: the pose's row of the normal coordinate, and the offset's 1
-    jo: PhotoParams,
+    /// `∂o/∂q`: the pose's row of the normal coordinate (`∂o` by the offset,
+    /// where the profile has one, is 1)
+    j6: [f64; 6],
     /// the index of the blur the profile's step has
     blur: usize,
     /// the index of the offset the profile's place has, if any
@@ -283,13 +284,8 @@ fn profile_terms(
     let (mut step_f, mut step_pdf) = ([0.0; 2 * MAX_HALF + 1], [0.0; 2 * MAX_HALF + 1]);
     blurred_step(o, s, half, &mut step_f, &mut step_pdf);
     let ([a, b, c], ssr, design) = nuisances(&pr.values, &pr.sums, &step_f, half)?;
-    let mut jo = PhotoParams::zeros();
-    jo.fixed_rows_mut::<6>(0).copy_from_slice(&j6);
-    if let Some(k) = k_off {
-        jo[k] = 1.0;
-    }
     let mut terms = ProfileTerms {
-        jo,
+        j6,
         blur: bi,
         offset: k_off,
         oo: 0.0,
@@ -305,10 +301,10 @@ fn profile_terms(
     let Some(xtx_inv) = design.filter(|_| c > 0.0) else {
         return Some(terms);
     };
-    // every point's Jacobian is `jo ∂m/∂o + e_s ∂m/∂s` (`e_s` the blur's unit
-    // vector), with ∂m/∂o = −c N(x)/s and ∂m/∂s = −c N(x) x/s: the sums over
-    // the points are scalars, and the profile adds one outer product of `jo`
-    // and its cross terms with `e_s`.
+    // every point's Jacobian is `(∂o/∂p) ∂m/∂o + e_s ∂m/∂s` (`e_s` the blur's
+    // unit vector), with ∂m/∂o = −c N(x)/s and ∂m/∂s = −c N(x) x/s: the sums
+    // over the points are scalars, and the profile adds one outer product of
+    // `∂o/∂p` and its cross terms with `e_s`.
     //
     // Variable projection (Golub and Pereyra) eliminates the nuisances: its
     // Jacobian is the derivative projected off the design's columns,
@@ -362,30 +358,19 @@ pub(crate) fn refine(
     };
     sight.samples(q0, sampling, &mut scratch.samples);
     scratch.profiles.clear();
-    let first = -0.5 * (plan.reads as f64 - 1.0);
     let points = 2 * half + 1;
-    'samples: for smp in &scratch.samples {
+    for smp in &scratch.samples {
         let tangent = Vector2::new(-smp.normal.y, smp.normal.x);
-        let mut values = [0.0; 2 * MAX_HALF + 1];
-        let mut means = [0.0f32; 2 * MAX_HALF + 1];
+        let mut means = [None; 2 * MAX_HALF + 1];
         let start = smp.uv - smp.normal * half as f64;
-        if px.box_means(start, smp.normal, tangent, points, plan.reads, &mut means) {
-            for (v, &m) in values.iter_mut().zip(&means).take(points) {
-                *v = f64::from(m);
-            }
-        } else {
-            for (i, v) in values.iter_mut().enumerate().take(points) {
-                let c = smp.uv + smp.normal * (i as f64 - half as f64);
-                let mut sum = 0.0;
-                for j in 0..plan.reads {
-                    let p = c + tangent * (first + j as f64);
-                    let Some(x) = px.at(p.x, p.y) else {
-                        continue 'samples;
-                    };
-                    sum += f64::from(x);
-                }
-                *v = sum / plan.reads as f64;
-            }
+        px.means(start, smp.normal, tangent, points, plan.reads, &mut means);
+        // a profile is read whole or not at all
+        let mut values = [0.0; 2 * MAX_HALF + 1];
+        if means[..points].iter().any(Option::is_none) {
+            continue;
+        }
+        for (v, m) in values.iter_mut().zip(&means).take(points) {
+            *v = f64::from(m.unwrap_or_default());
         }
         scratch.profiles.push(Profile {
             feature: smp.feature,
@@ -466,18 +451,26 @@ pub(crate) fn refine(
             ssr_all += pt.ssr;
             n_all += pt.points;
             let wn = w / (noise * noise * scale * scale);
-            // `jo` is zero but for the pose's six and the profile's offset, and
-            // the blur is neither: only those rows and columns take terms
-            let (jo, bi) = (&pt.jo, pt.blur);
-            let (idx, used) = match pt.offset {
-                Some(k) => ([0, 1, 2, 3, 4, 5, k], 7),
-                None => ([0, 1, 2, 3, 4, 5, 0], 6),
+            // `∂o/∂p` is zero but for the pose's six and the profile's offset,
+            // and the blur is neither: only those rows and columns take terms
+            let bi = pt.blur;
+            let j6 = pt.j6;
+            let (idx, jo, used) = match pt.offset {
+                Some(k) => (
+                    [0, 1, 2, 3, 4, 5, k],
+                    [j6[0], j6[1], j6[2], j6[3], j6[4], j6[5], 1.0],
+                    7,
+                ),
+                None => (
+                    [0, 1, 2, 3, 4, 5, 0],
+                    [j6[0], j6[1], j6[2], j6[3], j6[4], j6[5], 0.0],
+                    6,
+                ),
             };
             let (oo, os) = (pt.oo * wn, pt.os * wn);
-            for &i in &idx[..used] {
-                let ji = jo[i];
-                for &j in &idx[..used] {
-                    n.h[(i, j)] += ji * jo[j] * oo;
+            for (&i, &ji) in idx.iter().zip(&jo).take(used) {
+                for (&j, &jj) in idx.iter().zip(&jo).take(used) {
+                    n.h[(i, j)] += ji * jj * oo;
                 }
                 n.h[(i, bi)] += ji * os;
                 n.h[(bi, i)] += ji * os;
