@@ -719,14 +719,7 @@ fn polygon_centre(poly: &[Vector2<f64>], origin: Vector2<f64>) -> Vector2<f64> {
         / poly.len().max(1) as f64
 }
 
-/// The standard normal CDF (Abramowitz & Stegun 26.2.17, |error| < 7.5e-8).
+/// The standard normal CDF ([`super::photo::phi_and_pdf`]).
 fn normal_cdf(x: f64) -> f64 {
-    let t = 1.0 / (1.0 + 0.231_641_9 * x.abs());
-    let pdf = (-0.5 * x * x).exp() * 0.398_942_280_401_432_7;
-    let tail = pdf
-        * t
-        * (0.319_381_530
-            + t * (-0.356_563_782
-                + t * (1.781_477_937 + t * (-1.821_255_978 + t * 1.330_274_429))));
-    if x >= 0.0 { 1.0 - tail } else { tail }
+    super::photo::phi_and_pdf(x).0
 }

@@ -114,8 +114,7 @@ fn offset_index(feature: Feature) -> Option<usize> {
 const INV_SQRT_TAU: f64 = 0.398_942_280_401_432_7;
 
 /// `Φ(x)` and the normal density `N(x)`.
-#[cfg(test)]
-fn phi_and_pdf(x: f64) -> (f64, f64) {
+pub(super) fn phi_and_pdf(x: f64) -> (f64, f64) {
     phi_of(x, (-0.5 * x * x).exp() * INV_SQRT_TAU)
 }
 
