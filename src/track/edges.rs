@@ -80,7 +80,7 @@ impl<'a> Pixels<'a> {
     /// truncation each, under 10⁻³ px over the longest profile, which the box's
     /// margin covers.
     #[inline]
-    pub(crate) fn box_means(
+    fn box_means(
         &self,
         start: Vector2<f64>,
         normal: Vector2<f64>,
