@@ -7,11 +7,12 @@
 //!
 //! The *places* are every spot of the surface where the layout or one of its
 //! relabellings has a marker. At the fitted pose each place that faces the lens
-//! is classified by least squares: its pixels are modelled as an affine surface
-//! `B₀ + B_u x + B_v y` darkened by `A` (≥ 0) over the footprint of one marker
+//! is classified by least squares: its pixels are modelled as a quadratic surface
+//! (the metal's shading) darkened by `A` (≥ 0) over the footprint of one marker
 //! kind (the layout's shapes and sizes), its edge blurred, or by no marker at all.
-//! Pixels far darker than the fit (the notch or the shell where a window reaches
-//! past a condyle) are dropped and the fit repeated. The sums of squared
+//! Pixels far darker than every kind's fit (the notch or the shell where a window
+//! reaches past a condyle) are dropped and the fits repeated, so that all kinds
+//! are scored on the same pixels. The sums of squared
 //! residuals over one window, divided by the noise variance, are log-likelihoods
 //! (× −2) of the kinds there. A hypothesis costs the sum over the places of what
 //! it puts there, less the best kind's; the lowest cost wins, and its margin over
@@ -476,36 +477,49 @@ fn classify(
             .map(|&(x, y, _)| background(x / unit, y / unit)),
     );
     let base = Sums::of_background(&s.terms, &s.pixels);
-    let mut out = Vec::with_capacity(kinds + 1);
+    let cover = |k: usize, i: usize| if k < kinds { s.covers[k * n + i] } else { 0.0 };
+    let mut fits = Vec::with_capacity(kinds + 1);
     for k in 0..=kinds {
-        let cover = |i: usize| if k < kinds { s.covers[k * n + i] } else { 0.0 };
         let mut sums = base;
         if k < kinds {
-            sums.add_cover(&s.terms, &s.pixels, cover);
+            sums.add_cover(&s.terms, &s.pixels, |i| cover(k, i));
         }
-        let mut f = sums.fit(k < kinds)?;
-        // drop pixels far darker than the fit (notch, shell), once, and fit again
-        // on the rest: their terms leave the sums
-        let cut = -4.0 * f.rms.max(plan.noise);
-        let mut dropped = false;
-        for i in 0..n {
-            let (b, c, v) = (&s.terms[i], cover(i), s.pixels[i].2);
-            if v - f.at(b, c) < cut {
-                sums.remove(b, c, v);
-                dropped = true;
+        let f = sums.fit(k < kinds)?;
+        fits.push((sums, f));
+    }
+    // drop the pixels far darker than every kind's fit (notch, shell), once, and
+    // fit again on the rest: their terms leave the sums. The kinds are compared
+    // on the same pixels, so a pixel dark against some kinds only (a corner one
+    // kind's footprint lacks) stays as the evidence it is: dropped by the kinds
+    // it speaks against, it would let a wrong kind explain away the marker on a
+    // noiseless frame
+    let cuts: Vec<f64> = fits
+        .iter()
+        .map(|(_, f)| -4.0 * f.rms.max(plan.noise))
+        .collect();
+    let mut dropped = false;
+    for i in 0..n {
+        let (b, v) = (&s.terms[i], s.pixels[i].2);
+        let dark = fits
+            .iter()
+            .zip(&cuts)
+            .enumerate()
+            .all(|(k, ((_, f), &cut))| v - f.at(b, cover(k, i)) < cut);
+        if dark {
+            for (k, (sums, _)) in fits.iter_mut().enumerate() {
+                sums.remove(b, cover(k, i), v);
             }
+            dropped = true;
         }
-        if dropped {
-            f = sums.fit(k < kinds)?;
-        }
+    }
+    let mut out = Vec::with_capacity(kinds + 1);
+    for (k, (sums, f)) in fits.into_iter().enumerate() {
+        let f = if dropped { sums.fit(k < kinds)? } else { f };
         out.push(KindFit {
             ssr: f.ssr,
             significance: f.significance,
         });
     }
-    // the kinds are compared on the same pixels: refit each on the pixels every
-    // kind kept is not worth the time; the drop removes the same dark pixels for
-    // each, as they are dark against any of them
     Some(out)
 }
 

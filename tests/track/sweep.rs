@@ -109,3 +109,32 @@ fn no_frame_of_a_harsh_sweep_takes_a_wrong_pair() {
         }
     }
 }
+
+#[test]
+fn a_noiseless_sweep_poses_every_frame_where_a_far_marker_images_small() {
+    // settings whose far-side squares image as a few pixels at 240²: without
+    // noise, the residuals are the footprint model's own error, and a kind that
+    // may drop the pixels against it (a square's corners under the round) would
+    // pass for the marker there
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.csv");
+    std::fs::write(
+        &plan,
+        "pitch_deg,yaw_deg,tx_mm\n30,5,-15\n30,-5,15\n40,5,15\n60,-15,15\n60,5,-15\n\
+         60,15,-15\n70,5,15\n80,-5,15\n90,0,15\n90,0,-15\n",
+    )
+    .unwrap();
+    let out = dir.path().join("clean");
+    sweeps::sweep(&plan, 2, &out, &["--preset", "clean"]);
+    let frames: Vec<Row> = logs::rows(&out.join("frames.csv"))
+        .into_iter()
+        .filter(|r| r["gt_kind"] == "setting")
+        .collect();
+    let refused: Vec<(&str, &str)> = frames
+        .iter()
+        .filter(|r| r["status"] != "ok")
+        .map(|r| (r["gt_label"].as_str(), r["reason"].as_str()))
+        .collect();
+    assert_eq!(frames.len(), 20);
+    assert!(refused.is_empty(), "{refused:?}");
+}
