@@ -189,16 +189,20 @@ impl VisionPose {
                 profile.name
             ));
         };
-        // a new annotation starts a new track — but for a setting right after the
-        // platform's move to it, which follows the move: a stretch from one move
-        // to the next is tracked the same whether the stream starts there (a
-        // resumed sweep starts at a setting's move) or not. On the bench platform
-        // the new track starts from the last frame's pose as logged (a resumed
-        // sweep reads it back from the log), the global search when it had none;
-        // a kinetic stretch starts with the global search (the knee may have been
-        // handled between stretches)
+        // on the bench platform a new annotation starts a new track — but for a
+        // setting right after the platform's move to it, which follows the move:
+        // a stretch from one move to the next is tracked the same whether the
+        // stream starts there (a resumed sweep starts at a setting's move) or not.
+        // The new track starts from the last frame's pose as logged (a resumed
+        // sweep reads it back from the log), the global search when it had none.
+        // A kinetic stretch carries on the track it follows, labelling and all:
+        // the frames before it show the same knee, and its first frame alone may
+        // not tell the pairs apart (harsh images); where the knee was handled
+        // between stretches, the gap in time ends the track (the tracker starts
+        // afresh from a pose older than `max_start_age_s`)
         let restart = self.segment.is_none_or(|(seg, _)| seg != context.segment)
-            && !(context.under_setting && self.segment.is_some_and(|(_, set)| !set));
+            && !(context.under_setting && self.segment.is_some_and(|(_, set)| !set))
+            && context.on_platform;
         self.segment = Some((context.segment, context.under_setting));
         if let std::collections::hash_map::Entry::Vacant(v) = self.trackers.entry((w, h)) {
             match Tracker::new(profile, &camera, TrackConfig::default()) {
@@ -209,7 +213,7 @@ impl VisionPose {
             }
         }
         if restart {
-            let start = self.last.filter(|_| context.on_platform);
+            let start = self.last;
             for t in self.trackers.values_mut() {
                 match &start {
                     Some(l) => t.restart_from(&l.pose(), l.time_s),

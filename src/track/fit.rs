@@ -85,6 +85,8 @@ pub(crate) struct FitResult {
     /// the samples of the last round whose edge lies within the plan's support
     /// distance at `q`: outline, markers
     pub(crate) supported: [usize; 2],
+    /// the samples of the last round, found or not: outline, markers
+    pub(crate) sampled: [usize; 2],
 }
 
 /// Scratch buffers reused between fits.
@@ -282,6 +284,10 @@ pub(crate) fn fit(
     residuals(camera, &scratch.observations, &p, &mut scratch.residuals)?;
     let scale =
         (1.4826 * median_abs(&scratch.residuals, &mut scratch.abs)).max(plan.scale_floor_px);
+    let mut sampled = [0usize, 0];
+    for smp in &scratch.samples {
+        sampled[usize::from(!smp.feature.is_outline())] += 1;
+    }
     let mut found = [0usize, 0];
     for (o, r) in scratch.observations.iter().zip(&scratch.residuals) {
         if r.abs() <= plan.support_px {
@@ -294,6 +300,7 @@ pub(crate) fn fit(
         information: info.fixed_view::<6, 6>(0, 0).into_owned(),
         scale_px: scale,
         supported: found,
+        sampled,
     })
 }
 

@@ -140,6 +140,8 @@ pub struct TrackedPose {
     pub scale_px: f64,
     /// the outline's and the markers' samples whose edge the pose meets
     pub supported: [usize; 2],
+    /// the outline's and the markers' samples the pose puts in view, met or not
+    pub sampled: [usize; 2],
 }
 
 /// Time spent per stage of one frame, in the thread's CPU time (what the frame
@@ -180,6 +182,8 @@ struct TrackState {
     evidence: f64,
     /// the last pose's supporting edges: outline, markers
     supported: [usize; 2],
+    /// the last pose's samples in view: outline, markers
+    sampled: [usize; 2],
 }
 
 /// An identified pose with the edge fit it came from.
@@ -360,6 +364,7 @@ impl Tracker {
             before: None,
             evidence: 0.0,
             supported: [0, 0],
+            sampled: [0, 0],
         });
     }
 
@@ -474,6 +479,9 @@ impl Tracker {
         let mut timings = TrackTimings::default();
         let t0 = ThreadTime::now();
         let mut chosen: Option<Candidate> = None;
+        // a tracked fit that left features behind, for when the global search
+        // finds nothing
+        let mut fallback: Option<Candidate> = None;
         let mut lost = None;
         if let Some(s) = self.state {
             let age = input.time_s - s.last.0;
@@ -518,6 +526,25 @@ impl Tracker {
                     });
                     break;
                 }
+                // unless as many of the samples it puts in view meet their edge as
+                // the last frame's did: then the features may have left the view (a
+                // pair turning away past the end of the flexion range), and the fit
+                // is where they went. Such a fit stands only when the global search
+                // finds nothing: a slipped fit can put few features in view and meet
+                // them all too
+                let share = |met: usize, of: usize| met as f64 / of.max(1) as f64;
+                let kept_share = (0..2).all(|k| {
+                    f.sampled[k] > 0
+                        && share(f.supported[k], f.sampled[k])
+                            >= self.config.min_kept_edges
+                                * share(state.supported[k], state.sampled[k])
+                });
+                if self.passes(&f) && kept_share && fallback.is_none() {
+                    fallback = Some(Candidate {
+                        fit: f.clone(),
+                        found: Found::Tracked,
+                    });
+                }
                 lost = Some(format!(
                     "the fit kept {} outline and {} marker edges (the last frame {} and {})",
                     f.supported[0], f.supported[1], state.supported[0], state.supported[1]
@@ -544,6 +571,11 @@ impl Tracker {
             outcome = self.acquire(&px, noise, prior.as_ref(), &mut timings);
             timings.acquire = t.elapsed();
         }
+        if let (Err(_), Some(c)) = (&outcome, fallback) {
+            if let Ok(a) = self.identified(&px, c, noise, prior.as_ref(), &mut timings) {
+                outcome = Ok(a);
+            }
+        }
         // the chosen pose refined on the pixels
         let outcome = outcome.map(|(mut p, f)| {
             let t = ThreadTime::now();
@@ -562,6 +594,7 @@ impl Tracker {
                     before: self.state.map(|s| s.last),
                     evidence: p.identity_margin.unwrap_or(self.evidence),
                     supported: p.supported,
+                    sampled: p.sampled,
                 });
             }
             Err(_) => {
@@ -769,6 +802,7 @@ impl Tracker {
                 identity_cost: cost,
                 scale_px: cand.fit.scale_px,
                 supported: cand.fit.supported,
+                sampled: cand.fit.sampled,
             },
             cand.fit.clone(),
         ))
@@ -972,6 +1006,7 @@ impl Tracker {
             sigma,
             scale_px: f.scale_px,
             supported: f.supported,
+            sampled: f.sampled,
             ..tracked.clone()
         })
     }

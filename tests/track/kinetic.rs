@@ -145,3 +145,42 @@ fn the_well_fitted_spacer_passes_and_the_ill_fitted_one_fails_at_both_resolution
         );
     }
 }
+
+#[test]
+fn harsh_frames_are_posed_where_a_pair_turns_out_of_view_and_where_free_motion_follows_a_setting() {
+    // seeds 7 and 8 on `harsh`: at 480² the ill-fitted knee flexes past 107° at 3
+    // fps, pair 4 leaves the view in one frame interval (the track's fit keeps a
+    // third of the last frame's marker edges, and the global search alone finds
+    // too few); at 240² the well-fitted knee's first frame of free motion after
+    // its seated setting cannot tell the pairs apart on its own
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("harsh");
+    run(&[
+        "accuracy",
+        "--kinetic",
+        "--out",
+        out.to_str().unwrap(),
+        "--resolution",
+        "240,480",
+        "--method",
+        "refined",
+        "--preset",
+        "harsh",
+        "--seed",
+        "7",
+        "--seeds",
+        "2",
+        "--jobs",
+        "2",
+    ]);
+    let rows = logs::rows(&out.join("kinetic.csv"));
+    assert!(
+        rows.len() >= 24,
+        "two fits, two resolutions, six quantities"
+    );
+    for r in &rows {
+        let what = format!("{}² {} {}", r["resolution"], r["fit"], r["quantity"]);
+        assert_eq!(r["posed"], r["viewable"], "{what}: posed of viewable");
+        assert_eq!(r["wrong_pairs"], "0", "{what}");
+    }
+}
