@@ -9,7 +9,8 @@
 //! relabellings has a marker. At the fitted pose each place that faces the lens
 //! is classified by least squares: its pixels are modelled as a quadratic surface
 //! (the metal's shading) darkened by `A` (≥ 0) over the footprint of one marker
-//! kind (the layout's shapes and sizes), its edge blurred, or by no marker at all.
+//! kind (the layout's shapes and sizes), each of its sides' edges blurred, or by
+//! no marker at all.
 //! Pixels far darker than every kind's fit (the notch or the shell where a window
 //! reaches past a condyle) are dropped and the fits repeated, so that all kinds
 //! are scored on the same pixels. The sums of squared
@@ -47,6 +48,9 @@ struct Place {
 #[derive(Debug, Clone)]
 pub(crate) struct Identity {
     kinds: Vec<(MarkerShape, f64)>,
+    /// per kind, the side of the shape each point of its outline starts (a
+    /// round is one side)
+    kind_sides: Vec<Vec<usize>>,
     places: Vec<Place>,
     shifts: Vec<f64>,
     radius: f64,
@@ -182,22 +186,42 @@ impl Identity {
             }
         }
         let r = component.radius;
+        let probe = |x: f64, alpha: f64, (shape, size): (MarkerShape, f64)| Marker {
+            id: component.markers[0].id,
+            x,
+            s: r * alpha,
+            alpha,
+            shape,
+            size,
+            bound: 0.0,
+        };
+        let kind_sides = kinds
+            .iter()
+            .map(|&kind| {
+                let outline = probe(0.0, 0.0, kind).outline(step_mm);
+                let mut side = 0;
+                outline
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| {
+                        if kind.0 != MarkerShape::Round
+                            && i > 0
+                            && p.tangent != outline[i - 1].tangent
+                        {
+                            side += 1;
+                        }
+                        side
+                    })
+                    .collect()
+            })
+            .collect();
         let places = spots
             .into_iter()
             .map(|(x, alpha, marker)| {
                 let outlines = kinds
                     .iter()
-                    .map(|&(shape, size)| {
-                        let probe = Marker {
-                            id: component.markers[0].id,
-                            x,
-                            s: r * alpha,
-                            alpha,
-                            shape,
-                            size,
-                            bound: 0.0,
-                        };
-                        probe
+                    .map(|&kind| {
+                        probe(x, alpha, kind)
                             .outline(step_mm)
                             .iter()
                             .map(|p| component.point(p.at.0, p.at.1))
@@ -227,6 +251,7 @@ impl Identity {
             .collect();
         Self {
             kinds,
+            kind_sides,
             places,
             shifts,
             radius: r,
@@ -295,7 +320,7 @@ impl Identity {
             if !ok {
                 continue;
             }
-            let Some(fits) = classify(px, &polys, plan, &surface, scratch) else {
+            let Some(fits) = classify(px, &polys, &self.kind_sides, plan, &surface, scratch) else {
                 continue;
             };
             // the kinds' misfit in units of the best one's residual variance (or the
@@ -370,7 +395,7 @@ fn faces(lens: &Lens, radius: f64, x: f64, alpha: f64, half: f64, min_facing: f6
 #[derive(Debug, Default, Clone)]
 pub(crate) struct Scratch {
     pixels: Vec<(f64, f64, f64)>,
-    sides: Vec<(Vector2<f64>, f64)>,
+    segments: Vec<Segment>,
     covers: Vec<f64>,
     terms: Vec<[f64; BACKGROUND]>,
 }
@@ -388,6 +413,7 @@ struct KindFit {
 fn classify(
     px: &Pixels<'_>,
     polys: &[Vec<Vector2<f64>>],
+    kind_sides: &[Vec<usize>],
     plan: &IdentityPlan,
     surface: &Surface<'_>,
     s: &mut Scratch,
@@ -429,42 +455,51 @@ fn classify(
     }
     // the background's coordinates in units of half the window
     let unit = (0.5 * (u1 - u0).max(v1 - v0) + m).max(1.0);
-    // each kind's blurred coverage per pixel
+    // each kind's blurred coverage per pixel: the product over the shape's
+    // sides of the blurred half-plane each bounds, `Π Φ(−d_k / σ)` with `d_k`
+    // the signed distance from side `k`'s curve ([`side_distance`]). The blurred
+    // intersection of two half-planes is the product of theirs where they meet
+    // at a right angle, and near it at the triangle's 60°; the signed distance
+    // of the whole polygon, `Φ(−max d_k / σ)`, instead spreads the blur out
+    // along a corner's bisector (at 60° by twice the distance from the apex),
+    // and made a blurred triangle fit a round's footprint as well as its own.
+    // A round is one side, its curve closed.
     s.covers.clear();
-    for poly in polys {
-        convex_sides(poly, Vector2::new(cu, cv), &mut s.sides);
-        let reach = 4.0 * plan.blur_px;
-        // a pixel within the polygon's inscribed circle less the blur's reach
-        // is inside every side by more than the reach: covered whole, without
-        // the sides (the centre's distance from every side line is at least the
-        // inradius, and moving `ρ` changes a side's distance by at most `ρ`)
+    let reach = 4.0 * plan.blur_px;
+    for (poly, sides) in polys.iter().zip(kind_sides) {
+        footprint_segments(poly, sides, Vector2::new(cu, cv), &mut s.segments);
+        // a pixel nearer the centre than the centre is inside every side, less
+        // the blur's reach, is covered whole (a side's distance changes by at
+        // most the distance moved)
         let centre = polygon_centre(poly, Vector2::new(cu, cv));
-        let inradius = s
-            .sides
-            .iter()
-            .map(|&(n, c)| c - n.dot(&centre))
-            .fold(f64::INFINITY, f64::min);
-        let inside_r2 = (inradius - reach).max(0.0).powi(2);
+        let depth = -s
+            .segments
+            .chunk_by(|a, b| a.side == b.side)
+            .map(|side| side_distance(side, centre))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let inside_r2 = (depth - reach).max(0.0).powi(2);
+        // and a pixel the blur's reach outside the outline's bounding box is
+        // uncovered (but for less than Φ(−2)² off a 60° corner's bisector)
+        let (lo, hi) = poly.iter().fold(
+            (
+                Vector2::repeat(f64::INFINITY),
+                Vector2::repeat(f64::NEG_INFINITY),
+            ),
+            |(lo, hi), q| (lo.inf(q), hi.sup(q)),
+        );
+        let origin = Vector2::new(cu, cv);
+        let (lo, hi) = (
+            lo - origin - Vector2::repeat(reach),
+            hi - origin + Vector2::repeat(reach),
+        );
         for &(x, y, _) in &s.pixels {
-            if inradius > reach && (Vector2::new(x, y) - centre).norm_squared() < inside_r2 {
-                s.covers.push(1.0);
-                continue;
-            }
-            // the signed distance is the largest over the sides; once past the
-            // reach it is uncovered whatever the other sides say
-            let mut d = f64::NEG_INFINITY;
-            for &(n, c) in &s.sides {
-                d = d.max(n.x * x + n.y * y - c);
-                if d >= reach {
-                    break;
-                }
-            }
-            s.covers.push(if d >= reach {
-                0.0
-            } else if d <= -reach {
+            let p = Vector2::new(x, y);
+            s.covers.push(if (p - centre).norm_squared() < inside_r2 {
                 1.0
+            } else if p.x < lo.x || p.y < lo.y || p.x > hi.x || p.y > hi.y {
+                0.0
             } else {
-                normal_cdf(-d / plan.blur_px)
+                blurred_cover(&s.segments, p, plan.blur_px)
             });
         }
     }
@@ -697,13 +732,33 @@ impl Sums {
     }
 }
 
-/// The sides of a convex polygon as lines `n·p = c` with unit outward normals,
-/// about `origin`: the largest of `n·p − c` is the signed distance from `p`
-/// (negative inside; outside it is the distance to the nearest side's line,
-/// which near a corner is a little short of the corner's — what a footprint's
-/// blurred edge needs). A marker's footprint is convex: a convex shape on the
-/// surface seen through the lens stays convex as far as a pixel can tell.
-fn convex_sides(poly: &[Vector2<f64>], origin: Vector2<f64>, out: &mut Vec<(Vector2<f64>, f64)>) {
+/// One segment of a footprint's outline, about the window's centre.
+#[derive(Debug, Clone, Copy)]
+struct Segment {
+    /// its start
+    a: Vector2<f64>,
+    /// unit direction, counter-clockwise round the footprint
+    e: Vector2<f64>,
+    len: f64,
+    /// unit outward normal
+    n: Vector2<f64>,
+    /// the shape's side it lies on
+    side: usize,
+    /// whether it starts its side's curve (and the curve goes on before it
+    /// as its line), and whether it ends it
+    opens: bool,
+    closes: bool,
+}
+
+/// The segments of a footprint's projected outline `poly` about `origin`,
+/// counter-clockwise whichever way the projection turned it, each with its
+/// side (`sides`, per vertex, the side of the segment it starts).
+fn footprint_segments(
+    poly: &[Vector2<f64>],
+    sides: &[usize],
+    origin: Vector2<f64>,
+    out: &mut Vec<Segment>,
+) {
     out.clear();
     let n = poly.len();
     let area2: f64 = (0..n)
@@ -712,18 +767,97 @@ fn convex_sides(poly: &[Vector2<f64>], origin: Vector2<f64>, out: &mut Vec<(Vect
             a.x * b.y - b.x * a.y
         })
         .sum();
-    let orient = if area2 >= 0.0 { 1.0 } else { -1.0 };
-    for i in 0..n {
-        let (a, b) = (poly[i] - origin, poly[(i + 1) % n] - origin);
-        let e = b - a;
-        let len = e.norm();
+    let side = |i: usize| sides.get(i % n).copied().unwrap_or(0);
+    let mut push = |i: usize, j: usize, s: usize| {
+        let (a, b) = (poly[i] - origin, poly[j] - origin);
+        let len = (b - a).norm();
         if len < 1e-9 {
-            continue;
+            return;
         }
-        // counter-clockwise: outward is the edge turned clockwise
-        let normal = Vector2::new(e.y, -e.x) * (orient / len);
-        out.push((normal, normal.dot(&a)));
+        let e = (b - a) / len;
+        // counter-clockwise: outward is the direction turned clockwise
+        out.push(Segment {
+            a,
+            e,
+            len,
+            n: Vector2::new(e.y, -e.x),
+            side: s,
+            opens: false,
+            closes: false,
+        });
+    };
+    if area2 >= 0.0 {
+        for i in 0..n {
+            push(i, (i + 1) % n, side(i));
+        }
+    } else {
+        // walked backwards, segment i+1 → i keeps the side of the segment i → i+1
+        for i in (0..n).rev() {
+            push((i + 1) % n, i, side(i));
+        }
     }
+    // a side's curve is a run of segments; the runs of a shape with more than
+    // one side are open at both ends (the corners), a round's is closed
+    let count = out.len();
+    if out.iter().any(|g| g.side != out[0].side) {
+        // start at a side's first segment so that every side is one run
+        let first = (0..count)
+            .find(|&i| out[i].side != out[(i + count - 1) % count].side)
+            .unwrap_or(0);
+        out.rotate_left(first);
+        for i in 0..count {
+            out[i].opens = out[i].side != out[(i + count - 1) % count].side;
+            out[i].closes = out[i].side != out[(i + 1) % count].side;
+        }
+    }
+}
+
+/// The blurred coverage at `p` of the footprint whose outline is `segments`
+/// ([`footprint_segments`]): `Π Φ(−d_k / σ)` over its sides, `d_k` the signed
+/// distance from side `k`'s curve, each factor 1 or 0 beyond four σ.
+fn blurred_cover(segments: &[Segment], p: Vector2<f64>, blur: f64) -> f64 {
+    let reach = 4.0 * blur;
+    let mut cover = 1.0;
+    for side in segments.chunk_by(|a, b| a.side == b.side) {
+        let d = side_distance(side, p);
+        if d >= reach {
+            return 0.0;
+        }
+        if d > -reach {
+            cover *= normal_cdf(-d / blur);
+        }
+    }
+    cover
+}
+
+/// The signed distance from `p` to one side's curve (negative on the
+/// footprint's side): to its nearest segment, or to the nearest vertex where
+/// `p` is beyond both segments meeting there; before its first segment and past
+/// its last the curve goes on as their lines, so that the side bounds a
+/// half-plane and its product with the next side's makes the corner. A side
+/// seen obliquely on the cylinder projects curved, even concave: the largest
+/// distance from its segments' lines would cut into the footprint there.
+fn side_distance(side: &[Segment], p: Vector2<f64>) -> f64 {
+    // squared distances compared, one root taken
+    let mut best = f64::INFINITY;
+    let mut outside = true;
+    for g in side {
+        let rel = p - g.a;
+        let t = rel.dot(&g.e);
+        let across = rel.dot(&g.n);
+        let dist2 = if t < 0.0 && !g.opens {
+            rel.norm_squared()
+        } else if t > g.len && !g.closes {
+            (rel - g.e * g.len).norm_squared()
+        } else {
+            across * across
+        };
+        if dist2 < best {
+            best = dist2;
+            outside = across >= 0.0;
+        }
+    }
+    if outside { best.sqrt() } else { -best.sqrt() }
 }
 
 /// The mean of a polygon's vertices about `origin` (inside a convex one).
@@ -736,4 +870,113 @@ fn polygon_centre(poly: &[Vector2<f64>], origin: Vector2<f64>) -> Vector2<f64> {
 /// The standard normal CDF ([`super::photo::phi_and_pdf`]).
 fn normal_cdf(x: f64) -> f64 {
     super::photo::phi_and_pdf(x).0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The outline's segments of a polygon given side by side, each side's
+    /// vertices from its corner on.
+    fn outline(sides: &[&[(f64, f64)]]) -> Vec<Segment> {
+        let mut poly = Vec::new();
+        let mut side_of = Vec::new();
+        for (k, side) in sides.iter().enumerate() {
+            for &(x, y) in *side {
+                poly.push(Vector2::new(x, y));
+                side_of.push(k);
+            }
+        }
+        let mut out = Vec::new();
+        footprint_segments(&poly, &side_of, Vector2::zeros(), &mut out);
+        out
+    }
+
+    /// The coverage of a polygon blurred by an isotropic Gaussian of σ `blur`,
+    /// integrated numerically at `p` (`inside` tells a point of the polygon).
+    fn integrated(inside: impl Fn(f64, f64) -> bool, p: Vector2<f64>, blur: f64) -> f64 {
+        let step = blur / 40.0;
+        let half = (5.0 * blur / step) as i64;
+        let (mut sum, mut weight) = (0.0, 0.0);
+        for i in -half..=half {
+            for j in -half..=half {
+                let (dx, dy) = (i as f64 * step, j as f64 * step);
+                let w = (-(dx * dx + dy * dy) / (2.0 * blur * blur)).exp();
+                weight += w;
+                if inside(p.x + dx, p.y + dy) {
+                    sum += w;
+                }
+            }
+        }
+        sum / weight
+    }
+
+    #[test]
+    fn a_side_that_projects_bowed_into_the_footprint_is_measured_to_its_curve() {
+        // the first side bows up into the footprint above it, as a marker's side
+        // seen obliquely on the cylinder does
+        let bowed = [(-4.0, 0.0), (-2.0, 0.75), (0.0, 1.0), (2.0, 0.75)];
+        let segments = outline(&[&bowed, &[(4.0, 0.0)], &[(0.0, 6.0)]]);
+        let first: Vec<Segment> = segments.iter().copied().filter(|g| g.side == 0).collect();
+        assert_eq!(first.len(), 4, "{segments:?}");
+        // above the curve between (2, 0.75) and (4, 0), inside the footprint,
+        // though outside the line through (−2, 0.75) and (0, 1)
+        let p = Vector2::new(3.0, 0.6);
+        let (a, b): (Vector2<f64>, Vector2<f64>) =
+            (Vector2::new(2.0, 0.75), Vector2::new(4.0, 0.0));
+        let e = (b - a).normalize();
+        let to_curve = ((p - a).x * e.y - (p - a).y * e.x).abs();
+        let d = side_distance(&first, p);
+        assert!((d + to_curve).abs() < 1e-12, "{d} against −{to_curve}");
+        let line = &first[1];
+        assert!(
+            (p - line.a).dot(&line.n) > 0.0,
+            "the line alone says outside"
+        );
+        // and the whole footprint covers it, blurred, by more than half
+        assert!(blurred_cover(&segments, p, 0.1) > 0.5);
+    }
+
+    #[test]
+    fn a_blurred_corner_is_the_product_of_its_sides_blurred() {
+        // a square's corner: exact where the sides meet at a right angle
+        let h = 3.0;
+        let square = outline(&[&[(-h, -h)], &[(h, -h)], &[(h, h)], &[(-h, h)]]);
+        let blur = 0.8;
+        for (x, y) in [(3.5, 3.5), (3.0, 3.0), (2.6, 3.4), (3.9, 2.2)] {
+            let p = Vector2::new(x, y);
+            let exact = normal_cdf((h - x) / blur) * normal_cdf((h - y) / blur);
+            let c = blurred_cover(&square, p, blur);
+            assert!((c - exact).abs() < 1e-9, "({x}, {y}): {c} against {exact}");
+        }
+        // an equilateral triangle's apex (60°): near the blurred triangle, far
+        // nearer than the blurred half-plane of its signed distance
+        let side = 7.0;
+        let ht = side * 3f64.sqrt() / 2.0;
+        let corners = [
+            (-side / 2.0, -ht / 3.0),
+            (side / 2.0, -ht / 3.0),
+            (0.0, 2.0 * ht / 3.0),
+        ];
+        let triangle = outline(&[&[corners[0]], &[corners[1]], &[corners[2]]]);
+        let inside = |x: f64, y: f64| {
+            triangle
+                .iter()
+                .all(|g| (Vector2::new(x, y) - g.a).dot(&g.n) <= 0.0)
+        };
+        for r in [0.0, 0.5, 1.0, 1.5] {
+            let p = Vector2::new(0.0, 2.0 * ht / 3.0 + r);
+            let truth = integrated(inside, p, blur);
+            let product = blurred_cover(&triangle, p, blur);
+            let signed = triangle
+                .iter()
+                .map(|g| (p - g.a).dot(&g.n))
+                .fold(f64::NEG_INFINITY, f64::max);
+            let whole = normal_cdf(-signed / blur);
+            assert!(
+                (product - truth).abs() < 0.4 * (whole - truth).abs() + 1e-3,
+                "{r} past the apex: product {product}, signed distance {whole}, blurred {truth}"
+            );
+        }
+    }
 }

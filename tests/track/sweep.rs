@@ -138,3 +138,55 @@ fn a_noiseless_sweep_poses_every_frame_where_a_far_marker_images_small() {
     assert_eq!(frames.len(), 20);
     assert!(refused.is_empty(), "{refused:?}");
 }
+
+#[test]
+fn at_extension_on_a_bad_day_every_frame_takes_its_own_pairs() {
+    // the seated knee at 0° of pitch, where the triangles at −30° are seen
+    // obliquely and a side of each projects bowed into its footprint: with the
+    // spec's worst sensor noise (8/255) and more defocus than `harsh`'s, the
+    // identity check must still tell the triangles from the rounds beside them
+    let dir = tempfile::tempdir().unwrap();
+    for seed in ["1", "6"] {
+        let capture = dir.path().join(format!("extension-{seed}.kcap"));
+        let o = sweeps::kneebench(&[
+            "sim",
+            "--preset",
+            "harsh",
+            "--noise",
+            "8",
+            "--defocus",
+            "1.6",
+            "--seed",
+            seed,
+            "--plan",
+            "list",
+            "--settings",
+            "0,-10,0;0,-5,0;0,0,0;0,5,0;0,10,0;0,0,-15;0,0,15",
+            "--out",
+            capture.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let out = dir.path().join(format!("replay-{seed}"));
+        let o = sweeps::replay(&capture, &out);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let frames: Vec<Row> = logs::rows(&out.join("frames.csv"))
+            .into_iter()
+            .filter(|r| r["gt_kind"] == "setting")
+            .collect();
+        assert_eq!(
+            frames.len(),
+            21,
+            "seed {seed}: seven settings, three frames each"
+        );
+        for r in &frames {
+            let what = format!("seed {seed}, {}, frame {}", r["gt_label"], r["frame_seq"]);
+            assert_eq!(r["status"], "ok", "{what}: {}", r["reason"]);
+            let (p, g): (f64, f64) = (
+                r["pitch_deg"].parse().unwrap(),
+                r["gt_pitch_deg"].parse().unwrap(),
+            );
+            // a pair off would be 30° of pitch
+            assert!((p - g).abs() < 1.5, "{what}: pitch {p} under {g}");
+        }
+    }
+}
