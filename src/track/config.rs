@@ -131,6 +131,11 @@ pub struct TrackConfig {
     /// spacing in that time, and a start further off may lie nearer a
     /// relabelled pose than the true one
     pub max_start_age_s: f64,
+    /// a run of frames that do not tell the pairs apart alone adds their
+    /// labelling costs over at most this many frames (half a second at 8 fps):
+    /// the evidence grows with the run, and so would a bias of the footprint
+    /// model common to its frames
+    pub max_unclear_run: usize,
     /// the pose's reported σ are those of the fit's information times this: the
     /// samples' profiles overlap and share what the model leaves (the shading, a
     /// limb's shape), so their errors are not independent (measured on the
@@ -205,6 +210,7 @@ impl Default for TrackConfig {
             pitch_range_deg: (-20.0, 150.0),
             max_velocity_gap_s: 0.5,
             max_start_age_s: 0.5,
+            max_unclear_run: 4,
             sigma_inflation: 2.0,
             sigma_floor: [0.01, 0.005, 0.005, 0.003, 0.005, 0.03],
             photometric: true,

@@ -373,6 +373,11 @@ impl Identity {
 /// 1/63/√12).
 const NOISE_FLOOR: f64 = 0.0046;
 
+/// Whether two angles are the same, turns apart or not.
+pub(crate) fn same_angle(a: f64, b: f64) -> bool {
+    angle_diff(a, b) < 1e-6
+}
+
 fn angle_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(std::f64::consts::TAU);
     d.min(std::f64::consts::TAU - d)

@@ -209,6 +209,22 @@ fn same_but_labelling(a: &Params, b: &Params, shifts: &[f64]) -> bool {
 struct Candidate {
     fit: fit::FitResult,
     found: Found,
+    /// the labelling costs of the frames before, when the candidate goes on
+    /// from a pose whose labelling they left unclear ([`Pending`])
+    carried: Option<Pending>,
+}
+
+/// A run of frames none of which told the pairs apart alone: its last pose and
+/// the costs of each labelling summed over the run, in the order of the
+/// identity check's hypotheses (the frames' noise is independent, so their
+/// χ² add, and a labelling is clear once the sums separate).
+#[derive(Debug, Clone, PartialEq)]
+struct Pending {
+    last: (f64, Params),
+    costs: Vec<f64>,
+    frames: usize,
+    /// the pose's supporting edges, outline and markers together
+    support: usize,
 }
 
 /// The tracker for one camera and one profile; keeps the track between frames.
@@ -231,6 +247,12 @@ pub struct Tracker {
     /// the layout's pair shifts, rad ([`Component::pair_shifts`])
     shifts: Vec<f64>,
     state: Option<TrackState>,
+    /// with no track: the last frames whose labelling was not clear
+    pending: Option<Pending>,
+    /// this frame's run of unclear frames, to go on with (the best candidate's)
+    pending_next: Option<Pending>,
+    /// this frame's device time, s
+    frame_time_s: f64,
     fit_scratch: fit::FitScratch,
     id_scratch: identity::Scratch,
     photo_scratch: photo::PhotoScratch,
@@ -341,6 +363,9 @@ impl Tracker {
             component,
             config,
             state: None,
+            pending: None,
+            pending_next: None,
+            frame_time_s: 0.0,
             fit_scratch: fit::FitScratch::default(),
             id_scratch: identity::Scratch::default(),
             photo_scratch: photo::PhotoScratch::default(),
@@ -352,6 +377,7 @@ impl Tracker {
     /// Forgets the track: the next frame is found by the global search.
     pub fn reset(&mut self) {
         self.state = None;
+        self.pending = None;
     }
 
     /// Starts a new track at `pose`, seen at `time_s`: the next frame is fitted
@@ -359,6 +385,7 @@ impl Tracker {
     /// up with) and found by the global search only when that fit fails its
     /// test or its labelling is not clear on the frame alone.
     pub fn restart_from(&mut self, pose: &Pose, time_s: f64) {
+        self.pending = None;
         self.state = Some(TrackState {
             last: (time_s, params_of(pose)),
             before: None,
@@ -478,6 +505,8 @@ impl Tracker {
         let prior = input.prior.map(|p| p.to_params());
         let mut timings = TrackTimings::default();
         let t0 = ThreadTime::now();
+        self.frame_time_s = input.time_s;
+        self.pending_next = None;
         let mut chosen: Option<Candidate> = None;
         // a tracked fit that left features behind, for when the global search
         // finds nothing
@@ -523,6 +552,7 @@ impl Tracker {
                     chosen = Some(Candidate {
                         fit: f,
                         found: Found::Tracked,
+                        carried: None,
                     });
                     break;
                 }
@@ -543,6 +573,7 @@ impl Tracker {
                     fallback = Some(Candidate {
                         fit: f.clone(),
                         found: Found::Tracked,
+                        carried: None,
                     });
                 }
                 lost = Some(format!(
@@ -554,6 +585,24 @@ impl Tracker {
                 lost = None;
             } else if lost.is_none() {
                 lost = Some("the fit from the prediction failed".to_owned());
+            }
+        }
+        // with no track, a run of frames whose labelling was not clear goes on
+        // from its last pose, its costs carried
+        if self.state.is_none() {
+            if let Some(run) = self.pending.take() {
+                let age = input.time_s - run.last.0;
+                if age > 0.0 && age <= self.config.max_start_age_s {
+                    if let Some(f) = self.track_from(&px, &run.last.1, prior.as_ref(), noise) {
+                        if self.passes(&f) {
+                            chosen = Some(Candidate {
+                                fit: f,
+                                found: Found::Tracked,
+                                carried: Some(run),
+                            });
+                        }
+                    }
+                }
             }
         }
         timings.track = t0.elapsed();
@@ -605,6 +654,10 @@ impl Tracker {
                 }
             }
         }
+        self.pending = match &outcome {
+            Ok(_) => None,
+            Err(_) => self.pending_next.take(),
+        };
         self.usable = usable;
         Ok(Tracked {
             pose: outcome,
@@ -650,8 +703,20 @@ impl Tracker {
         prior: Option<&ParamPrior>,
         timings: &mut TrackTimings,
     ) -> std::result::Result<Accepted, String> {
-        let plan = self.identity_plan(noise, cand.found);
+        // a run of unclear frames holds no labelling yet: its frames are read on
+        // every pixel, as a frame of the global search is
+        let plan = self.identity_plan(
+            noise,
+            if cand.carried.is_some() {
+                Found::Acquired
+            } else {
+                cand.found
+            },
+        );
         for _attempt in 0..2 {
+            // the χ² sum over a place's pixels, as many as the lattice reads
+            let per_240 = self.scale / plan.stride as f64;
+            let max_cost = self.config.max_identity_cost * per_240 * per_240;
             let t = ThreadTime::now();
             let verdict = self.identity.check(
                 &sight!(self, *px),
@@ -661,15 +726,30 @@ impl Tracker {
                 &mut self.id_scratch,
             );
             timings.identify += t.elapsed();
-            let (best, margin) = verdict.best();
+            // the frames before, when the candidate goes on from a run of them
+            let carried = cand
+                .carried
+                .take()
+                .filter(|c| c.costs.len() == verdict.hypotheses.len());
+            let mut summed = verdict.clone();
+            if let Some(c) = &carried {
+                for (h, c) in summed.hypotheses.iter_mut().zip(&c.costs) {
+                    h.cost += c;
+                }
+            }
+            let frames = carried.as_ref().map_or(0, |c| c.frames) + 1;
+            let (best, margin) = summed.best();
+            // what this frame alone says of that labelling, against one frame's limit
+            let frame_cost = verdict
+                .hypotheses
+                .iter()
+                .find(|h| identity::same_angle(h.shift, best.shift))
+                .map_or(f64::INFINITY, |h| h.cost);
             let clear = margin >= self.config.identity_margin;
             if best.shift == 0.0 || !clear {
                 let track_evidence = self.state.map_or(0.0, |s| s.evidence);
                 let keep_track = !clear && cand.found == Found::Tracked && track_evidence > 0.0;
-                // the χ² sum over a place's pixels, as many as the lattice reads
-                let per_240 = self.scale / plan.stride as f64;
-                let max_cost = self.config.max_identity_cost * per_240 * per_240;
-                if (clear || keep_track) && best.cost <= max_cost {
+                if (clear || keep_track) && frame_cost <= max_cost {
                     self.evidence = if clear { margin } else { track_evidence };
                     return self.accepted(
                         px,
@@ -677,34 +757,41 @@ impl Tracker {
                         &cand,
                         &verdict,
                         clear.then_some(margin),
-                        best.cost,
+                        frame_cost,
                     );
                 }
-                if best.cost > max_cost {
+                if frame_cost > max_cost {
                     return Err(format!(
-                        "the places do not show the markers the pose puts there (χ² {:.1} over {} places, at most {max_cost:.1})",
-                        best.cost, verdict.places_seen
+                        "the places do not show the markers the pose puts there (χ² {frame_cost:.1} over {} places, at most {max_cost:.1})",
+                        verdict.places_seen
                     ));
                 }
+                // the run goes on: the next frame is fitted from this pose and its
+                // costs add to these
+                self.offer_pending(&cand, &summed, frames);
                 return Err(format!(
-                    "ambiguous labelling: the next best differs by χ² {margin:.1} (needs {:.1}) over {} places",
-                    self.config.identity_margin, verdict.places_seen
+                    "ambiguous labelling: the next best differs by χ² {margin:.1} (needs {:.1}) over {} places{}",
+                    self.config.identity_margin,
+                    verdict.places_seen,
+                    if frames > 1 {
+                        format!(" and {frames} frames")
+                    } else {
+                        String::new()
+                    }
                 ));
             }
             // another labelling is clearly better. A track cannot turn by a pair
             // spacing in a frame interval, so either it slipped or the frame
             // misleads the check: the global search decides among all
-            // candidates. A candidate of the global search is refitted there.
-            if cand.found == Found::Tracked {
+            // candidates. A candidate of the global search, or of a run of
+            // unclear frames, is refitted there.
+            if cand.found == Found::Tracked && carried.is_none() {
                 // the labelling belongs to the track: a frame overturns it only
                 // with more evidence than the frames before gave it, and weakens
                 // it by what it says against
                 let track_evidence = self.state.map_or(0.0, |s| s.evidence);
                 let own = verdict.hypotheses.first().map_or(f64::INFINITY, |h| h.cost);
-                let per_240 = self.scale / plan.stride as f64;
-                if track_evidence > margin
-                    && own <= self.config.max_identity_cost * per_240 * per_240
-                {
+                if track_evidence > margin && own <= max_cost {
                     self.evidence = track_evidence - margin;
                     return self.accepted(px, noise, &cand, &verdict, None, own);
                 }
@@ -724,12 +811,52 @@ impl Tracker {
             if !self.passes(&f) {
                 return Err("the better labelling's fit fails its test".to_owned());
             }
+            // the run's earlier costs, seen from the new labelling: its
+            // hypothesis `h` is the old one's `h + shift` (none where the old
+            // had none: no evidence against it)
+            let carried = carried.map(|c| Pending {
+                costs: verdict
+                    .hypotheses
+                    .iter()
+                    .map(|h| {
+                        verdict
+                            .hypotheses
+                            .iter()
+                            .position(|o| identity::same_angle(o.shift, h.shift + best.shift))
+                            .map_or(0.0, |i| c.costs[i])
+                    })
+                    .collect(),
+                ..c
+            });
             cand = Candidate {
                 fit: f,
                 found: cand.found,
+                carried,
             };
         }
         Err("the labelling did not settle".to_owned())
+    }
+
+    /// Keeps `cand` as this frame's run of unclear frames to go on with, if it
+    /// is the longest run, or of runs as long the best supported; a run as long
+    /// as [`TrackConfig::max_unclear_run`] ends, and the next frame starts anew.
+    fn offer_pending(&mut self, cand: &Candidate, summed: &identity::Verdict, frames: usize) {
+        if frames >= self.config.max_unclear_run {
+            return;
+        }
+        let support = cand.fit.supported[0] + cand.fit.supported[1];
+        let better = self
+            .pending_next
+            .as_ref()
+            .is_none_or(|p| frames > p.frames || (frames == p.frames && support > p.support));
+        if better {
+            self.pending_next = Some(Pending {
+                last: (self.frame_time_s, cand.fit.q),
+                costs: summed.hypotheses.iter().map(|h| h.cost).collect(),
+                frames,
+                support,
+            });
+        }
     }
 
     /// The pose of an identified candidate, or why it is refused.
@@ -948,6 +1075,7 @@ impl Tracker {
                 let cand = Candidate {
                     fit: f,
                     found: Found::Acquired,
+                    carried: None,
                 };
                 let r = self.identified(px, cand, noise, prior, timings);
                 match r {

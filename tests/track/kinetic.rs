@@ -184,3 +184,48 @@ fn harsh_frames_are_posed_where_a_pair_turns_out_of_view_and_where_free_motion_f
         assert_eq!(r["wrong_pairs"], "0", "{what}");
     }
 }
+
+#[test]
+fn on_dim_noisy_frames_free_motion_is_posed_once_its_first_frames_together_tell_the_pairs_apart() {
+    // the well-fitted knee on `harsh` frames at the spec's worst noise (8/255)
+    // and half `harsh`'s light: at extension no frame alone tells the pairs apart
+    // (margins of 10–23 against the 25 asked), two together do
+    let dir = tempfile::tempdir().unwrap();
+    let capture = dir.path().join("dim.kcap");
+    run(&[
+        "sim",
+        "--preset",
+        "harsh",
+        "--noise",
+        "8",
+        "--exposure",
+        "0.35",
+        "--seed",
+        "3",
+        "--plan",
+        "kinetic-good",
+        "--out",
+        capture.to_str().unwrap(),
+    ]);
+    let out = dir.path().join("replay");
+    sweeps::replay(&capture, &out);
+    let frames = logs::rows(&out.join("frames.csv"));
+    // flexion 0° → 110° at 30°/s, 8 frames a second: the first 24 frames
+    // before the markers thin out near the turn
+    let pitch: Vec<Option<f64>> = frames[..24]
+        .iter()
+        .map(|r| r["pitch_deg"].parse().ok())
+        .collect();
+    let unposed: Vec<usize> = (1..24).filter(|&i| pitch[i].is_none()).collect();
+    assert!(unposed.is_empty(), "frames {unposed:?} without a pose");
+    let first = pitch[1].unwrap();
+    assert!(
+        first.abs() < 2.0,
+        "the second frame at {first}°, near extension"
+    );
+    for i in 2..24 {
+        let (a, b) = (pitch[i - 1].unwrap(), pitch[i].unwrap());
+        // 3.75° a frame; a pair off would be 30°
+        assert!((b - a).abs() < 10.0, "frame {i}: {a}° → {b}°");
+    }
+}
