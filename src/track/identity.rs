@@ -460,23 +460,16 @@ fn classify(
     }
     // the background's coordinates in units of half the window
     let unit = (0.5 * (u1 - u0).max(v1 - v0) + m).max(1.0);
-    // each kind's blurred coverage per pixel: the product over the shape's
-    // sides of the blurred half-plane each bounds, `Π Φ(−d_k / σ)` with `d_k`
-    // the signed distance from side `k`'s curve ([`side_distance`]). The blurred
-    // intersection of two half-planes is the product of theirs where they meet
-    // at a right angle, and near it at the triangle's 60°; the signed distance
-    // of the whole polygon, `Φ(−max d_k / σ)`, instead spreads the blur out
-    // along a corner's bisector (at 60° by twice the distance from the apex),
-    // and made a blurred triangle fit a round's footprint as well as its own.
-    // A round is one side, its curve closed.
+    // each kind's blurred coverage per pixel ([`blurred_cover`])
     s.covers.clear();
     let reach = 4.0 * plan.blur_px;
+    let origin = Vector2::new(cu, cv);
     for (poly, sides) in polys.iter().zip(kind_sides) {
-        footprint_segments(poly, sides, Vector2::new(cu, cv), &mut s.segments);
+        footprint_segments(poly, sides, origin, &mut s.segments);
         // a pixel nearer the centre than the centre is inside every side, less
         // the blur's reach, is covered whole (a side's distance changes by at
         // most the distance moved)
-        let centre = polygon_centre(poly, Vector2::new(cu, cv));
+        let centre = polygon_centre(poly, origin);
         let depth = -s
             .segments
             .chunk_by(|a, b| a.side == b.side)
@@ -492,7 +485,6 @@ fn classify(
             ),
             |(lo, hi), q| (lo.inf(q), hi.sup(q)),
         );
-        let origin = Vector2::new(cu, cv);
         let (lo, hi) = (
             lo - origin - Vector2::repeat(reach),
             hi - origin + Vector2::repeat(reach),
@@ -819,7 +811,13 @@ fn footprint_segments(
 
 /// The blurred coverage at `p` of the footprint whose outline is `segments`
 /// ([`footprint_segments`]): `Π Φ(−d_k / σ)` over its sides, `d_k` the signed
-/// distance from side `k`'s curve, each factor 1 or 0 beyond four σ.
+/// distance from side `k`'s curve, each factor 1 or 0 beyond four σ. The
+/// blurred intersection of two half-planes is the product of theirs where they
+/// meet at a right angle, and near it at the triangle's 60°; the signed distance
+/// of the whole polygon, `Φ(−max d_k / σ)`, instead spreads the blur out along a
+/// corner's bisector (at 60° by twice the distance from the apex), and made a
+/// blurred triangle fit a round's footprint as well as its own. A round is one
+/// side, its curve closed.
 fn blurred_cover(segments: &[Segment], p: Vector2<f64>, blur: f64) -> f64 {
     let reach = 4.0 * blur;
     let mut cover = 1.0;
@@ -865,7 +863,8 @@ fn side_distance(side: &[Segment], p: Vector2<f64>) -> f64 {
     if outside { best.sqrt() } else { -best.sqrt() }
 }
 
-/// The mean of a polygon's vertices about `origin` (inside a convex one).
+/// The mean of a polygon's vertices about `origin` (inside a convex one; a
+/// caller checks it is inside).
 fn polygon_centre(poly: &[Vector2<f64>], origin: Vector2<f64>) -> Vector2<f64> {
     poly.iter()
         .fold(Vector2::zeros(), |acc, p| acc + (p - origin))
