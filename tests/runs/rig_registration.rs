@@ -4,6 +4,8 @@
 //! finds each within 0.1 mm / 0.1°, the frames under settings keep their pose,
 //! the scales' offsets leave the errors after registration, and those are no
 //! worse than the perfect rig's up to the spread between two sets of views.
+//! After registration an offset seat costs nothing beyond its views: its errors
+//! are those of a rig built to that seat, whose nominal seat is the true one.
 
 use crate::support::logs;
 use crate::support::sweeps;
@@ -115,6 +117,73 @@ fn the_rig_is_registered_and_its_errors_removed() {
             assert!(
                 a <= within * b + 0.005,
                 "{q} {col}: {a} after registration, {b} on a perfect rig"
+            );
+        }
+    }
+}
+
+/// The reference profile with the seated height `mm`, as `dir/NAME.toml`.
+fn profile_seated_at(dir: &Path, mm: f64) -> String {
+    let reference = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/reference.toml");
+    let text = std::fs::read_to_string(reference).unwrap();
+    let line = "seated-height-mm = 37.0";
+    assert_eq!(text.matches(line).count(), 1, "the reference seat's line");
+    let path = dir.join(format!("seated-{mm}.toml"));
+    std::fs::write(
+        &path,
+        text.replace(line, &format!("seated-height-mm = {mm:.1}")),
+    )
+    .unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn after_registration_a_seat_half_a_millimetre_high_errs_as_a_rig_built_to_it() {
+    // The same views twice: the condyles 37.5 mm above the lens, 0.3 mm back,
+    // rolled 0.3°, the scales' zeros off. Once on the reference rig, whose seat is
+    // 0.5 mm high (the bench prior starts from 37 mm and takes the registered seat);
+    // once on a rig whose nominal seat is 37.5 mm. Registration leaves nothing of the
+    // wrong nominal seat: the errors agree to a hundredth. (Against the 37 mm
+    // perfect rig the seat high images the markers 3 % smaller and 6 % dimmer, which
+    // is the geometry's cost, not the registration's; without the registered seat
+    // the free poses' errors are 3–5 % off these.)
+    let dir = tempfile::tempdir().unwrap();
+    let offsets = ["--scale-offset", "0.2,-0.15,0.1"];
+    let high = sweep(
+        dir.path(),
+        "high",
+        &[&["--rig-offset", "0.3,0.3,0.5"][..], &offsets[..]].concat(),
+    );
+    let profile = profile_seated_at(dir.path(), 37.5);
+    let built = sweep(
+        dir.path(),
+        "built",
+        &[
+            &["--profile", profile.as_str(), "--rig-offset", "0.3,0.3,0"][..],
+            &offsets[..],
+        ]
+        .concat(),
+    );
+    assert_eq!(high.under_settings, built.under_settings);
+    assert_eq!(high.posed, built.posed, "posed frames under settings");
+    let (tz_high, tz_built) = (
+        num(&high.rig, "tz", "estimate"),
+        num(&built.rig, "tz", "estimate"),
+    );
+    assert!(
+        (tz_high - tz_built - 0.5).abs() < 0.01,
+        "t_z off each rig's nominal seat: {tz_high} and {tz_built}"
+    );
+    for q in ["pitch", "yaw", "tx"] {
+        for col in ["rms", "mean_abs", "max_abs", "std"] {
+            let (a, b) = (
+                num(&high.registered, q, col),
+                num(&built.registered, q, col),
+            );
+            eprintln!("{q} {col}: seat high {a}, rig built to it {b}");
+            assert!(
+                (a - b).abs() <= 0.01 * b + 1e-5,
+                "{q} {col}: {a} with the seat high, {b} on a rig built to it"
             );
         }
     }
