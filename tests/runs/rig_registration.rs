@@ -122,7 +122,7 @@ fn the_rig_is_registered_and_its_errors_removed() {
     }
 }
 
-/// The reference profile with the seated height `mm`, as `dir/NAME.toml`.
+/// The reference profile with the seated height `mm`, as `dir/seated-MM.toml`.
 fn profile_seated_at(dir: &Path, mm: f64) -> String {
     let reference = Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/reference.toml");
     let text = std::fs::read_to_string(reference).unwrap();

@@ -116,7 +116,6 @@ def render(d, th, pose, look, rng):
     i = look["exposure"] * albedo * light
     i = i + np.where(on_metal & ~marker, look["highlight"] * cos_i ** look["shininess"], 0.0)
     # low-frequency unevenness of the diffusing shell, and vignetting
-    f, c = CAMERA[d.shape[0]]
     v, u = np.mgrid[0:d.shape[0], 0:d.shape[1]] / d.shape[0]
     uneven = 1.0 + look["uneven"] * np.sin(5.1 * u + 1.3) * np.cos(3.7 * v - 0.4)
     i = i * uneven[..., None] * (1.0 - 0.5 * (th / math.radians(70.0)) ** 2)
