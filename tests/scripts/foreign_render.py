@@ -5,13 +5,15 @@ lighting, texture, highlights, blur and noise), encoded with ../shared/tools/kca
 
 usage: foreign_render.py OUT.kcap TRUTH.json [--motion bench|free] [--noise SIGMA]
                          [--defocus PX] [--exposure E] [--seed N] [--frames N]
-                         [--resolution 240|480]
+                         [--resolution 240|480] [--loss SHARE]
 
 `bench`: settings of the reference grid, two frames each under a `setting` annotation.
 `free`: a knee in free motion (flexion 0 -> 110 -> 0 degrees while it rocks, slides and
 lifts off), every frame under a `moving` annotation. TRUTH.json lists every frame's
 seq and true pose (pitch, yaw, roll in degrees; t in mm) for the test to compare
-with what `kneebench replay` writes."""
+with what `kneebench replay` writes. `--loss` loses that share of image rows on the
+radio (zeroed and marked lost in the line-valid bitmap, in runs of one to three
+rows, as a weak link loses them; the force rows are kept)."""
 import argparse
 import json
 import math
@@ -196,6 +198,7 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--resolution", type=int, choices=[240, 480], default=240)
+    ap.add_argument("--loss", type=float, default=0.0)
     a = ap.parse_args()
     rng = np.random.default_rng(a.seed)
     look = {"metal": 0.6, "marker": 0.11, "exposure": a.exposure, "highlight": 0.18,
@@ -221,7 +224,19 @@ def main():
         sample_seq += 4
         blk = kcap.encode_force_block(samples, n)
         px[: len(blk)] = blk
-        s += kcap.encode_frame(seq, 1_000_000 + seq * 125_000, n, bytes(px))
+        valid = [True] * n
+        row = 4
+        while a.loss > 0 and row < n:
+            if rng.random() < a.loss / 2.0:
+                for r in range(row, min(n, row + int(rng.integers(1, 4)))):
+                    valid[r] = False
+                    px[r * n * 2:(r + 1) * n * 2] = bytes(n * 2)
+                row += 4
+            row += 1
+        lost = valid.count(False)
+        rexp = (n * n * 2 + 239) // 240
+        s += kcap.encode_frame(seq, 1_000_000 + seq * 125_000, n, bytes(px), line_valid=valid,
+                               radio_received=rexp - (lost * n * 2 + 239) // 240)
         pitch, yaw, roll, t = pose
         truth.append({"seq": seq, "pitch_deg": pitch, "yaw_deg": yaw, "roll_deg": roll,
                       "t_mm": list(t)})

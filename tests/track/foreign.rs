@@ -3,8 +3,8 @@
 //! `reference-device.md` alone, with its own lighting, texture, highlights, blur
 //! and noise, encoded by `../shared/tools/kcap.py`): what captures made elsewhere
 //! to the spec look like. A knee in free motion is posed on every frame within
-//! bounds and within the σ it reports; the seated bench's errors meet the
-//! profile's acceptance limits.
+//! bounds and within the σ it reports, with rows lost on the radio as without;
+//! the seated bench's errors meet the profile's acceptance limits.
 
 use crate::support::logs;
 use crate::support::sweeps;
@@ -72,25 +72,11 @@ fn num(row: &std::collections::HashMap<String, String>, col: &str) -> f64 {
         .unwrap_or_else(|_| panic!("{col}: {:?} ({})", row[col], row["reason"]))
 }
 
-#[test]
-fn a_knee_in_free_motion_rendered_elsewhere_is_posed_on_every_frame_within_its_sigma() {
+/// A knee in free motion rendered with `args`: every frame posed, each error within
+/// its bound and within four of the σ the frame reports.
+fn free_motion_is_posed_within_its_sigma(name: &str, args: &[&str]) {
     let dir = tempfile::tempdir().unwrap();
-    let Some(frames) = render_and_replay(
-        dir.path(),
-        "free",
-        &[
-            "--motion",
-            "free",
-            "--frames",
-            "40",
-            "--noise",
-            "4",
-            "--defocus",
-            "0.7",
-            "--seed",
-            "1",
-        ],
-    ) else {
+    let Some(frames) = render_and_replay(dir.path(), name, args) else {
         return;
     };
     // (column, its σ's column, the largest error allowed)
@@ -114,22 +100,52 @@ fn a_knee_in_free_motion_rendered_elsewhere_is_posed_on_every_frame_within_its_s
     let mut worst = [0.0f64; 6];
     for (row, truth) in &frames {
         let seq = &row["frame_seq"];
-        assert_eq!(row["status"], "ok", "frame {seq}: {}", row["reason"]);
+        assert_eq!(row["status"], "ok", "{name} frame {seq}: {}", row["reason"]);
         for (k, (col, sd, limit)) in quantities.iter().enumerate() {
             let e = num(row, col) - true_value(truth, col);
             let s = num(row, sd);
             worst[k] = worst[k].max(e.abs());
             assert!(
                 e.abs() <= *limit,
-                "frame {seq} {col}: error {e:+.4} (limit {limit})"
+                "{name} frame {seq} {col}: error {e:+.4} (limit {limit})"
             );
             assert!(
                 e.abs() <= 4.0 * s,
-                "frame {seq} {col}: error {e:+.4} against its σ {s:.4}"
+                "{name} frame {seq} {col}: error {e:+.4} against its σ {s:.4}"
             );
         }
     }
-    eprintln!("largest errors (pitch, yaw, roll °; t mm): {worst:.3?}");
+    eprintln!("{name}: largest errors (pitch, yaw, roll °; t mm): {worst:.3?}");
+}
+
+#[test]
+fn a_knee_in_free_motion_rendered_elsewhere_is_posed_on_every_frame_within_its_sigma() {
+    free_motion_is_posed_within_its_sigma(
+        "free",
+        &[
+            "--motion",
+            "free",
+            "--frames",
+            "40",
+            "--noise",
+            "4",
+            "--defocus",
+            "0.7",
+            "--seed",
+            "1",
+        ],
+    );
+}
+
+#[test]
+fn rows_lost_on_the_radio_leave_every_frame_of_free_motion_rendered_elsewhere_posed() {
+    // a tenth of the rows lost, in runs of one to three (about 19 a frame)
+    free_motion_is_posed_within_its_sigma(
+        "lossy",
+        &[
+            "--motion", "free", "--frames", "40", "--noise", "4", "--loss", "0.1", "--seed", "3",
+        ],
+    );
 }
 
 #[test]
