@@ -5,9 +5,10 @@ lighting, texture, highlights, blur and noise), encoded with ../shared/tools/kca
 
 usage: foreign_render.py OUT.kcap TRUTH.json [--motion bench|free] [--noise SIGMA]
                          [--defocus PX] [--exposure E] [--seed N] [--frames N]
-                         [--resolution 240|480] [--loss SHARE]
+                         [--resolution 240|480] [--loss SHARE] [--moves N]
 
-`bench`: settings of the reference grid, two frames each under a `setting` annotation.
+`bench`: settings of the reference grid, two frames each under a `setting` annotation
+(with `--moves N`, N frames under a `moving` annotation on the way between settings).
 `free`: a knee in free motion (flexion 0 -> 110 -> 0 degrees while it rocks, slides and
 lifts off), every frame under a `moving` annotation. TRUTH.json lists every frame's
 seq and true pose (pitch, yaw, roll in degrees; t in mm) for the test to compare
@@ -155,7 +156,7 @@ def forces(pose, total=70.0):
     return [med / 3] * 3 + [lat / 3] * 3
 
 
-def bench_poses(frames):
+def bench_poses(frames, moves=0):
     settings = []
     k = 0
     for p in range(0, 91, 10):
@@ -165,7 +166,16 @@ def bench_poses(frames):
                     settings.append((float(p), float(y), float(t)))
                 k += 1
     out = []
+    last = None
     for p, y, t in settings[: max(1, frames // 2)]:
+        if last is not None:
+            # the platform moving from the last setting, `moves` frames on the way
+            for j in range(1, moves + 1):
+                u = j / (moves + 1)
+                pp, yy, tt = (a + u * (b - a) for a, b in zip(last, (p, y, t)))
+                out.append(((pp, yy, 0.0, (tt, 0.0, SEAT)), {"kind": "moving",
+                            "label": "platform moving"}))
+        last = (p, y, t)
         for _ in range(2):
             out.append(((p, y, 0.0, (t, 0.0, SEAT)), {"kind": "setting", "pitch_deg": p,
                         "yaw_deg": y, "tx_mm": t, "label": f"p{p:g} y{y:g} t{t:g}"}))
@@ -199,13 +209,15 @@ def main():
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--resolution", type=int, choices=[240, 480], default=240)
     ap.add_argument("--loss", type=float, default=0.0)
+    ap.add_argument("--moves", type=int, default=0,
+                    help="bench: frames taken while the platform moves between settings")
     a = ap.parse_args()
     rng = np.random.default_rng(a.seed)
     look = {"metal": 0.6, "marker": 0.11, "exposure": a.exposure, "highlight": 0.18,
             "shininess": 40.0, "uneven": 0.1, "defocus": a.defocus, "noise": a.noise}
     n = a.resolution
     d, th = rays(n, 4, rng)
-    poses = bench_poses(a.frames) if a.motion == "bench" else free_poses(a.frames, rng)
+    poses = bench_poses(a.frames, a.moves) if a.motion == "bench" else free_poses(a.frames, rng)
     s = bytearray(kcap.encode_info("KBRX-FOREIGN-R", (1, 2, 0), 0x5EED))
     if a.motion == "free":
         s += kcap.encode_annotation({"kind": "moving", "label": "free motion"})
