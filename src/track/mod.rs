@@ -18,9 +18,13 @@
 //! 2. **Fit** ([`fit`]): sample every visible contour ([`model`]) at the predicted
 //!    pose, search each sample's edge along its normal for the predicted
 //!    polarity ([`edges`]), and solve Gauss-Newton on the normal distances with
-//!    Tukey's biweight, in rounds of shrinking reach. Under a setting the bench
-//!    platform's prior adds its terms. The fit passes its own test when enough of
-//!    its outline and marker samples find their edge and the residuals are small.
+//!    Tukey's biweight, in rounds of shrinking reach: the outline first with pitch
+//!    held, pitch sharpened by the markers' edge contrast, then everything. Under a
+//!    setting the bench platform's prior adds its terms. The fit passes its own
+//!    test when enough of its outline and marker samples find their edge and the
+//!    residuals are small; one that fails it, or keeps far fewer edges than the
+//!    last frame's, is fitted again from the start itself (on a dim, noisy frame
+//!    the outline alone or the pitch scan can lead the start astray).
 //! 3. **Identify** ([`identity`]): the layout repeats every pair spacing, so
 //!    every relabelling by a pair shift is a hypothesis scored on the same
 //!    pixels, by classifying each place's footprint (which marker kind, or none).
@@ -452,6 +456,7 @@ impl Tracker {
         start: &Params,
         prior: Option<&ParamPrior>,
         noise: f64,
+        last_supported: Option<[usize; 2]>,
     ) -> Option<fit::FitResult> {
         let outline_reaches = self.reaches(&self.config.track_outline_reaches);
         let held = [false, true, true, true, true, true, true, true];
@@ -471,7 +476,37 @@ impl Tracker {
         q[0] = pitch.to_radians();
         let reaches = self.reaches(&self.config.track_reaches);
         let plan = self.plan(&reaches, model::Which::ALL, [true; fit::NP], prior, noise);
-        fit::fit(&sight!(self, *px), &q, &plan, &mut self.fit_scratch)
+        let sharpened = fit::fit(&sight!(self, *px), &q, &plan, &mut self.fit_scratch);
+        if sharpened
+            .as_ref()
+            .is_some_and(|f| self.passes(f) && self.kept(f, last_supported))
+        {
+            return sharpened;
+        }
+        // on a dim, noisy frame with a condyle at the image circle's edge the
+        // outline alone, and the pitch scan of a few markers, can lead the start
+        // astray: the start itself is fitted too, and the fit meeting more edges
+        // stands
+        let direct = fit::fit(&sight!(self, *px), start, &plan, &mut self.fit_scratch);
+        match (sharpened, direct) {
+            (Some(a), Some(b)) => Some(
+                if b.supported[0] + b.supported[1] > a.supported[0] + a.supported[1] {
+                    b
+                } else {
+                    a
+                },
+            ),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// Whether a fit keeps enough of the last frame's supporting edges (`last`:
+    /// outline, markers) not to have slipped off the component, whatever its
+    /// absolute counts.
+    fn kept(&self, f: &fit::FitResult, last: Option<[usize; 2]>) -> bool {
+        last.is_none_or(|l| {
+            (0..2).all(|k| f.supported[k] as f64 >= self.config.min_kept_edges * l[k] as f64)
+        })
     }
 
     /// Whether a fit passes its own test.
@@ -540,15 +575,13 @@ impl Tracker {
                 vec![predicted, q1]
             };
             for start in starts {
-                let Some(f) = self.track_from(&px, &start, prior.as_ref(), noise) else {
+                let Some(f) =
+                    self.track_from(&px, &start, prior.as_ref(), noise, Some(state.supported))
+                else {
                     continue;
                 };
                 // a fit that keeps far fewer edges than the last frame's has slipped
-                // off the component, whatever its absolute counts
-                let kept = (0..2).all(|k| {
-                    f.supported[k] as f64 >= self.config.min_kept_edges * state.supported[k] as f64
-                });
-                if self.passes(&f) && kept {
+                if self.passes(&f) && self.kept(&f, Some(state.supported)) {
                     chosen = Some(Candidate {
                         fit: f,
                         found: Found::Tracked,
@@ -593,7 +626,8 @@ impl Tracker {
             if let Some(run) = self.pending.take() {
                 let age = input.time_s - run.last.0;
                 if age > 0.0 && age <= self.config.max_start_age_s {
-                    if let Some(f) = self.track_from(&px, &run.last.1, prior.as_ref(), noise) {
+                    if let Some(f) = self.track_from(&px, &run.last.1, prior.as_ref(), noise, None)
+                    {
                         if self.passes(&f) {
                             chosen = Some(Candidate {
                                 fit: f,

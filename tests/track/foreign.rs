@@ -4,7 +4,8 @@
 //! and noise, encoded by `../shared/tools/kcap.py`): what captures made elsewhere
 //! to the spec look like. A knee in free motion is posed on every frame within
 //! bounds and within the σ it reports, with rows lost on the radio as without;
-//! the seated bench's errors meet the profile's acceptance limits.
+//! the seated bench's errors meet the profile's acceptance limits, and on dark,
+//! noisy frames every setting reached through the platform's moves is posed.
 
 use crate::support::logs;
 use crate::support::sweeps;
@@ -178,5 +179,58 @@ fn the_seated_bench_rendered_elsewhere_meets_the_acceptance_limits() {
             "{q}: RMS {r} (limit {rms}), max {m} (limit {max})"
         );
         assert_eq!(num(&summary[q], "n") as usize, frames.len());
+    }
+}
+
+#[test]
+fn on_a_dark_noisy_bench_the_frames_tracked_through_the_platforms_moves_are_all_posed() {
+    // σ 8/255 and a defocus of 1 px on frames a third darker than the simulator's
+    // `harsh`: at `t_x` = 15 mm the far condyle lies dim at the image circle's edge,
+    // and the outline alone (or the pitch scan of the few markers in view) can lead a
+    // tracked start astray
+    let dir = tempfile::tempdir().unwrap();
+    let Some(frames) = render_and_replay(
+        dir.path(),
+        "dark",
+        &[
+            "--motion",
+            "bench",
+            "--frames",
+            "40",
+            "--moves",
+            "4",
+            "--noise",
+            "8",
+            "--defocus",
+            "1.0",
+            "--exposure",
+            "0.6",
+            "--seed",
+            "6",
+        ],
+    ) else {
+        return;
+    };
+    let settings: Vec<_> = frames
+        .iter()
+        .filter(|(r, _)| r["gt_kind"] == "setting")
+        .collect();
+    assert_eq!(settings.len(), 26);
+    for (r, _) in &settings {
+        assert_eq!(
+            r["status"], "ok",
+            "frame {} ({}): {}",
+            r["frame_seq"], r["gt_label"], r["reason"]
+        );
+    }
+    let summary: std::collections::HashMap<String, _> =
+        logs::rows(&dir.path().join("dark/summary.csv"))
+            .into_iter()
+            .map(|r| (r["quantity"].clone(), r))
+            .collect();
+    for (q, rms) in [("pitch", 0.25), ("yaw", 0.25), ("tx", 0.1)] {
+        let r = num(&summary[q], "rms");
+        eprintln!("dark bench {q}: RMS {r}");
+        assert!(r <= rms, "{q}: RMS {r} (limit {rms})");
     }
 }
