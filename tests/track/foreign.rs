@@ -67,6 +67,16 @@ fn render_and_replay(
     Some(rows.into_iter().zip(truths).collect())
 }
 
+/// A replay's `summary.csv` rows by quantity.
+fn summary(
+    out: &Path,
+) -> std::collections::HashMap<String, std::collections::HashMap<String, String>> {
+    logs::rows(&out.join("summary.csv"))
+        .into_iter()
+        .map(|r| (r["quantity"].clone(), r))
+        .collect()
+}
+
 fn num(row: &std::collections::HashMap<String, String>, col: &str) -> f64 {
     row[col]
         .parse()
@@ -165,11 +175,7 @@ fn the_seated_bench_rendered_elsewhere_meets_the_acceptance_limits() {
         frames.iter().all(|(r, _)| r["status"] == "ok"),
         "every frame under a setting posed"
     );
-    let summary: std::collections::HashMap<String, _> =
-        logs::rows(&dir.path().join("bench/summary.csv"))
-            .into_iter()
-            .map(|r| (r["quantity"].clone(), r))
-            .collect();
+    let summary = summary(&dir.path().join("bench"));
     // the reference profile's `[acceptance]` limits: RMS and largest error
     for (q, rms, max) in [("pitch", 0.25, 0.5), ("yaw", 0.25, 0.5), ("tx", 0.1, 0.25)] {
         let (r, m) = (num(&summary[q], "rms"), num(&summary[q], "max_abs"));
@@ -223,11 +229,7 @@ fn on_a_dark_noisy_bench_the_frames_tracked_through_the_platforms_moves_are_all_
             r["frame_seq"], r["gt_label"], r["reason"]
         );
     }
-    let summary: std::collections::HashMap<String, _> =
-        logs::rows(&dir.path().join("dark/summary.csv"))
-            .into_iter()
-            .map(|r| (r["quantity"].clone(), r))
-            .collect();
+    let summary = summary(&dir.path().join("dark"));
     for (q, rms) in [("pitch", 0.25), ("yaw", 0.25), ("tx", 0.1)] {
         let r = num(&summary[q], "rms");
         eprintln!("dark bench {q}: RMS {r}");
