@@ -449,7 +449,10 @@ impl Tracker {
     /// The fit of a frame from a predicted pose: the outline first (pitch held:
     /// it pins the rest, and a knee that catches jumps off the prediction by
     /// more than a short search reaches), then pitch by the markers' edges near
-    /// the prediction, then everything.
+    /// the prediction, then everything. When that fit fails its test, or keeps
+    /// far fewer edges than `last_supported` (the last frame's: outline,
+    /// markers), everything is fitted from the start itself as well, and the fit
+    /// meeting more edges is returned.
     fn track_from(
         &mut self,
         px: &edges::Pixels<'_>,
